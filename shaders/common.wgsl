@@ -1,0 +1,15 @@
+// Shared by every kernel family (prepended after the defines).
+
+// Flat invocation index of a 1-D grid folded into x and y (see gpu::grid_1d).
+fn flat_id(gid: vec3<u32>, nwg: vec3<u32>, wg: u32) -> u32 {
+    return gid.x + gid.y * nwg.x * wg;
+}
+
+// Workgroup index of a grid folded into x and y.
+fn flat_group(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return wid.x + wid.y * nwg.x;
+}
+
+fn silu(x: f32) -> f32 {
+    return x / (1.0 + exp(-x));
+}

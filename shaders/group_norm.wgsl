@@ -1,0 +1,81 @@
+// GroupNorm over (B, C, S) where S = T*H*W: group g of row b is the contiguous block of
+// C/groups channels x S, so statistics pool all frames (VIDM-SPEC §3.2a).
+// group_norm_stats: one workgroup per (b, g), two passes (mean, then squared deviations) with a
+// fixed-order tree reduction: deterministic, and no E[x^2]-E[x]^2 cancellation on large inputs.
+// group_norm_apply: elementwise affine, optionally followed by SiLU (SILU).
+
+struct Params {
+    groups: u32,
+    channels: u32,
+    spatial: u32,
+    total: u32,
+    eps: f32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> stats: array<vec2<f32>>;
+#if APPLY
+@group(0) @binding(3) var<storage, read> gamma: array<f32>;
+@group(0) @binding(4) var<storage, read> beta: array<f32>;
+@group(0) @binding(5) var<storage, read_write> y: array<f32>;
+#endif
+
+const WG: u32 = 256u;
+var<workgroup> partial: array<f32, WG>;
+
+fn workgroup_sum(v: f32, lid: u32) -> f32 {
+    partial[lid] = v;
+    workgroupBarrier();
+    for (var half = WG / 2u; half > 0u; half /= 2u) {
+        if (lid < half) {
+            partial[lid] += partial[lid + half];
+        }
+        workgroupBarrier();
+    }
+    let total = partial[0];
+    workgroupBarrier();
+    return total;
+}
+
+@compute @workgroup_size(WG)
+fn group_norm_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                    @builtin(local_invocation_index) lid: u32) {
+    let group = flat_group(wid, nwg);
+    let n = (p.channels / p.groups) * p.spatial;
+    let base = group * n;
+    var s = 0.0;
+    for (var i = lid; i < n; i += WG) {
+        s += x[base + i];
+    }
+    let mean = workgroup_sum(s, lid) / f32(n);
+    var d2 = 0.0;
+    for (var i = lid; i < n; i += WG) {
+        let d = x[base + i] - mean;
+        d2 += d * d;
+    }
+    let variance = workgroup_sum(d2, lid) / f32(n);
+    if (lid == 0u) {
+        stats[group] = vec2<f32>(mean, 1.0 / sqrt(variance + p.eps));
+    }
+}
+
+#if APPLY
+const WG_APPLY: u32 = 64u;
+
+@compute @workgroup_size(WG_APPLY)
+fn group_norm_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_id(gid, nwg, WG_APPLY);
+    if (i >= p.total) {
+        return;
+    }
+    let c = (i / p.spatial) % p.channels;
+    let b = i / (p.spatial * p.channels);
+    let s = stats[b * p.groups + c / (p.channels / p.groups)];
+    var v = (x[i] - s.x) * s.y * gamma[c] + beta[c];
+#if SILU
+    v = silu(v);
+#endif
+    y[i] = v;
+}
+#endif

@@ -1,0 +1,67 @@
+//! The GPU layer: device choice, tensors and their pool, the kernel (pipeline) cache, and the
+//! recorder that turns a model evaluation into one replayable compute pass.
+
+mod device;
+mod kernel;
+mod program;
+mod tensor;
+
+pub use device::{AdapterRequest, Device};
+pub use kernel::{Define, Kernel, KernelCache, SHADER_FAMILIES};
+pub use program::{grid_1d, Dispatch, Program, Recorder};
+pub use tensor::Tensor;
+
+use std::sync::Arc;
+
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("{0}")]
+    NoAdapter(String),
+    #[error("could not create a device on {0}")]
+    Device(String),
+    #[error("shader {family} does not compile: {message}")]
+    Shader { family: String, message: String },
+    #[error("{what} needs {needed} but the adapter allows {allowed}")]
+    Limit { what: String, needed: u64, allowed: u64 },
+    #[error("reading back a buffer failed: {0}")]
+    Readback(String),
+}
+
+/// The device plus the per-device caches every op draws on.
+pub struct Gpu {
+    pub device: Device,
+    pub kernels: KernelCache,
+}
+
+impl Gpu {
+    pub fn new(request: &AdapterRequest) -> Result<Arc<Gpu>, GpuError> {
+        let device = Device::new(request)?;
+        Ok(Arc::new(Gpu { device, kernels: KernelCache::default() }))
+    }
+
+    pub fn wgpu(&self) -> &wgpu::Device {
+        &self.device.device
+    }
+
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.device.queue
+    }
+
+    /// Fails unless a buffer of `bytes` can be created and bound whole as storage.
+    pub fn check_binding(&self, what: &str, bytes: u64) -> Result<(), GpuError> {
+        let l = &self.device.limits;
+        let allowed = (l.max_storage_buffer_binding_size as u64).min(l.max_buffer_size);
+        if bytes > allowed {
+            return Err(GpuError::Limit { what: what.into(), needed: bytes, allowed });
+        }
+        Ok(())
+    }
+
+    /// Waits until all submitted work is done.
+    pub fn wait(&self) -> Result<(), GpuError> {
+        self.wgpu()
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| GpuError::Readback(e.to_string()))
+    }
+}

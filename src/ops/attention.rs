@@ -1,0 +1,64 @@
+//! Joint multi-head attention over all frames' tokens (shaders/attention.wgsl), flash style.
+
+use super::u32s;
+use crate::gpu::{Dispatch, GpuError, Kernel, Recorder, Tensor};
+
+/// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L).
+pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) -> Result<Tensor, GpuError> {
+    let (b, c3, l) = (qkv.shape[0], qkv.shape[1], qkv.shape[2]);
+    let c = c3 / 3;
+    assert_eq!(c % heads, 0, "{label}: {c} channels in {heads} heads");
+    let d = c / heads;
+    let y = rec.alloc(&[b, c, l], label)?;
+    let mut params = u32s(&[b, heads, l]);
+    params.push((1.0 / (d as f32).sqrt().sqrt()).to_bits());
+    let kernel = Kernel::new("attention", "attention").u32("HEAD_DIM", d as u32);
+    let groups = [l.div_ceil(64) as u32, heads as u32, b as u32];
+    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(1, qkv), (2, &y)], groups)?);
+    Ok(y)
+}
+
+/// CPU reference: explicit scores and softmax in f64.
+pub fn attention_ref(qkv: &[f32], batch: usize, heads: usize, tokens: usize) -> Vec<f32> {
+    let c = qkv.len() / (batch * 3 * tokens);
+    let d = c / heads;
+    let mut out = vec![0.0; batch * c * tokens];
+    for b in 0..batch {
+        for n in 0..heads {
+            let row = |part: usize, j: usize, t: usize| qkv[((b * 3 * c) + n * 3 * d + part * d + j) * tokens + t] as f64;
+            for t in 0..tokens {
+                let scores: Vec<f64> = (0..tokens).map(|s| (0..d).map(|j| row(0, j, t) * row(1, j, s)).sum::<f64>() / (d as f64).sqrt()).collect();
+                let max = scores.iter().cloned().fold(f64::MIN, f64::max);
+                let e: Vec<f64> = scores.iter().map(|s| (s - max).exp()).collect();
+                let sum: f64 = e.iter().sum();
+                for j in 0..d {
+                    let v: f64 = (0..tokens).map(|s| e[s] * row(2, j, s)).sum();
+                    out[(b * c + n * d + j) * tokens + t] = (v / sum) as f32;
+                }
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::testing::{assert_close, gpu, random};
+
+    #[test]
+    fn attention_matches_softmax_reference() {
+        let gpu = gpu();
+        // Token counts straddle the 64-query and 16-key tiles; head dims include the model's 4/8/12/16.
+        for (b, heads, d, l, scale) in [(1, 8, 4, 16, 1.0), (2, 3, 12, 77, 2.0), (1, 2, 16, 130, 3.0)] {
+            let mut rec = Recorder::new(&gpu);
+            let c = heads * d;
+            let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
+            let t = Tensor::from_f32(&gpu, &qkv, &[b, 3 * c, l], "qkv").unwrap();
+            let y = attention(&mut rec, &t, heads, "attn").unwrap();
+            rec.finish().0.run(&gpu).unwrap();
+            let want = attention_ref(&qkv, b, heads, l);
+            assert_close(&y.read_f32(&gpu).unwrap(), &want, 2e-5, 1e-4, &format!("attention b{b} h{heads} d{d} l{l}"));
+        }
+    }
+}

@@ -1,0 +1,42 @@
+//! Channel concatenation `cat([h, skip], dim=1)` (shaders/concat.wgsl).
+
+use super::u32s;
+use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+
+pub fn concat_channels(rec: &mut Recorder, a: &Tensor, b: &Tensor, label: &str) -> Result<Tensor, GpuError> {
+    assert_eq!(a.shape[0], b.shape[0], "{label}: batch");
+    assert_eq!(a.shape[2..], b.shape[2..], "{label}: spatial shapes {:?} vs {:?}", a.shape, b.shape);
+    let mut shape = a.shape.clone();
+    shape[1] += b.shape[1];
+    let y = rec.alloc(&shape, label)?;
+    let spatial: usize = a.shape[2..].iter().product();
+    let params = u32s(&[a.shape[0], a.shape[1], b.shape[1], spatial]);
+    rec.push(Dispatch::new(rec.gpu, &Kernel::new("concat", "concat_channels"), label, &params, &[(1, a), (2, b), (3, &y)], grid_1d(y.numel(), 64))?);
+    Ok(y)
+}
+
+pub fn concat_ref(a: &[f32], b: &[f32], batch: usize) -> Vec<f32> {
+    let (na, nb) = (a.len() / batch, b.len() / batch);
+    (0..batch).flat_map(|r| a[r * na..(r + 1) * na].iter().chain(&b[r * nb..(r + 1) * nb]).copied()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::testing::{assert_close, gpu, random};
+
+    #[test]
+    fn concat_odd_channels() {
+        let gpu = gpu();
+        let mut rec = Recorder::new(&gpu);
+        let (sa, sb) = ([3, 5, 2, 3, 7], [3, 4, 2, 3, 7]);
+        let a = random(sa.iter().product(), 41);
+        let b = random(sb.iter().product(), 42);
+        let at = Tensor::from_f32(&gpu, &a, &sa, "a").unwrap();
+        let bt = Tensor::from_f32(&gpu, &b, &sb, "b").unwrap();
+        let y = concat_channels(&mut rec, &at, &bt, "cat").unwrap();
+        rec.finish().0.run(&gpu).unwrap();
+        assert_eq!(y.shape, vec![3, 9, 2, 3, 7]);
+        assert_close(&y.read_f32(&gpu).unwrap(), &concat_ref(&a, &b, 3), 0.0, 0.0, "concat");
+    }
+}

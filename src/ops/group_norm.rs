@@ -1,0 +1,89 @@
+//! GroupNorm with statistics over channels-in-group x all frames x H x W (shaders/group_norm.wgsl),
+//! optionally fused with SiLU.
+
+use super::u32s;
+use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+
+pub struct GroupNormWeights {
+    pub groups: usize,
+    pub eps: f32,
+    pub gamma: Tensor,
+    pub beta: Tensor,
+}
+
+/// y = GN(x) (then SiLU when `silu`), x of shape (B, C, ...).
+pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: bool, label: &str) -> Result<Tensor, GpuError> {
+    let (b, c) = (x.shape[0], x.shape[1]);
+    let spatial: usize = x.shape[2..].iter().product();
+    assert_eq!(c % gn.groups, 0, "{label}: {c} channels in {} groups", gn.groups);
+    assert_eq!(gn.gamma.numel(), c, "{label}: affine size");
+    let mut params = u32s(&[gn.groups, c, spatial, x.numel()]);
+    params.push(gn.eps.to_bits());
+    let stats = rec.alloc(&[b * gn.groups, 2], &format!("{label}.stats"))?;
+    let groups = b * gn.groups;
+    let stats_kernel = Kernel::new("group_norm", "group_norm_stats").flag("APPLY", false).flag("SILU", false);
+    let grid = [groups.min(65535) as u32, groups.div_ceil(65535) as u32, 1];
+    rec.push(Dispatch::new(rec.gpu, &stats_kernel, format!("{label}.stats"), &params, &[(1, x), (2, &stats)], grid)?);
+    let y = rec.alloc(&x.shape, label)?;
+    let apply = Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu);
+    let bindings = [(1, x), (2, &stats), (3, &gn.gamma), (4, &gn.beta), (5, &y)];
+    rec.push(Dispatch::new(rec.gpu, &apply, label, &params, &bindings, grid_1d(x.numel(), 64))?);
+    rec.release(stats);
+    Ok(y)
+}
+
+/// CPU reference, f64 statistics.
+pub fn group_norm_ref(x: &[f32], batch: usize, channels: usize, groups: usize, gamma: &[f32], beta: &[f32], eps: f32, silu: bool) -> Vec<f32> {
+    let spatial = x.len() / (batch * channels);
+    let n = channels / groups * spatial;
+    let mut y = vec![0.0; x.len()];
+    for (g, block) in x.chunks(n).enumerate() {
+        let mean = block.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+        let var = block.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n as f64;
+        let rstd = 1.0 / (var + eps as f64).sqrt();
+        for (i, &v) in block.iter().enumerate() {
+            let c = (g % groups) * (channels / groups) + i / spatial;
+            let out = (v as f64 - mean) * rstd * gamma[c] as f64 + beta[c] as f64;
+            y[g * n + i] = if silu { (out / (1.0 + (-out).exp())) as f32 } else { out as f32 };
+        }
+    }
+    y
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::testing::{assert_close, gpu, random};
+
+    fn check(shape: &[usize], groups: usize, eps: f32, silu: bool, offset: f32, seed: u64) {
+        let gpu = gpu();
+        let mut rec = Recorder::new(&gpu);
+        let (b, c) = (shape[0], shape[1]);
+        let x: Vec<f32> = random(shape.iter().product(), seed).iter().map(|v| v * 3.0 + offset).collect();
+        let gamma = random(c, seed + 1);
+        let beta = random(c, seed + 2);
+        let gn = GroupNormWeights {
+            groups,
+            eps,
+            gamma: Tensor::from_f32(&gpu, &gamma, &[c], "g").unwrap(),
+            beta: Tensor::from_f32(&gpu, &beta, &[c], "b").unwrap(),
+        };
+        let xt = Tensor::from_f32(&gpu, &x, shape, "x").unwrap();
+        let y = group_norm(&mut rec, &xt, &gn, silu, "gn").unwrap();
+        rec.finish().0.run(&gpu).unwrap();
+        let want = group_norm_ref(&x, b, c, groups, &gamma, &beta, eps, silu);
+        assert_close(&y.read_f32(&gpu).unwrap(), &want, 2e-5, 2e-5, &format!("gn {shape:?}/{groups}"));
+    }
+
+    #[test]
+    fn group_norm_spans_frames() {
+        check(&[2, 6, 3, 5, 7], 3, 1e-5, false, 0.0, 11);
+        check(&[1, 12, 4, 3, 3], 4, 1e-6, true, 0.0, 12);
+    }
+
+    #[test]
+    fn group_norm_large_mean_and_long_groups() {
+        // A large offset checks the two-pass variance; 3 * 33 * 41 elements span many tiles.
+        check(&[1, 9, 1, 33, 41], 3, 1e-5, true, 200.0, 13);
+    }
+}

@@ -1,0 +1,59 @@
+//! Small dense layers (shaders/linear.wgsl): the timestep MLP and the ResBlock embedding projections.
+
+use super::u32s;
+use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+
+pub struct LinearWeights {
+    pub in_features: usize,
+    pub out_features: usize,
+    /// [out][in], as stored.
+    pub weight: Tensor,
+    pub bias: Tensor,
+}
+
+/// y[r] = W act(x[x_offset + r*in ..]) + b for `rows` rows; act = SiLU when `silu_input`.
+pub fn linear(rec: &mut Recorder, x: &Tensor, x_offset: usize, rows: usize, lin: &LinearWeights, silu_input: bool, label: &str) -> Result<Tensor, GpuError> {
+    assert!(x_offset + rows * lin.in_features <= x.numel(), "{label}: input {:?} too small", x.shape);
+    let y = rec.alloc(&[rows, lin.out_features], label)?;
+    let kernel = Kernel::new("linear", "linear").flag("SILU_INPUT", silu_input);
+    let params = u32s(&[rows, lin.in_features, lin.out_features, x_offset]);
+    let bindings = [(1, x), (2, &lin.weight), (3, &lin.bias), (4, &y)];
+    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, grid_1d(rows * lin.out_features, 64))?);
+    Ok(y)
+}
+
+pub fn linear_ref(x: &[f32], w: &[f32], b: &[f32], in_features: usize, silu_input: bool) -> Vec<f32> {
+    let act = |v: f32| if silu_input { v as f64 / (1.0 + (-v as f64).exp()) } else { v as f64 };
+    let out = b.len();
+    x.chunks(in_features)
+        .flat_map(|row| (0..out).map(move |o| (b[o] as f64 + (0..in_features).map(|i| w[o * in_features + i] as f64 * act(row[i])).sum::<f64>()) as f32))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::testing::{assert_close, gpu, random};
+
+    #[test]
+    fn linear_with_offset_and_silu() {
+        let gpu = gpu();
+        for (rows, inf, outf, off, silu) in [(1, 37, 23, 5, false), (3, 19, 41, 0, true)] {
+            let mut rec = Recorder::new(&gpu);
+            let x = random(off + rows * inf, 21);
+            let w = random(outf * inf, 22);
+            let b = random(outf, 23);
+            let lin = LinearWeights {
+                in_features: inf,
+                out_features: outf,
+                weight: Tensor::from_f32(&gpu, &w, &[outf, inf], "w").unwrap(),
+                bias: Tensor::from_f32(&gpu, &b, &[outf], "b").unwrap(),
+            };
+            let xt = Tensor::from_f32(&gpu, &x, &[x.len()], "x").unwrap();
+            let y = linear(&mut rec, &xt, off, rows, &lin, silu, "lin").unwrap();
+            rec.finish().0.run(&gpu).unwrap();
+            let want = linear_ref(&x[off..], &w, &b, inf, silu);
+            assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-5, 1e-5, "linear");
+        }
+    }
+}

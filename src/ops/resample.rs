@@ -1,0 +1,69 @@
+//! Per-frame 2x2 average pooling and nearest 2x upsampling (shaders/resample.wgsl).
+
+use super::{dims5, u32s};
+use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Resample {
+    AvgPool2x2,
+    Nearest2x,
+}
+
+impl Resample {
+    pub fn output(self, size: usize) -> usize {
+        match self {
+            Resample::AvgPool2x2 => size / 2,
+            Resample::Nearest2x => size * 2,
+        }
+    }
+}
+
+pub fn resample(rec: &mut Recorder, x: &Tensor, mode: Resample, label: &str) -> Result<Tensor, GpuError> {
+    let [b, c, t, h, w] = dims5(&x.shape);
+    let shape = [b, c, t, mode.output(h), mode.output(w)];
+    let y = rec.alloc(&shape, label)?;
+    let entry = match mode {
+        Resample::AvgPool2x2 => "avg_pool2x2",
+        Resample::Nearest2x => "upsample_nearest2x",
+    };
+    let params = u32s(&[b * c * t, h, w]);
+    rec.push(Dispatch::new(rec.gpu, &Kernel::new("resample", entry), label, &params, &[(1, x), (2, &y)], grid_1d(y.numel(), 64))?);
+    Ok(y)
+}
+
+pub fn resample_ref(x: &[f32], planes: usize, h: usize, w: usize, mode: Resample) -> Vec<f32> {
+    let (ho, wo) = (mode.output(h), mode.output(w));
+    let at = |p: usize, y: usize, x_: usize| x[(p * h + y) * w + x_];
+    let mut out = Vec::with_capacity(planes * ho * wo);
+    for p in 0..planes {
+        for oy in 0..ho {
+            for ox in 0..wo {
+                out.push(match mode {
+                    Resample::AvgPool2x2 => (at(p, 2 * oy, 2 * ox) + at(p, 2 * oy, 2 * ox + 1) + at(p, 2 * oy + 1, 2 * ox) + at(p, 2 * oy + 1, 2 * ox + 1)) * 0.25,
+                    Resample::Nearest2x => at(p, oy / 2, ox / 2),
+                });
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::testing::{assert_close, gpu, random};
+
+    #[test]
+    fn pool_and_upsample_odd_planes() {
+        let gpu = gpu();
+        for (mode, shape) in [(Resample::AvgPool2x2, [2, 3, 5, 6, 10]), (Resample::Nearest2x, [1, 7, 3, 5, 3])] {
+            let mut rec = Recorder::new(&gpu);
+            let x = random(shape.iter().product(), 31);
+            let xt = Tensor::from_f32(&gpu, &x, &shape, "x").unwrap();
+            let y = resample(&mut rec, &xt, mode, "r").unwrap();
+            rec.finish().0.run(&gpu).unwrap();
+            let want = resample_ref(&x, shape[0] * shape[1] * shape[2], shape[3], shape[4], mode);
+            assert_close(&y.read_f32(&gpu).unwrap(), &want, 0.0, 0.0, &format!("{mode:?}"));
+        }
+    }
+}

@@ -1,0 +1,74 @@
+//! The per-step kernels around the U-Net (shaders/sampler.wgsl): input assembly and the DDIM update.
+//! `step` is the host-written scalar block (sampler::StepScalars).
+
+use super::u32s;
+use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+
+/// xc (B, latent + cond_ch, T, h, w) from x (B, latent, h, w) and cond (B, T, cond_ch, h, w).
+pub fn assemble_input(rec: &mut Recorder, x: &Tensor, cond: &Tensor, label: &str) -> Result<Tensor, GpuError> {
+    let (b, latent, h, w) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
+    let (frames, cond_ch) = (cond.shape[1], cond.shape[2]);
+    assert_eq!(cond.shape, vec![b, frames, cond_ch, h, w], "{label}: cond");
+    let y = rec.alloc(&[b, latent + cond_ch, frames, h, w], label)?;
+    let params = u32s(&[b, frames, latent, cond_ch, h * w]);
+    let bindings = [(2, x), (3, cond), (4, &y)];
+    rec.push(Dispatch::new(rec.gpu, &Kernel::new("sampler", "assemble_input"), label, &params, &bindings, grid_1d(y.numel(), 64))?);
+    Ok(y)
+}
+
+/// x <- DDIM update of x with eps and noise[step index] (in place).
+pub fn ddim_step(rec: &mut Recorder, step: &Tensor, x: &Tensor, eps: &Tensor, noise: &Tensor, label: &str) -> Result<(), GpuError> {
+    assert_eq!(x.shape, eps.shape, "{label}: eps");
+    assert_eq!(noise.shape[1..], x.shape[..], "{label}: noise {:?} for x {:?}", noise.shape, x.shape);
+    let (b, latent) = (x.shape[0], x.shape[1]);
+    let params = u32s(&[b, 1, latent, 0, x.numel() / (b * latent)]);
+    let bindings = [(1, step), (2, eps), (3, noise), (4, x)];
+    rec.push(Dispatch::new(rec.gpu, &Kernel::new("sampler", "ddim_step"), label, &params, &bindings, grid_1d(x.numel(), 64))?);
+    Ok(())
+}
+
+pub fn assemble_input_ref(x: &[f32], cond: &[f32], batch: usize, latent: usize, frames: usize, cond_ch: usize) -> Vec<f32> {
+    let plane = x.len() / (batch * latent);
+    let mut out = Vec::with_capacity(batch * (latent + cond_ch) * frames * plane);
+    for b in 0..batch {
+        for c in 0..latent + cond_ch {
+            for f in 0..frames {
+                for s in 0..plane {
+                    out.push(if c < latent { x[(b * latent + c) * plane + s] } else { cond[((b * frames + f) * cond_ch + c - latent) * plane + s] });
+                }
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::testing::{assert_close, gpu, random};
+    use crate::sampler::StepScalars;
+
+    #[test]
+    fn assemble_and_step() {
+        let gpu = gpu();
+        let mut rec = Recorder::new(&gpu);
+        let (b, latent, frames, cond_ch, h, w, steps) = (2, 3, 4, 4, 5, 3, 3);
+        let x = random(b * latent * h * w, 71);
+        let cond = random(b * frames * cond_ch * h * w, 72);
+        let eps = random(x.len(), 73);
+        let noise = random(steps * x.len(), 74);
+        let scalars = StepScalars { t: 501.0, sqrt_one_minus_a: 0.9, sqrt_a: 0.43, sqrt_a_prev: 0.45, dir: 0.8, sigma: 0.2, index: 2 };
+        let step = Tensor::from_f32(&gpu, &scalars.to_vec(&[]), &[StepScalars::HEADER], "step").unwrap();
+        let xt = Tensor::from_f32(&gpu, &x, &[b, latent, h, w], "x").unwrap();
+        let ct = Tensor::from_f32(&gpu, &cond, &[b, frames, cond_ch, h, w], "cond").unwrap();
+        let et = Tensor::from_f32(&gpu, &eps, &[b, latent, h, w], "eps").unwrap();
+        let nt = Tensor::from_f32(&gpu, &noise, &[steps, b, latent, h, w], "noise").unwrap();
+        let xc = assemble_input(&mut rec, &xt, &ct, "xc").unwrap();
+        ddim_step(&mut rec, &step, &xt, &et, &nt, "ddim").unwrap();
+        rec.finish().0.run(&gpu).unwrap();
+        assert_close(&xc.read_f32(&gpu).unwrap(), &assemble_input_ref(&x, &cond, b, latent, frames, cond_ch), 0.0, 0.0, "assemble");
+        let n = x.len();
+        let want: Vec<f32> = (0..n).map(|i| scalars.update(x[i], eps[i], noise[2 * n + i])).collect();
+        assert_close(&xt.read_f32(&gpu).unwrap(), &want, 1e-6, 1e-6, "ddim step");
+    }
+}
