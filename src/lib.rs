@@ -7,4 +7,7 @@
 
 pub mod gpu;
 pub mod ops;
+pub mod rng;
 pub mod sampler;
+pub mod model;
+pub mod pipeline;

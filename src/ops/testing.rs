@@ -1,7 +1,7 @@
 //! Shared by the op tests: one device for the whole test binary, random inputs, element-wise checks.
 
 use crate::gpu::{AdapterRequest, Gpu};
-use crate::sampler::noise::Normal;
+use crate::rng::Normal;
 use std::sync::{Arc, OnceLock};
 
 pub fn gpu() -> Arc<Gpu> {

@@ -1,6 +1,7 @@
-//! The DDIM sampler: schedule, step scalars and the seedable noise source.
+//! The DDIM sampler: schedule, step scalars, the seedable noise source and the loop.
 
-pub mod noise;
+pub mod ddim;
 pub mod schedule;
 
+pub use ddim::{DdimSampler, NoiseInput};
 pub use schedule::{linear_alphas_cumprod, DdimSchedule, StepScalars};

@@ -58,8 +58,12 @@ impl DdimSchedule {
             .iter()
             .zip(&alphas_prev)
             .map(|(&a, &ap)| {
+                // LDM's `(1 - ap) / (1 - a) * (1 - a / ap)` mixes numpy float64 with the float32
+                // torch ᾱ: `1 - a` is a float32 op, and ndarray / tensor runs torch's
+                // `reciprocal() * other`, a float32 reciprocal. This reproduces its sigmas exactly.
+                let reciprocal = 1.0f32 / (1.0f32 - a);
                 let (a, ap) = (a as f64, ap as f64);
-                (eta * ((1.0 - ap) / (1.0 - a) * (1.0 - a / ap)).sqrt()) as f32
+                (eta * (reciprocal as f64 * (1.0 - ap) * (1.0 - a / ap)).sqrt()) as f32
             })
             .collect();
         Ok(DdimSchedule { timesteps, alphas, alphas_prev, sigmas })

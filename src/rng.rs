@@ -1,4 +1,4 @@
-//! The seedable N(0, 1) source used for x_T and the per-step DDIM noise.
+//! The seedable N(0, 1) source: x_T and the per-step DDIM noise, random test inputs and weights.
 //!
 //! Algorithm (fixed, so a seed gives the same numbers on every platform):
 //! 1. state = xoshiro256++ seeded with four successive SplitMix64 outputs of `seed`;

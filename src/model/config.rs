@@ -1,0 +1,255 @@
+//! The model configuration, read from the `model:` section of the authors' YAML format
+//! (configs/inpaint_4frame.yaml). Every size in the engine comes from here.
+
+use serde::Deserialize;
+use std::path::Path;
+
+pub const DEFAULT_CONFIG_YAML: &str = include_str!("inpaint_4frame.yaml");
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct UNetConfig {
+    pub in_channels: usize,
+    pub out_channels: usize,
+    pub model_channels: usize,
+    pub channel_mult: Vec<usize>,
+    pub num_res_blocks: usize,
+    /// Downsampling factors at which blocks carry attention.
+    pub attention_resolutions: Vec<usize>,
+    pub num_heads: usize,
+    /// Channels per head; when set it overrides `num_heads` (LDM's `num_head_channels`).
+    pub num_head_channels: Option<usize>,
+    /// Frames per sample (`dim_join.num`): 3 context frames + the target.
+    pub frames: usize,
+    /// Latent side length.
+    pub image_size: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct VqConfig {
+    pub ch: usize,
+    pub ch_mult: Vec<usize>,
+    pub num_res_blocks: usize,
+    pub in_channels: usize,
+    pub out_ch: usize,
+    pub z_channels: usize,
+    pub embed_dim: usize,
+    pub n_embed: usize,
+    /// Pixel side length.
+    pub resolution: usize,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelConfig {
+    pub unet: UNetConfig,
+    pub vq: VqConfig,
+    pub timesteps: usize,
+    pub linear_start: f64,
+    pub linear_end: f64,
+}
+
+#[derive(Deserialize)]
+struct Root {
+    model: Target<LdmParams>,
+}
+
+#[derive(Deserialize)]
+struct Target<P> {
+    target: String,
+    params: P,
+}
+
+#[derive(Deserialize)]
+struct LdmParams {
+    linear_start: f64,
+    linear_end: f64,
+    timesteps: usize,
+    conditioning_key: String,
+    unet_config: Target<UNetParams>,
+    first_stage_config: Target<FirstStageParams>,
+}
+
+#[derive(Deserialize)]
+struct UNetParams {
+    dims: usize,
+    in_channels: usize,
+    out_channels: usize,
+    model_channels: usize,
+    channel_mult: Vec<usize>,
+    num_res_blocks: usize,
+    attention_resolutions: Vec<usize>,
+    num_heads: usize,
+    #[serde(default)]
+    num_head_channels: Option<i64>,
+    image_size: usize,
+    dim_join: DimJoin,
+    #[serde(default)]
+    use_scale_shift_norm: bool,
+    #[serde(default)]
+    resblock_updown: bool,
+    #[serde(default)]
+    use_spatial_transformer: bool,
+    #[serde(default)]
+    use_new_attention_order: bool,
+}
+
+#[derive(Deserialize)]
+struct DimJoin {
+    #[serde(rename = "type")]
+    kind: String,
+    num: usize,
+}
+
+#[derive(Deserialize)]
+struct FirstStageParams {
+    embed_dim: usize,
+    n_embed: usize,
+    ddconfig: DdConfig,
+}
+
+#[derive(Deserialize)]
+struct DdConfig {
+    ch: usize,
+    ch_mult: Vec<usize>,
+    num_res_blocks: usize,
+    in_channels: usize,
+    out_ch: usize,
+    z_channels: usize,
+    resolution: usize,
+    #[serde(default)]
+    double_z: bool,
+    #[serde(default)]
+    attn_resolutions: Vec<usize>,
+}
+
+impl ModelConfig {
+    /// The authors' configs/inpaint_4frame.yaml.
+    pub fn default_full() -> ModelConfig {
+        ModelConfig::from_yaml(DEFAULT_CONFIG_YAML, "built-in inpaint_4frame.yaml").expect("built-in config is valid")
+    }
+
+    pub fn from_file(path: &Path) -> Result<ModelConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| invalid(&path.display().to_string(), format!("cannot read: {e}")))?;
+        ModelConfig::from_yaml(&text, &path.display().to_string())
+    }
+
+    /// `origin` names the source in errors.
+    pub fn from_yaml(text: &str, origin: &str) -> Result<ModelConfig, ConfigError> {
+        let root: Root = serde_yaml::from_str(text).map_err(|e| invalid(origin, format!("not a VIDM model config: {e}")))?;
+        let ldm = root.model.params;
+        let u = ldm.unet_config.params;
+        let fs = ldm.first_stage_config.params;
+        let dd = fs.ddconfig;
+        let unsupported = |what: &str| Err(invalid(origin, format!("unsupported setting: {what}")));
+        if !root.model.target.ends_with("LatentDiffusion") || ldm.conditioning_key != "multi_concat" {
+            return unsupported("model must be a LatentDiffusion with conditioning_key multi_concat");
+        }
+        if u.dims != 3 || u.dim_join.kind != "conv" {
+            return unsupported("unet dims must be 3 with a 'conv' dim_join");
+        }
+        if u.use_scale_shift_norm || !u.resblock_updown || u.use_spatial_transformer || u.use_new_attention_order {
+            return unsupported("use_scale_shift_norm, use_spatial_transformer and use_new_attention_order must be off, resblock_updown on");
+        }
+        if dd.double_z || !dd.attn_resolutions.is_empty() {
+            return unsupported("VQ double_z and attention are not part of VIDM");
+        }
+        let config = ModelConfig {
+            unet: UNetConfig {
+                in_channels: u.in_channels,
+                out_channels: u.out_channels,
+                model_channels: u.model_channels,
+                channel_mult: u.channel_mult,
+                num_res_blocks: u.num_res_blocks,
+                attention_resolutions: u.attention_resolutions,
+                num_heads: u.num_heads,
+                num_head_channels: u.num_head_channels.filter(|&c| c > 0).map(|c| c as usize),
+                frames: u.dim_join.num,
+                image_size: u.image_size,
+            },
+            vq: VqConfig {
+                ch: dd.ch,
+                ch_mult: dd.ch_mult,
+                num_res_blocks: dd.num_res_blocks,
+                in_channels: dd.in_channels,
+                out_ch: dd.out_ch,
+                z_channels: dd.z_channels,
+                embed_dim: fs.embed_dim,
+                n_embed: fs.n_embed,
+                resolution: dd.resolution,
+            },
+            timesteps: ldm.timesteps,
+            linear_start: ldm.linear_start,
+            linear_end: ldm.linear_end,
+        };
+        config.validate().map_err(|m| invalid(origin, m))?;
+        Ok(config)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        let (u, v) = (&self.unet, &self.vq);
+        let levels = u.channel_mult.len();
+        let down = 1usize << (v.ch_mult.len() - 1);
+        if u.channel_mult.is_empty() || v.ch_mult.is_empty() || u.model_channels == 0 || v.ch == 0 {
+            return Err("empty channel settings".into());
+        }
+        if v.resolution / down != u.image_size || v.resolution % down != 0 {
+            return Err(format!("VQ resolution {} / {down} does not give the U-Net image_size {}", v.resolution, u.image_size));
+        }
+        if u.image_size % (1 << (levels - 1)) != 0 {
+            return Err(format!("image_size {} is not divisible by 2^{}", u.image_size, levels - 1));
+        }
+        if u.in_channels != 2 * v.embed_dim + 1 || u.out_channels != v.embed_dim {
+            return Err(format!("U-Net in/out channels {}/{} do not fit embed_dim {} (expected {}/{})", u.in_channels, u.out_channels, v.embed_dim, 2 * v.embed_dim + 1, v.embed_dim));
+        }
+        let widths = u.channel_mult.iter().map(|m| m * u.model_channels).chain(v.ch_mult.iter().map(|m| m * v.ch));
+        if let Some(c) = widths.clone().find(|c| c % 32 != 0) {
+            return Err(format!("{c} channels do not split into 32 GroupNorm groups"));
+        }
+        if u.frames == 0 || self.timesteps == 0 {
+            return Err("frames and timesteps must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// Pixel side length of the frames the model takes.
+    pub fn image_size(&self) -> usize {
+        self.vq.resolution
+    }
+
+    /// Latent side length.
+    pub fn latent_size(&self) -> usize {
+        self.unet.image_size
+    }
+}
+
+fn invalid(path: &str, message: String) -> ConfigError {
+    ConfigError::Invalid { path: path.to_string(), message }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn built_in_config_is_the_papers_model() {
+        let c = ModelConfig::default_full();
+        assert_eq!(c.unet.model_channels, 256);
+        assert_eq!(c.unet.channel_mult, [1, 2, 3, 4]);
+        assert_eq!((c.unet.frames, c.unet.num_heads, c.latent_size(), c.image_size()), (4, 8, 64, 256));
+        assert_eq!((c.vq.ch, c.vq.n_embed), (128, 8192));
+    }
+
+    #[test]
+    fn bad_configs_are_named_errors() {
+        let e = ModelConfig::from_yaml("model: {target: x}", "cfg.yaml").unwrap_err().to_string();
+        assert!(e.starts_with("cfg.yaml: not a VIDM model config"), "{e}");
+        let shifted = DEFAULT_CONFIG_YAML.replace("model_channels: 256", "model_channels: 250");
+        let e = ModelConfig::from_yaml(&shifted, "c.yaml").unwrap_err().to_string();
+        assert!(e.contains("GroupNorm"), "{e}");
+    }
+}

@@ -1,0 +1,9 @@
+//! The model: config, weights (naming, EMA, checking, upload), and the VQ and U-Net networks.
+
+pub mod config;
+pub mod layers;
+pub mod unet;
+pub mod vq;
+pub mod weights;
+
+pub use config::ModelConfig;

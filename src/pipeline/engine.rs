@@ -1,0 +1,292 @@
+//! The inpainting engine: weights uploaded once, the VQ encoder / decoder and the DDIM step
+//! recorded once, then frames in, inpainted targets out (VIDM-SPEC §0).
+
+use super::preprocess::{paste_back, to_pixels, PreparedFrame, Rgb8};
+use crate::gpu::{AdapterRequest, Gpu, GpuError, Program, Recorder, Tensor};
+use crate::model::unet::UNet;
+use crate::model::vq::{Decoder, Encoder};
+use crate::model::weights::{open_weights, DeviceWeights, Param, RandomWeights, TensorSource, VarBuilder, WeightsError};
+use crate::model::ModelConfig;
+use crate::sampler::{linear_alphas_cumprod, DdimSampler, DdimSchedule, NoiseInput};
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    Config(#[from] crate::model::config::ConfigError),
+    #[error("{0}")]
+    Input(String),
+}
+
+/// Key prefixes of the LatentDiffusion state dict (VIDM-SPEC §7.2).
+const UNET_RAW: &str = "model.diffusion_model";
+const UNET_EMA: &str = "model_ema.";
+const VQ: &str = "first_stage_model";
+
+/// The file's tensors that inference does not use: the raw U-Net when the EMA copy is present, the
+/// conditioning stage's alias of the VQ model, EMA bookkeeping and the derived schedule buffers.
+fn ignored_key(key: &str, uses_ema: bool) -> bool {
+    (uses_ema && key.starts_with(UNET_RAW))
+        || key.starts_with("cond_stage_model.first_stage_model.")
+        || key == "model_ema.decay"
+        || key == "model_ema.num_updates"
+        || SCHEDULE_BUFFERS.contains(&key)
+}
+
+pub const SCHEDULE_BUFFERS: &[&str] = &[
+    "betas",
+    "alphas_cumprod",
+    "alphas_cumprod_prev",
+    "sqrt_alphas_cumprod",
+    "sqrt_one_minus_alphas_cumprod",
+    "log_one_minus_alphas_cumprod",
+    "sqrt_recip_alphas_cumprod",
+    "sqrt_recipm1_alphas_cumprod",
+    "posterior_variance",
+    "posterior_log_variance_clipped",
+    "posterior_mean_coef1",
+    "posterior_mean_coef2",
+];
+
+/// The model's networks, described against a source's key names.
+pub struct ModelParts {
+    pub unet: UNet,
+    pub encoder: Encoder,
+    pub decoder: Decoder,
+    pub params: Vec<Param>,
+    pub uses_ema: bool,
+}
+
+impl ModelParts {
+    /// Builds the description and checks it against `source` (all problems in one error); with no
+    /// source, describes the config's plain key list.
+    pub fn describe(cfg: &ModelConfig, source: Option<Arc<dyn TensorSource>>) -> Result<ModelParts, WeightsError> {
+        let root = match &source {
+            Some(s) => VarBuilder::new(s.clone()),
+            None => VarBuilder::collecting(),
+        };
+        let uses_ema = source.as_ref().is_some_and(|s| s.names().iter().any(|k| k.starts_with(UNET_EMA) && k != "model_ema.decay" && k != "model_ema.num_updates"));
+        let unet_vb = if uses_ema { root.pp(UNET_RAW).ema(UNET_EMA, "model") } else { root.pp(UNET_RAW) };
+        let vq = root.pp(VQ);
+        let unet = UNet::new(&unet_vb, &cfg.unet);
+        let encoder = Encoder::new(&vq, &cfg.vq);
+        let decoder = Decoder::new(&vq, &cfg.vq);
+        let params = root.finish(&|k| ignored_key(k, uses_ema))?;
+        Ok(ModelParts { unet, encoder, decoder, params, uses_ema })
+    }
+}
+
+/// Options fixed when the engine is built.
+#[derive(Clone, Debug, Default)]
+pub struct EngineOptions {
+    pub adapter: AdapterRequest,
+    /// Keep every op's output readable (bisect mode); costs memory.
+    pub tap_every_op: bool,
+}
+
+pub struct Engine {
+    pub gpu: Arc<Gpu>,
+    pub cfg: ModelConfig,
+    parts: ModelParts,
+    weights: DeviceWeights,
+    pub alphas_cumprod: Vec<f32>,
+    encoder: Recorded,
+    decoder: Recorded,
+    samplers: HashMap<(usize, usize), DdimSampler>,
+    tap_every_op: bool,
+}
+
+/// A recorded program with its input and tapped outputs.
+pub struct Recorded {
+    pub program: Program,
+    pub input: Tensor,
+    pub taps: Vec<(String, Tensor)>,
+}
+
+impl Recorded {
+    pub fn tap(&self, name: &str) -> Option<&Tensor> {
+        self.taps.iter().find(|(n, _)| n == name).map(|(_, t)| t)
+    }
+}
+
+/// What one target frame's inpainting produced.
+pub struct Inpainted {
+    /// The frame order of the row (target last), as file indices.
+    pub order: Vec<usize>,
+    /// (T, cond_ch, h, w)
+    pub cond: Vec<f32>,
+    /// The final DDIM latent (C, h, w).
+    pub latent: Vec<f32>,
+    pub codes: Vec<u32>,
+    /// The decoder's output (3, S, S), nominally in [-1, 1].
+    pub decoded: Vec<f32>,
+    /// floor(clip((decoded + 1) * 128)) before paste-back.
+    pub generated: Rgb8,
+    /// The final frame: original pixels outside the dilated target mask.
+    pub result: Rgb8,
+}
+
+/// Row order of the demo: the other frames ascending, then the target (VIDM-SPEC §1.5).
+pub fn frame_order(frames: usize, target: usize) -> Vec<usize> {
+    (0..frames).filter(|&f| f != target).chain(std::iter::once(target)).collect()
+}
+
+impl Engine {
+    /// Loads a weights file (config from the file's metadata when `cfg` is None, else the built-in).
+    pub fn from_file(weights: &Path, cfg: Option<ModelConfig>, opts: &EngineOptions) -> Result<Engine, EngineError> {
+        let source = open_weights(weights)?;
+        let cfg = match cfg {
+            Some(c) => c,
+            None => match source.embedded_config() {
+                Some(yaml) => ModelConfig::from_yaml(&yaml, &format!("{} (embedded config)", weights.display()))?,
+                None => ModelConfig::default_full(),
+            },
+        };
+        Engine::new(source, cfg, opts, &mut |_, _| {})
+    }
+
+    /// The config's model with seeded random weights (no file needed).
+    pub fn random(cfg: ModelConfig, seed: u64, opts: &EngineOptions) -> Result<Engine, EngineError> {
+        let plain = ModelParts::describe(&cfg, None)?;
+        let source = Arc::new(RandomWeights::new(&plain.params, &[], seed));
+        Engine::new(source, cfg, opts, &mut |_, _| {})
+    }
+
+    pub fn new(source: Arc<dyn TensorSource>, cfg: ModelConfig, opts: &EngineOptions, progress: &mut dyn FnMut(usize, usize)) -> Result<Engine, EngineError> {
+        let parts = ModelParts::describe(&cfg, Some(source.clone()))?;
+        let alphas_cumprod = match source.shape("alphas_cumprod") {
+            Some(s) if s == [cfg.timesteps] => source.read_f32("alphas_cumprod")?,
+            Some(s) => return Err(EngineError::Input(format!("{}: alphas_cumprod has shape {s:?}, the config has {} timesteps", source.origin(), cfg.timesteps))),
+            None => linear_alphas_cumprod(cfg.linear_start, cfg.linear_end, cfg.timesteps),
+        };
+        let gpu = Gpu::new(&opts.adapter)?;
+        let rec = Recorder::new(&gpu);
+        let weights = DeviceWeights::upload(&rec, source.as_ref(), &parts.params, progress)?;
+        let encoder = Engine::record_encoder(&gpu, &cfg, &parts, &weights, opts.tap_every_op)?;
+        let decoder = Engine::record_decoder(&gpu, &cfg, &parts, &weights, opts.tap_every_op)?;
+        Ok(Engine { gpu, cfg, parts, weights, alphas_cumprod, encoder, decoder, samplers: HashMap::new(), tap_every_op: opts.tap_every_op })
+    }
+
+    fn recorder<'g>(gpu: &'g Gpu, tap_every_op: bool) -> Recorder<'g> {
+        let rec = Recorder::new(gpu);
+        if tap_every_op {
+            rec.tapping_every_op()
+        } else {
+            rec
+        }
+    }
+
+    fn record_encoder(gpu: &Arc<Gpu>, cfg: &ModelConfig, parts: &ModelParts, w: &DeviceWeights, tap: bool) -> Result<Recorded, GpuError> {
+        let s = cfg.image_size();
+        let input = Tensor::zeros(gpu, &[1, cfg.vq.in_channels, 1, s, s], "frame")?;
+        let mut rec = Engine::recorder(gpu, tap);
+        let enc = parts.encoder.forward(&mut rec, w, &input)?;
+        rec.tap("encoded", &enc);
+        let (program, taps) = rec.finish();
+        Ok(Recorded { program, input, taps })
+    }
+
+    fn record_decoder(gpu: &Arc<Gpu>, cfg: &ModelConfig, parts: &ModelParts, w: &DeviceWeights, tap: bool) -> Result<Recorded, GpuError> {
+        let h = cfg.latent_size();
+        let input = Tensor::zeros(gpu, &[1, cfg.vq.embed_dim, 1, h, h], "latent")?;
+        let mut rec = Engine::recorder(gpu, tap);
+        let (codes, image) = parts.decoder.forward(&mut rec, w, &input)?;
+        rec.tap("codes", &codes);
+        rec.tap("image", &image);
+        let (program, taps) = rec.finish();
+        Ok(Recorded { program, input, taps })
+    }
+
+    pub fn encoder(&self) -> &Recorded {
+        &self.encoder
+    }
+
+    pub fn decoder(&self) -> &Recorded {
+        &self.decoder
+    }
+
+    pub fn uses_ema(&self) -> bool {
+        self.parts.uses_ema
+    }
+
+    pub fn weight_bytes(&self) -> u64 {
+        self.weights.total_bytes()
+    }
+
+    /// encode() of one masked frame (3, S, S) in [-1, 1] -> (embed, h, w).
+    pub fn encode(&self, hand_image: &[f32]) -> Result<Vec<f32>, GpuError> {
+        self.encoder.input.write_f32(&self.gpu, hand_image);
+        self.encoder.program.run(&self.gpu)?;
+        self.encoder.tap("encoded").expect("recorded").read_f32(&self.gpu)
+    }
+
+    /// decode() of one latent (embed, h, w): (codes, image (3, S, S)).
+    pub fn decode(&self, latent: &[f32]) -> Result<(Vec<u32>, Vec<f32>), GpuError> {
+        self.decoder.input.write_f32(&self.gpu, latent);
+        self.decoder.program.run(&self.gpu)?;
+        let codes = self.decoder.tap("codes").expect("recorded").read_u32(&self.gpu)?;
+        Ok((codes, self.decoder.tap("image").expect("recorded").read_f32(&self.gpu)?))
+    }
+
+    /// The sampler recorded for (batch, steps), recorded on first use.
+    pub fn sampler(&mut self, batch: usize, steps: usize) -> Result<&DdimSampler, GpuError> {
+        if !self.samplers.contains_key(&(batch, steps)) {
+            let s = DdimSampler::new(&self.gpu, &self.parts.unet, &self.weights, batch, steps, self.tap_every_op)?;
+            self.samplers.insert((batch, steps), s);
+        }
+        Ok(&self.samplers[&(batch, steps)])
+    }
+
+    pub fn schedule(&self, steps: usize, eta: f64) -> Result<DdimSchedule, EngineError> {
+        DdimSchedule::new(&self.alphas_cumprod, steps, eta).map_err(EngineError::Input)
+    }
+
+    /// cond (T, embed + 1, h, w) of one row: [enc_f, mask_f[::4, ::4]] per frame in `order`.
+    pub fn conditioning(&self, encoded: &[Vec<f32>], frames: &[PreparedFrame], order: &[usize]) -> Vec<f32> {
+        let factor = self.cfg.image_size() / self.cfg.latent_size();
+        order.iter().flat_map(|&f| encoded[f].iter().copied().chain(frames[f].mask_down(factor))).collect()
+    }
+
+    /// Inpaints each of `targets` (file indices into `frames`), encoding every frame once and
+    /// sampling all targets as one batch.
+    pub fn inpaint(&mut self, frames: &[PreparedFrame], targets: &[usize], steps: usize, eta: f64, noise: NoiseInput, progress: &mut dyn FnMut(usize)) -> Result<Vec<Inpainted>, EngineError> {
+        let t = self.cfg.unet.frames;
+        let s = self.cfg.image_size();
+        if frames.len() != t {
+            return Err(EngineError::Input(format!("the model takes {t} frames per clip, got {}", frames.len())));
+        }
+        if let Some(f) = frames.iter().position(|f| f.size() != s) {
+            return Err(EngineError::Input(format!("frame {f} is {}x{0}, the model takes {s}x{s}", frames[f].size())));
+        }
+        if let Some(&bad) = targets.iter().find(|&&k| k >= t) {
+            return Err(EngineError::Input(format!("target frame {bad} is not one of the {t} frames")));
+        }
+        let encoded = frames.iter().map(|f| self.encode(&f.hand_image())).collect::<Result<Vec<_>, _>>()?;
+        let orders: Vec<Vec<usize>> = targets.iter().map(|&k| frame_order(t, k)).collect();
+        let conds: Vec<Vec<f32>> = orders.iter().map(|o| self.conditioning(&encoded, frames, o)).collect();
+        let schedule = self.schedule(steps, eta)?;
+        let batch = targets.len();
+        let latents = {
+            let sampler = self.sampler(batch, schedule.len())?;
+            sampler.prepare(&conds.concat(), noise).map_err(EngineError::Input)?;
+            sampler.run(&schedule, progress)?
+        };
+        let row = latents.len() / batch;
+        let mut out = Vec::with_capacity(batch);
+        for (r, (order, cond)) in orders.into_iter().zip(conds).enumerate() {
+            let latent = latents[r * row..(r + 1) * row].to_vec();
+            let (codes, decoded) = self.decode(&latent)?;
+            let target = &frames[*order.last().expect("non-empty order")];
+            let generated = to_pixels(&decoded, s, s);
+            let result = paste_back(&target.rgb, &generated, &target.mask);
+            out.push(Inpainted { order, cond, latent, codes, decoded, generated, result });
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,124 @@
+//! The DDIM loop on the device (§5.5). The whole step (input assembly, U-Net, update) is recorded
+//! once per batch size; each iteration writes the step scalars and submits the same program.
+
+use super::{DdimSchedule, StepScalars};
+use crate::gpu::{Gpu, GpuError, Program, Recorder, Tensor};
+use crate::model::unet::{timestep_embedding, UNet};
+use crate::model::weights::DeviceWeights;
+use crate::ops::sampler::{assemble_input, ddim_step};
+use std::sync::Arc;
+
+/// Where x_T and the per-step noise come from.
+pub enum NoiseInput {
+    /// Drawn from `noise::Normal`: x_T first, then one (B, C, h, w) draw per step.
+    Seed(u64),
+    /// Given tensors: x_T (B, C, h, w) and noise (steps, B, C, h, w), as the fixtures record them.
+    Given { x_t: Vec<f32>, noise: Vec<f32> },
+}
+
+pub struct DdimSampler {
+    gpu: Arc<Gpu>,
+    pub batch: usize,
+    pub steps: usize,
+    latent: [usize; 3],
+    program: Program,
+    step: Tensor,
+    x: Tensor,
+    cond: Tensor,
+    noise: Tensor,
+    taps: Vec<(String, Tensor)>,
+    temb_dim: usize,
+}
+
+impl DdimSampler {
+    /// Records one step for `batch` rows and `steps` iterations. `tap_every_op` keeps every op's
+    /// output readable (the bisect mode).
+    pub fn new(gpu: &Arc<Gpu>, unet: &UNet, weights: &DeviceWeights, batch: usize, steps: usize, tap_every_op: bool) -> Result<DdimSampler, GpuError> {
+        let cfg = &unet.cfg;
+        let (c, h) = (cfg.out_channels, cfg.image_size);
+        let cond_ch = cfg.in_channels - c;
+        let temb_dim = cfg.model_channels;
+        let mut rec = Recorder::new(gpu);
+        if tap_every_op {
+            rec = rec.tapping_every_op();
+        }
+        let step = Tensor::zeros(gpu, &[StepScalars::HEADER + temb_dim], "step")?;
+        let x = Tensor::zeros(gpu, &[batch, c, h, h], "x")?;
+        let cond = Tensor::zeros(gpu, &[batch, cfg.frames, cond_ch, h, h], "cond")?;
+        let noise = Tensor::zeros(gpu, &[steps, batch, c, h, h], "noise")?;
+        let xc = assemble_input(&mut rec, &x, &cond, "xc")?;
+        let eps = unet.forward(&mut rec, weights, &step, StepScalars::HEADER, &xc)?;
+        rec.release(xc);
+        ddim_step(&mut rec, &step, &x, &eps, &noise, "ddim_step")?;
+        let (program, taps) = rec.finish();
+        Ok(DdimSampler { gpu: gpu.clone(), batch, steps, latent: [c, h, h], program, step, x, cond, noise, taps, temb_dim })
+    }
+
+    pub fn dispatches(&self) -> usize {
+        self.program.len()
+    }
+
+    fn row_len(&self) -> usize {
+        self.latent.iter().product()
+    }
+
+    /// Sets the conditioning (B, T, cond_ch, h, w) and x; draws or checks the noise.
+    pub fn prepare(&self, cond: &[f32], noise: NoiseInput) -> Result<(), String> {
+        if cond.len() != self.cond.numel() {
+            return Err(format!("cond has {} values, the sampler expects {:?}", cond.len(), self.cond.shape));
+        }
+        let n = self.batch * self.row_len();
+        let (x_t, z) = match noise {
+            NoiseInput::Seed(seed) => {
+                let mut rng = crate::rng::Normal::new(seed);
+                (rng.fill(n), rng.fill(self.steps * n))
+            }
+            NoiseInput::Given { x_t, noise } => (x_t, noise),
+        };
+        if x_t.len() != n || z.len() != self.steps * n {
+            return Err(format!(
+                "noise needs x_T of {:?} and noise of {:?} ({} and {} values), got {} and {}",
+                self.x.shape,
+                self.noise.shape,
+                n,
+                self.steps * n,
+                x_t.len(),
+                z.len()
+            ));
+        }
+        self.cond.write_f32(&self.gpu, cond);
+        self.x.write_f32(&self.gpu, &x_t);
+        self.noise.write_f32(&self.gpu, &z);
+        Ok(())
+    }
+
+    /// Runs one recorded step with the given scalars (one submit).
+    pub fn step(&self, scalars: &StepScalars) {
+        self.step.write_f32(&self.gpu, &scalars.to_vec(&timestep_embedding(scalars.t, self.temb_dim)));
+        Program::submit(&self.gpu, &[&self.program]);
+    }
+
+    /// All iterations of `schedule`; `progress(i)` after each submit. Returns the final x.
+    pub fn run(&self, schedule: &DdimSchedule, progress: &mut dyn FnMut(usize)) -> Result<Vec<f32>, GpuError> {
+        assert_eq!(schedule.len(), self.steps, "sampler recorded for {} steps", self.steps);
+        for i in 0..self.steps {
+            self.step(&schedule.step(i));
+            self.gpu.wait()?;
+            progress(i + 1);
+        }
+        self.x.read_f32(&self.gpu)
+    }
+
+    pub fn x(&self) -> &Tensor {
+        &self.x
+    }
+
+    /// A tapped tensor by name (block outputs; every op in the bisect mode).
+    pub fn tap(&self, name: &str) -> Option<&Tensor> {
+        self.taps.iter().find(|(n, _)| n == name).map(|(_, t)| t)
+    }
+
+    pub fn taps(&self) -> &[(String, Tensor)] {
+        &self.taps
+    }
+}

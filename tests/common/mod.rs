@@ -1,0 +1,64 @@
+//! Shared by the integration tests: the tiny fixture (reference tensors of the authors' code run
+//! with random weights, see tests/fixtures/vidm-tiny/README.md) and error measures.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::sync::{Mutex, OnceLock};
+use vidm::model::weights::{SafetensorsFile, TensorSource};
+use vidm::model::ModelConfig;
+use vidm::pipeline::preprocess::{load_frame, load_mask, prepare_frame, PreparedFrame};
+use vidm::pipeline::{Engine, EngineOptions};
+
+pub fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vidm-tiny").join(name)
+}
+
+pub fn reference() -> &'static SafetensorsFile {
+    static R: OnceLock<SafetensorsFile> = OnceLock::new();
+    R.get_or_init(|| SafetensorsFile::open(&fixture("reference.safetensors")).unwrap())
+}
+
+pub fn r(name: &str) -> Vec<f32> {
+    reference().read_f32(name).unwrap_or_else(|e| panic!("{e}"))
+}
+
+pub fn tiny_config() -> ModelConfig {
+    ModelConfig::from_file(&fixture("config.yaml")).unwrap()
+}
+
+/// One engine for the whole test binary (loading and recording is the slow part).
+pub fn engine() -> std::sync::MutexGuard<'static, Engine> {
+    static E: OnceLock<Mutex<Engine>> = OnceLock::new();
+    E.get_or_init(|| {
+        let opts = EngineOptions::default();
+        Mutex::new(Engine::from_file(&fixture("model.safetensors"), Some(tiny_config()), &opts).unwrap_or_else(|e| panic!("{e}")))
+    })
+    .lock()
+    .unwrap_or_else(|p| p.into_inner())
+}
+
+/// The fixture's 4 frames, pre-processed as the demo does.
+pub fn frames(size: usize) -> Vec<PreparedFrame> {
+    (0..4)
+        .map(|i| {
+            let name = format!("frame_{i:04}.png");
+            let rgb = load_frame(fixture("inputs/raw").join(&name)).unwrap();
+            let mask = load_mask(fixture("inputs/masks").join(&name)).unwrap();
+            prepare_frame(&rgb, &mask, size, 7)
+        })
+        .collect()
+}
+
+/// (max |got - want|, max |want|): the errors the closing note reports.
+pub fn max_err(got: &[f32], want: &[f32]) -> (f32, f32) {
+    assert_eq!(got.len(), want.len(), "lengths");
+    let d = got.iter().zip(want).map(|(g, w)| (g - w).abs()).fold(0f32, f32::max);
+    (d, want.iter().map(|w| w.abs()).fold(0f32, f32::max))
+}
+
+/// Asserts max |got - want| <= rel * max |want| and prints the measured error.
+pub fn assert_rel(got: &[f32], want: &[f32], rel: f32, what: &str) {
+    let (d, m) = max_err(got, want);
+    println!("{what}: max abs err {d:.3e}, max |ref| {m:.3e}, relative {:.3e}", d / m.max(1e-30));
+    assert!(d <= rel * m, "{what}: max abs err {d:e} exceeds {rel:e} * {m:e}");
+}
