@@ -1,10 +1,11 @@
 //! vidm: the VIDM video-inpainting diffusion model (Chang, Prakash, Gupta, "Look Ma, No Hands!",
 //! NeurIPS 2023) on wgpu with hand-written WGSL kernels.
 //!
-//! Layers, data flowing one way: `gpu` (device, tensors, kernel cache, recorded programs) ->
+//! Layers, data flowing one way (`checkpoint` reads the authors' PyTorch files beside them): `gpu` (device, tensors, kernel cache, recorded programs) ->
 //! `ops` (one kernel family each, with CPU references) -> `model` (config, weights, VQ, U-Net) ->
 //! `sampler` (DDIM) -> `pipeline` (pre-processing, engine, outputs) -> the `vidm` CLI.
 
+pub mod checkpoint;
 pub mod gpu;
 pub mod ops;
 pub mod rng;

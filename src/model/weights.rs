@@ -5,6 +5,7 @@
 //! nothing is allocated until `VarBuilder::finish` has checked the whole list. `DeviceWeights` then
 //! uploads each requested tensor once, repacked for the kernel that reads it.
 
+use crate::checkpoint::Checkpoint;
 use crate::gpu::{GpuError, Recorder, Tensor};
 use crate::ops::conv::pack_weight;
 use std::cell::RefCell;
@@ -142,9 +143,39 @@ impl TensorSource for SafetensorsFile {
     }
 }
 
-/// Opens a weights file by its contents: a PyTorch zip checkpoint or safetensors.
+/// Opens a weights file by its contents: a PyTorch zip checkpoint (`PK` magic) or safetensors.
 pub fn open_weights(path: &Path) -> Result<Arc<dyn TensorSource>, WeightsError> {
+    let mut magic = [0u8; 2];
+    let is_zip = std::fs::File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic)).is_ok() && &magic == b"PK";
+    if is_zip {
+        let ckpt = Checkpoint::open(path).map_err(|e| WeightsError::File { path: path.display().to_string(), message: e.to_string() })?;
+        return Ok(Arc::new(CheckpointFile { path: path.to_path_buf(), ckpt }));
+    }
     Ok(Arc::new(SafetensorsFile::open(path)?))
+}
+
+/// A PyTorch Lightning checkpoint's `state_dict` as a tensor source.
+pub struct CheckpointFile {
+    path: PathBuf,
+    ckpt: Checkpoint,
+}
+
+impl TensorSource for CheckpointFile {
+    fn origin(&self) -> String {
+        self.path.display().to_string()
+    }
+
+    fn names(&self) -> Vec<String> {
+        self.ckpt.names().into_iter().map(String::from).collect()
+    }
+
+    fn shape(&self, name: &str) -> Option<Vec<usize>> {
+        self.ckpt.info(name).map(|i| i.shape.clone())
+    }
+
+    fn read_f32(&self, name: &str) -> Result<Vec<f32>, WeightsError> {
+        self.ckpt.read_f32(name).map_err(|e| WeightsError::File { path: self.origin(), message: e.to_string() })
+    }
 }
 
 /// How a tensor is laid out on the device.

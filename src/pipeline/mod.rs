@@ -1,6 +1,9 @@
 //! Pre-processing, the inpainting engine and its outputs.
 
-pub mod preprocess;
+pub mod clip;
 pub mod engine;
+pub mod output;
+pub mod preprocess;
 
+pub use clip::{Clip, ClipError};
 pub use engine::{frame_order, Engine, EngineError, EngineOptions, Inpainted};

@@ -1,0 +1,76 @@
+//! A clip as users have it: a folder of frames and a folder of masks, paired by file name.
+
+use super::preprocess::{load_frame, load_mask, prepare_frame, PreparedFrame, PreprocessError};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClipError {
+    #[error("{}: {message}", path.display())]
+    Folder { path: PathBuf, message: String },
+    #[error(transparent)]
+    Image(#[from] PreprocessError),
+    #[error("{} and {} differ in size ({}x{} vs {}x{})", frame.display(), mask.display(), fw, fh, mw, mh)]
+    SizeMismatch { frame: PathBuf, mask: PathBuf, fw: usize, fh: usize, mw: usize, mh: usize },
+}
+
+pub struct Clip {
+    /// Frame file names without extension, in sorted order.
+    pub names: Vec<String>,
+    pub frames: Vec<PreparedFrame>,
+}
+
+const FRAME_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
+
+/// Sorted image files of `dir` with one of `extensions`.
+pub fn list_images(dir: &Path, extensions: &[&str]) -> Result<Vec<PathBuf>, ClipError> {
+    let err = |message: String| ClipError::Folder { path: dir.to_path_buf(), message };
+    let entries = std::fs::read_dir(dir).map_err(|e| err(format!("cannot read folder: {e}")))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.extension().and_then(|x| x.to_str()).is_some_and(|x| extensions.contains(&x.to_ascii_lowercase().as_str())))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(err(format!("no {} files", extensions.join("/"))));
+    }
+    Ok(files)
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+impl Clip {
+    /// Loads and pre-processes every frame with its mask (same file stem, same size).
+    pub fn load(frames_dir: &Path, masks_dir: &Path, size: usize, dilation: usize) -> Result<Clip, ClipError> {
+        let frames = list_images(frames_dir, FRAME_EXTENSIONS)?;
+        let masks = list_images(masks_dir, &["png"])?;
+        if frames.len() != masks.len() {
+            return Err(ClipError::Folder {
+                path: masks_dir.to_path_buf(),
+                message: format!("{} masks for {} frames in {}", masks.len(), frames.len(), frames_dir.display()),
+            });
+        }
+        let mut clip = Clip { names: Vec::new(), frames: Vec::new() };
+        for (f, m) in frames.iter().zip(&masks) {
+            if stem(f) != stem(m) {
+                return Err(ClipError::Folder { path: m.clone(), message: format!("does not pair with frame {} (names differ)", f.display()) });
+            }
+            let rgb = load_frame(f)?;
+            let mask = load_mask(m)?;
+            if (rgb.width, rgb.height) != (mask.width, mask.height) {
+                return Err(ClipError::SizeMismatch { frame: f.clone(), mask: m.clone(), fw: rgb.width, fh: rgb.height, mw: mask.width, mh: mask.height });
+            }
+            clip.names.push(stem(f));
+            clip.frames.push(prepare_frame(&rgb, &mask, size, dilation));
+        }
+        Ok(clip)
+    }
+}
+
+impl PreparedFrame {
+    /// Whether the dilated mask marks any pixel.
+    pub fn has_mask(&self) -> bool {
+        self.mask.data.iter().any(|&v| v != 0)
+    }
+}
