@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use vidm::gpu::{AdapterRequest, Device};
 use vidm::model::weights::{SafetensorsFile, TensorSource};
 use vidm::model::ModelConfig;
-use vidm::pipeline::output::{grid, mask_image, save_png, save_safetensors, DumpTensor};
+use vidm::pipeline::output::{dump_taps, grid, mask_image, save_png, save_safetensors, DumpTensor};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
 use vidm::pipeline::{Clip, Engine, EngineOptions, Inpainted};
 use vidm::sampler::NoiseInput;
@@ -71,6 +71,10 @@ enum Command {
         /// Write the intermediates (cond, final latent, VQ codes, decoded image) as safetensors.
         #[arg(long)]
         dump: Option<PathBuf>,
+        /// Bisect mode: write every op's output (VQ encoder of the last frame, the U-Net's last step,
+        /// the decoder of the last target) as safetensors, named by op.
+        #[arg(long)]
+        dump_ops: Option<PathBuf>,
         #[arg(long, default_value_t = DEFAULT_DILATION)]
         dilation: usize,
         #[arg(long)]
@@ -127,6 +131,7 @@ fn inpaint(
     noise: Option<PathBuf>,
     noise_prefix: Option<String>,
     dump_to: Option<PathBuf>,
+    dump_ops: Option<PathBuf>,
     dilation: usize,
     adapter: Option<String>,
 ) -> Result<(), Failure> {
@@ -139,7 +144,7 @@ fn inpaint(
         eprintln!("no --weights: running the bundled tiny example (random weights; the output is not a real inpainting)");
     }
     let cfg = config.map(|c| ModelConfig::from_file(&c)).transpose()?;
-    let opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(adapter), tap_every_op: false };
+    let opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(adapter), tap_every_op: dump_ops.is_some() };
     let mut engine = Engine::from_file(&weights, cfg, &opts)?;
     eprintln!("adapter: {}", engine.gpu.device.describe());
     eprintln!("weights: {} ({} U-Net, {:.1} MB on the device)", weights.display(), if engine.uses_ema() { "EMA" } else { "raw" }, engine.weight_bytes() as f64 / 1e6);
@@ -193,6 +198,14 @@ fn inpaint(
         dump(&path, &rows, &engine.cfg)?;
         println!("{}", path.display());
     }
+    if let Some(path) = dump_ops {
+        let steps = engine.schedule(steps, eta)?.len();
+        let batch = targets.len().max(1);
+        let unet_taps = engine.sampler(batch, steps)?.taps().to_vec();
+        let groups = [("vq_encoder", engine.encoder().taps.as_slice()), ("unet", unet_taps.as_slice()), ("vq_decoder", engine.decoder().taps.as_slice())];
+        dump_taps(&engine.gpu, &path, &groups)?;
+        println!("{}", path.display());
+    }
     Ok(())
 }
 
@@ -203,8 +216,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             print!("{}", device.report());
             Ok(())
         }
-        Command::Inpaint { config, weights, frames, masks, out, steps, eta, seed, target, noise, noise_prefix, dump, dilation, adapter } => {
-            inpaint(config, weights, frames, masks, &out, steps, eta, seed, target, noise, noise_prefix, dump, dilation, adapter)
+        Command::Inpaint { config, weights, frames, masks, out, steps, eta, seed, target, noise, noise_prefix, dump, dump_ops, dilation, adapter } => {
+            inpaint(config, weights, frames, masks, &out, steps, eta, seed, target, noise, noise_prefix, dump, dump_ops, dilation, adapter)
         }
     }
 }

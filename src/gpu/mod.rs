@@ -9,7 +9,7 @@ mod tensor;
 pub use device::{AdapterRequest, Device};
 pub use kernel::{Define, Kernel, KernelCache, SHADER_FAMILIES};
 pub use program::{grid_1d, Dispatch, Program, Recorder};
-pub use tensor::Tensor;
+pub use tensor::{DType, Tensor};
 
 use std::sync::Arc;
 

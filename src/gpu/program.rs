@@ -5,7 +5,7 @@
 //! The recorder also owns the activation plan: buffers come from a pool while recording, are returned
 //! when the model code releases them, and are never allocated again during replay.
 
-use super::{Gpu, GpuError, Kernel, Tensor};
+use super::{DType, Gpu, GpuError, Kernel, Tensor};
 use std::sync::Arc;
 use wgpu::util::DeviceExt;
 
@@ -129,8 +129,16 @@ impl<'g> Recorder<'g> {
         self
     }
 
-    /// An activation buffer of `shape` (f32 or u32 words): a released one when one is big enough.
+    /// An f32 activation buffer of `shape`: a released one when one is big enough.
     pub fn alloc(&mut self, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
+        self.alloc_typed(shape, DType::F32, label)
+    }
+
+    pub fn alloc_u32(&mut self, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
+        self.alloc_typed(shape, DType::U32, label)
+    }
+
+    fn alloc_typed(&mut self, shape: &[usize], dtype: DType, label: &str) -> Result<Tensor, GpuError> {
         let words: usize = shape.iter().product();
         let bytes = (words.max(1) * 4) as u64;
         let best = self
@@ -141,10 +149,10 @@ impl<'g> Recorder<'g> {
             .min_by_key(|(_, b)| b.size())
             .map(|(i, _)| i);
         let t = match best {
-            Some(i) => Tensor { buffer: self.free.swap_remove(i), shape: shape.to_vec() },
+            Some(i) => Tensor { buffer: self.free.swap_remove(i), shape: shape.to_vec(), dtype },
             None => {
                 self.allocated_bytes += bytes;
-                let t = Tensor::with_capacity(self.gpu, shape, words, label)?;
+                let t = Tensor::with_capacity(self.gpu, shape, dtype, words, label)?;
                 self.owned.push(t.buffer.clone());
                 t
             }

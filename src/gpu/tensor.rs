@@ -1,4 +1,4 @@
-//! A tensor is a storage buffer (f32 or u32 words) plus a row-major shape.
+//! A tensor is a storage buffer of 4-byte words (f32 or u32) plus a row-major shape.
 
 use super::{Gpu, GpuError};
 use std::sync::Arc;
@@ -8,6 +8,13 @@ use wgpu::util::DeviceExt;
 pub struct Tensor {
     pub(crate) buffer: Arc<wgpu::Buffer>,
     pub shape: Vec<usize>,
+    pub dtype: DType,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DType {
+    F32,
+    U32,
 }
 
 const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
@@ -26,7 +33,7 @@ impl Tensor {
     /// Same storage, new shape of the same element count.
     pub fn reshape(&self, shape: &[usize]) -> Tensor {
         assert_eq!(shape.iter().product::<usize>(), self.numel(), "reshape {:?} -> {shape:?}", self.shape);
-        Tensor { buffer: self.buffer.clone(), shape: shape.to_vec() }
+        Tensor { buffer: self.buffer.clone(), shape: shape.to_vec(), dtype: self.dtype }
     }
 
     pub fn same_storage(&self, other: &Tensor) -> bool {
@@ -42,7 +49,7 @@ impl Tensor {
     }
 
     /// A zeroed tensor with room for at least `words` 4-byte elements.
-    pub(crate) fn with_capacity(gpu: &Gpu, shape: &[usize], words: usize, label: &str) -> Result<Tensor, GpuError> {
+    pub(crate) fn with_capacity(gpu: &Gpu, shape: &[usize], dtype: DType, words: usize, label: &str) -> Result<Tensor, GpuError> {
         gpu.check_binding(label, (words * 4) as u64)?;
         let buffer = gpu.wgpu().create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
@@ -50,22 +57,22 @@ impl Tensor {
             usage: STORAGE,
             mapped_at_creation: false,
         });
-        Ok(Tensor { buffer: Arc::new(buffer), shape: shape.to_vec() })
+        Ok(Tensor { buffer: Arc::new(buffer), shape: shape.to_vec(), dtype })
     }
 
     pub fn zeros(gpu: &Gpu, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
-        Tensor::with_capacity(gpu, shape, shape.iter().product(), label)
+        Tensor::with_capacity(gpu, shape, DType::F32, shape.iter().product(), label)
     }
 
     pub fn from_f32(gpu: &Gpu, data: &[f32], shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
-        Tensor::from_words(gpu, bytemuck::cast_slice(data), shape, label)
+        Tensor::from_words(gpu, bytemuck::cast_slice(data), shape, DType::F32, label)
     }
 
     pub fn from_u32(gpu: &Gpu, data: &[u32], shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
-        Tensor::from_words(gpu, bytemuck::cast_slice(data), shape, label)
+        Tensor::from_words(gpu, bytemuck::cast_slice(data), shape, DType::U32, label)
     }
 
-    fn from_words(gpu: &Gpu, bytes: &[u8], shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
+    fn from_words(gpu: &Gpu, bytes: &[u8], shape: &[usize], dtype: DType, label: &str) -> Result<Tensor, GpuError> {
         assert_eq!(bytes.len(), shape.iter().product::<usize>() * 4, "{label}: data does not match shape {shape:?}");
         gpu.check_binding(label, bytes.len() as u64)?;
         let contents: &[u8] = if bytes.is_empty() { &[0; 4] } else { bytes };
@@ -74,7 +81,7 @@ impl Tensor {
             contents,
             usage: STORAGE,
         });
-        Ok(Tensor { buffer: Arc::new(buffer), shape: shape.to_vec() })
+        Ok(Tensor { buffer: Arc::new(buffer), shape: shape.to_vec(), dtype })
     }
 
     /// Overwrites the tensor's contents (queued; takes effect at the next submit).

@@ -216,6 +216,96 @@ impl ModelConfig {
         Ok(())
     }
 
+    /// The `model:` section in the authors' YAML layout (configs/inpaint_4frame.yaml), with this
+    /// config's sizes; `from_yaml` reads it back to an equal config.
+    pub fn to_yaml(&self) -> String {
+        let (u, v) = (&self.unet, &self.vq);
+        let list = |xs: &[usize]| format!("{xs:?}");
+        let head_channels = u.num_head_channels.map(|c| format!("\n        num_head_channels: {c}")).unwrap_or_default();
+        format!(
+            "# written by vidm: the model section of the authors' configs/inpaint_4frame.yaml layout
+model:
+  base_learning_rate: 1.0e-06
+  target: ldm.models.diffusion.latent_diffusion.LatentDiffusion
+  params:
+    linear_start: {linear_start:?}
+    linear_end: {linear_end:?}
+    log_every_t: 100
+    timesteps: {timesteps}
+    loss_type: l1
+    first_stage_key: image
+    image_size: {image_size}
+    channels: {embed_dim}
+    concat_mode: true
+    conditioning_key: multi_concat
+    monitor: val/loss_ema
+    unet_config:
+      target: ldm.modules.diffusionmodules.openaimodel.UNetModel
+      params:
+        dims: 3
+        dim_join:
+          type: 'conv'
+          num: {frames}
+        image_size: {image_size}
+        in_channels: {in_channels}
+        out_channels: {out_channels}
+        model_channels: {model_channels}
+        attention_resolutions: {attention_resolutions}
+        num_res_blocks: {unet_res_blocks}
+        channel_mult: {channel_mult}
+        num_heads: {num_heads}{head_channels}
+        resblock_updown: true
+    first_stage_config:
+      target: ldm.models.autoencoder.VQModelInterface
+      params:
+        embed_dim: {embed_dim}
+        n_embed: {n_embed}
+        monitor: val/rec_loss
+        ddconfig:
+          attn_type: none
+          double_z: false
+          z_channels: {z_channels}
+          resolution: {resolution}
+          in_channels: {vq_in}
+          out_ch: {out_ch}
+          ch: {ch}
+          ch_mult: {ch_mult}
+          num_res_blocks: {vq_res_blocks}
+          attn_resolutions: []
+          dropout: 0.0
+        lossconfig:
+          target: ldm.modules.losses.contperceptual.DummyLoss
+    cond_stage_key: __batch__
+    cond_stage_config:
+      target: ldm.models.cond.Inpainting3d
+      with_first_stage: True
+      params:
+        multi_img: True
+",
+            linear_start = self.linear_start,
+            linear_end = self.linear_end,
+            timesteps = self.timesteps,
+            image_size = u.image_size,
+            frames = u.frames,
+            in_channels = u.in_channels,
+            out_channels = u.out_channels,
+            model_channels = u.model_channels,
+            attention_resolutions = list(&u.attention_resolutions),
+            unet_res_blocks = u.num_res_blocks,
+            channel_mult = list(&u.channel_mult),
+            num_heads = u.num_heads,
+            embed_dim = v.embed_dim,
+            n_embed = v.n_embed,
+            z_channels = v.z_channels,
+            resolution = v.resolution,
+            vq_in = v.in_channels,
+            out_ch = v.out_ch,
+            ch = v.ch,
+            ch_mult = list(&v.ch_mult),
+            vq_res_blocks = v.num_res_blocks,
+        )
+    }
+
     /// Pixel side length of the frames the model takes.
     pub fn image_size(&self) -> usize {
         self.vq.resolution
@@ -242,6 +332,16 @@ mod tests {
         assert_eq!(c.unet.channel_mult, [1, 2, 3, 4]);
         assert_eq!((c.unet.frames, c.unet.num_heads, c.latent_size(), c.image_size()), (4, 8, 64, 256));
         assert_eq!((c.vq.ch, c.vq.n_embed), (128, 8192));
+    }
+
+    #[test]
+    fn to_yaml_round_trips() {
+        let mut c = ModelConfig::default_full();
+        assert_eq!(ModelConfig::from_yaml(&c.to_yaml(), "full").unwrap(), c);
+        c.unet.num_head_channels = Some(32);
+        c.linear_start = 1e-20;
+        c.linear_end = 1.0;
+        assert_eq!(ModelConfig::from_yaml(&c.to_yaml(), "variant").unwrap(), c);
     }
 
     #[test]

@@ -9,7 +9,7 @@ pub fn quantize(rec: &mut Recorder, z: &Tensor, codebook: &Tensor, label: &str) 
     let plane: usize = z.shape[2..].iter().product();
     assert_eq!(codebook.shape[1], c, "{label}: codebook width");
     assert!(c <= 8, "{label}: at most 8 latent channels");
-    let indices = rec.alloc(&[b * plane], &format!("{label}.indices"))?;
+    let indices = rec.alloc_u32(&[b * plane], &format!("{label}.indices"))?;
     let zq = rec.alloc(&z.shape, label)?;
     let mut params = u32s(&[b * plane, codebook.shape[0], c, plane]);
     params.push(1.0f32.to_bits());

@@ -83,3 +83,23 @@ pub fn save_safetensors(path: &Path, tensors: &[(String, DumpTensor)]) -> Result
         .map_err(|e| write_error(path, e))?;
     write_atomically(path, |tmp| safetensors::serialize_to_file(views, None, tmp).map_err(|e| e.to_string()))
 }
+
+/// Reads tapped device tensors (the bisect mode's op outputs) into a safetensors file, each named
+/// `<group>/<tap>` with its shape and dtype.
+pub fn dump_taps(gpu: &crate::gpu::Gpu, path: &Path, groups: &[(&str, &[(String, crate::gpu::Tensor)])]) -> Result<(), Box<dyn std::error::Error>> {
+    use crate::gpu::DType;
+    let mut tensors = Vec::new();
+    for (group, taps) in groups {
+        for (name, t) in taps.iter() {
+            let value = match t.dtype {
+                DType::F32 => DumpTensor::F32(t.read_f32(gpu)?, t.shape.clone()),
+                DType::U32 => DumpTensor::I64(t.read_u32(gpu)?.into_iter().map(i64::from).collect(), t.shape.clone()),
+            };
+            let key = format!("{group}/{name}");
+            if !tensors.iter().any(|(k, _)| *k == key) {
+                tensors.push((key, value));
+            }
+        }
+    }
+    Ok(save_safetensors(path, &tensors)?)
+}

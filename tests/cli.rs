@@ -1,0 +1,118 @@
+//! The `vidm` binary end to end: the fixture run through the CLI, and bad input as users make it.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn vidm(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vidm-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A copy of the fixture clip that a test may damage.
+fn clip_copy(name: &str) -> (PathBuf, PathBuf) {
+    let d = temp_dir(name);
+    for sub in ["raw", "masks"] {
+        std::fs::create_dir_all(d.join(sub)).unwrap();
+        for i in 0..4 {
+            let f = format!("frame_{i:04}.png");
+            std::fs::copy(fixture("inputs").join(sub).join(&f), d.join(sub).join(&f)).unwrap();
+        }
+    }
+    (d.join("raw"), d.join("masks"))
+}
+
+fn inpaint_args<'a>(frames: &'a Path, masks: &'a Path, out: &'a Path) -> Vec<&'a str> {
+    vec!["inpaint", "--config", "tests/fixtures/vidm-tiny/config.yaml", "--weights", "tests/fixtures/vidm-tiny/model.safetensors", "--frames", s(frames), "--masks", s(masks), "--out", s(out), "--steps", "1"]
+}
+
+#[test]
+fn inpaint_replays_the_reference_run() {
+    let out = temp_dir("replay");
+    let (ok, log) = vidm(&["inpaint", "--steps", "20", "--noise", "tests/fixtures/vidm-tiny/reference.safetensors", "--out", s(&out), "--dump", s(&out.join("dump.safetensors"))]);
+    assert!(ok, "{log}");
+    let got = image::open(out.join("frame_0003.png")).unwrap().to_rgb8().into_raw();
+    let want: Vec<u8> = r("out.rgb_paste").iter().map(|&v| v as u8).collect();
+    let worst = got.iter().zip(&want).map(|(&a, &b)| (a as i32 - b as i32).abs()).max().unwrap();
+    assert!(worst <= 1, "pixel off by {worst}");
+    let grid = image::open(out.join("grid.png")).unwrap();
+    assert_eq!((grid.width(), grid.height()), (192, 64));
+    let dump = vidm::model::weights::SafetensorsFile::open(&out.join("dump.safetensors")).unwrap();
+    use vidm::model::weights::TensorSource;
+    assert_eq!(dump.shape("samples"), Some(vec![1, 3, 16, 16]));
+    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e.unwrap().path().to_string_lossy().ends_with(".partial")));
+}
+
+#[test]
+fn missing_and_mismatched_inputs_are_named() {
+    let out = temp_dir("bad-out");
+    let (frames, masks) = clip_copy("count");
+    std::fs::remove_file(masks.join("frame_0002.png")).unwrap();
+    let (ok, log) = vidm(&inpaint_args(&frames, &masks, &out));
+    assert!(!ok && log.contains("3 masks for 4 frames"), "{log}");
+
+    let (frames, masks) = clip_copy("names");
+    std::fs::rename(masks.join("frame_0002.png"), masks.join("other.png")).unwrap();
+    let (ok, log) = vidm(&inpaint_args(&frames, &masks, &out));
+    assert!(!ok && log.contains("does not pair with frame"), "{log}");
+
+    let (frames, masks) = clip_copy("size");
+    image::RgbImage::new(10, 10).save(masks.join("frame_0001.png")).unwrap();
+    let (ok, log) = vidm(&inpaint_args(&frames, &masks, &out));
+    assert!(!ok && log.contains("frame_0001.png") && log.contains("differ in size"), "{log}");
+
+    let (frames, masks) = clip_copy("three");
+    for d in [&frames, &masks] {
+        std::fs::remove_file(d.join("frame_0000.png")).unwrap();
+    }
+    let (ok, log) = vidm(&inpaint_args(&frames, &masks, &out));
+    assert!(!ok && log.contains("takes exactly 4"), "{log}");
+
+    let (frames, masks) = clip_copy("corrupt");
+    std::fs::write(frames.join("frame_0001.png"), b"not a png").unwrap();
+    let (ok, log) = vidm(&inpaint_args(&frames, &masks, &out));
+    assert!(!ok && log.contains("frame_0001.png"), "{log}");
+
+    let (ok, log) = vidm(&inpaint_args(Path::new("/nonexistent/frames"), &masks, &out));
+    assert!(!ok && log.contains("/nonexistent/frames"), "{log}");
+    assert!(std::fs::read_dir(&out).unwrap().next().is_none(), "nothing written on failure");
+}
+
+#[test]
+fn bad_weights_are_named() {
+    let out = temp_dir("weights");
+    let (frames, masks) = clip_copy("weights-clip");
+    let garbage = out.join("garbage.safetensors");
+    std::fs::write(&garbage, vec![7u8; 100]).unwrap();
+    let mut args = inpaint_args(&frames, &masks, &out);
+    args[4] = s(&garbage);
+    let (ok, log) = vidm(&args);
+    assert!(!ok && log.contains("garbage.safetensors") && log.contains("not a valid safetensors"), "{log}");
+    // A file of another model: the full-size config against the tiny weights.
+    let (ok, log) = vidm(&["inpaint", "--weights", "tests/fixtures/vidm-tiny/model.safetensors", "--frames", s(&frames), "--masks", s(&masks), "--out", s(&out)]);
+    assert!(!ok && log.contains("does not fit the model config") && log.contains("mis-shaped"), "{log}");
+}
+
+#[test]
+fn empty_target_mask_copies_the_frame() {
+    let out = temp_dir("empty-out");
+    let (frames, masks) = clip_copy("empty");
+    image::RgbImage::new(96, 80).save(masks.join("frame_0003.png")).unwrap();
+    let (ok, log) = vidm(&inpaint_args(&frames, &masks, &out));
+    assert!(ok && log.contains("nothing to inpaint"), "{log}");
+    let got = image::open(out.join("frame_0003.png")).unwrap().to_rgb8().into_raw();
+    let want: Vec<u8> = r("prep.rgb")[3 * 64 * 64 * 3..].iter().map(|&v| v as u8).collect();
+    assert_eq!(got, want);
+}

@@ -1,0 +1,49 @@
+//! Every kernel, in every specialisation the engine builds, parses and validates with naga.
+
+use vidm::gpu::{Kernel, SHADER_FAMILIES};
+
+fn kernels() -> Vec<Kernel> {
+    let mut all = Vec::new();
+    for k in [1, 3] {
+        for emb in [false, true] {
+            for res in [false, true] {
+                all.push(Kernel::new("conv", "conv2d").u32("KSIZE", k).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res));
+            }
+        }
+    }
+    all.push(Kernel::new("group_norm", "group_norm_stats").flag("APPLY", false).flag("SILU", false));
+    for silu in [false, true] {
+        all.push(Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu));
+        all.push(Kernel::new("linear", "linear").flag("SILU_INPUT", silu));
+    }
+    for d in [4, 8, 12, 16, 64, 96, 128] {
+        all.push(Kernel::new("attention", "attention").u32("HEAD_DIM", d));
+    }
+    all.push(Kernel::new("concat", "concat_channels"));
+    all.push(Kernel::new("quantize", "quantize"));
+    all.push(Kernel::new("resample", "avg_pool2x2"));
+    all.push(Kernel::new("resample", "upsample_nearest2x"));
+    all.push(Kernel::new("sampler", "assemble_input"));
+    all.push(Kernel::new("sampler", "ddim_step"));
+    all
+}
+
+#[test]
+fn every_kernel_validates() {
+    let all = kernels();
+    for k in &all {
+        k.validate().unwrap_or_else(|e| panic!("{e}"));
+    }
+    for (family, _) in SHADER_FAMILIES {
+        assert!(all.iter().any(|k| k.family == *family), "family {family} has no validated kernel");
+    }
+}
+
+#[test]
+fn preprocessor_errors_are_named() {
+    let missing_flag = Kernel::new("conv", "conv2d").u32("KSIZE", 3);
+    let e = missing_flag.source().unwrap_err().to_string();
+    assert!(e.contains("conv::conv2d") && e.contains("HAS_EMB"), "{e}");
+    let e = Kernel::new("nope", "main").source().unwrap_err().to_string();
+    assert!(e.contains("no shader family 'nope'"), "{e}");
+}
