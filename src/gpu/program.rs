@@ -101,6 +101,38 @@ impl Program {
         self.dispatches.len()
     }
 
+    /// GPU time of each dispatch in ms, from timestamps around one pass per dispatch; None when the
+    /// adapter has no timestamp queries.
+    pub fn profile(&self, gpu: &Gpu) -> Result<Option<Vec<(String, f64)>>, GpuError> {
+        if !gpu.device.features.contains(wgpu::Features::TIMESTAMP_QUERY) || self.dispatches.is_empty() {
+            return Ok(None);
+        }
+        let n = self.dispatches.len() as u32;
+        let queries = gpu.wgpu().create_query_set(&wgpu::QuerySetDescriptor { label: Some("profile"), ty: wgpu::QueryType::Timestamp, count: 2 * n });
+        let resolved = gpu.wgpu().create_buffer(&wgpu::BufferDescriptor {
+            label: Some("profile"),
+            size: 16 * n as u64,
+            usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let mut encoder = gpu.wgpu().create_command_encoder(&Default::default());
+        for (i, d) in self.dispatches.iter().enumerate() {
+            let writes = wgpu::ComputePassTimestampWrites { query_set: &queries, beginning_of_pass_write_index: Some(2 * i as u32), end_of_pass_write_index: Some(2 * i as u32 + 1) };
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&d.label), timestamp_writes: Some(writes) });
+            pass.set_pipeline(&d.pipeline);
+            pass.set_bind_group(0, &d.bind_group, &[]);
+            let [x, y, z] = d.groups;
+            pass.dispatch_workgroups(x, y, z);
+        }
+        encoder.resolve_query_set(&queries, 0..2 * n, &resolved, 0);
+        let ticks = Tensor { buffer: std::sync::Arc::new(resolved), shape: vec![4 * n as usize], dtype: super::DType::U32 };
+        gpu.queue().submit([encoder.finish()]);
+        let words = ticks.read_u32(gpu)?;
+        let period = gpu.queue().get_timestamp_period() as f64;
+        let stamp = |i: usize| (words[2 * i] as u64 | (words[2 * i + 1] as u64) << 32) as f64;
+        Ok(Some(self.dispatches.iter().enumerate().map(|(i, d)| (d.label.clone(), (stamp(2 * i + 1) - stamp(2 * i)) * period / 1e6)).collect()))
+    }
+
     pub fn is_empty(&self) -> bool {
         self.dispatches.is_empty()
     }

@@ -6,6 +6,9 @@ use std::path::Path;
 
 pub const DEFAULT_CONFIG_YAML: &str = include_str!("inpaint_4frame.yaml");
 
+/// Named configs: `full` (the authors'), `medium` (1/64 of its cost) and `tiny` (the fixture's, ~1/1000).
+pub const PRESETS: &[(&str, &str)] = &[("full", DEFAULT_CONFIG_YAML), ("medium", include_str!("presets/medium.yaml")), ("tiny", include_str!("presets/tiny.yaml"))];
+
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("{path}: {message}")]
@@ -131,6 +134,13 @@ impl ModelConfig {
     /// The authors' configs/inpaint_4frame.yaml.
     pub fn default_full() -> ModelConfig {
         ModelConfig::from_yaml(DEFAULT_CONFIG_YAML, "built-in inpaint_4frame.yaml").expect("built-in config is valid")
+    }
+
+    pub fn preset(name: &str) -> Result<ModelConfig, ConfigError> {
+        let (_, yaml) = PRESETS.iter().find(|(n, _)| *n == name).ok_or_else(|| {
+            invalid("preset", format!("unknown preset '{name}'; known: {}", PRESETS.iter().map(|p| p.0).collect::<Vec<_>>().join(", ")))
+        })?;
+        ModelConfig::from_yaml(yaml, &format!("preset {name}"))
     }
 
     pub fn from_file(path: &Path) -> Result<ModelConfig, ConfigError> {
@@ -342,6 +352,15 @@ mod tests {
         c.linear_start = 1e-20;
         c.linear_end = 1.0;
         assert_eq!(ModelConfig::from_yaml(&c.to_yaml(), "variant").unwrap(), c);
+    }
+
+    #[test]
+    fn presets_scale_the_model() {
+        let tiny = ModelConfig::preset("tiny").unwrap();
+        let medium = ModelConfig::preset("medium").unwrap();
+        assert_eq!((tiny.unet.model_channels, tiny.latent_size(), tiny.image_size()), (32, 16, 64));
+        assert_eq!((medium.unet.model_channels, medium.latent_size(), medium.image_size()), (64, 32, 128));
+        assert!(ModelConfig::preset("huge").is_err());
     }
 
     #[test]

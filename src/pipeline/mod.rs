@@ -1,6 +1,7 @@
 //! Pre-processing, the inpainting engine and its outputs.
 
 pub mod clip;
+pub mod convert;
 pub mod engine;
 pub mod output;
 pub mod preprocess;

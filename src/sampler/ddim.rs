@@ -58,6 +58,11 @@ impl DdimSampler {
         self.program.len()
     }
 
+    /// GPU time per dispatch of one step (see `Program::profile`).
+    pub fn profile(&self, gpu: &Gpu) -> Result<Option<Vec<(String, f64)>>, GpuError> {
+        self.program.profile(gpu)
+    }
+
     fn row_len(&self) -> usize {
         self.latent.iter().product()
     }
