@@ -1,4 +1,4 @@
-// Per-frame 2-D convolution, KSIZE x KSIZE, any stride, zero padding `pad` on the top/left (the
+// Per-frame 2-D convolution, KSIZE x KSIZE, stride STRIDE, zero padding `pad` on the top/left (the
 // bottom/right padding follows from the output size, which gives the VQ encoder's asymmetric pad).
 // Layout (B, C, T, H, W): frame f of batch row b is one image. Each invocation computes 4 output
 // channels x 4 adjacent output columns from register accumulators; the weights are repacked at load
@@ -14,7 +14,6 @@ struct Params {
     cout: u32,
     hout: u32,
     wout: u32,
-    stride: u32,
     pad: u32,
     cout4: u32,
 }
@@ -32,6 +31,7 @@ struct Params {
 #endif
 
 const WG: u32 = 64u;
+const SPAN: u32 = 3u * STRIDE + KSIZE;
 
 @compute @workgroup_size(WG)
 fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -50,22 +50,33 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let plane_in = p.hin * p.win;
     let channel_stride = p.frames * plane_in;
     let in_base = b * p.cin * channel_stride + f * plane_in;
+    // The 4 outputs of a row read SPAN adjacent inputs per kernel row: load each once. Columns
+    // outside the image read a clamped address and are zeroed by `keep`.
+    var col: array<u32, SPAN>;
+    var keep: array<f32, SPAN>;
+    for (var s = 0u; s < SPAN; s++) {
+        let ix = i32(ox0 * STRIDE + s) - i32(p.pad);
+        keep[s] = select(0.0, 1.0, ix >= 0 && ix < i32(p.win));
+        col[s] = u32(clamp(ix, 0, i32(p.win) - 1));
+    }
     var acc = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    var xv: array<f32, SPAN>;
     for (var ci = 0u; ci < p.cin; ci++) {
         let c_base = in_base + ci * channel_stride;
         for (var ky = 0u; ky < KSIZE; ky++) {
-            let iy = i32(oy * p.stride + ky) - i32(p.pad);
+            let iy = i32(oy * STRIDE + ky) - i32(p.pad);
             if (iy < 0 || iy >= i32(p.hin)) {
                 continue;
             }
             let row = c_base + u32(iy) * p.win;
+            for (var s = 0u; s < SPAN; s++) {
+                xv[s] = x[row + col[s]] * keep[s];
+            }
+            let w_row = (ci * KSIZE + ky) * KSIZE * p.cout4 + cq;
             for (var kx = 0u; kx < KSIZE; kx++) {
-                let wv = w[((ci * KSIZE + ky) * KSIZE + kx) * p.cout4 + cq];
+                let wv = w[w_row + kx * p.cout4];
                 for (var j = 0u; j < 4u; j++) {
-                    let ix = i32((ox0 + j) * p.stride + kx) - i32(p.pad);
-                    let inside = ix >= 0 && ix < i32(p.win);
-                    let v = select(0.0, x[row + u32(clamp(ix, 0, i32(p.win) - 1))], inside);
-                    acc[j] += v * wv;
+                    acc[j] = fma(vec4<f32>(xv[j * STRIDE + kx]), wv, acc[j]);
                 }
             }
         }

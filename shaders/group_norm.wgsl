@@ -1,8 +1,11 @@
 // GroupNorm over (B, C, S) where S = T*H*W: group g of row b is the contiguous block of
 // C/groups channels x S, so statistics pool all frames (VIDM-SPEC §3.2a).
-// group_norm_stats: one workgroup per (b, g), two passes (mean, then squared deviations) with a
-// fixed-order tree reduction: deterministic, and no E[x^2]-E[x]^2 cancellation on large inputs.
-// group_norm_apply: elementwise affine, optionally followed by SiLU (SILU).
+// Deterministic two-stage reduction, no float atomics:
+//   group_norm_partials: one workgroup per CHUNK elements of a group: the chunk's mean and sum of
+//     squared deviations (two passes over the chunk, fixed-order tree reductions);
+//   group_norm_combine: one invocation per group merges its chunks in order (Chan et al.) into
+//     (mean, 1/sqrt(var + eps)), with no E[x^2]-E[x]^2 cancellation on large inputs;
+//   group_norm_apply: elementwise affine, optionally followed by SiLU (SILU).
 
 struct Params {
     groups: u32,
@@ -10,19 +13,26 @@ struct Params {
     spatial: u32,
     total: u32,
     eps: f32,
+    chunks: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read_write> stats: array<vec2<f32>>;
+@group(0) @binding(2) var<storage, read_write> partials: array<vec2<f32>>;
+@group(0) @binding(3) var<storage, read_write> stats: array<vec2<f32>>;
 #if APPLY
-@group(0) @binding(3) var<storage, read> gamma: array<f32>;
-@group(0) @binding(4) var<storage, read> beta: array<f32>;
-@group(0) @binding(5) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read> gamma: array<f32>;
+@group(0) @binding(5) var<storage, read> beta: array<f32>;
+@group(0) @binding(6) var<storage, read_write> y: array<f32>;
 #endif
 
 const WG: u32 = 256u;
+const CHUNK: u32 = 4096u;
 var<workgroup> partial: array<f32, WG>;
+
+fn group_len() -> u32 {
+    return (p.channels / p.groups) * p.spatial;
+}
 
 fn workgroup_sum(v: f32, lid: u32) -> f32 {
     partial[lid] = v;
@@ -39,11 +49,16 @@ fn workgroup_sum(v: f32, lid: u32) -> f32 {
 }
 
 @compute @workgroup_size(WG)
-fn group_norm_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                    @builtin(local_invocation_index) lid: u32) {
-    let group = flat_group(wid, nwg);
-    let n = (p.channels / p.groups) * p.spatial;
-    let base = group * n;
+fn group_norm_partials(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                       @builtin(local_invocation_index) lid: u32) {
+    let id = flat_group(wid, nwg);
+    if (id >= arrayLength(&partials)) {
+        return;
+    }
+    let group = id / p.chunks;
+    let start = (id % p.chunks) * CHUNK;
+    let n = min(CHUNK, group_len() - start);
+    let base = group * group_len() + start;
     var s = 0.0;
     for (var i = lid; i < n; i += WG) {
         s += x[base + i];
@@ -54,18 +69,40 @@ fn group_norm_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
         let d = x[base + i] - mean;
         d2 += d * d;
     }
-    let variance = workgroup_sum(d2, lid) / f32(n);
+    let m2 = workgroup_sum(d2, lid);
     if (lid == 0u) {
-        stats[group] = vec2<f32>(mean, 1.0 / sqrt(variance + p.eps));
+        partials[id] = vec2<f32>(mean, m2);
     }
 }
 
-#if APPLY
-const WG_APPLY: u32 = 64u;
+const WG_SMALL: u32 = 64u;
 
-@compute @workgroup_size(WG_APPLY)
+@compute @workgroup_size(WG_SMALL)
+fn group_norm_combine(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let group = flat_id(gid, nwg, WG_SMALL);
+    if (group * p.chunks >= arrayLength(&partials)) {
+        return;
+    }
+    let len = group_len();
+    var mean = 0.0;
+    var m2 = 0.0;
+    var count = 0.0;
+    for (var c = 0u; c < p.chunks; c++) {
+        let part = partials[group * p.chunks + c];
+        let n = f32(min(CHUNK, len - c * CHUNK));
+        let total = count + n;
+        let delta = part.x - mean;
+        mean += delta * (n / total);
+        m2 += part.y + delta * delta * (count * n / total);
+        count = total;
+    }
+    stats[group] = vec2<f32>(mean, 1.0 / sqrt(m2 / count + p.eps));
+}
+
+#if APPLY
+@compute @workgroup_size(WG_SMALL)
 fn group_norm_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = flat_id(gid, nwg, WG_APPLY);
+    let i = flat_id(gid, nwg, WG_SMALL);
     if (i >= p.total) {
         return;
     }

@@ -29,6 +29,18 @@ enum Target {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Convert a checkpoint (the authors' .ckpt, or safetensors) to the safetensors file inference
+    /// reads: EMA U-Net under plain names, VQ model, schedule buffers, the config in the metadata.
+    Convert {
+        input: PathBuf,
+        output: PathBuf,
+        /// Model config (the authors' YAML); default: embedded in the input, else the built-in one.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Store the weights as f16 (the schedule buffers stay f32).
+        #[arg(long)]
+        half: bool,
+    },
     /// Print the adapter the engine would use, its features and limits.
     Info {
         #[arg(long)]
@@ -209,8 +221,38 @@ fn inpaint(
     Ok(())
 }
 
+fn convert(input: &Path, output: &Path, config: Option<PathBuf>, half: bool) -> Result<(), Failure> {
+    let cfg = match config {
+        Some(c) => ModelConfig::from_file(&c)?,
+        None => match vidm::model::weights::open_weights(input)?.embedded_config() {
+            Some(yaml) => ModelConfig::from_yaml(&yaml, &format!("{} (embedded config)", input.display()))?,
+            None => ModelConfig::default_full(),
+        },
+    };
+    let bar = ProgressBar::new(0);
+    bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} tensors, {elapsed}").expect("valid template").progress_chars("=> "));
+    bar.set_message("converting");
+    let started = std::time::Instant::now();
+    let report = vidm::pipeline::convert::convert(input, output, &cfg, half, &mut |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish();
+    let mb = |b: u64| b as f64 / 1e6;
+    eprintln!("{}: {} tensors; wrote {} ({} U-Net, VQ, schedule buffers), {:.1} MB of {} tensors, {:.1} MB file, in {:.2} s", input.display(), report.source_tensors, report.tensors, if report.uses_ema { "EMA" } else { "raw" }, mb(report.tensor_bytes), if half { "f16" } else { "f32" }, mb(report.file_bytes), started.elapsed().as_secs_f64());
+    if half {
+        eprintln!("--half saved {:.1} MB ({:.0}% of the f32 size)", mb(report.bytes_saved), 100.0 * report.bytes_saved as f64 / (report.tensor_bytes + report.bytes_saved) as f64);
+    }
+    if report.overflowed > 0 {
+        eprintln!("warning: {} weights exceed the f16 range and became infinite", report.overflowed);
+    }
+    println!("{}", output.display());
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
+        Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
         Command::Info { adapter } => {
             let device = Device::new(&AdapterRequest::from_arg_or_env(adapter))?;
             print!("{}", device.report());

@@ -4,16 +4,17 @@ use vidm::gpu::{Kernel, SHADER_FAMILIES};
 
 fn kernels() -> Vec<Kernel> {
     let mut all = Vec::new();
-    for k in [1, 3] {
+    for (k, stride) in [(1, 1), (3, 1), (3, 2)] {
         for emb in [false, true] {
             for res in [false, true] {
-                all.push(Kernel::new("conv", "conv2d").u32("KSIZE", k).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res));
+                all.push(Kernel::new("conv", "conv2d").u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res));
             }
         }
     }
-    all.push(Kernel::new("group_norm", "group_norm_stats").flag("APPLY", false).flag("SILU", false));
     for silu in [false, true] {
-        all.push(Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu));
+        for entry in ["group_norm_partials", "group_norm_combine", "group_norm_apply"] {
+            all.push(Kernel::new("group_norm", entry).flag("APPLY", entry == "group_norm_apply").flag("SILU", silu));
+        }
         all.push(Kernel::new("linear", "linear").flag("SILU_INPUT", silu));
     }
     for d in [4, 8, 12, 16, 64, 96, 128] {

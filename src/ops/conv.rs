@@ -85,10 +85,11 @@ pub fn conv2d(
     let y = rec.alloc(&out_shape, label)?;
     let kernel = Kernel::new("conv", "conv2d")
         .u32("KSIZE", geo.k as u32)
+        .u32("STRIDE", geo.stride as u32)
         .flag("HAS_EMB", emb.is_some())
         .flag("HAS_RESIDUAL", residual.is_some());
     let c4 = w.cout.div_ceil(4);
-    let params = u32s(&[b, t, cin, h, wd, w.cout, ho, wo, geo.stride, geo.pad_before, c4]);
+    let params = u32s(&[b, t, cin, h, wd, w.cout, ho, wo, geo.pad_before, c4]);
     let mut bindings = vec![(1, x), (2, &w.packed), (3, &w.bias), (4, &y)];
     bindings.extend(emb.map(|e| (5, e)));
     bindings.extend(residual.map(|r| (6, r)));

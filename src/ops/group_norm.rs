@@ -11,23 +11,30 @@ pub struct GroupNormWeights {
     pub beta: Tensor,
 }
 
+/// Elements per first-stage workgroup (shaders/group_norm.wgsl `CHUNK`).
+const CHUNK: usize = 4096;
+
 /// y = GN(x) (then SiLU when `silu`), x of shape (B, C, ...).
 pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: bool, label: &str) -> Result<Tensor, GpuError> {
     let (b, c) = (x.shape[0], x.shape[1]);
     let spatial: usize = x.shape[2..].iter().product();
     assert_eq!(c % gn.groups, 0, "{label}: {c} channels in {} groups", gn.groups);
     assert_eq!(gn.gamma.numel(), c, "{label}: affine size");
+    let groups = b * gn.groups;
+    let chunks = (c / gn.groups * spatial).div_ceil(CHUNK);
     let mut params = u32s(&[gn.groups, c, spatial, x.numel()]);
     params.push(gn.eps.to_bits());
-    let stats = rec.alloc(&[b * gn.groups, 2], &format!("{label}.stats"))?;
-    let groups = b * gn.groups;
-    let stats_kernel = Kernel::new("group_norm", "group_norm_stats").flag("APPLY", false).flag("SILU", false);
-    let grid = [groups.min(65535) as u32, groups.div_ceil(65535) as u32, 1];
-    rec.push(Dispatch::new(rec.gpu, &stats_kernel, format!("{label}.stats"), &params, &[(1, x), (2, &stats)], grid)?);
+    params.extend(u32s(&[chunks]));
+    let partials = rec.alloc(&[groups * chunks, 2], &format!("{label}.partials"))?;
+    let stats = rec.alloc(&[groups, 2], &format!("{label}.stats"))?;
+    let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", entry == "group_norm_apply").flag("SILU", silu);
+    let reduce = [(1, x), (2, &partials)];
+    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_partials"), format!("{label}.partials"), &params, &reduce, grid_1d(groups * chunks, 1))?);
+    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &[(2, &partials), (3, &stats)], grid_1d(groups, 64))?);
     let y = rec.alloc(&x.shape, label)?;
-    let apply = Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu);
-    let bindings = [(1, x), (2, &stats), (3, &gn.gamma), (4, &gn.beta), (5, &y)];
-    rec.push(Dispatch::new(rec.gpu, &apply, label, &params, &bindings, grid_1d(x.numel(), 64))?);
+    let bindings = [(1, x), (3, &stats), (4, &gn.gamma), (5, &gn.beta), (6, &y)];
+    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_apply"), label, &params, &bindings, grid_1d(x.numel(), 64))?);
+    rec.release(partials);
     rec.release(stats);
     Ok(y)
 }
@@ -82,8 +89,10 @@ mod tests {
     }
 
     #[test]
-    fn group_norm_large_mean_and_long_groups() {
-        // A large offset checks the two-pass variance; 3 * 33 * 41 elements span many tiles.
-        check(&[1, 9, 1, 33, 41], 3, 1e-5, true, 200.0, 13);
+    fn group_norm_large_mean_and_multi_chunk_groups() {
+        // A large offset checks the variance merge; groups of 3 * 2 * 33 * 41 elements span 2 chunks
+        // with a ragged last one.
+        check(&[2, 9, 2, 33, 41], 3, 1e-5, true, 200.0, 13);
+        check(&[1, 2, 3, 67, 61], 1, 1e-6, false, -50.0, 14);
     }
 }

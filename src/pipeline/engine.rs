@@ -269,9 +269,23 @@ impl Engine {
         }
         let encoded = frames.iter().map(|f| self.encode(&f.hand_image())).collect::<Result<Vec<_>, _>>()?;
         let orders: Vec<Vec<usize>> = targets.iter().map(|&k| frame_order(t, k)).collect();
-        let conds: Vec<Vec<f32>> = orders.iter().map(|o| self.conditioning(&encoded, frames, o)).collect();
+        self.inpaint_orders(frames, &encoded, orders, steps, eta, noise, progress)
+    }
+
+    /// Inpaints the last frame of each order (T indices into `frames`, context first, target last) as
+    /// one batch, from `encoded` (`encode` of each indexed frame's `hand_image`; others may be empty).
+    #[allow(clippy::too_many_arguments)]
+    pub fn inpaint_orders(&mut self, frames: &[PreparedFrame], encoded: &[Vec<f32>], orders: Vec<Vec<usize>>, steps: usize, eta: f64, noise: NoiseInput, progress: &mut dyn FnMut(usize)) -> Result<Vec<Inpainted>, EngineError> {
+        let (t, s) = (self.cfg.unet.frames, self.cfg.image_size());
+        if let Some(o) = orders.iter().find(|o| o.len() != t || o.iter().any(|&f| f >= frames.len() || f >= encoded.len() || encoded[f].is_empty())) {
+            return Err(EngineError::Input(format!("frame order {o:?}: the model takes {t} of the {} frames, each encoded", frames.len())));
+        }
+        if orders.is_empty() {
+            return Ok(Vec::new());
+        }
+        let conds: Vec<Vec<f32>> = orders.iter().map(|o| self.conditioning(encoded, frames, o)).collect();
         let schedule = self.schedule(steps, eta)?;
-        let batch = targets.len();
+        let batch = orders.len();
         let latents = {
             let sampler = self.sampler(batch, schedule.len())?;
             sampler.prepare(&conds.concat(), noise).map_err(EngineError::Input)?;
