@@ -1,8 +1,11 @@
 // Per-frame 2-D convolution, KSIZE x KSIZE, stride STRIDE, zero padding `pad` on the top/left (the
 // bottom/right padding follows from the output size, which gives the VQ encoder's asymmetric pad).
-// Layout (B, C, T, H, W): frame f of batch row b is one image. Each invocation computes 4 output
-// channels x 4 adjacent output columns from register accumulators; the weights are repacked at load
-// as [ci][ky][kx][cout4] vec4s so one load feeds 16 FMAs.
+// Layout (B, C, T, H, W): frame f of batch row b is one image. The weights are repacked at load as
+// [ci][ky][kx][cout4] vec4s (the GEMM's K x N operand). Two schedules of the same implicit GEMM:
+//   conv2d: register blocks, no shared memory (fastest on CPU adapters such as lavapipe, where
+//     every workgroup-memory access is a gather): 4 output channels x 4 adjacent columns.
+//   conv2d_tiled: 64 pixels x 64 channels per workgroup through workgroup-memory tiles of K = 16
+//     (for GPUs), 4 x 4 per invocation.
 // Epilogue: + bias, + emb[co] (HAS_EMB, the ResBlock timestep projection), + residual (HAS_RESIDUAL).
 
 struct Params {
@@ -82,27 +85,92 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
         }
     }
 
-    let plane_out = p.hout * p.wout;
     for (var c = 0u; c < 4u; c++) {
-        let co = cq * 4u + c;
-        if (co >= p.cout) {
-            break;
-        }
-        var shift = bias[co];
-#if HAS_EMB
-        shift += emb[co];
-#endif
-        let out_base = ((b * p.cout + co) * p.frames + f) * plane_out + oy * p.wout;
         for (var j = 0u; j < 4u; j++) {
-            let ox = ox0 + j;
-            if (ox >= p.wout) {
-                break;
+            if (ox0 + j < p.wout) {
+                store(b, f, cq * 4u + c, oy * p.wout + ox0 + j, acc[j][c]);
             }
-            var v = acc[j][c] + shift;
-#if HAS_RESIDUAL
-            v += residual[out_base + ox];
+        }
+    }
+}
+
+// y at (b, co, f, pixel) = acc + bias + emb + residual, for co < cout.
+fn store(b: u32, f: u32, co: u32, pixel: u32, acc: f32) {
+    if (co >= p.cout) {
+        return;
+    }
+    let at = ((b * p.cout + co) * p.frames + f) * p.hout * p.wout + pixel;
+    var v = acc + bias[co];
+#if HAS_EMB
+    v += emb[co];
 #endif
-            y[out_base + ox] = v;
+#if HAS_RESIDUAL
+    v += residual[at];
+#endif
+    y[at] = v;
+}
+
+const TILE_M: u32 = 64u;
+const TILE_N4: u32 = 16u;
+const TILE_K: u32 = 16u;
+var<workgroup> a_tile: array<vec4<f32>, TILE_K * TILE_M / 4u>;
+var<workgroup> b_tile: array<vec4<f32>, TILE_K * TILE_N4>;
+
+// Input value of GEMM row `pixel` (of image b, f), column k = (ci, ky, kx); 0 in the padding.
+fn im2col(b: u32, f: u32, pixel: u32, k: u32) -> f32 {
+    let taps = KSIZE * KSIZE;
+    if (pixel >= p.hout * p.wout || k >= p.cin * taps) {
+        return 0.0;
+    }
+    let ci = k / taps;
+    let ky = (k % taps) / KSIZE;
+    let kx = k % KSIZE;
+    let iy = i32((pixel / p.wout) * STRIDE + ky) - i32(p.pad);
+    let ix = i32((pixel % p.wout) * STRIDE + kx) - i32(p.pad);
+    if (iy < 0 || ix < 0 || iy >= i32(p.hin) || ix >= i32(p.win)) {
+        return 0.0;
+    }
+    return x[((b * p.cin + ci) * p.frames + f) * p.hin * p.win + u32(iy) * p.win + u32(ix)];
+}
+
+// Grid: (pixel tiles, channel tiles, images).
+@compute @workgroup_size(256)
+fn conv2d_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let image = wid.z;
+    let b = image / p.frames;
+    let f = image % p.frames;
+    let m0 = wid.x * TILE_M;
+    let n4 = wid.y * TILE_N4;
+    let tx = lid % TILE_N4;
+    let ty = lid / TILE_N4;
+    let k_total = p.cin * KSIZE * KSIZE;
+    var acc = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    for (var k0 = 0u; k0 < k_total; k0 += TILE_K) {
+        // A: TILE_K x TILE_M, stored k-major as vec4s of 4 adjacent pixels; one vec4 per invocation.
+        let ak = lid / (TILE_M / 4u);
+        let am = (lid % (TILE_M / 4u)) * 4u;
+        a_tile[lid] = vec4<f32>(im2col(b, f, m0 + am, k0 + ak), im2col(b, f, m0 + am + 1u, k0 + ak),
+                                im2col(b, f, m0 + am + 2u, k0 + ak), im2col(b, f, m0 + am + 3u, k0 + ak));
+        // B: TILE_K x TILE_N4 vec4s of the packed weights.
+        let bk = k0 + lid / TILE_N4;
+        let bn = n4 + lid % TILE_N4;
+        b_tile[lid] = select(vec4<f32>(0.0), w[min(bk, k_total - 1u) * p.cout4 + min(bn, p.cout4 - 1u)], bk < k_total && bn < p.cout4);
+        workgroupBarrier();
+        for (var kk = 0u; kk < TILE_K; kk++) {
+            let a = a_tile[kk * (TILE_M / 4u) + ty];
+            let wv = b_tile[kk * TILE_N4 + tx];
+            for (var i = 0u; i < 4u; i++) {
+                acc[i] = fma(vec4<f32>(a[i]), wv, acc[i]);
+            }
+        }
+        workgroupBarrier();
+    }
+    for (var i = 0u; i < 4u; i++) {
+        let pixel = m0 + ty * 4u + i;
+        if (pixel < p.hout * p.wout) {
+            for (var c = 0u; c < 4u; c++) {
+                store(b, f, (n4 + tx) * 4u + c, pixel, acc[i][c]);
+            }
         }
     }
 }

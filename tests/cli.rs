@@ -116,3 +116,16 @@ fn empty_target_mask_copies_the_frame() {
     let want: Vec<u8> = r("prep.rgb")[3 * 64 * 64 * 3..].iter().map(|&v| v as u8).collect();
     assert_eq!(got, want);
 }
+
+#[test]
+fn no_adapter_says_how_to_install_one() {
+    let out = Command::new(env!("CARGO_BIN_EXE_vidm"))
+        .arg("info")
+        .env("WGPU_BACKEND", "vulkan")
+        .env("VK_ICD_FILENAMES", "/nonexistent.json")
+        .env("VK_DRIVER_FILES", "/nonexistent.json")
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && log.contains("mesa-vulkan-drivers"), "{log}");
+}

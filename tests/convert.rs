@@ -159,6 +159,42 @@ fn converted_file_runs_without_config_bit_for_bit() {
     }
 }
 
+/// A converted file has no EMA copy: converting it again takes the plain U-Net and changes nothing.
+#[test]
+fn reconverting_changes_nothing() {
+    let (first, report, _) = converted(false);
+    let again = temp("tiny-again.safetensors");
+    let report2 = convert_tiny(first, &again).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((report2.tensors, report2.uses_ema, report2.tensor_bytes), (615, false, report.tensor_bytes));
+    let (a, b) = (SafetensorsFile::open(first).unwrap(), SafetensorsFile::open(&again).unwrap());
+    assert_eq!(a.names(), b.names());
+    for name in a.names() {
+        assert!(bits(&a.read_f32(&name).unwrap()) == bits(&b.read_f32(&name).unwrap()), "{name} changed");
+    }
+}
+
+#[test]
+fn cli_reports_counts_and_savings() {
+    let vidm = |args: &[&str]| std::process::Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
+    let out = temp("cli-f16.safetensors");
+    let (ckpt, config) = (fixture("model.ckpt"), fixture("config.yaml"));
+    let run = vidm(&["convert", ckpt.to_str().unwrap(), out.to_str().unwrap(), "--config", config.to_str().unwrap(), "--half"]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert_eq!(String::from_utf8_lossy(&run.stdout).trim(), out.display().to_string());
+    for part in ["1220 tensors; wrote 615 (EMA U-Net", "f16 tensors", "--half saved 18.8 MB (50%"] {
+        assert!(stderr.contains(part), "{part:?} not in: {stderr}");
+    }
+    // The embedded config makes --config unnecessary from then on.
+    let again = temp("cli-again.safetensors");
+    let run = vidm(&["convert", out.to_str().unwrap(), again.to_str().unwrap()]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let run = vidm(&["convert", config.to_str().unwrap(), temp("cli-bad.safetensors").to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && stderr.starts_with("error: ") && stderr.contains("not a valid safetensors file"), "{stderr}");
+    assert_no_output(&temp("cli-bad.safetensors"));
+}
+
 // ---------------------------------------------------------------- (b) --half
 
 /// Relative to the largest reference value. Rounding every weight to f16 (2^-11 relative) moved

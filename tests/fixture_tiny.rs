@@ -133,3 +133,14 @@ fn schedule_scalars_match_the_reference() {
         assert_eq!(st.sqrt_a, r("ddim.step_a_t")[i].sqrt(), "sqrt(a) at {i}");
     }
 }
+
+/// The demo's 200 steps (about a minute on lavapipe, so not in the default suite).
+#[test]
+#[ignore]
+fn ddim_200_steps() {
+    let mut e = engine();
+    let noise = NoiseInput::Given { x_t: r("ddim200.x_T"), noise: r("ddim200.noise") };
+    let out = e.inpaint(&frames(S), &[3], 200, 1.0, noise, &mut |_| {}).unwrap();
+    assert_rel(&out[0].latent, &r("ddim200.samples"), 1e-4, "ddim200 samples");
+    assert_pixels(&out[0].result.data, &pixels("ddim200.out.rgb_paste"), "ddim200 rgb_paste");
+}

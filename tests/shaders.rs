@@ -7,7 +7,9 @@ fn kernels() -> Vec<Kernel> {
     for (k, stride) in [(1, 1), (3, 1), (3, 2)] {
         for emb in [false, true] {
             for res in [false, true] {
-                all.push(Kernel::new("conv", "conv2d").u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res));
+                for entry in ["conv2d", "conv2d_tiled"] {
+                    all.push(Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res));
+                }
             }
         }
     }
@@ -26,6 +28,9 @@ fn kernels() -> Vec<Kernel> {
     all.push(Kernel::new("resample", "upsample_nearest2x"));
     all.push(Kernel::new("sampler", "assemble_input"));
     all.push(Kernel::new("sampler", "ddim_step"));
+    for entry in ["copy_visible", "pull", "push", "relax"] {
+        all.push(Kernel::new("temporal", entry));
+    }
     all
 }
 

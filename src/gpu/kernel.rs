@@ -20,6 +20,7 @@ pub const SHADER_FAMILIES: &[(&str, &str)] = &[
     ("quantize", include_str!("../../shaders/quantize.wgsl")),
     ("resample", include_str!("../../shaders/resample.wgsl")),
     ("sampler", include_str!("../../shaders/sampler.wgsl")),
+    ("temporal", include_str!("../../shaders/temporal.wgsl")),
 ];
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");

@@ -61,7 +61,28 @@ impl ConvWeights {
     }
 }
 
-/// y = conv(x) + bias [+ emb[co]] [+ residual], x and y (B, C, T, H, W).
+/// How the implicit GEMM is scheduled (shaders/conv.wgsl).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConvSchedule {
+    /// Register blocks, no workgroup memory: CPU adapters.
+    Register,
+    /// Workgroup-memory tiles: GPUs.
+    Tiled,
+}
+
+impl ConvSchedule {
+    /// `VIDM_CONV=register|tiled` overrides the choice by device type.
+    pub fn for_device(device_type: wgpu::DeviceType) -> ConvSchedule {
+        match std::env::var("VIDM_CONV").as_deref() {
+            Ok("register") => ConvSchedule::Register,
+            Ok("tiled") => ConvSchedule::Tiled,
+            _ if device_type == wgpu::DeviceType::Cpu => ConvSchedule::Register,
+            _ => ConvSchedule::Tiled,
+        }
+    }
+}
+
+/// y = conv(x) + bias [+ emb[co]] [+ residual], x and y (B, C, T, H, W), scheduled for the device.
 pub fn conv2d(
     rec: &mut Recorder,
     x: &Tensor,
@@ -69,6 +90,21 @@ pub fn conv2d(
     geo: ConvGeometry,
     emb: Option<&Tensor>,
     residual: Option<&Tensor>,
+    label: &str,
+) -> Result<Tensor, GpuError> {
+    let schedule = ConvSchedule::for_device(rec.gpu.device.info.device_type);
+    conv2d_scheduled(rec, x, w, geo, emb, residual, schedule, label)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn conv2d_scheduled(
+    rec: &mut Recorder,
+    x: &Tensor,
+    w: &ConvWeights,
+    geo: ConvGeometry,
+    emb: Option<&Tensor>,
+    residual: Option<&Tensor>,
+    schedule: ConvSchedule,
     label: &str,
 ) -> Result<Tensor, GpuError> {
     let [b, cin, t, h, wd] = dims5(&x.shape);
@@ -83,18 +119,20 @@ pub fn conv2d(
         assert_eq!(r.shape, out_shape, "{label}: residual");
     }
     let y = rec.alloc(&out_shape, label)?;
-    let kernel = Kernel::new("conv", "conv2d")
+    let (entry, groups) = match schedule {
+        ConvSchedule::Register => ("conv2d", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(4) * b * t, 64)),
+        ConvSchedule::Tiled => ("conv2d_tiled", [(ho * wo).div_ceil(64) as u32, w.cout.div_ceil(64) as u32, (b * t) as u32]),
+    };
+    let kernel = Kernel::new("conv", entry)
         .u32("KSIZE", geo.k as u32)
         .u32("STRIDE", geo.stride as u32)
         .flag("HAS_EMB", emb.is_some())
         .flag("HAS_RESIDUAL", residual.is_some());
-    let c4 = w.cout.div_ceil(4);
-    let params = u32s(&[b, t, cin, h, wd, w.cout, ho, wo, geo.pad_before, c4]);
+    let params = u32s(&[b, t, cin, h, wd, w.cout, ho, wo, geo.pad_before, w.cout.div_ceil(4)]);
     let mut bindings = vec![(1, x), (2, &w.packed), (3, &w.bias), (4, &y)];
     bindings.extend(emb.map(|e| (5, e)));
     bindings.extend(residual.map(|r| (6, r)));
-    let threads = wo.div_ceil(4) * ho * c4 * b * t;
-    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, grid_1d(threads, 64))?);
+    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, groups)?);
     Ok(y)
 }
 
@@ -137,6 +175,12 @@ mod tests {
     use crate::ops::testing::{assert_close, gpu, random};
 
     fn check(shape: [usize; 5], cout: usize, geo: ConvGeometry, with_emb: bool, with_residual: bool, seed: u64) {
+        for schedule in [ConvSchedule::Register, ConvSchedule::Tiled] {
+            check_scheduled(shape, cout, geo, with_emb, with_residual, seed, schedule);
+        }
+    }
+
+    fn check_scheduled(shape: [usize; 5], cout: usize, geo: ConvGeometry, with_emb: bool, with_residual: bool, seed: u64, schedule: ConvSchedule) {
         let gpu = gpu();
         let mut rec = Recorder::new(&gpu);
         let [b, cin, t, h, wd] = shape;
@@ -160,11 +204,11 @@ mod tests {
         let et = Tensor::from_f32(&gpu, &emb, &[cout], "emb").unwrap();
         let rt = Tensor::from_f32(&gpu, &res, &out_shape, "res").unwrap();
         let wt = ConvWeights::upload(&rec, &w, &bias, cout, cin, geo.k, "w").unwrap();
-        let y = conv2d(&mut rec, &xt, &wt, geo, with_emb.then_some(&et), with_residual.then_some(&rt), "conv").unwrap();
+        let y = conv2d_scheduled(&mut rec, &xt, &wt, geo, with_emb.then_some(&et), with_residual.then_some(&rt), schedule, "conv").unwrap();
         let (program, _) = rec.finish();
         program.run(&gpu).unwrap();
         assert_eq!(y.shape, out_shape);
-        assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-4, 1e-5, &format!("conv {shape:?}->{cout} {geo:?}"));
+        assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-4, 1e-5, &format!("{schedule:?} conv {shape:?}->{cout} {geo:?}"));
     }
 
     #[test]
@@ -177,6 +221,12 @@ mod tests {
     fn conv1x1_with_epilogues() {
         check([2, 9, 2, 5, 7], 6, ConvGeometry::POINTWISE, false, true, 3);
         check([1, 4, 3, 3, 3], 5, ConvGeometry::POINTWISE, true, false, 4);
+    }
+
+    #[test]
+    fn conv_spans_several_tiles() {
+        // 70 output channels and 9 x 11 x 3 frames span more than one 64 x 64 tile; K = 21 * 9 is ragged.
+        check([1, 21, 3, 9, 11], 70, ConvGeometry::SAME3, true, true, 7);
     }
 
     #[test]

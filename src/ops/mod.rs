@@ -12,6 +12,7 @@ pub mod linear;
 pub mod quantize;
 pub mod resample;
 pub mod sampler;
+pub mod temporal;
 
 #[cfg(test)]
 pub(crate) mod testing;
