@@ -654,3 +654,288 @@ fn finish_rows(rows: &mut [Row]) -> (f64, String, f64, String) {
     (gemm, gemm_row, stream, stream_row)
 }
 
+fn measure_unet(planned: Planned, case: &UnetCase, opts: &BenchOptions, best_gemm: f64, log: &mut dyn FnMut(&str)) -> Result<Row, BenchError> {
+    let cfg = ModelConfig::preset(&case.config)?;
+    let u = &cfg.unet;
+    let cond_len = case.batch * u.frames * (u.in_channels - u.out_channels) * u.image_size * u.image_size;
+    let started = Instant::now();
+    let engine_opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(opts.adapter.clone()), tap_every_op: false };
+    let mut engine = Engine::random(cfg, opts.seed, &engine_opts)?;
+    let gpu = engine.gpu.clone();
+    let scalars = engine.schedule(1, 1.0)?.step(0);
+    let sampler = engine.sampler(case.batch, 1)?;
+    sampler.prepare(&vec![0.0; cond_len], NoiseInput::Seed(opts.seed)).map_err(EngineError::Input)?;
+    log(&format!("{}: random-weight engine built in {:.1} s, {} dispatches per step", planned.name, started.elapsed().as_secs_f64(), sampler.dispatches()));
+    // A warm-up run (first-dispatch compiles) only where an evaluation is expected to fit the budget.
+    let warmup = usize::from(planned.gflop / best_gemm <= opts.budget_s || best_gemm.is_nan());
+    let s = sample(warmup, opts.runs(), Duration::from_secs_f64(opts.budget_s), |s| {
+        let t0 = Instant::now();
+        sampler.step(&scalars);
+        s.host.push(ms(t0.elapsed()));
+        gpu.wait()?;
+        s.wall.push(ms(t0.elapsed()));
+        s.gpu.extend(sampler.profile(&gpu)?.map(|p| p.iter().map(|d| d.1).sum::<f64>()));
+        Ok(())
+    })?;
+    Ok(row(planned, warmup, &s, sampler.dispatches()))
+}
+
+/// Runs the rows `opts` selects; `log` gets a line per finished row.
+pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, BenchError> {
+    let planned = plan(opts)?;
+    let load_before = load_average();
+    let gpu = Gpu::new(&AdapterRequest::from_arg_or_env(opts.adapter.clone()))?;
+    let budget = Duration::from_secs_f64(opts.budget_s);
+    let mut rows: Vec<Row> = Vec::with_capacity(planned.len());
+    for (i, p) in planned.into_iter().enumerate() {
+        let r = match p.case.clone() {
+            Case::Kernel(k) => {
+                let program = k.record(&gpu, opts.seed + i as u64)?;
+                let s = sample(1, opts.runs(), budget, |s| time_program(&gpu, &program, s))?;
+                row(p, 1, &s, program.len())
+            }
+            Case::Unet(u) => {
+                let best_gemm = best(&rows, "conv1x1", |r| r.gflops).map_or(f64::NAN, |r| r.gflops);
+                measure_unet(p, &u, opts, best_gemm, log)?
+            }
+        };
+        log(&format!("{:<46} {:>11} ms {:>8} GFLOP/s {:>8} GB/s  ({} runs)", r.planned.name, num(r.time_ms), num(r.gflops), num(r.gbps), r.runs));
+        rows.push(r);
+    }
+    let (best_gemm_gflops, best_gemm_row, best_stream_gbps, best_stream_row) = finish_rows(&mut rows);
+    let info = &gpu.device.info;
+    let timing = if has_timestamps(&gpu) {
+        "GPU timestamps (sum of per-dispatch times, Program::profile)"
+    } else {
+        "wall clock (submit to completion)"
+    };
+    Ok(Report {
+        tool: format!("vidm {}", env!("CARGO_PKG_VERSION")),
+        adapter: info.name.clone(),
+        backend: format!("{:?}", info.backend),
+        device_type: format!("{:?}", info.device_type),
+        driver: format!("{} {}", info.driver, info.driver_info),
+        timing: format!("{timing}; median of up to {} runs after 1 warm-up, {} s per row", opts.runs(), opts.budget_s),
+        date: utc(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())),
+        short: opts.short,
+        shapes: opts.shapes(),
+        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        load_before,
+        load_after: load_average(),
+        best_gemm_gflops,
+        best_gemm_row,
+        best_stream_gbps,
+        best_stream_row,
+        rows,
+    })
+}
+
+/// `vidm bench`: the table on stdout, progress on stderr, JSON when asked.
+pub fn main(opts: &BenchOptions) -> Result<(), BenchError> {
+    let text = if opts.list {
+        serde_json::to_string_pretty(&serde_json::json!({ "cases": plan(opts)? }))?
+    } else {
+        let report = run(opts, &mut |line| eprintln!("{line}"))?;
+        print!("{}", report.table());
+        serde_json::to_string_pretty(&report)?
+    };
+    match &opts.json {
+        Some(path) => std::fs::write(path, text + "\n")?,
+        None if opts.list => println!("{text}"),
+        None => {}
+    }
+    Ok(())
+}
+
+fn load_average() -> Option<String> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    Some(text.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+}
+
+/// ISO 8601 UTC of a Unix time (days to civil date after H. Hinnant).
+fn utc(secs: u64) -> String {
+    let (days, rem) = ((secs / 86400) as i64, secs % 86400);
+    let z = days + 719_468;
+    let (era, doe) = (z.div_euclid(146_097), z.rem_euclid(146_097));
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let (d, m) = (doy - (153 * mp + 2) / 5 + 1, if mp < 10 { mp + 3 } else { mp - 9 });
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", rem / 3600, rem / 60 % 60, rem % 60)
+}
+
+fn num(v: f64) -> String {
+    match v.abs() {
+        a if !a.is_finite() => "-".into(),
+        a if a >= 100.0 => format!("{v:.0}"),
+        a if a >= 10.0 => format!("{v:.1}"),
+        a if a >= 1.0 => format!("{v:.2}"),
+        _ => format!("{v:.3}"),
+    }
+}
+
+fn pct(v: f64) -> String {
+    if !v.is_finite() {
+        "-".into()
+    } else if v < 0.1 {
+        format!("{:.1}%", v * 100.0)
+    } else {
+        format!("{:.0}%", v * 100.0)
+    }
+}
+
+/// Columns padded to their widest cell; the first two left-aligned, the rest right-aligned.
+fn render(header: &[&str], cells: &[Vec<String>]) -> String {
+    let width: Vec<usize> = (0..header.len()).map(|c| cells.iter().map(|r| r[c].len()).chain([header[c].len()]).max().unwrap_or(0)).collect();
+    let line = |r: Vec<&str>| {
+        let cols: Vec<String> = r.iter().enumerate().map(|(c, v)| if c < 2 { format!("{v:<w$}", w = width[c]) } else { format!("{v:>w$}", w = width[c]) }).collect();
+        cols.join("  ").trim_end().to_string() + "\n"
+    };
+    let mut out = line(header.to_vec());
+    out += &line(width.iter().map(|&w| "-".repeat(w)).collect::<Vec<_>>().iter().map(String::as_str).collect());
+    for r in cells {
+        out += &line(r.iter().map(String::as_str).collect());
+    }
+    out
+}
+
+impl Report {
+    pub fn table(&self) -> String {
+        let mut out = format!("vidm bench: {} ({}, {}), driver {}\n", self.adapter, self.backend, self.device_type, self.driver);
+        out += &format!("timing: {}\n", self.timing);
+        let load = |l: &Option<String>| l.clone().unwrap_or_else(|| "?".into());
+        out += &format!("{} ({} mode, kernel shapes of '{}'); {} CPUs, load {} -> {}\n", self.date, if self.short { "short" } else { "full" }, self.shapes, self.cpus, load(&self.load_before), load(&self.load_after));
+        out += &format!("best GEMM {} GFLOP/s ({}); best streaming {} GB/s ({})\n\n", num(self.best_gemm_gflops), self.best_gemm_row, num(self.best_stream_gbps), self.best_stream_row);
+        let cells: Vec<Vec<String>> = self
+            .rows
+            .iter()
+            .map(|r| {
+                let p = &r.planned;
+                vec![p.name.clone(), p.shape.clone(), r.runs.to_string(), num(r.time_ms), num(r.gflops), num(r.gbps), pct(r.of_best_gemm), r.bound.clone(), pct(r.of_floor)]
+            })
+            .collect();
+        out += &render(&["row", "shape", "runs", "ms", "GFLOP/s", "GB/s", "of GEMM", "bound", "of floor"], &cells);
+        let unets: Vec<Vec<String>> = self
+            .rows
+            .iter()
+            .filter(|r| r.planned.kind == "unet")
+            .map(|r| {
+                let host = r.host_submit_ms.map_or("-".into(), num);
+                vec![r.planned.name.clone(), num(r.planned.gflop), num(r.planned.gbytes), r.dispatches.to_string(), num(r.time_ms), num(r.wall_ms), host, num(200.0 * r.time_ms / 1e3)]
+            })
+            .collect();
+        if !unets.is_empty() {
+            out += "\n";
+            out += &render(&["U-Net step", "GFLOP", "GB moved", "dispatches", "ms", "wall ms", "host submit ms", "s/frame at 200 steps"], &unets);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    fn gflop(costs: &[OpCost], keep: impl Fn(&OpCost) -> bool) -> f64 {
+        costs.iter().filter(|c| keep(c)).map(|c| c.flops).sum::<f64>() / 1e9
+    }
+
+    fn close(got: f64, want: f64, what: &str) {
+        // The spec rounds to 2 decimals.
+        assert!((got - want).abs() <= 0.006, "{what}: {got:.4} GFLOP, spec {want}");
+    }
+
+    #[test]
+    fn flop_counter_reproduces_spec_8_2() {
+        let costs = unet_costs(&ModelConfig::default_full().unet, 1);
+        close(gflop(&costs, |_| true), 1347.43, "total");
+        let kinds = [
+            (OpKind::Conv3x3, 1035.15),
+            (OpKind::Skip1x1, 40.53),
+            (OpKind::AttnProj, 79.99),
+            (OpKind::AttnScores, 94.76),
+            (OpKind::AttnValues, 94.76),
+            (OpKind::TimeJoin, 2.15),
+            (OpKind::FinalConv, 0.06),
+            (OpKind::Linear, 0.04),
+        ];
+        for (kind, want) in kinds {
+            close(gflop(&costs, |c| c.kind == kind), want, &format!("{kind:?}"));
+        }
+        for (side, conv3, skip, proj, scores) in [(64, 425.73, 15.03, 0.0, 0.0), (32, 338.23, 13.96, 42.95, 85.90), (16, 186.03, 8.05, 24.16, 8.05), (8, 85.16, 3.49, 12.88, 0.81)] {
+            let at = |kind: OpKind| gflop(&costs, |c| c.kind == kind && c.side == side);
+            close(at(OpKind::Conv3x3), conv3, &format!("3x3 at {side}"));
+            close(at(OpKind::Skip1x1), skip, &format!("skip at {side}"));
+            close(at(OpKind::AttnProj), proj, &format!("qkv+proj at {side}"));
+            close(at(OpKind::AttnScores), scores, &format!("QK at {side}"));
+        }
+        // Weight traffic alone is the U-Net's 1.55 GB of parameters; activations come on top.
+        let gb = costs.iter().map(|c| c.bytes).sum::<f64>() / 1e9;
+        assert!(gb > 1.55 && gb < 20.0, "{gb} GB");
+    }
+
+    #[test]
+    fn full_plan_has_the_models_shapes() {
+        let opts = BenchOptions::parse_from(["bench"]);
+        let names: Vec<String> = plan(&opts).unwrap().into_iter().map(|p| p.name).collect();
+        for want in [
+            "conv3x3 unet@64 256->256",
+            "conv3x3 unet@32 512->512",
+            "conv3x3 unet@16 768->768",
+            "conv3x3 unet@8 1024->1024",
+            "conv3x3 unet@8 2048->1024 (output_blocks.0)",
+            "conv3x3 vq@256 128->128",
+            "conv3x3 vq@128 256->256",
+            "conv3x3 vq@64 512->512",
+            "conv1x1 attn@32 512->1536 (qkv)",
+            "gn+silu unet@64 c256",
+            "attention L4096 d64 h8",
+            "attention L1024 d96 h8",
+            "attention L256 d128 h8",
+            "quantize 64x64 x 8192 codes",
+            "unet tiny",
+            "unet medium",
+            "unet full",
+        ] {
+            assert!(names.iter().any(|n| n == want), "no row {want}: {names:?}");
+        }
+        let mut unique = names.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), names.len(), "row names are unique");
+        let unet_only = plan(&BenchOptions::parse_from(["bench", "--unet", "--config", "tiny"])).unwrap();
+        assert!(unet_only.iter().all(|p| p.probe || p.kind == "unet") && unet_only.iter().any(|p| p.kind == "conv1x1") && unet_only.iter().any(|p| p.kind == "concat"));
+    }
+
+    #[test]
+    fn utc_dates() {
+        assert_eq!(utc(0), "1970-01-01T00:00:00Z");
+        assert_eq!(utc(1_700_000_000), "2023-11-14T22:13:20Z");
+        assert_eq!(utc(951_782_400), "2000-02-29T00:00:00Z");
+    }
+
+    #[test]
+    fn short_bench_rows_are_well_formed() {
+        let opts = BenchOptions::parse_from(["bench", "--short", "--shapes", "tiny", "--config", "tiny"]);
+        let report = run(&opts, &mut |_| {}).unwrap();
+        assert!(report.best_gemm_gflops > 0.0 && report.best_stream_gbps > 0.0);
+        let kinds: std::collections::HashSet<&str> = report.rows.iter().map(|r| r.planned.kind.as_str()).collect();
+        for k in ["conv3x3", "conv1x1", "group_norm", "attention", "quantize", "concat", "unet"] {
+            assert!(kinds.contains(k), "no {k} row");
+        }
+        for r in &report.rows {
+            let what = &r.planned.name;
+            assert!(r.runs == 1 && r.warmup <= 1 && r.dispatches >= 1, "{what}");
+            assert!(r.time_ms > 0.0 && r.wall_ms > 0.0 && r.gflops >= 0.0 && r.gbps > 0.0, "{what}: {r:?}");
+            assert!(r.of_best_gemm.is_finite() && r.of_floor > 0.0 && ["flops", "bytes"].contains(&r.bound.as_str()), "{what}: {r:?}");
+            assert_eq!(r.host_submit_ms.is_some(), r.planned.kind == "unet", "{what}");
+        }
+        let json = serde_json::to_value(&report).unwrap();
+        assert_eq!(json["rows"].as_array().unwrap().len(), report.rows.len());
+        assert!(json["rows"][0]["case"]["op"].is_string() && json["adapter"].is_string() && json["timing"].is_string());
+        let table = report.table();
+        assert!(report.rows.iter().all(|r| table.contains(&r.planned.name)));
+    }
+}

@@ -12,3 +12,4 @@ pub mod rng;
 pub mod sampler;
 pub mod model;
 pub mod pipeline;
+pub mod bench;

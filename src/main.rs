@@ -183,6 +183,8 @@ fn inpaint(
         let bar = ProgressBar::new(engine.schedule(steps, eta)?.len() as u64);
         bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").expect("valid template").progress_chars("=> "));
         bar.set_message("sampling");
+        let sampler = engine.sampler(targets.len(), engine.schedule(steps, eta)?.len())?;
+        eprintln!("U-Net step: {} dispatches in one pass, {:.1} MB of activations", sampler.dispatches(), sampler.activation_bytes as f64 / 1e6);
         let started = std::time::Instant::now();
         let rows = engine.inpaint(&clip.frames, &targets, steps, eta, noise, &mut |i| bar.set_position(i as u64))?;
         bar.finish();

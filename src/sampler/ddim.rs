@@ -28,6 +28,8 @@ pub struct DdimSampler {
     noise: Tensor,
     taps: Vec<(String, Tensor)>,
     temb_dim: usize,
+    /// Bytes of activation buffers the recorded step uses (its whole memory plan).
+    pub activation_bytes: u64,
 }
 
 impl DdimSampler {
@@ -50,8 +52,9 @@ impl DdimSampler {
         let eps = unet.forward(&mut rec, weights, &step, StepScalars::HEADER, &xc)?;
         rec.release(xc);
         ddim_step(&mut rec, &step, &x, &eps, &noise, "ddim_step")?;
+        let activation_bytes = rec.allocated_bytes() + [&step, &x, &cond, &noise].iter().map(|t| t.bytes()).sum::<u64>();
         let (program, taps) = rec.finish();
-        Ok(DdimSampler { gpu: gpu.clone(), batch, steps, latent: [c, h, h], program, step, x, cond, noise, taps, temb_dim })
+        Ok(DdimSampler { gpu: gpu.clone(), batch, steps, latent: [c, h, h], program, step, x, cond, noise, taps, temb_dim, activation_bytes })
     }
 
     pub fn dispatches(&self) -> usize {
