@@ -939,3 +939,37 @@ mod tests {
         assert!(report.rows.iter().all(|r| table.contains(&r.planned.name)));
     }
 }
+#[cfg(test)]
+mod scratch_experiment {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn pass_vs_profile() {
+        let engine = Engine::random(ModelConfig::preset("medium").unwrap(), 1, &EngineOptions::default()).unwrap();
+        let gpu = engine.gpu.clone();
+        for (name, program) in [("encoder", &engine.encoder().program), ("decoder", &engine.decoder().program)] {
+            program.run(&gpu).unwrap();
+            for _ in 0..3 {
+                let t0 = Instant::now();
+                program.run(&gpu).unwrap();
+                let wall = ms(t0.elapsed());
+                let sum: f64 = program.profile(&gpu).unwrap().unwrap().iter().map(|d| d.1).sum();
+                let q = gpu.wgpu().create_query_set(&wgpu::QuerySetDescriptor { label: None, ty: wgpu::QueryType::Timestamp, count: 2 });
+                let resolved = gpu.wgpu().create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
+                let mut enc = gpu.wgpu().create_command_encoder(&Default::default());
+                {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: Some(wgpu::ComputePassTimestampWrites { query_set: &q, beginning_of_pass_write_index: Some(0), end_of_pass_write_index: Some(1) }) });
+                    program.encode(&mut pass);
+                }
+                enc.resolve_query_set(&q, 0..2, &resolved, 0);
+                let t = Tensor { buffer: std::sync::Arc::new(resolved), shape: vec![4], dtype: crate::gpu::DType::U32 };
+                let t1 = Instant::now();
+                gpu.queue().submit([enc.finish()]);
+                let w = t.read_u32(&gpu).unwrap();
+                let wall2 = ms(t1.elapsed());
+                let pass = ((w[2] as u64 | (w[3] as u64) << 32) - (w[0] as u64 | (w[1] as u64) << 32)) as f64 * gpu.queue().get_timestamp_period() as f64 / 1e6;
+                println!("{name} ({} dispatches): wall {wall:.1} ms, per-dispatch sum {sum:.1} ms, one-pass timestamps {pass:.1} ms (wall {wall2:.1})", program.len());
+            }
+        }
+    }
+}

@@ -41,6 +41,9 @@ enum Command {
         #[arg(long)]
         half: bool,
     },
+    /// Time the kernels at the model's shapes and whole U-Net evaluations (FLOPs, bytes, the
+    /// adapter's best GEMM rate); see BENCHMARKS.md.
+    Bench(vidm::bench::BenchOptions),
     /// Print the adapter the engine would use, its features and limits.
     Info {
         #[arg(long)]
@@ -255,6 +258,7 @@ fn convert(input: &Path, output: &Path, config: Option<PathBuf>, half: bool) -> 
 fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
+        Command::Bench(opts) => Ok(vidm::bench::main(&opts)?),
         Command::Info { adapter } => {
             let device = Device::new(&AdapterRequest::from_arg_or_env(adapter))?;
             print!("{}", device.report());

@@ -4,7 +4,7 @@
 //! the full-size key list fits the authors' state dict; fuzz-found inputs stay fixed.
 
 mod common;
-#[path = "../fuzz/harness.rs"]
+#[path = "../fuzz/src/lib.rs"]
 mod harness;
 
 use common::*;

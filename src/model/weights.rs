@@ -384,3 +384,37 @@ impl TensorSource for RandomWeights {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A source with the given names and shapes (no data needed to check names).
+    fn source(entries: &[(&str, &[usize])]) -> Arc<dyn TensorSource> {
+        let params: Vec<Param> = entries.iter().map(|(k, s)| Param { key: k.to_string(), shape: s.to_vec(), layout: Layout::Plain }).collect();
+        Arc::new(RandomWeights::new(&params, &[], 0))
+    }
+
+    #[test]
+    fn ema_names_strip_every_dot_below_the_wrapper() {
+        let vb = VarBuilder::collecting().pp("model").pp("diffusion_model").ema("model_ema.", "model");
+        assert_eq!(vb.pp("input_blocks").pp(4).pp(1).pp("qkv").get("weight", &[1]).key, "model_ema.diffusion_modelinput_blocks41qkvweight");
+        assert_eq!(vb.pp("out").pp(4).get("bias", &[1]).key, "model_ema.diffusion_modelout4bias");
+    }
+
+    #[test]
+    fn every_problem_is_listed_at_once() {
+        let src = source(&[("a.weight", &[2, 3]), ("b.weight", &[4]), ("stray", &[1]), ("ignored.x", &[1])]);
+        let vb = VarBuilder::new(src);
+        vb.pp("a").get("weight", &[3, 2]);
+        vb.pp("b").get("weight", &[4]);
+        vb.pp("c").get("weight", &[5]);
+        let err = vb.finish(&|k| k.starts_with("ignored.")).unwrap_err();
+        let WeightsError::Mismatch(m) = &err else { panic!("{err}") };
+        assert_eq!(m.missing, vec![("c.weight".to_string(), vec![5])]);
+        assert_eq!(m.misshaped, vec![("a.weight".to_string(), vec![3, 2], vec![2, 3])]);
+        assert_eq!(m.unexpected, vec!["stray".to_string()]);
+        let text = err.to_string();
+        assert!(text.contains("1 missing, 1 mis-shaped, 1 unexpected") && text.contains("missing c.weight"), "{text}");
+    }
+}

@@ -19,7 +19,7 @@ pub struct Clip {
     pub frames: Vec<PreparedFrame>,
 }
 
-const FRAME_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
+pub const FRAME_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
 
 /// Sorted image files of `dir` with one of `extensions`.
 pub fn list_images(dir: &Path, extensions: &[&str]) -> Result<Vec<PathBuf>, ClipError> {

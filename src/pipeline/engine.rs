@@ -132,6 +132,15 @@ pub struct Inpainted {
     pub result: Rgb8,
 }
 
+/// Rows `first..first + count` of each of `blocks` consecutive (rows, ...) blocks of `data`.
+fn rows_of(data: &[f32], blocks: usize, rows: usize, first: usize, count: usize) -> Result<Vec<f32>, EngineError> {
+    if data.is_empty() || data.len() % (blocks * rows) != 0 {
+        return Err(EngineError::Input(format!("{} noise values do not split into {blocks} x {rows} rows", data.len())));
+    }
+    let row = data.len() / (blocks * rows);
+    Ok(data.chunks(rows * row).flat_map(|block| block[first * row..(first + count) * row].iter().copied()).collect())
+}
+
 /// Row order of the demo: the other frames ascending, then the target (VIDM-SPEC §1.5).
 pub fn frame_order(frames: usize, target: usize) -> Vec<usize> {
     (0..frames).filter(|&f| f != target).chain(std::iter::once(target)).collect()
@@ -234,6 +243,19 @@ impl Engine {
         Ok((codes, self.decoder.tap("image").expect("recorded").read_f32(&self.gpu)?))
     }
 
+    /// The largest batch up to `want` whose step fits the adapter's binding limits (the full model
+    /// at B = 4 exceeds lavapipe's 128 MiB bindings, B = 1 does not), recording it.
+    pub fn batch_that_fits(&mut self, want: usize, steps: usize) -> Result<usize, GpuError> {
+        let mut batch = want;
+        loop {
+            match self.sampler(batch, steps) {
+                Ok(_) => return Ok(batch),
+                Err(GpuError::Limit { .. }) if batch > 1 => batch = batch.div_ceil(2),
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
     /// The sampler recorded for (batch, steps), recorded on first use.
     pub fn sampler(&mut self, batch: usize, steps: usize) -> Result<&DdimSampler, GpuError> {
         if !self.samplers.contains_key(&(batch, steps)) {
@@ -254,7 +276,8 @@ impl Engine {
     }
 
     /// Inpaints each of `targets` (file indices into `frames`), encoding every frame once and
-    /// sampling all targets as one batch.
+    /// sampling the targets in as few batches as the adapter's limits allow. The noise, seeded or
+    /// given, is laid out for all targets as one batch, as the reference draws it.
     pub fn inpaint(&mut self, frames: &[PreparedFrame], targets: &[usize], steps: usize, eta: f64, noise: NoiseInput, progress: &mut dyn FnMut(usize)) -> Result<Vec<Inpainted>, EngineError> {
         let t = self.cfg.unet.frames;
         let s = self.cfg.image_size();
@@ -285,14 +308,19 @@ impl Engine {
         }
         let conds: Vec<Vec<f32>> = orders.iter().map(|o| self.conditioning(encoded, frames, o)).collect();
         let schedule = self.schedule(steps, eta)?;
-        let batch = orders.len();
-        let latents = {
+        let rows = orders.len();
+        let (x_t, z) = noise.draws(rows * self.cfg.vq.embed_dim * self.cfg.latent_size().pow(2), schedule.len());
+        let chunk = self.batch_that_fits(rows, schedule.len())?;
+        let mut latents = Vec::with_capacity(x_t.len());
+        for first in (0..rows).step_by(chunk) {
+            let batch = chunk.min(rows - first);
             let sampler = self.sampler(batch, schedule.len())?;
-            sampler.prepare(&conds.concat(), noise).map_err(EngineError::Input)?;
-            sampler.run(&schedule, progress)?
-        };
-        let row = latents.len() / batch;
-        let mut out = Vec::with_capacity(batch);
+            let part = NoiseInput::Given { x_t: rows_of(&x_t, 1, rows, first, batch)?, noise: rows_of(&z, schedule.len(), rows, first, batch)? };
+            sampler.prepare(&conds[first..first + batch].concat(), part).map_err(EngineError::Input)?;
+            latents.extend(sampler.run(&schedule, progress)?);
+        }
+        let row = latents.len() / rows;
+        let mut out = Vec::with_capacity(rows);
         for (r, (order, cond)) in orders.into_iter().zip(conds).enumerate() {
             let latent = latents[r * row..(r + 1) * row].to_vec();
             let (codes, decoded) = self.decode(&latent)?;

@@ -10,10 +10,23 @@ use std::sync::Arc;
 
 /// Where x_T and the per-step noise come from.
 pub enum NoiseInput {
-    /// Drawn from `noise::Normal`: x_T first, then one (B, C, h, w) draw per step.
+    /// Drawn from `rng::Normal`: x_T first, then one (B, C, h, w) draw per step.
     Seed(u64),
     /// Given tensors: x_T (B, C, h, w) and noise (steps, B, C, h, w), as the fixtures record them.
     Given { x_t: Vec<f32>, noise: Vec<f32> },
+}
+
+impl NoiseInput {
+    /// (x_T, noise) for a batch of `n` latent values and `steps` steps; given tensors as they are.
+    pub fn draws(self, n: usize, steps: usize) -> (Vec<f32>, Vec<f32>) {
+        match self {
+            NoiseInput::Seed(seed) => {
+                let mut rng = crate::rng::Normal::new(seed);
+                (rng.fill(n), rng.fill(steps * n))
+            }
+            NoiseInput::Given { x_t, noise } => (x_t, noise),
+        }
+    }
 }
 
 pub struct DdimSampler {
@@ -76,13 +89,7 @@ impl DdimSampler {
             return Err(format!("cond has {} values, the sampler expects {:?}", cond.len(), self.cond.shape));
         }
         let n = self.batch * self.row_len();
-        let (x_t, z) = match noise {
-            NoiseInput::Seed(seed) => {
-                let mut rng = crate::rng::Normal::new(seed);
-                (rng.fill(n), rng.fill(self.steps * n))
-            }
-            NoiseInput::Given { x_t, noise } => (x_t, noise),
-        };
+        let (x_t, z) = noise.draws(n, self.steps);
         if x_t.len() != n || z.len() != self.steps * n {
             return Err(format!(
                 "noise needs x_T of {:?} and noise of {:?} ({} and {} values), got {} and {}",

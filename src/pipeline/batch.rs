@@ -1,0 +1,202 @@
+//! Whole datasets: a manifest of clips, split into shards that any scheduler can run side by side
+//! (a Slurm array task or a Kubernetes Indexed Job pod per shard), resumable, one bad clip reported
+//! and skipped.
+//!
+//! Manifest: one clip per line, `FRAMES_DIR MASKS_DIR [NAME]`, fields separated by tabs when the
+//! line has one (so paths may hold spaces), else by whitespace; relative paths are relative to the
+//! manifest's folder; `#` starts a comment line. NAME (the clip's output folder under `--out`)
+//! defaults to the frames path with its separators as `_`. Shard `I/N` takes the clips whose index
+//! (0-based, counting clip lines only) is I modulo N.
+
+use super::export::{is_finished, write_factored};
+use super::factor::{FactorError, Factorizer};
+use super::output::{write_atomically, WriteError};
+use serde::Serialize;
+use std::path::{Component, Path, PathBuf};
+use std::str::FromStr;
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ManifestEntry {
+    /// 1-based line number in the manifest.
+    pub line: usize,
+    pub frames: PathBuf,
+    pub masks: PathBuf,
+    pub name: String,
+}
+
+/// A file name made of `path`'s normal components.
+fn folder_name(path: &str) -> String {
+    let parts: Vec<String> = Path::new(path)
+        .components()
+        .filter_map(|c| match c {
+            Component::Normal(s) => Some(s.to_string_lossy().chars().map(|ch| if ch.is_ascii_alphanumeric() || "-_.".contains(ch) { ch } else { '_' }).collect()),
+            _ => None,
+        })
+        .collect();
+    parts.join("_")
+}
+
+pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>, FactorError> {
+    let text = std::fs::read_to_string(path).map_err(|e| FactorError::Input(format!("{}: cannot read the manifest: {e}", path.display())))?;
+    let base = path.parent().unwrap_or(Path::new(""));
+    let mut entries: Vec<ManifestEntry> = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let at = |message: String| FactorError::Input(format!("{}:{}: {message}", path.display(), i + 1));
+        let trimmed = line.trim();
+        if trimmed.is_empty() || trimmed.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = if trimmed.contains('\t') { trimmed.split('\t').map(str::trim).filter(|f| !f.is_empty()).collect() } else { trimmed.split_whitespace().collect() };
+        let (frames, masks, name) = match fields[..] {
+            [f, m] => (f, m, folder_name(f)),
+            [f, m, n] => (f, m, n.to_string()),
+            _ => return Err(at(format!("expected `FRAMES_DIR MASKS_DIR [NAME]`, got {} fields", fields.len()))),
+        };
+        if name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']) {
+            return Err(at(format!("clip name {name:?} is not a plain folder name")));
+        }
+        if let Some(other) = entries.iter().find(|e| e.name == name) {
+            return Err(at(format!("clip name {name:?} is already used on line {}", other.line)));
+        }
+        entries.push(ManifestEntry { line: i + 1, frames: base.join(frames), masks: base.join(masks), name });
+    }
+    if entries.is_empty() {
+        return Err(FactorError::Input(format!("{}: no clips in the manifest", path.display())));
+    }
+    Ok(entries)
+}
+
+/// Shard `index` of `count` (0-based, as `SLURM_ARRAY_TASK_ID` and `JOB_COMPLETION_INDEX` are).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl FromStr for Shard {
+    type Err = String;
+
+    /// `I/N` with 0 <= I < N.
+    fn from_str(s: &str) -> Result<Shard, String> {
+        let bad = || format!("shard {s:?}: expected I/N with 0 <= I < N, e.g. 0/4");
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+        if index >= count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl Shard {
+    /// This shard's clips.
+    pub fn select(&self, entries: &[ManifestEntry]) -> Vec<ManifestEntry> {
+        entries.iter().enumerate().filter(|(i, _)| i % self.count == self.index).map(|(_, e)| e.clone()).collect()
+    }
+
+    /// Where the shard's summary goes under `out`.
+    pub fn summary_path(&self, out: &Path) -> PathBuf {
+        out.join(format!("batch-shard-{}-of-{}.json", self.index, self.count))
+    }
+}
+
+/// What became of one clip.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ClipOutcome {
+    /// Factorized and written; with the frames' notices (empty or whole-frame masks).
+    Done { frames: usize, notices: Vec<String> },
+    /// Its output was already finished.
+    Skipped,
+    Failed(String),
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq, Eq)]
+pub struct ClipFailure {
+    pub clip: String,
+    pub line: usize,
+    pub error: String,
+}
+
+#[derive(Clone, Debug, Default, Serialize, PartialEq, Eq)]
+pub struct BatchSummary {
+    pub inpainter: String,
+    pub shard: String,
+    pub done: Vec<String>,
+    pub skipped: Vec<String>,
+    pub failed: Vec<ClipFailure>,
+}
+
+impl BatchSummary {
+    pub fn write_json(&self, path: &Path) -> Result<(), WriteError> {
+        let json = serde_json::to_string_pretty(self).expect("summary serialises");
+        write_atomically(path, |tmp| std::fs::write(tmp, json + "\n").map_err(|e| e.to_string()))
+    }
+}
+
+fn factor_clip(factorizer: &mut Factorizer, entry: &ManifestEntry, out: &Path, fps: f64) -> Result<ClipOutcome, FactorError> {
+    let clip = factorizer.load_clip(&entry.frames, &entry.masks)?;
+    let factored = factorizer.factorize_clip(&clip, fps, &mut |_, _| {})?;
+    let notices = factored.iter().filter_map(|f| f.notice().map(|n| format!("{}: {n}", clip.names[f.target()]))).collect();
+    let inpainter = factorizer.inpainter();
+    write_factored(&out.join(&entry.name), &clip.names, &factored, inpainter.name(), &inpainter.describe())?;
+    Ok(ClipOutcome::Done { frames: factored.len(), notices })
+}
+
+/// Factorizes `entries` (a shard's clips) into `out/<name>/`, skipping finished ones;
+/// `on_clip(entry, outcome)` after each.
+pub fn run_batch(factorizer: &mut Factorizer, entries: &[ManifestEntry], shard: Shard, out: &Path, fps: f64, on_clip: &mut dyn FnMut(&ManifestEntry, &ClipOutcome)) -> BatchSummary {
+    let mut summary = BatchSummary { inpainter: factorizer.inpainter().describe(), shard: shard.to_string(), ..Default::default() };
+    for entry in entries {
+        let outcome = if is_finished(&out.join(&entry.name)) {
+            ClipOutcome::Skipped
+        } else {
+            factor_clip(factorizer, entry, out, fps).unwrap_or_else(|e| ClipOutcome::Failed(e.to_string()))
+        };
+        match &outcome {
+            ClipOutcome::Done { .. } => summary.done.push(entry.name.clone()),
+            ClipOutcome::Skipped => summary.skipped.push(entry.name.clone()),
+            ClipOutcome::Failed(error) => summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: error.clone() }),
+        }
+        on_clip(entry, &outcome);
+    }
+    summary
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_split_by_index() {
+        assert_eq!("1/3".parse::<Shard>(), Ok(Shard { index: 1, count: 3 }));
+        for bad in ["3/3", "1", "a/2", "0/0", "-1/2"] {
+            assert!(bad.parse::<Shard>().is_err(), "{bad}");
+        }
+        let entries: Vec<ManifestEntry> = (0..7).map(|i| ManifestEntry { line: i + 1, frames: PathBuf::new(), masks: PathBuf::new(), name: i.to_string() }).collect();
+        let names = |s: &str| s.parse::<Shard>().unwrap().select(&entries).into_iter().map(|e| e.name).collect::<Vec<_>>();
+        assert_eq!(names("1/3"), ["1", "4"]);
+        assert_eq!(names("0/1").len(), 7);
+    }
+
+    #[test]
+    fn manifest_lines_name_their_clips() {
+        let dir = std::env::temp_dir().join(format!("vidm-manifest-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("clips.txt");
+        std::fs::write(&path, "# clips\n\nP01/raw P01/masks\n/data/my clip/raw\t/data/my clip/masks\tmine\n").unwrap();
+        let entries = read_manifest(&path).unwrap();
+        assert_eq!(entries[0], ManifestEntry { line: 3, frames: dir.join("P01/raw"), masks: dir.join("P01/masks"), name: "P01_raw".into() });
+        assert_eq!((entries[1].frames.as_path(), entries[1].name.as_str()), (Path::new("/data/my clip/raw"), "mine"));
+        std::fs::write(&path, "a b\nc d a_x\na b\n").unwrap();
+        let e = read_manifest(&path).unwrap_err().to_string();
+        assert!(e.contains("clips.txt:3") && e.contains("already used on line 1"), "{e}");
+        std::fs::write(&path, "only-one-field\n").unwrap();
+        assert!(read_manifest(&path).unwrap_err().to_string().contains("clips.txt:1: expected"));
+    }
+}

@@ -1,0 +1,55 @@
+//! `vidm demo`: factorize a synthetic clip with known ground truth and score it.
+
+use super::eval::{evaluate_frame, EvalReport};
+use super::export::{factor_grid, save_labelled_rgb, write_factored};
+use super::factor::{FactorError, Factorizer};
+use super::output::{grid, save_png};
+use super::preprocess::maximal_crop_to_shape;
+use super::synth::{SynthClip, SynthOptions};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub struct DemoReport {
+    /// env against the ground truth, inside M_agent and over whole frames.
+    pub eval: EvalReport,
+    /// Every frame's grid stacked, top to bottom.
+    pub overview: PathBuf,
+    pub metrics: PathBuf,
+    /// Seconds the factorization took (inpainting included, file writing not).
+    pub seconds: f64,
+}
+
+/// Synthesises the clip of `opts` and writes under `out`: its inputs (`raw/`, `masks/` at the
+/// synthetic size, for `vidm factor`), `gt/` (the ground truth at the output size, for `vidm eval`),
+/// the factorization (the `export` layout), `grid.png` and `metrics.json`.
+pub fn run_demo(factorizer: &mut Factorizer, opts: &SynthOptions, out: &Path, progress: &mut dyn FnMut(usize, usize)) -> Result<DemoReport, FactorError> {
+    let synth = SynthClip::generate(opts);
+    let size = factorizer.inpainter().image_size();
+    for (i, name) in synth.names.iter().enumerate() {
+        let file = format!("{name}.png");
+        save_png(&out.join("raw").join(&file), &synth.raw[i])?;
+        save_png(&out.join("masks").join(&file), &synth.masks[i])?;
+        save_png(&out.join("gt").join(&file), &maximal_crop_to_shape(&synth.gt[i], size))?;
+    }
+    let clip = factorizer.clip_from_images(synth.names.clone(), &synth.raw, &synth.masks)?;
+    let started = Instant::now();
+    let factored = factorizer.factorize_clip(&clip, synth.fps, progress)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let (name, description) = (factorizer.inpainter().name(), factorizer.inpainter().describe());
+    write_factored(out, &synth.names, &factored, name, &description)?;
+    let frames = factored
+        .iter()
+        .map(|f| {
+            let frame = &synth.names[f.target()];
+            evaluate_frame(frame, &f.env, &maximal_crop_to_shape(&synth.gt[f.target()], size), &f.mask).map_err(FactorError::Input)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let eval = EvalReport::new(frames, Some(description.clone()));
+    let metrics = out.join("metrics.json");
+    eval.write_json(&metrics)?;
+    let grids: Vec<_> = factored.iter().map(|f| factor_grid(f, &synth.names[f.target()], &description)).collect();
+    let overview = grid(&grids.iter().map(|g| vec![g]).collect::<Vec<_>>());
+    let overview_path = out.join("grid.png");
+    save_labelled_rgb(&overview_path, &overview, &description)?;
+    Ok(DemoReport { eval, overview: overview_path, metrics, seconds })
+}

@@ -1,0 +1,112 @@
+//! A clip's factorization on disk, every file written to a temporary name and renamed:
+//!
+//! | path | what |
+//! |---|---|
+//! | `env/<frame>.png` | I_env |
+//! | `agent/<frame>.png` | I_agent: RGBA, the agent's pixels on black, alpha = the mask |
+//! | `mask/<frame>.png` | M_agent: 8-bit grey, 255 = agent |
+//! | `grid/<frame>.png` | raw \| mask \| env \| env with the dot, under a banner naming the frame and the inpainter |
+//! | `points.csv` | `frame,x,y,inpainter,context`: the agent's top-most point (empty when no mask), the context frames |
+//!
+//! Every PNG names its inpainter in its `Description` text chunk. `points.csv` is written last, so
+//! its presence marks a finished clip (`vidm batch` resumes by it).
+
+use super::factor::Factored;
+use super::label::{banner, stack};
+use super::output::{grid, write_atomically, WriteError};
+use super::preprocess::Rgb8;
+use std::path::{Path, PathBuf};
+
+pub const ENV_DIR: &str = "env";
+pub const AGENT_DIR: &str = "agent";
+pub const MASK_DIR: &str = "mask";
+pub const GRID_DIR: &str = "grid";
+pub const POINTS_FILE: &str = "points.csv";
+
+/// Column captions of [`factor_grid`].
+const COLUMNS: [&str; 4] = ["raw", "mask", "env", "env + dot"];
+
+/// Writes an 8-bit PNG (`color` = Grayscale, Rgb or Rgba) with `description` in a text chunk.
+pub fn save_labelled_png(path: &Path, width: usize, height: usize, color: png::ColorType, data: &[u8], description: &str) -> Result<(), WriteError> {
+    write_atomically(path, |tmp| {
+        let file = std::fs::File::create(tmp).map_err(|e| e.to_string())?;
+        let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
+        encoder.set_color(color);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.add_text_chunk("Software".into(), format!("vidm {}", env!("CARGO_PKG_VERSION"))).map_err(|e| e.to_string())?;
+        encoder.add_text_chunk("Description".into(), description.into()).map_err(|e| e.to_string())?;
+        let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
+        writer.write_image_data(data).map_err(|e| e.to_string())?;
+        writer.finish().map_err(|e| e.to_string())
+    })
+}
+
+pub fn save_labelled_rgb(path: &Path, img: &Rgb8, description: &str) -> Result<(), WriteError> {
+    save_labelled_png(path, img.width, img.height, png::ColorType::Rgb, &img.data, description)
+}
+
+/// raw | mask | env | env with the dot, under a banner: `<name>: <description>`, then the captions.
+pub fn factor_grid(f: &Factored, name: &str, description: &str) -> Rgb8 {
+    let mask = f.mask.to_image();
+    let tiles = grid(&[vec![&f.raw, &mask, &f.env, &f.abstraction]]);
+    let tile = f.raw.width;
+    let captions = COLUMNS.iter().enumerate().map(|(i, c)| (i * tile, c.to_string())).collect();
+    stack(&banner(tiles.width, tile / 128, &[vec![(0, format!("{name}: {description}"))], captions]), &tiles)
+}
+
+/// A CSV field, quoted when it needs to be.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// `points.csv` of a clip: one row per frame, `names` indexed by the frames' clip indices.
+pub fn points_csv(names: &[String], factored: &[Factored], inpainter: &str) -> String {
+    let mut csv = String::from("frame,x,y,inpainter,context\n");
+    for f in factored {
+        let (x, y) = f.point.map_or((String::new(), String::new()), |p| (p.x.to_string(), p.y.to_string()));
+        let context: Vec<&str> = f.order[..f.order.len() - 1].iter().map(|&i| names[i].as_str()).collect();
+        csv += &format!("{},{x},{y},{},{}\n", csv_field(&names[f.target()]), csv_field(inpainter), csv_field(&context.join(" ")));
+    }
+    csv
+}
+
+/// Writes the layout above under `out` for frames `factored` of a clip whose frame names are
+/// `names`; `inpainter` is the short id, `description` the line for people. Returns the grid paths.
+pub fn write_factored(out: &Path, names: &[String], factored: &[Factored], inpainter: &str, description: &str) -> Result<Vec<PathBuf>, WriteError> {
+    let mut grids = Vec::with_capacity(factored.len());
+    for f in factored {
+        let name = &names[f.target()];
+        let file = format!("{name}.png");
+        let (w, h) = (f.env.width, f.env.height);
+        save_labelled_rgb(&out.join(ENV_DIR).join(&file), &f.env, description)?;
+        save_labelled_png(&out.join(AGENT_DIR).join(&file), w, h, png::ColorType::Rgba, &f.agent.to_rgba(), description)?;
+        save_labelled_png(&out.join(MASK_DIR).join(&file), w, h, png::ColorType::Grayscale, &f.agent.alpha, description)?;
+        let grid_path = out.join(GRID_DIR).join(&file);
+        save_labelled_rgb(&grid_path, &factor_grid(f, name, description), description)?;
+        grids.push(grid_path);
+    }
+    let csv = points_csv(names, factored, inpainter);
+    write_atomically(&out.join(POINTS_FILE), |tmp| std::fs::write(tmp, csv).map_err(|e| e.to_string()))?;
+    Ok(grids)
+}
+
+/// Whether `out` holds a finished clip (its `points.csv`).
+pub fn is_finished(out: &Path) -> bool {
+    out.join(POINTS_FILE).is_file()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_fields_are_quoted_when_needed() {
+        assert_eq!(csv_field("frame_1"), "frame_1");
+        assert_eq!(csv_field("a,b"), "\"a,b\"");
+        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+    }
+}

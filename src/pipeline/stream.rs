@@ -1,0 +1,91 @@
+//! Factorization of a live video (a robot's camera): frames and masks arrive one at a time.
+//!
+//! Each new frame is factorized with context frames [`context_gap`]`(fps)` frames apart going back
+//! from it (about 0.72 s, as the model was trained), so the stream keeps only the last
+//! `(frames_per_sample - 1) * gap + 1` frames in a ring buffer: memory stays bounded however long
+//! it runs. At the start of the video, while fewer past frames exist than the context reaches back,
+//! frame 0 stands in for the missing ones (see [`video_order`]); the very first frame is its own
+//! context, so the inpainter sees no other view of what the agent hides there.
+//!
+//! ```no_run
+//! # use vidm::pipeline::{factor::Factorizer, stream::Stream, preprocess::Rgb8};
+//! # fn camera() -> impl Iterator<Item = (Rgb8, Rgb8)> { std::iter::empty() }
+//! # fn run(factorizer: &mut Factorizer) -> Result<(), vidm::pipeline::factor::FactorError> {
+//! let mut stream = Stream::new(factorizer, 30.0)?;
+//! for (frame, mask) in camera() {
+//!     let factored = stream.push(&frame, &mask)?;
+//!     println!("frame {}: agent top {:?}", factored.target(), factored.point);
+//! }
+//! # Ok(())
+//! # }
+//! ```
+
+use super::factor::{context_gap, video_order, FactorError, Factored, Factorizer};
+use super::preprocess::{PreparedFrame, Rgb8};
+use std::collections::VecDeque;
+
+pub struct Stream<'f> {
+    factorizer: &'f mut Factorizer,
+    gap: usize,
+    ring: VecDeque<PreparedFrame>,
+    /// Index of the next frame pushed.
+    next: usize,
+}
+
+impl<'f> Stream<'f> {
+    /// A stream of a video at `fps` frames per second.
+    pub fn new(factorizer: &'f mut Factorizer, fps: f64) -> Result<Stream<'f>, FactorError> {
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(FactorError::Input(format!("fps must be a positive number, got {fps}")));
+        }
+        let gap = context_gap(fps);
+        let capacity = (factorizer.frames_per_sample() - 1) * gap + 1;
+        Ok(Stream { factorizer, gap, ring: VecDeque::with_capacity(capacity), next: 0 })
+    }
+
+    /// Frames between context frames.
+    pub fn gap(&self) -> usize {
+        self.gap
+    }
+
+    /// The most frames the ring buffer holds.
+    pub fn capacity(&self) -> usize {
+        (self.factorizer.frames_per_sample() - 1) * self.gap + 1
+    }
+
+    /// Frames held now.
+    pub fn buffered(&self) -> usize {
+        self.ring.len()
+    }
+
+    /// Frames pushed so far.
+    pub fn frames_seen(&self) -> usize {
+        self.next
+    }
+
+    /// Adds the next frame and its mask (any size, the same for both) and factorizes it.
+    pub fn push(&mut self, frame: &Rgb8, mask: &Rgb8) -> Result<Factored, FactorError> {
+        let prepared = self.factorizer.prepare(frame, mask).map_err(|e| FactorError::Input(format!("stream frame {}: {e}", self.next)))?;
+        self.push_prepared(prepared)
+    }
+
+    /// [`Self::push`] for a frame already prepared at the inpainter's size.
+    pub fn push_prepared(&mut self, frame: PreparedFrame) -> Result<Factored, FactorError> {
+        let size = self.factorizer.inpainter().image_size();
+        if (frame.rgb.width, frame.rgb.height) != (size, size) {
+            return Err(FactorError::Input(format!("stream frame {}: prepared at {}x{}, the inpainter takes {size}x{size}", self.next, frame.rgb.width, frame.rgb.height)));
+        }
+        if self.ring.len() == self.capacity() {
+            self.ring.pop_front();
+        }
+        self.ring.push_back(frame);
+        let target = self.next;
+        self.next += 1;
+        let order = video_order(target, self.gap, self.factorizer.frames_per_sample());
+        let oldest = target + 1 - self.ring.len();
+        let local: Vec<usize> = order.iter().map(|&f| f - oldest).collect();
+        let mut factored = self.factorizer.factorize_orders(self.ring.make_contiguous(), &[local], &mut |_, _| {})?.remove(0);
+        factored.order = order;
+        Ok(factored)
+    }
+}
