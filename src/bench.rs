@@ -1,7 +1,7 @@
 //! `vidm bench`: per-kernel rows at the layer shapes of a model config, and whole U-Net evaluations
 //! (one recorded DDIM step), each with napkin-math FLOPs and bytes and its distance from two rates
-//! measured in the same run: the best GEMM rate (1x1 convs are GEMMs: M = pixels, N = cout, K = cin)
-//! and the best streaming rate (channel concat, a pure copy). `tools/torch_baseline.py` reads the
+//! measured in the same run: the best GEMM rate (every conv is a GEMM: M = pixels, N = cout,
+//! K = cin * k², and large 1x1s are plain ones) and the best streaming rate (channel concat, a copy). `tools/torch_baseline.py` reads the
 //! rows' cases from this JSON and times the same rows in PyTorch.
 
 use crate::gpu::{AdapterRequest, Gpu, GpuError, Program, Recorder, Tensor};
@@ -412,7 +412,8 @@ fn planned(name: String, kernel: Kernel, probe: bool) -> Planned {
 
 /// The kernel rows at the layer shapes of `cfg` (B = 1): per U-Net level and VQ level the 3x3 conv
 /// and GroupNorm+SiLU, the widest output-block inputs, the 1x1s (skips, qkv, time join, nin), every
-/// attention shape, quantisation, and the probes: two large 1x1s (GEMM) and two concats (streaming).
+/// attention shape, quantisation, and the probes: two large 1x1s and the widest-level 3x3 (GEMM),
+/// two concats (streaming).
 pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
     let (u, v) = (&cfg.unet, &cfg.vq);
     let (t, mc, s0) = (u.frames, u.model_channels, u.image_size);
@@ -437,7 +438,7 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
 
     rows.push(planned(format!("conv3x3 unet@{s0} {}->{mc} (input)", u.in_channels), conv(x(u.in_channels, t, s0), mc, same), false));
     for l in 0..levels {
-        rows.push(planned(format!("conv3x3 unet@{} {}->{}", side(l), width(l), width(l)), conv(x(width(l), t, side(l)), width(l), same), false));
+        rows.push(planned(format!("conv3x3 unet@{} {}->{}", side(l), width(l), width(l)), conv(x(width(l), t, side(l)), width(l), same), l == 0));
     }
     rows.push(planned(format!("conv3x3 unet@{} {}->{cl} (output_blocks.0)", side(last), 2 * cl), conv(x(2 * cl, t, side(last)), cl, same), false));
     rows.push(planned(format!("conv3x3 unet@{s0} {mc}->{} (out.4)", u.out_channels), conv(x(mc, 1, s0), u.out_channels, same), false));
@@ -636,15 +637,19 @@ fn row(planned: Planned, warmup: usize, s: &Samples, dispatches: usize) -> Row {
     }
 }
 
-fn best<'a>(rows: &'a [Row], kind: &str, rate: impl Fn(&Row) -> f64) -> Option<&'a Row> {
-    rows.iter().filter(|r| r.planned.kind == kind && rate(r).is_finite()).max_by(|a, b| rate(a).total_cmp(&rate(b)))
+/// The row of `kinds` with the highest `rate`.
+fn best<'a>(rows: &'a [Row], kinds: &[&str], rate: impl Fn(&Row) -> f64) -> Option<&'a Row> {
+    rows.iter().filter(|r| kinds.contains(&r.planned.kind.as_str()) && rate(r).is_finite()).max_by(|a, b| rate(a).total_cmp(&rate(b)))
 }
+
+/// Convs are GEMMs (M = pixels, N = cout, K = cin * k²): the best of them is the GEMM yardstick.
+const GEMM_KINDS: &[&str] = &["conv1x1", "conv3x3"];
 
 /// Fills the ratios once the best rates are known.
 fn finish_rows(rows: &mut [Row]) -> (f64, String, f64, String) {
     let pick = |r: Option<&Row>, rate: fn(&Row) -> f64| r.map_or((f64::NAN, String::new()), |r| (rate(r), r.planned.name.clone()));
-    let (gemm, gemm_row) = pick(best(rows, "conv1x1", |r| r.gflops), |r| r.gflops);
-    let (stream, stream_row) = pick(best(rows, "concat", |r| r.gbps), |r| r.gbps);
+    let (gemm, gemm_row) = pick(best(rows, GEMM_KINDS, |r| r.gflops), |r| r.gflops);
+    let (stream, stream_row) = pick(best(rows, &["concat"], |r| r.gbps), |r| r.gbps);
     for r in rows.iter_mut() {
         let (flop_floor, byte_floor) = (r.planned.gflop / gemm, r.planned.gbytes / stream);
         r.of_best_gemm = r.gflops / gemm;
@@ -695,7 +700,7 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
                 row(p, 1, &s, program.len())
             }
             Case::Unet(u) => {
-                let best_gemm = best(&rows, "conv1x1", |r| r.gflops).map_or(f64::NAN, |r| r.gflops);
+                let best_gemm = best(&rows, GEMM_KINDS, |r| r.gflops).map_or(f64::NAN, |r| r.gflops);
                 measure_unet(p, &u, opts, best_gemm, log)?
             }
         };
@@ -822,12 +827,12 @@ impl Report {
             .filter(|r| r.planned.kind == "unet")
             .map(|r| {
                 let host = r.host_submit_ms.map_or("-".into(), num);
-                vec![r.planned.name.clone(), num(r.planned.gflop), num(r.planned.gbytes), r.dispatches.to_string(), num(r.time_ms), num(r.wall_ms), host, num(200.0 * r.time_ms / 1e3)]
+                vec![r.planned.name.clone(), num(r.planned.gflop), num(r.planned.gbytes), r.dispatches.to_string(), num(r.time_ms), num(r.wall_ms), host, num(200.0 * r.wall_ms / 1e3)]
             })
             .collect();
         if !unets.is_empty() {
             out += "\n";
-            out += &render(&["U-Net step", "GFLOP", "GB moved", "dispatches", "ms", "wall ms", "host submit ms", "s/frame at 200 steps"], &unets);
+            out += &render(&["U-Net step", "GFLOP", "GB moved", "dispatches", "ms", "wall ms", "host submit ms", "s/frame at 200 steps (wall)"], &unets);
         }
         out
     }
@@ -937,39 +942,5 @@ mod tests {
         assert!(json["rows"][0]["case"]["op"].is_string() && json["adapter"].is_string() && json["timing"].is_string());
         let table = report.table();
         assert!(report.rows.iter().all(|r| table.contains(&r.planned.name)));
-    }
-}
-#[cfg(test)]
-mod scratch_experiment {
-    use super::*;
-    #[test]
-    #[ignore]
-    fn pass_vs_profile() {
-        let engine = Engine::random(ModelConfig::preset("medium").unwrap(), 1, &EngineOptions::default()).unwrap();
-        let gpu = engine.gpu.clone();
-        for (name, program) in [("encoder", &engine.encoder().program), ("decoder", &engine.decoder().program)] {
-            program.run(&gpu).unwrap();
-            for _ in 0..3 {
-                let t0 = Instant::now();
-                program.run(&gpu).unwrap();
-                let wall = ms(t0.elapsed());
-                let sum: f64 = program.profile(&gpu).unwrap().unwrap().iter().map(|d| d.1).sum();
-                let q = gpu.wgpu().create_query_set(&wgpu::QuerySetDescriptor { label: None, ty: wgpu::QueryType::Timestamp, count: 2 });
-                let resolved = gpu.wgpu().create_buffer(&wgpu::BufferDescriptor { label: None, size: 16, usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC, mapped_at_creation: false });
-                let mut enc = gpu.wgpu().create_command_encoder(&Default::default());
-                {
-                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: Some(wgpu::ComputePassTimestampWrites { query_set: &q, beginning_of_pass_write_index: Some(0), end_of_pass_write_index: Some(1) }) });
-                    program.encode(&mut pass);
-                }
-                enc.resolve_query_set(&q, 0..2, &resolved, 0);
-                let t = Tensor { buffer: std::sync::Arc::new(resolved), shape: vec![4], dtype: crate::gpu::DType::U32 };
-                let t1 = Instant::now();
-                gpu.queue().submit([enc.finish()]);
-                let w = t.read_u32(&gpu).unwrap();
-                let wall2 = ms(t1.elapsed());
-                let pass = ((w[2] as u64 | (w[3] as u64) << 32) - (w[0] as u64 | (w[1] as u64) << 32)) as f64 * gpu.queue().get_timestamp_period() as f64 / 1e6;
-                println!("{name} ({} dispatches): wall {wall:.1} ms, per-dispatch sum {sum:.1} ms, one-pass timestamps {pass:.1} ms (wall {wall2:.1})", program.len());
-            }
-        }
     }
 }

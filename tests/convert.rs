@@ -43,9 +43,12 @@ fn convert_tiny(input: &Path, out: &Path) -> Result<ConvertReport, ConvertError>
     convert(input, out, &tiny_config(), false, &mut |_, _| {})
 }
 
-/// The fixture checkpoint converted once per test binary: (file, report, last progress call).
-fn converted(half: bool) -> &'static (PathBuf, ConvertReport, (usize, usize)) {
-    static CELLS: [OnceLock<(PathBuf, ConvertReport, (usize, usize))>; 2] = [const { OnceLock::new() }; 2];
+/// A conversion's file, report and last progress call.
+type Converted = (PathBuf, ConvertReport, (usize, usize));
+
+/// The fixture checkpoint converted once per test binary.
+fn converted(half: bool) -> &'static Converted {
+    static CELLS: [OnceLock<Converted>; 2] = [const { OnceLock::new() }; 2];
     CELLS[half as usize].get_or_init(|| {
         let out = temp(if half { "tiny-f16.safetensors" } else { "tiny.safetensors" });
         let mut last = (0, 0);
@@ -421,16 +424,21 @@ fn full_size_key_list_fits_the_authors_state_dict() {
 
 // ---------------------------------------------------------------- fuzz regressions
 
-/// Inputs that once crashed a fuzz target (see fuzz/README.md) must now be handled.
+/// Inputs that once crashed a fuzz target (tests/fixtures/fuzz/<target>/, see fuzz/README.md)
+/// must now be handled.
 #[test]
 fn fuzz_found_inputs_stay_fixed() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/fuzz");
-    let targets: [(&str, fn(&[u8])); 2] = [("checkpoint", harness::checkpoint), ("safetensors_config", harness::safetensors_config)];
+    let targets = [("checkpoint", harness::checkpoint as fn(&[u8])), ("safetensors_config", harness::safetensors_config)];
+    let mut replayed = 0;
     for (target, run) in targets {
-        for entry in fs::read_dir(dir.join(target)).unwrap() {
+        let Ok(entries) = fs::read_dir(dir.join(target)) else { continue };
+        for entry in entries {
             let path = entry.unwrap().path();
             println!("{target}: {}", path.display());
             run(&fs::read(&path).unwrap());
+            replayed += 1;
         }
     }
+    assert!(replayed >= 2, "the fixtures are missing");
 }

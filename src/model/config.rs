@@ -201,12 +201,10 @@ impl ModelConfig {
     }
 
     fn validate(&self) -> Result<(), String> {
+        self.check_sizes()?;
         let (u, v) = (&self.unet, &self.vq);
         let levels = u.channel_mult.len();
         let down = 1usize << (v.ch_mult.len() - 1);
-        if u.channel_mult.is_empty() || v.ch_mult.is_empty() || u.model_channels == 0 || v.ch == 0 {
-            return Err("empty channel settings".into());
-        }
         if v.resolution / down != u.image_size || v.resolution % down != 0 {
             return Err(format!("VQ resolution {} / {down} does not give the U-Net image_size {}", v.resolution, u.image_size));
         }
@@ -220,8 +218,49 @@ impl ModelConfig {
         if let Some(c) = widths.clone().find(|c| c % 32 != 0) {
             return Err(format!("{c} channels do not split into 32 GroupNorm groups"));
         }
-        if u.frames == 0 || self.timesteps == 0 {
-            return Err("frames and timesteps must be positive".into());
+        if !(0.0 < self.linear_start && self.linear_start <= self.linear_end && self.linear_end < 1.0) {
+            return Err(format!("linear_start {} and linear_end {} must satisfy 0 < start <= end < 1", self.linear_start, self.linear_end));
+        }
+        self.check_heads()
+    }
+
+    /// Every size at least 1 and small enough that no tensor shape or loop of the model overflows.
+    fn check_sizes(&self) -> Result<(), String> {
+        const MAX_SIZE: usize = 1 << 16;
+        const MAX_LEVELS: usize = 8;
+        const MAX_BLOCKS: usize = 16;
+        let (u, v) = (&self.unet, &self.vq);
+        if !(1..=MAX_LEVELS).contains(&u.channel_mult.len()) || !(1..=MAX_LEVELS).contains(&v.ch_mult.len()) {
+            return Err(format!("channel_mult and ch_mult need 1 to {MAX_LEVELS} levels"));
+        }
+        if u.num_res_blocks > MAX_BLOCKS || v.num_res_blocks > MAX_BLOCKS {
+            return Err(format!("num_res_blocks above {MAX_BLOCKS}"));
+        }
+        let widths = u.channel_mult.iter().map(|m| m.saturating_mul(u.model_channels)).chain(v.ch_mult.iter().map(|m| m.saturating_mul(v.ch)));
+        let named = [("model_channels", u.model_channels), ("in_channels", u.in_channels), ("out_channels", u.out_channels), ("num_heads", u.num_heads), ("frames", u.frames), ("image_size", u.image_size)];
+        let named = named.into_iter().chain([("ch", v.ch), ("VQ in_channels", v.in_channels), ("out_ch", v.out_ch), ("z_channels", v.z_channels), ("embed_dim", v.embed_dim), ("n_embed", v.n_embed), ("resolution", v.resolution), ("timesteps", self.timesteps)]);
+        let mut all = named.chain(widths.map(|w| ("a level's channel count", w))).chain(u.num_head_channels.map(|c| ("num_head_channels", c)));
+        match all.find(|&(_, n)| n == 0 || n > MAX_SIZE) {
+            Some((name, n)) => Err(format!("{name} {n} is outside 1..={MAX_SIZE}")),
+            None => Ok(()),
+        }
+    }
+
+    /// The heads split the channels of every attention block (the levels listed in
+    /// attention_resolutions, and the middle block at the deepest level).
+    fn check_heads(&self) -> Result<(), String> {
+        let u = &self.unet;
+        let deepest = u.channel_mult.len() - 1;
+        let attended = u.channel_mult.iter().enumerate().filter(|&(level, _)| level == deepest || u.attention_resolutions.contains(&(1 << level)));
+        for (_, mult) in attended {
+            let ch = mult * u.model_channels;
+            let split = match u.num_head_channels {
+                Some(per_head) => ch.is_multiple_of(per_head),
+                None => ch.is_multiple_of(u.num_heads),
+            };
+            if !split {
+                return Err(format!("{ch} attention channels do not split into heads of num_heads {} / num_head_channels {:?}", u.num_heads, u.num_head_channels));
+            }
         }
         Ok(())
     }
@@ -350,7 +389,7 @@ mod tests {
         assert_eq!(ModelConfig::from_yaml(&c.to_yaml(), "full").unwrap(), c);
         c.unet.num_head_channels = Some(32);
         c.linear_start = 1e-20;
-        c.linear_end = 1.0;
+        c.linear_end = 0.1 + 0.2;
         assert_eq!(ModelConfig::from_yaml(&c.to_yaml(), "variant").unwrap(), c);
     }
 
@@ -370,5 +409,17 @@ mod tests {
         let shifted = DEFAULT_CONFIG_YAML.replace("model_channels: 256", "model_channels: 250");
         let e = ModelConfig::from_yaml(&shifted, "c.yaml").unwrap_err().to_string();
         assert!(e.contains("GroupNorm"), "{e}");
+        let bad = [
+            ("ch_mult:\n          - 1\n          - 2\n          - 4", "ch_mult: []", "levels"),
+            ("channel_mult:\n        - 1", "channel_mult:\n        - 4294967296", "outside 1..="),
+            ("num_heads: 8", "num_heads: 0", "num_heads 0"),
+            ("num_heads: 8", "num_heads: 7", "split into heads"),
+            ("linear_end: 0.0205", "linear_end: .nan", "linear_end NaN"),
+        ];
+        for (from, to, message) in bad {
+            assert!(DEFAULT_CONFIG_YAML.contains(from), "{from}");
+            let e = ModelConfig::from_yaml(&DEFAULT_CONFIG_YAML.replace(from, to), "c.yaml").unwrap_err().to_string();
+            assert!(e.contains(message), "{to}: {e}");
+        }
     }
 }

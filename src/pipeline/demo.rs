@@ -25,13 +25,13 @@ pub struct DemoReport {
 pub fn run_demo(factorizer: &mut Factorizer, opts: &SynthOptions, out: &Path, progress: &mut dyn FnMut(usize, usize)) -> Result<DemoReport, FactorError> {
     let synth = SynthClip::generate(opts);
     let size = factorizer.inpainter().image_size();
+    let clip = factorizer.clip_from_images(synth.names.clone(), &synth.raw, &synth.masks)?;
     for (i, name) in synth.names.iter().enumerate() {
         let file = format!("{name}.png");
         save_png(&out.join("raw").join(&file), &synth.raw[i])?;
         save_png(&out.join("masks").join(&file), &synth.masks[i])?;
         save_png(&out.join("gt").join(&file), &maximal_crop_to_shape(&synth.gt[i], size))?;
     }
-    let clip = factorizer.clip_from_images(synth.names.clone(), &synth.raw, &synth.masks)?;
     let started = Instant::now();
     let factored = factorizer.factorize_clip(&clip, synth.fps, progress)?;
     let seconds = started.elapsed().as_secs_f64();

@@ -154,7 +154,8 @@ impl Default for DotStyle {
 /// `img` with a disc of `style` centred on `p`, clipped to the image.
 pub fn draw_dot(img: &Rgb8, p: Point, style: DotStyle) -> Rgb8 {
     let mut out = img.clone();
-    let r = style.radius;
+    // A disc larger than the image covers it; clamping keeps the arithmetic in range.
+    let r = style.radius.min(img.width + img.height);
     for y in p.y.saturating_sub(r)..(p.y + r + 1).min(img.height) {
         for x in p.x.saturating_sub(r)..(p.x + r + 1).min(img.width) {
             if x.abs_diff(p.x).pow(2) + y.abs_diff(p.y).pow(2) <= r * r {
@@ -254,7 +255,7 @@ impl Factorizer {
     /// Loads a clip folder pair (see [`Clip::load`]); fewer frames than one sample is an error.
     pub fn load_clip(&self, frames: &Path, masks: &Path) -> Result<Clip, FactorError> {
         let clip = Clip::load(frames, masks, self.inpainter.image_size(), self.dilation)?;
-        self.check_length(&clip, frames)?;
+        self.check_length(&clip, Some(frames))?;
         Ok(clip)
     }
 
@@ -265,17 +266,21 @@ impl Factorizer {
         }
         let prepared = frames.iter().zip(masks).zip(&names).map(|((f, m), n)| self.prepare(f, m).map_err(|e| FactorError::Input(format!("{n}: {e}")))).collect::<Result<_, _>>()?;
         let clip = Clip { names, frames: prepared };
-        self.check_length(&clip, Path::new("the clip"))?;
+        self.check_length(&clip, None)?;
         Ok(clip)
     }
 
-    fn check_length(&self, clip: &Clip, folder: &Path) -> Result<(), FactorError> {
+    /// Fewer frames than one sample is an error naming them (their files when from `folder`).
+    fn check_length(&self, clip: &Clip, folder: Option<&Path>) -> Result<(), FactorError> {
         let need = self.frames_per_sample();
         if clip.frames.len() >= need {
             return Ok(());
         }
-        let files = list_images(folder, FRAME_EXTENSIONS).map(|f| f.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")).unwrap_or_else(|_| clip.names.join(", "));
-        Err(FactorError::Input(format!("{}: {} frame(s) ({files}); the model needs at least {need} ({} context frames + the target)", folder.display(), clip.frames.len(), need - 1)))
+        let (source, frames) = match folder.map(|f| (f, list_images(f, FRAME_EXTENSIONS))) {
+            Some((f, Ok(files))) => (f.display().to_string(), files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
+            _ => ("the clip".to_string(), clip.names.join(", ")),
+        };
+        Err(FactorError::Input(format!("{source}: {} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)", clip.frames.len(), need - 1)))
     }
 
     /// Frame `target` of `clip`, its context chosen by [`clip_order`] (`fps` is the video's frame
@@ -348,10 +353,10 @@ mod tests {
         assert_eq!(context_gap(30.0), 22);
         assert_eq!(context_gap(0.1), 1);
         assert_eq!(video_order(100, 22, 4), vec![34, 56, 78, 100]);
-        assert_eq!(video_order(30, 22, 4), vec![0, 8, 30]);
+        assert_eq!(video_order(30, 22, 4), vec![0, 0, 8, 30]);
         assert_eq!(video_order(0, 22, 4), vec![0, 0, 0, 0]);
         assert_eq!(clip_order(4, 1, 30.0, 4), vec![0, 2, 3, 1], "one sample: the demo's rotation");
-        assert_eq!(clip_order(5, 4, 2.0, 4), vec![0, 1, 3, 4]);
+        assert_eq!(clip_order(5, 4, 2.8, 4), vec![0, 0, 2, 4], "a video: gap round(0.72 * 2.8) = 2");
     }
 
     #[test]

@@ -10,8 +10,8 @@ use crate::sampler::NoiseInput;
 use std::collections::HashMap;
 use std::sync::Arc;
 
-/// Inpaints target frames from their context frames.
-pub trait Inpainter {
+/// Inpaints target frames from their context frames. `Send`, so a factorizer can move to a worker thread.
+pub trait Inpainter: Send {
     /// Short id for files and logs: `vidm`, `temporal-baseline`.
     fn name(&self) -> &'static str;
     /// One line for people: what it is and how it runs.
@@ -162,7 +162,7 @@ impl Inpainter for TemporalInpainter {
     }
 
     fn describe(&self) -> String {
-        "temporal baseline (not VIDM): context pixels copied, the rest filled smoothly".into()
+        "temporal baseline (not VIDM)".into()
     }
 
     fn image_size(&self) -> usize {

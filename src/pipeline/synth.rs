@@ -232,7 +232,7 @@ impl SynthClip {
         let pixel = 1.0 / s as f64;
         for t in 0..n {
             let tf = t as f64;
-            let camera = [0.35 + 0.012 * tf + 0.006 * (tf * 0.7).sin(), 0.4 + 0.005 * tf + 0.004 * (tf * 0.5).cos()];
+            let camera = [0.35 + 0.008 * tf + 0.004 * (tf * 0.7).sin(), 0.4 + 0.004 * tf + 0.003 * (tf * 0.5).cos()];
             let (mut raw, mut gt, mut mask) = (Vec::with_capacity(s * s * 3), Vec::with_capacity(s * s * 3), Vec::with_capacity(s * s * 3));
             for y in 0..s {
                 for x in 0..s {
