@@ -3,7 +3,8 @@
 // Layout (B, C, T, H, W): frame f of batch row b is one image. The weights are repacked at load as
 // [ci][ky][kx][cout4] vec4s (the GEMM's K x N operand). Two schedules of the same implicit GEMM:
 //   conv2d: register blocks, no shared memory (fastest on CPU adapters such as lavapipe, where
-//     every workgroup-memory access is a gather): 4 output channels x 4 adjacent columns.
+//     every workgroup-memory access is a gather): 8 output channels x 4 adjacent columns, 1.4x the
+//     rate of 4 x 4 there (6.2 vs 4.5 GFLOP/s on one lavapipe thread, 256->256 3x3 at 64x64).
 //   conv2d_tiled: 64 pixels x 64 channels per workgroup through workgroup-memory tiles of K = 16
 //     (for GPUs), 4 x 4 per invocation.
 // Epilogue: + bias, + emb[co] (HAS_EMB, the ResBlock timestep projection), + residual (HAS_RESIDUAL).
@@ -40,13 +41,16 @@ const SPAN: u32 = 3u * STRIDE + KSIZE;
 fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let id = flat_id(gid, nwg, WG);
     let xq_count = (p.wout + 3u) / 4u;
-    if (id >= xq_count * p.hout * p.cout4 * p.batch * p.frames) {
+    let cq_count = (p.cout4 + 1u) / 2u;
+    if (id >= xq_count * p.hout * cq_count * p.batch * p.frames) {
         return;
     }
     let ox0 = (id % xq_count) * 4u;
     let oy = (id / xq_count) % p.hout;
-    let cq = (id / (xq_count * p.hout)) % p.cout4;
-    let image = id / (xq_count * p.hout * p.cout4);
+    // Two vec4s of output channels: cq and cq + 1 (clamped; its results are dropped past cout).
+    let cq = ((id / (xq_count * p.hout)) % cq_count) * 2u;
+    let cq_hi = min(cq + 1u, p.cout4 - 1u);
+    let image = id / (xq_count * p.hout * cq_count);
     let b = image / p.frames;
     let f = image % p.frames;
 
@@ -62,7 +66,8 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
         keep[s] = select(0.0, 1.0, ix >= 0 && ix < i32(p.win));
         col[s] = u32(clamp(ix, 0, i32(p.win) - 1));
     }
-    var acc = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    var lo = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    var hi = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
     var xv: array<f32, SPAN>;
     for (var ci = 0u; ci < p.cin; ci++) {
         let c_base = in_base + ci * channel_stride;
@@ -75,11 +80,14 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
             for (var s = 0u; s < SPAN; s++) {
                 xv[s] = x[row + col[s]] * keep[s];
             }
-            let w_row = (ci * KSIZE + ky) * KSIZE * p.cout4 + cq;
+            let w_row = (ci * KSIZE + ky) * KSIZE * p.cout4;
             for (var kx = 0u; kx < KSIZE; kx++) {
-                let wv = w[w_row + kx * p.cout4];
+                let w_lo = w[w_row + kx * p.cout4 + cq];
+                let w_hi = w[w_row + kx * p.cout4 + cq_hi];
                 for (var j = 0u; j < 4u; j++) {
-                    acc[j] = fma(vec4<f32>(xv[j * STRIDE + kx]), wv, acc[j]);
+                    let v = vec4<f32>(xv[j * STRIDE + kx]);
+                    lo[j] = fma(v, w_lo, lo[j]);
+                    hi[j] = fma(v, w_hi, hi[j]);
                 }
             }
         }
@@ -88,7 +96,8 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     for (var c = 0u; c < 4u; c++) {
         for (var j = 0u; j < 4u; j++) {
             if (ox0 + j < p.wout) {
-                store(b, f, cq * 4u + c, oy * p.wout + ox0 + j, acc[j][c]);
+                store(b, f, cq * 4u + c, oy * p.wout + ox0 + j, lo[j][c]);
+                store(b, f, cq * 4u + 4u + c, oy * p.wout + ox0 + j, hi[j][c]);
             }
         }
     }

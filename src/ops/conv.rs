@@ -120,7 +120,7 @@ pub fn conv2d_scheduled(
     }
     let y = rec.alloc(&out_shape, label)?;
     let (entry, groups) = match schedule {
-        ConvSchedule::Register => ("conv2d", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(4) * b * t, 64)),
+        ConvSchedule::Register => ("conv2d", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(8) * b * t, 64)),
         ConvSchedule::Tiled => ("conv2d_tiled", [(ho * wo).div_ceil(64) as u32, w.cout.div_ceil(64) as u32, (b * t) as u32]),
     };
     let kernel = Kernel::new("conv", entry)
