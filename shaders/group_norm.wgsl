@@ -1,8 +1,8 @@
 // GroupNorm over (B, C, S) where S = T*H*W: group g of row b is the contiguous block of
 // C/groups channels x S, so statistics pool all frames (VIDM-SPEC §3.2a).
 // Deterministic two-stage reduction, no float atomics:
-//   group_norm_partials: one workgroup per CHUNK elements of a group: the chunk's mean and sum of
-//     squared deviations (two passes over the chunk, fixed-order tree reductions);
+//   group_norm_partials: one invocation per CHUNK elements of a group: the chunk's mean and sum of
+//     squared deviations (two passes over the chunk);
 //   group_norm_combine: one invocation per group merges its chunks in order (Chan et al.) into
 //     (mean, 1/sqrt(var + eps)), with no E[x^2]-E[x]^2 cancellation on large inputs;
 //   group_norm_apply: elementwise affine, optionally followed by SiLU (SILU).
@@ -26,56 +26,37 @@ struct Params {
 @group(0) @binding(6) var<storage, read_write> y: array<f32>;
 #endif
 
-const WG: u32 = 256u;
-const CHUNK: u32 = 4096u;
-var<workgroup> partial: array<f32, WG>;
+const CHUNK: u32 = 256u;
+const WG_SMALL: u32 = 64u;
 
 fn group_len() -> u32 {
     return (p.channels / p.groups) * p.spatial;
 }
 
-fn workgroup_sum(v: f32, lid: u32) -> f32 {
-    partial[lid] = v;
-    workgroupBarrier();
-    for (var half = WG / 2u; half > 0u; half /= 2u) {
-        if (lid < half) {
-            partial[lid] += partial[lid + half];
-        }
-        workgroupBarrier();
-    }
-    let total = partial[0];
-    workgroupBarrier();
-    return total;
-}
-
-@compute @workgroup_size(WG)
-fn group_norm_partials(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                       @builtin(local_invocation_index) lid: u32) {
-    let id = flat_group(wid, nwg);
+// One invocation per chunk, two sequential passes: no barriers (costly on CPU adapters) and, at
+// the full model's sizes, thousands of independent invocations for a GPU.
+@compute @workgroup_size(WG_SMALL)
+fn group_norm_partials(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let id = flat_id(gid, nwg, WG_SMALL);
     if (id >= arrayLength(&partials)) {
         return;
     }
-    let group = id / p.chunks;
     let start = (id % p.chunks) * CHUNK;
     let n = min(CHUNK, group_len() - start);
-    let base = group * group_len() + start;
+    let base = (id / p.chunks) * group_len() + start;
     var s = 0.0;
-    for (var i = lid; i < n; i += WG) {
+    for (var i = 0u; i < n; i++) {
         s += x[base + i];
     }
-    let mean = workgroup_sum(s, lid) / f32(n);
-    var d2 = 0.0;
-    for (var i = lid; i < n; i += WG) {
+    let mean = s / f32(n);
+    var m2 = 0.0;
+    for (var i = 0u; i < n; i++) {
         let d = x[base + i] - mean;
-        d2 += d * d;
+        m2 += d * d;
     }
-    let m2 = workgroup_sum(d2, lid);
-    if (lid == 0u) {
-        partials[id] = vec2<f32>(mean, m2);
-    }
+    partials[id] = vec2<f32>(mean, m2);
 }
 
-const WG_SMALL: u32 = 64u;
 
 @compute @workgroup_size(WG_SMALL)
 fn group_norm_combine(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {

@@ -11,8 +11,8 @@ pub struct GroupNormWeights {
     pub beta: Tensor,
 }
 
-/// Elements per first-stage workgroup (shaders/group_norm.wgsl `CHUNK`).
-const CHUNK: usize = 4096;
+/// Elements per first-stage invocation (shaders/group_norm.wgsl `CHUNK`).
+const CHUNK: usize = 256;
 
 /// y = GN(x) (then SiLU when `silu`), x of shape (B, C, ...).
 pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: bool, label: &str) -> Result<Tensor, GpuError> {
@@ -29,7 +29,7 @@ pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: b
     let stats = rec.alloc(&[groups, 2], &format!("{label}.stats"))?;
     let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", entry == "group_norm_apply").flag("SILU", silu);
     let reduce = [(1, x), (2, &partials)];
-    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_partials"), format!("{label}.partials"), &params, &reduce, grid_1d(groups * chunks, 1))?);
+    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_partials"), format!("{label}.partials"), &params, &reduce, grid_1d(groups * chunks, 64))?);
     rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &[(2, &partials), (3, &stats)], grid_1d(groups, 64))?);
     let y = rec.alloc(&x.shape, label)?;
     let bindings = [(1, x), (3, &stats), (4, &gn.gamma), (5, &gn.beta), (6, &y)];
@@ -90,7 +90,7 @@ mod tests {
 
     #[test]
     fn group_norm_large_mean_and_multi_chunk_groups() {
-        // A large offset checks the variance merge; groups of 3 * 2 * 33 * 41 elements span 2 chunks
+        // A large offset checks the variance merge; groups of 3 * 2 * 33 * 41 elements span 32 chunks
         // with a ragged last one.
         check(&[2, 9, 2, 33, 41], 3, 1e-5, true, 200.0, 13);
         check(&[1, 2, 3, 67, 61], 1, 1e-6, false, -50.0, 14);
