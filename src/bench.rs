@@ -688,6 +688,7 @@ fn measure_unet(planned: Planned, case: &UnetCase, opts: &BenchOptions, best_gem
 /// Runs the rows `opts` selects; `log` gets a line per finished row.
 pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, BenchError> {
     let planned = plan(opts)?;
+    let date = utc(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()));
     let load_before = load_average();
     let gpu = Gpu::new(&AdapterRequest::from_arg_or_env(opts.adapter.clone()))?;
     let budget = Duration::from_secs_f64(opts.budget_s);
@@ -721,7 +722,7 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
         device_type: format!("{:?}", info.device_type),
         driver: format!("{} {}", info.driver, info.driver_info),
         timing: format!("{timing}; median of up to {} runs after 1 warm-up, {} s per row", opts.runs(), opts.budget_s),
-        date: utc(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())),
+        date,
         short: opts.short,
         shapes: opts.shapes(),
         cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),

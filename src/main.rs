@@ -259,8 +259,7 @@ fn inpaint(
     };
     let mut tiles = Vec::new();
     let masks_img: Vec<_> = clip.frames.iter().map(|f| mask_image(&f.mask)).collect();
-    for k in 0..t {
-        let frame = &clip.frames[k];
+    for (k, frame) in clip.frames.iter().enumerate() {
         let result = match targets.iter().position(|&x| x == k) {
             Some(r) => &rows[r].result,
             None if empty.contains(&k) => &frame.rgb,

@@ -5,6 +5,7 @@
 //! 2. a uniform u in (0, 1) is `((next >> 11) as f64 + 0.5) / 2^53`;
 //! 3. pairs (u1, u2) become r = sqrt(-2 ln u1), z0 = r cos(2 pi u2), z1 = r sin(2 pi u2) in f64
 //!    (Box-Muller), emitted z0 then z1, each rounded to f32.
+//!
 //! The authors' CUDA Philox stream cannot be reproduced; any correct N(0, 1) source is equivalent
 //! (VIDM-SPEC §5.5), and exact replays use injected noise instead (`--noise`).
 

@@ -22,7 +22,7 @@ fn full_size_model_fits_the_adapter() {
     assert!(sampler.dispatches() > 300);
     // The demo's batch of 4 targets needs 201 MB bindings at 64x64 (output_blocks.9's input): on
     // an adapter with 128 MiB bindings the engine samples it as 2 batches of 2.
-    let limit = engine.gpu.device.limits.max_storage_buffer_binding_size as u64;
+    let limit = engine.gpu.device.limits.max_storage_buffer_binding_size;
     let fits = engine.batch_that_fits(4, 200).unwrap();
     assert!(if limit < 201_326_592 { fits < 4 } else { fits == 4 }, "batch {fits} with {limit} B bindings");
 }

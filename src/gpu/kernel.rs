@@ -138,16 +138,6 @@ pub struct KernelCache {
     pipelines: Mutex<HashMap<String, Arc<wgpu::ComputePipeline>>>,
 }
 
-impl KernelCache {
-    pub fn len(&self) -> usize {
-        self.pipelines.lock().unwrap().len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
-
 impl Gpu {
     pub fn pipeline(&self, kernel: &Kernel) -> Result<Arc<wgpu::ComputePipeline>, GpuError> {
         let key = kernel.key();

@@ -50,7 +50,7 @@ impl Gpu {
     /// Fails unless a buffer of `bytes` can be created and bound whole as storage.
     pub fn check_binding(&self, what: &str, bytes: u64) -> Result<(), GpuError> {
         let l = &self.device.limits;
-        let allowed = (l.max_storage_buffer_binding_size as u64).min(l.max_buffer_size);
+        let allowed = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
         if bytes > allowed {
             return Err(GpuError::Limit { what: what.into(), needed: bytes, allowed });
         }

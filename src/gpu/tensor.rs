@@ -36,10 +36,6 @@ impl Tensor {
         Tensor { buffer: self.buffer.clone(), shape: shape.to_vec(), dtype: self.dtype }
     }
 
-    pub fn same_storage(&self, other: &Tensor) -> bool {
-        Arc::ptr_eq(&self.buffer, &other.buffer)
-    }
-
     pub(crate) fn binding(&self) -> wgpu::BindingResource<'_> {
         wgpu::BindingResource::Buffer(wgpu::BufferBinding {
             buffer: &self.buffer,

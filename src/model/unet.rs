@@ -106,11 +106,19 @@ impl AttentionBlock {
 }
 
 enum Layer {
-    Res(ResBlock),
-    Attn(AttentionBlock),
+    Res(Box<ResBlock>),
+    Attn(Box<AttentionBlock>),
 }
 
 impl Layer {
+    fn res(block: ResBlock) -> Layer {
+        Layer::Res(Box::new(block))
+    }
+
+    fn attn(block: AttentionBlock) -> Layer {
+        Layer::Attn(Box::new(block))
+    }
+
     fn forward(&self, rec: &mut Recorder, w: &DeviceWeights, x: Tensor, emb: &Tensor, label: &str) -> Result<Tensor, GpuError> {
         match self {
             Layer::Res(r) => r.forward(rec, w, x, emb, label),
@@ -151,17 +159,17 @@ impl UNet {
         for (level, mult) in cfg.channel_mult.iter().enumerate() {
             for _ in 0..cfg.num_res_blocks {
                 let vbb = vb.pp("input_blocks").pp(input_blocks.len() + 1);
-                let mut block = vec![Layer::Res(ResBlock::new(&vbb.pp(0), ch, mult * mc, emb_dim, None))];
+                let mut block = vec![Layer::res(ResBlock::new(&vbb.pp(0), ch, mult * mc, emb_dim, None))];
                 ch = mult * mc;
                 if attention_at(ds) {
-                    block.push(Layer::Attn(AttentionBlock::new(&vbb.pp(1), ch, heads(ch))));
+                    block.push(Layer::attn(AttentionBlock::new(&vbb.pp(1), ch, heads(ch))));
                 }
                 input_blocks.push(block);
                 skip_channels.push(ch);
             }
             if level != levels - 1 {
                 let vbb = vb.pp("input_blocks").pp(input_blocks.len() + 1);
-                input_blocks.push(vec![Layer::Res(ResBlock::new(&vbb.pp(0), ch, ch, emb_dim, Some(Resample::AvgPool2x2)))]);
+                input_blocks.push(vec![Layer::res(ResBlock::new(&vbb.pp(0), ch, ch, emb_dim, Some(Resample::AvgPool2x2)))]);
                 skip_channels.push(ch);
                 ds *= 2;
             }
@@ -169,9 +177,9 @@ impl UNet {
 
         let m = vb.pp("middle_block");
         let middle_block = vec![
-            Layer::Res(ResBlock::new(&m.pp(0), ch, ch, emb_dim, None)),
-            Layer::Attn(AttentionBlock::new(&m.pp(1), ch, heads(ch))),
-            Layer::Res(ResBlock::new(&m.pp(2), ch, ch, emb_dim, None)),
+            Layer::res(ResBlock::new(&m.pp(0), ch, ch, emb_dim, None)),
+            Layer::attn(AttentionBlock::new(&m.pp(1), ch, heads(ch))),
+            Layer::res(ResBlock::new(&m.pp(2), ch, ch, emb_dim, None)),
         ];
 
         let mut output_blocks = Vec::new();
@@ -179,13 +187,13 @@ impl UNet {
             for i in 0..=cfg.num_res_blocks {
                 let vbb = vb.pp("output_blocks").pp(output_blocks.len());
                 let skip = skip_channels.pop().expect("one skip per input block");
-                let mut block = vec![Layer::Res(ResBlock::new(&vbb.pp(0), ch + skip, mult * mc, emb_dim, None))];
+                let mut block = vec![Layer::res(ResBlock::new(&vbb.pp(0), ch + skip, mult * mc, emb_dim, None))];
                 ch = mult * mc;
                 if attention_at(ds) {
-                    block.push(Layer::Attn(AttentionBlock::new(&vbb.pp(block.len()), ch, heads(ch))));
+                    block.push(Layer::attn(AttentionBlock::new(&vbb.pp(block.len()), ch, heads(ch))));
                 }
                 if level > 0 && i == cfg.num_res_blocks {
-                    block.push(Layer::Res(ResBlock::new(&vbb.pp(block.len()), ch, ch, emb_dim, Some(Resample::Nearest2x))));
+                    block.push(Layer::res(ResBlock::new(&vbb.pp(block.len()), ch, ch, emb_dim, Some(Resample::Nearest2x))));
                     ds /= 2;
                 }
                 output_blocks.push(block);

@@ -30,7 +30,7 @@ pub enum WeightsError {
 pub struct Mismatch {
     pub file: String,
     pub missing: Vec<(String, Vec<usize>)>,
-    pub misshaped: Vec<(String, Vec<usize>, Vec<usize>)>,
+    pub misshaped: Vec<Misshaped>,
     pub unexpected: Vec<String>,
 }
 
@@ -201,11 +201,14 @@ enum Naming {
     Dotless { prefix: String },
 }
 
+/// (key, expected shape, shape in the file)
+type Misshaped = (String, Vec<usize>, Vec<usize>);
+
 struct Requests {
     source: Option<Arc<dyn TensorSource>>,
     params: RefCell<Vec<Param>>,
     missing: RefCell<Vec<(String, Vec<usize>)>>,
-    misshaped: RefCell<Vec<(String, Vec<usize>, Vec<usize>)>>,
+    misshaped: RefCell<Vec<Misshaped>>,
 }
 
 /// Names tensors by module path, as the checkpoint spells them, and checks them against a source.

@@ -40,6 +40,7 @@ pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: b
 }
 
 /// CPU reference, f64 statistics.
+#[allow(clippy::too_many_arguments)]
 pub fn group_norm_ref(x: &[f32], batch: usize, channels: usize, groups: usize, gamma: &[f32], beta: &[f32], eps: f32, silu: bool) -> Vec<f32> {
     let spatial = x.len() / (batch * channels);
     let n = channels / groups * spatial;

@@ -134,7 +134,7 @@ pub struct Inpainted {
 
 /// Rows `first..first + count` of each of `blocks` consecutive (rows, ...) blocks of `data`.
 fn rows_of(data: &[f32], blocks: usize, rows: usize, first: usize, count: usize) -> Result<Vec<f32>, EngineError> {
-    if data.is_empty() || data.len() % (blocks * rows) != 0 {
+    if data.is_empty() || !data.len().is_multiple_of(blocks * rows) {
         return Err(EngineError::Input(format!("{} noise values do not split into {blocks} x {rows} rows", data.len())));
     }
     let row = data.len() / (blocks * rows);

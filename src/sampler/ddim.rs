@@ -124,10 +124,6 @@ impl DdimSampler {
         self.x.read_f32(&self.gpu)
     }
 
-    pub fn x(&self) -> &Tensor {
-        &self.x
-    }
-
     /// A tapped tensor by name (block outputs; every op in the bisect mode).
     pub fn tap(&self, name: &str) -> Option<&Tensor> {
         self.taps.iter().find(|(n, _)| n == name).map(|(_, t)| t)
