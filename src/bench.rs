@@ -145,8 +145,10 @@ impl Walk {
         self.ops.push(OpCost { kind, side, flops, bytes });
     }
 
-    /// Per-frame conv over `frames` frames at `side`, optionally adding a residual of its output size.
-    fn conv(&mut self, kind: OpKind, cin: usize, cout: usize, k: usize, side: usize, frames: usize, residual: bool) {
+    /// Per-frame conv (3x3 or 1x1 by kind) over `frames` frames at `side`, optionally adding a
+    /// residual of its output size.
+    fn conv(&mut self, kind: OpKind, cin: usize, cout: usize, side: usize, frames: usize, residual: bool) {
+        let k = if matches!(kind, OpKind::Conv3x3 | OpKind::FinalConv) { 3 } else { 1 };
         let px = (self.b * frames * side * side) as f64;
         self.push(kind, side, conv_cost(px, px, cin, cout, k, if residual { px * cout as f64 } else { 0.0 }));
     }
@@ -174,12 +176,12 @@ impl Walk {
             self.elementwise(out, 2 * per(side), 2 * per(out));
         }
         self.linear(self.emb, cout);
-        self.conv(OpKind::Conv3x3, cin, cout, 3, out, self.t, false);
+        self.conv(OpKind::Conv3x3, cin, cout, out, self.t, false);
         self.gn(cout, out);
         if cin != cout {
-            self.conv(OpKind::Skip1x1, cin, cout, 1, out, self.t, false);
+            self.conv(OpKind::Skip1x1, cin, cout, out, self.t, false);
         }
-        self.conv(OpKind::Conv3x3, cout, cout, 3, out, self.t, true);
+        self.conv(OpKind::Conv3x3, cout, cout, out, self.t, true);
         out
     }
 
@@ -188,10 +190,10 @@ impl Walk {
         let l = (self.t * side * side) as f64;
         let (b, cf) = (self.b as f64, c as f64);
         self.gn(c, side);
-        self.conv(OpKind::AttnProj, c, 3 * c, 1, side, self.t, false);
+        self.conv(OpKind::AttnProj, c, 3 * c, side, self.t, false);
         self.push(OpKind::AttnScores, side, (2.0 * b * l * l * cf, 4.0 * b * 2.0 * cf * l));
         self.push(OpKind::AttnValues, side, (2.0 * b * l * l * cf, 4.0 * b * 2.0 * cf * l));
-        self.conv(OpKind::AttnProj, c, c, 1, side, self.t, true);
+        self.conv(OpKind::AttnProj, c, c, side, self.t, true);
     }
 }
 
@@ -206,7 +208,7 @@ pub fn unet_costs(cfg: &UNetConfig, batch: usize) -> Vec<OpCost> {
     w.elementwise(s0, plane * (cfg.out_channels + t * cond_ch), plane * t * cfg.in_channels);
     w.linear(mc, 4 * mc);
     w.linear(4 * mc, 4 * mc);
-    w.conv(OpKind::Conv3x3, cfg.in_channels, mc, 3, s0, t, false);
+    w.conv(OpKind::Conv3x3, cfg.in_channels, mc, s0, t, false);
 
     let mut skips = vec![mc];
     let (mut ch, mut side, mut ds) = (mc, s0, 1);
@@ -245,8 +247,8 @@ pub fn unet_costs(cfg: &UNetConfig, batch: usize) -> Vec<OpCost> {
         }
     }
     w.gn(mc, side);
-    w.conv(OpKind::TimeJoin, mc * t, mc, 1, side, 1, false);
-    w.conv(OpKind::FinalConv, mc, cfg.out_channels, 3, side, 1, false);
+    w.conv(OpKind::TimeJoin, mc * t, mc, side, 1, false);
+    w.conv(OpKind::FinalConv, mc, cfg.out_channels, side, 1, false);
     let latent = plane * cfg.out_channels;
     w.elementwise(s0, 3 * latent, latent);
     w.ops
@@ -363,41 +365,39 @@ impl Kernel {
         }
     }
 
-    /// Records the op on random inputs (weights scaled by 1/sqrt(fan_in)).
+    /// Records the op on N(0, 1) inputs (conv weights scaled by 1/sqrt(fan_in)).
     fn record(&self, gpu: &Gpu, seed: u64) -> Result<Program, GpuError> {
         let mut rng = Normal::new(seed);
-        let mut random = |shape: &[usize], scale: f32| -> Result<Tensor, GpuError> {
-            let data: Vec<f32> = rng.fill(shape.iter().product()).iter().map(|v| v * scale).collect();
-            Tensor::from_f32(gpu, &data, shape, "bench input")
-        };
+        let mut random = |shape: &[usize]| Tensor::from_f32(gpu, &rng.fill(shape.iter().product()), shape, "bench input");
         let mut rec = Recorder::new(gpu);
         match self {
             Kernel::Conv { x, cout, k, .. } => {
                 let cin = x[1];
-                let xt = random(x, 1.0)?;
-                let w = random(&[cout * cin * k * k], 1.0 / ((cin * k * k) as f32).sqrt())?.read_f32(gpu)?;
+                let xt = random(x)?;
+                let scale = 1.0 / ((cin * k * k) as f32).sqrt();
+                let w: Vec<f32> = Normal::new(seed + 1).fill(cout * cin * k * k).iter().map(|v| v * scale).collect();
                 let weights = ConvWeights::upload(&rec, &w, &vec![0.0; *cout], *cout, cin, *k, "bench weights")?;
                 conv2d(&mut rec, &xt, &weights, self.geometry().expect("a conv"), None, None, "conv")?;
             }
             Kernel::GroupNorm { x, groups, silu } => {
-                let xt = random(x, 1.0)?;
+                let xt = random(x)?;
                 let c = x[1];
                 let gn = GroupNormWeights { groups: *groups, eps: 1e-5, gamma: Tensor::from_f32(gpu, &vec![1.0; c], &[c], "gamma")?, beta: Tensor::zeros(gpu, &[c], "beta")? };
                 group_norm(&mut rec, &xt, &gn, *silu, "group_norm")?;
             }
             Kernel::Attention { batch, heads, head_dim, tokens } => {
-                let qkv = random(&[*batch, 3 * heads * head_dim, *tokens], 1.0)?;
+                let qkv = random(&[*batch, 3 * heads * head_dim, *tokens])?;
                 attention(&mut rec, &qkv, *heads, "attention")?;
             }
             Kernel::Quantize { batch, channels, side, codes } => {
-                let z = random(&[*batch, *channels, *side, *side], 1.0)?;
-                let codebook = random(&[*codes, *channels], 1.0)?;
+                let z = random(&[*batch, *channels, *side, *side])?;
+                let codebook = random(&[*codes, *channels])?;
                 quantize(&mut rec, &z, &codebook, "quantize")?;
             }
             Kernel::Concat { a, b_channels } => {
                 let mut bs = *a;
                 bs[1] = *b_channels;
-                let (at, bt) = (random(a, 1.0)?, random(&bs, 1.0)?);
+                let (at, bt) = (random(a)?, random(&bs)?);
                 concat_channels(&mut rec, &at, &bt, "concat")?;
             }
         }

@@ -4,7 +4,8 @@
     python tools/compare_bench.py A.json B.json [--markdown]
 
 prints each side's header, then per row both times, their ratio (B time / A time: > 1 means A is
-faster), both GFLOP/s or GB/s, and each side's fraction of its own floor. Standard library only.
+faster), both GFLOP/s or GB/s, what bounds A (FLOPs or bytes), and each side's fraction of its own
+floor. Standard library only.
 """
 
 import argparse
@@ -60,9 +61,9 @@ def main():
         get = lambda r, k: r[k] if r else None
         ratio = rb["time_ms"] / ra["time_ms"] if ra and rb else None
         out.append([n, fmt(get(ra, "time_ms")), fmt(get(rb, "time_ms")), fmt(ratio),
-                    rate(ra) if ra else "-", rate(rb) if rb else "-",
+                    rate(ra) if ra else "-", rate(rb) if rb else "-", get(ra, "bound") or "-",
                     fmt(get(ra, "of_floor"), True), fmt(get(rb, "of_floor"), True)])
-    print(table(["row", "A ms", "B ms", "B/A time", "A rate", "B rate", "A of floor", "B of floor"], out, args.markdown))
+    print(table(["row", "A ms", "B ms", "B/A time", "A rate", "B rate", "A bound", "A of floor", "B of floor"], out, args.markdown))
 
 
 if __name__ == "__main__":
