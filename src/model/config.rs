@@ -247,7 +247,8 @@ impl ModelConfig {
     }
 
     /// The heads split the channels of every attention block (the levels listed in
-    /// attention_resolutions, and the middle block at the deepest level).
+    /// attention_resolutions, and the middle block at the deepest level), into head dims that are
+    /// multiples of 4 (the attention kernel works in vec4s).
     fn check_heads(&self) -> Result<(), String> {
         let u = &self.unet;
         let deepest = u.channel_mult.len() - 1;
@@ -255,11 +256,11 @@ impl ModelConfig {
         for (_, mult) in attended {
             let ch = mult * u.model_channels;
             let split = match u.num_head_channels {
-                Some(per_head) => ch.is_multiple_of(per_head),
-                None => ch.is_multiple_of(u.num_heads),
+                Some(per_head) => ch.is_multiple_of(per_head) && per_head.is_multiple_of(4),
+                None => ch.is_multiple_of(u.num_heads) && (ch / u.num_heads).is_multiple_of(4),
             };
             if !split {
-                return Err(format!("{ch} attention channels do not split into heads of num_heads {} / num_head_channels {:?}", u.num_heads, u.num_head_channels));
+                return Err(format!("{ch} attention channels do not split into heads (of a multiple of 4 channels) of num_heads {} / num_head_channels {:?}", u.num_heads, u.num_head_channels));
             }
         }
         Ok(())

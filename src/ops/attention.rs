@@ -9,6 +9,7 @@ pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) ->
     let c = c3 / 3;
     assert_eq!(c % heads, 0, "{label}: {c} channels in {heads} heads");
     let d = c / heads;
+    assert_eq!(d % 4, 0, "{label}: head dim {d} is not a multiple of 4 (the config check rejects such models)");
     let y = rec.alloc(&[b, c, l], label)?;
     let mut params = u32s(&[b, heads, l]);
     params.push((1.0 / (d as f32).sqrt().sqrt()).to_bits());
