@@ -246,11 +246,13 @@ fn inpaint(
     let rows = if targets.is_empty() {
         Vec::new()
     } else {
-        let bar = ProgressBar::new(engine.schedule(steps, eta)?.len() as u64);
+        let schedule_len = engine.schedule(steps, eta)?.len();
+        let batch = engine.batch_that_fits(targets.len(), schedule_len)?;
+        let sampler = engine.sampler(batch, schedule_len)?;
+        eprintln!("U-Net step: batches of {batch}, {} dispatches in one pass, {:.1} MB of activations", sampler.dispatches(), sampler.activation_bytes as f64 / 1e6);
+        let bar = ProgressBar::new((schedule_len * targets.len().div_ceil(batch)) as u64);
         bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").expect("valid template").progress_chars("=> "));
         bar.set_message("sampling");
-        let sampler = engine.sampler(targets.len(), engine.schedule(steps, eta)?.len())?;
-        eprintln!("U-Net step: {} dispatches in one pass, {:.1} MB of activations", sampler.dispatches(), sampler.activation_bytes as f64 / 1e6);
         let started = std::time::Instant::now();
         let rows = engine.inpaint(&clip.frames, &targets, steps, eta, noise, &mut |i| bar.set_position(i as u64))?;
         bar.finish();
@@ -279,7 +281,7 @@ fn inpaint(
     }
     if let Some(path) = dump_ops {
         let steps = engine.schedule(steps, eta)?.len();
-        let batch = targets.len().max(1);
+        let batch = engine.batch_that_fits(targets.len().max(1), steps)?;
         let unet_taps = engine.sampler(batch, steps)?.taps().to_vec();
         let groups = [("vq_encoder", engine.encoder().taps.as_slice()), ("unet", unet_taps.as_slice()), ("vq_decoder", engine.decoder().taps.as_slice())];
         dump_taps(&engine.gpu, &path, &groups)?;

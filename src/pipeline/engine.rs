@@ -295,8 +295,9 @@ impl Engine {
         self.inpaint_orders(frames, &encoded, orders, steps, eta, noise, progress)
     }
 
-    /// Inpaints the last frame of each order (T indices into `frames`, context first, target last) as
-    /// one batch, from `encoded` (`encode` of each indexed frame's `hand_image`; others may be empty).
+    /// Inpaints the last frame of each order (T indices into `frames`, context first, target last) in
+    /// as few batches as fit (`batch_that_fits`), from `encoded` (`encode` of each indexed frame's
+    /// `hand_image`; others may be empty). `progress` counts steps across all batches.
     #[allow(clippy::too_many_arguments)]
     pub fn inpaint_orders(&mut self, frames: &[PreparedFrame], encoded: &[Vec<f32>], orders: Vec<Vec<usize>>, steps: usize, eta: f64, noise: NoiseInput, progress: &mut dyn FnMut(usize)) -> Result<Vec<Inpainted>, EngineError> {
         let (t, s) = (self.cfg.unet.frames, self.cfg.image_size());
@@ -317,7 +318,8 @@ impl Engine {
             let sampler = self.sampler(batch, schedule.len())?;
             let part = NoiseInput::Given { x_t: rows_of(&x_t, 1, rows, first, batch)?, noise: rows_of(&z, schedule.len(), rows, first, batch)? };
             sampler.prepare(&conds[first..first + batch].concat(), part).map_err(EngineError::Input)?;
-            latents.extend(sampler.run(&schedule, progress)?);
+            let done = first / chunk * schedule.len();
+            latents.extend(sampler.run(&schedule, &mut |i| progress(done + i))?);
         }
         let row = latents.len() / rows;
         let mut out = Vec::with_capacity(rows);

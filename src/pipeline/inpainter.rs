@@ -94,7 +94,9 @@ impl Inpainter for VidmInpainter {
                 encoded[f] = self.engine.encode(&frames[f].hand_image())?;
             }
         }
-        let chunks: Vec<&[Vec<usize>]> = orders.chunks(batch.max(1)).collect();
+        // Chunks the engine runs whole (its binding limits may allow less than `batch`).
+        let fit = self.engine.batch_that_fits(batch.max(1).min(orders.len().max(1)), schedule_len)?;
+        let chunks: Vec<&[Vec<usize>]> = orders.chunks(fit).collect();
         let total = chunks.len() * schedule_len;
         let mut out = Vec::with_capacity(orders.len());
         for (i, chunk) in chunks.into_iter().enumerate() {
