@@ -13,8 +13,8 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> qkv: array<f32>;
-@group(0) @binding(2) var<storage, read_write> out: array<f32>;
+@group(0) @binding(1) var<storage, read> qkv: array<QKV_T>;
+@group(0) @binding(2) var<storage, read_write> out: array<OUT_T>;
 
 const WG: u32 = 64u;
 const TILE_K: u32 = 16u;
@@ -27,7 +27,7 @@ var<workgroup> v_tile: array<vec4<f32>, TILE_K * D4>;
 fn load4(base: u32, j4: u32, t: u32) -> vec4<f32> {
     let L = p.tokens;
     let at = base + 4u * j4 * L + t;
-    return vec4<f32>(qkv[at], qkv[at + L], qkv[at + 2u * L], qkv[at + 3u * L]);
+    return vec4<f32>(f32(qkv[at]), f32(qkv[at + L]), f32(qkv[at + 2u * L]), f32(qkv[at + 3u * L]));
 }
 
 @compute @workgroup_size(WG)
@@ -91,10 +91,10 @@ fn attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         let o_base = (row * channels + head * HEAD_DIM) * L + t;
         for (var j = 0u; j < D4; j++) {
             let v = acc[j] / l;
-            out[o_base + (4u * j) * L] = v.x;
-            out[o_base + (4u * j + 1u) * L] = v.y;
-            out[o_base + (4u * j + 2u) * L] = v.z;
-            out[o_base + (4u * j + 3u) * L] = v.w;
+            out[o_base + (4u * j) * L] = OUT_T(v.x);
+            out[o_base + (4u * j + 1u) * L] = OUT_T(v.y);
+            out[o_base + (4u * j + 2u) * L] = OUT_T(v.z);
+            out[o_base + (4u * j + 3u) * L] = OUT_T(v.w);
         }
     }
 }

@@ -1,4 +1,6 @@
 // Shared by every kernel family (prepended after the defines).
+// Storage arrays that may hold f16 are declared with a type alias per binding (X_T, W_T, ...), set
+// from the bound tensor's dtype; kernels convert on load and store and compute in f32.
 
 // Flat invocation index of a 1-D grid folded into x and y (see gpu::grid_1d).
 fn flat_id(gid: vec3<u32>, nwg: vec3<u32>, wg: u32) -> u32 {

@@ -9,9 +9,9 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> a: array<f32>;
-@group(0) @binding(2) var<storage, read> b: array<f32>;
-@group(0) @binding(3) var<storage, read_write> y: array<f32>;
+@group(0) @binding(1) var<storage, read> a: array<A_T>;
+@group(0) @binding(2) var<storage, read> b: array<B_T>;
+@group(0) @binding(3) var<storage, read_write> y: array<Y_T>;
 
 const WG: u32 = 64u;
 
@@ -26,8 +26,8 @@ fn concat_channels(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     let ch = (i / p.spatial) % c;
     let row = i / (p.spatial * c);
     if (ch < p.c1) {
-        y[i] = a[(row * p.c1 + ch) * p.spatial + s];
+        y[i] = Y_T(a[(row * p.c1 + ch) * p.spatial + s]);
     } else {
-        y[i] = b[(row * p.c2 + ch - p.c1) * p.spatial + s];
+        y[i] = Y_T(b[(row * p.c2 + ch - p.c1) * p.spatial + s]);
     }
 }

@@ -8,6 +8,7 @@
 //   conv2d_tiled: 64 pixels x 64 channels per workgroup through workgroup-memory tiles of K = 16
 //     (for GPUs), 4 x 4 per invocation.
 // Epilogue: + bias, + emb[co] (HAS_EMB, the ResBlock timestep projection), + residual (HAS_RESIDUAL).
+// emb and residual are stored like y (Y_T); bias is f32.
 
 struct Params {
     batch: u32,
@@ -23,15 +24,15 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> x: array<X_T>;
+@group(0) @binding(2) var<storage, read> w: array<vec4<W_T>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<Y_T>;
 #if HAS_EMB
-@group(0) @binding(5) var<storage, read> emb: array<f32>;
+@group(0) @binding(5) var<storage, read> emb: array<Y_T>;
 #endif
 #if HAS_RESIDUAL
-@group(0) @binding(6) var<storage, read> residual: array<f32>;
+@group(0) @binding(6) var<storage, read> residual: array<Y_T>;
 #endif
 
 const WG: u32 = 64u;
@@ -78,12 +79,12 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
             }
             let row = c_base + u32(iy) * p.win;
             for (var s = 0u; s < SPAN; s++) {
-                xv[s] = x[row + col[s]] * keep[s];
+                xv[s] = f32(x[row + col[s]]) * keep[s];
             }
             let w_row = (ci * KSIZE + ky) * KSIZE * p.cout4;
             for (var kx = 0u; kx < KSIZE; kx++) {
-                let w_lo = w[w_row + kx * p.cout4 + cq];
-                let w_hi = w[w_row + kx * p.cout4 + cq_hi];
+                let w_lo = vec4<f32>(w[w_row + kx * p.cout4 + cq]);
+                let w_hi = vec4<f32>(w[w_row + kx * p.cout4 + cq_hi]);
                 for (var j = 0u; j < 4u; j++) {
                     let v = vec4<f32>(xv[j * STRIDE + kx]);
                     lo[j] = fma(v, w_lo, lo[j]);
@@ -111,12 +112,12 @@ fn store(b: u32, f: u32, co: u32, pixel: u32, acc: f32) {
     let at = ((b * p.cout + co) * p.frames + f) * p.hout * p.wout + pixel;
     var v = acc + bias[co];
 #if HAS_EMB
-    v += emb[co];
+    v += f32(emb[co]);
 #endif
 #if HAS_RESIDUAL
-    v += residual[at];
+    v += f32(residual[at]);
 #endif
-    y[at] = v;
+    y[at] = Y_T(v);
 }
 
 const TILE_M: u32 = 64u;
@@ -139,7 +140,7 @@ fn im2col(b: u32, f: u32, pixel: u32, k: u32) -> f32 {
     if (iy < 0 || ix < 0 || iy >= i32(p.hin) || ix >= i32(p.win)) {
         return 0.0;
     }
-    return x[((b * p.cin + ci) * p.frames + f) * p.hin * p.win + u32(iy) * p.win + u32(ix)];
+    return f32(x[((b * p.cin + ci) * p.frames + f) * p.hin * p.win + u32(iy) * p.win + u32(ix)]);
 }
 
 // Grid: (pixel tiles, channel tiles, images).
@@ -163,7 +164,7 @@ fn conv2d_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         // B: TILE_K x TILE_N4 vec4s of the packed weights.
         let bk = k0 + lid / TILE_N4;
         let bn = n4 + lid % TILE_N4;
-        b_tile[lid] = select(vec4<f32>(0.0), w[min(bk, k_total - 1u) * p.cout4 + min(bn, p.cout4 - 1u)], bk < k_total && bn < p.cout4);
+        b_tile[lid] = select(vec4<f32>(0.0), vec4<f32>(w[min(bk, k_total - 1u) * p.cout4 + min(bn, p.cout4 - 1u)]), bk < k_total && bn < p.cout4);
         workgroupBarrier();
         for (var kk = 0u; kk < TILE_K; kk++) {
             let a = a_tile[kk * (TILE_M / 4u) + ty];

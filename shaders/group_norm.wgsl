@@ -17,13 +17,13 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(1) var<storage, read> x: array<X_T>;
 @group(0) @binding(2) var<storage, read_write> partials: array<vec2<f32>>;
 @group(0) @binding(3) var<storage, read_write> stats: array<vec2<f32>>;
 #if APPLY
 @group(0) @binding(4) var<storage, read> gamma: array<f32>;
 @group(0) @binding(5) var<storage, read> beta: array<f32>;
-@group(0) @binding(6) var<storage, read_write> y: array<f32>;
+@group(0) @binding(6) var<storage, read_write> y: array<Y_T>;
 #endif
 
 const CHUNK: u32 = 256u;
@@ -46,12 +46,12 @@ fn group_norm_partials(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(n
     let base = (id / p.chunks) * group_len() + start;
     var s = 0.0;
     for (var i = 0u; i < n; i++) {
-        s += x[base + i];
+        s += f32(x[base + i]);
     }
     let mean = s / f32(n);
     var m2 = 0.0;
     for (var i = 0u; i < n; i++) {
-        let d = x[base + i] - mean;
+        let d = f32(x[base + i]) - mean;
         m2 += d * d;
     }
     partials[id] = vec2<f32>(mean, m2);
@@ -90,10 +90,10 @@ fn group_norm_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     let c = (i / p.spatial) % p.channels;
     let b = i / (p.spatial * p.channels);
     let s = stats[b * p.groups + c / (p.channels / p.groups)];
-    var v = (x[i] - s.x) * s.y * gamma[c] + beta[c];
+    var v = (f32(x[i]) - s.x) * s.y * gamma[c] + beta[c];
 #if SILU
     v = silu(v);
 #endif
-    y[i] = v;
+    y[i] = Y_T(v);
 }
 #endif

@@ -9,10 +9,10 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> w: array<f32>;
+@group(0) @binding(1) var<storage, read> x: array<X_T>;
+@group(0) @binding(2) var<storage, read> w: array<W_T>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(4) var<storage, read_write> y: array<Y_T>;
 
 const WG: u32 = 64u;
 
@@ -27,11 +27,11 @@ fn linear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let x_base = p.x_offset + r * p.in_features;
     var acc = 0.0;
     for (var i = 0u; i < p.in_features; i++) {
-        var v = x[x_base + i];
+        var v = f32(x[x_base + i]);
 #if SILU_INPUT
         v = silu(v);
 #endif
-        acc += w[o * p.in_features + i] * v;
+        acc += f32(w[o * p.in_features + i]) * v;
     }
-    y[id] = acc + bias[o];
+    y[id] = Y_T(acc + bias[o]);
 }

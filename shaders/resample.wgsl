@@ -8,8 +8,8 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read_write> y: array<f32>;
+@group(0) @binding(1) var<storage, read> x: array<X_T>;
+@group(0) @binding(2) var<storage, read_write> y: array<Y_T>;
 
 const WG: u32 = 64u;
 
@@ -25,7 +25,7 @@ fn avg_pool2x2(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let oy = (i / wout) % hout;
     let plane = i / (wout * hout);
     let top = plane * p.hin * p.win + 2u * oy * p.win + 2u * ox;
-    y[i] = (x[top] + x[top + 1u] + x[top + p.win] + x[top + p.win + 1u]) * 0.25;
+    y[i] = Y_T((f32(x[top]) + f32(x[top + 1u]) + f32(x[top + p.win]) + f32(x[top + p.win + 1u])) * 0.25);
 }
 
 @compute @workgroup_size(WG)
@@ -39,5 +39,5 @@ fn upsample_nearest2x(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
     let ox = i % wout;
     let oy = (i / wout) % hout;
     let plane = i / (wout * hout);
-    y[i] = x[plane * p.hin * p.win + (oy / 2u) * p.win + ox / 2u];
+    y[i] = Y_T(x[plane * p.hin * p.win + (oy / 2u) * p.win + ox / 2u]);
 }

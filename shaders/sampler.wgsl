@@ -13,9 +13,9 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> step: array<f32>;
-@group(0) @binding(2) var<storage, read> a: array<f32>;
-@group(0) @binding(3) var<storage, read> b: array<f32>;
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;
+@group(0) @binding(2) var<storage, read> a: array<A_T>;
+@group(0) @binding(3) var<storage, read> b: array<B_T>;
+@group(0) @binding(4) var<storage, read_write> y: array<Y_T>;
 
 const WG: u32 = 64u;
 const STEP_SQRT_ONE_MINUS_A: u32 = 1u;
@@ -38,9 +38,9 @@ fn assemble_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     let c = (i / (p.plane * p.frames)) % channels;
     let row = i / (p.plane * p.frames * channels);
     if (c < p.latent) {
-        y[i] = a[(row * p.latent + c) * p.plane + s];
+        y[i] = Y_T(a[(row * p.latent + c) * p.plane + s]);
     } else {
-        y[i] = b[((row * p.frames + f) * p.cond + c - p.latent) * p.plane + s];
+        y[i] = Y_T(b[((row * p.frames + f) * p.cond + c - p.latent) * p.plane + s]);
     }
 }
 
@@ -52,8 +52,8 @@ fn ddim_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     if (i >= n) {
         return;
     }
-    let eps = a[i];
-    let x0 = (y[i] - step[STEP_SQRT_ONE_MINUS_A] * eps) / step[STEP_SQRT_A];
-    let z = b[u32(step[STEP_INDEX]) * n + i];
-    y[i] = step[STEP_SQRT_A_PREV] * x0 + step[STEP_DIR] * eps + step[STEP_SIGMA] * z;
+    let eps = f32(a[i]);
+    let x0 = (f32(y[i]) - step[STEP_SQRT_ONE_MINUS_A] * eps) / step[STEP_SQRT_A];
+    let z = f32(b[u32(step[STEP_INDEX]) * n + i]);
+    y[i] = Y_T(step[STEP_SQRT_A_PREV] * x0 + step[STEP_DIR] * eps + step[STEP_SIGMA] * z);
 }

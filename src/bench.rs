@@ -4,7 +4,7 @@
 //! K = cin * k², and large 1x1s are plain ones) and the best streaming rate (channel concat, a copy). `tools/torch_baseline.py` reads the
 //! rows' cases from this JSON and times the same rows in PyTorch.
 
-use crate::gpu::{AdapterRequest, Gpu, GpuError, Program, Recorder, Tensor};
+use crate::gpu::{AdapterRequest, DType, Gpu, GpuError, Program, Recorder, Tensor};
 use crate::model::config::{ConfigError, UNetConfig};
 use crate::model::ModelConfig;
 use crate::ops::attention::attention;
@@ -13,7 +13,7 @@ use crate::ops::conv::{conv2d, ConvGeometry, ConvWeights};
 use crate::ops::group_norm::{group_norm, GroupNormWeights};
 use crate::ops::quantize::quantize;
 use crate::ops::resample::Resample;
-use crate::pipeline::{Engine, EngineError, EngineOptions};
+use crate::pipeline::{Engine, EngineError, EngineOptions, Precision};
 use crate::rng::Normal;
 use crate::sampler::NoiseInput;
 use serde::Serialize;
@@ -67,6 +67,10 @@ pub struct BenchOptions {
     pub adapter: Option<String>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Storage of the kernel rows' tensors and the U-Nets' weights and activations (quantisation
+    /// stays f32, as in the engine); bytes are counted at that width.
+    #[arg(long, value_enum, default_value = "f32")]
+    pub precision: Precision,
 }
 
 impl BenchOptions {
@@ -314,6 +318,14 @@ impl Kernel {
         }
     }
 
+    /// The storage type the row runs at under `precision`.
+    fn dtype(&self, precision: DType) -> DType {
+        match self {
+            Kernel::Quantize { .. } => DType::F32,
+            _ => precision,
+        }
+    }
+
     fn kind(&self) -> String {
         match self {
             Kernel::Conv { k, .. } => format!("conv{k}x{k}"),
@@ -365,18 +377,20 @@ impl Kernel {
         }
     }
 
-    /// Records the op on N(0, 1) inputs (conv weights scaled by 1/sqrt(fan_in)).
-    fn record(&self, gpu: &Gpu, seed: u64) -> Result<Program, GpuError> {
+    /// Records the op on N(0, 1) inputs (conv weights scaled by 1/sqrt(fan_in)), stored as `dtype`
+    /// (quantisation: f32).
+    fn record(&self, gpu: &Gpu, seed: u64, dtype: DType) -> Result<Program, GpuError> {
+        let dtype = self.dtype(dtype);
         let mut rng = Normal::new(seed);
-        let mut random = |shape: &[usize]| Tensor::from_f32(gpu, &rng.fill(shape.iter().product()), shape, "bench input");
-        let mut rec = Recorder::new(gpu);
+        let mut random = |shape: &[usize]| Tensor::from_f32_as(gpu, &rng.fill(shape.iter().product()), shape, dtype, "bench input");
+        let mut rec = Recorder::new(gpu).with_activations(dtype);
         match self {
             Kernel::Conv { x, cout, k, .. } => {
                 let cin = x[1];
                 let xt = random(x)?;
                 let scale = 1.0 / ((cin * k * k) as f32).sqrt();
                 let w: Vec<f32> = Normal::new(seed + 1).fill(cout * cin * k * k).iter().map(|v| v * scale).collect();
-                let weights = ConvWeights::upload(&rec, &w, &vec![0.0; *cout], *cout, cin, *k, "bench weights")?;
+                let weights = ConvWeights::upload(&rec, &w, &vec![0.0; *cout], *cout, cin, *k, dtype, "bench weights")?;
                 conv2d(&mut rec, &xt, &weights, self.geometry().expect("a conv"), None, None, "conv")?;
             }
             Kernel::GroupNorm { x, groups, silu } => {
@@ -511,6 +525,15 @@ pub fn plan(opts: &BenchOptions) -> Result<Vec<Planned>, ConfigError> {
             rows.push(unet_row(&preset)?);
         }
     }
+    // The costs count f32 elements; f16 storage halves them (the U-Net's f32 latent is negligible).
+    let precision = opts.precision.activations();
+    for r in &mut rows {
+        let dtype = match &r.case {
+            Case::Kernel(k) => k.dtype(precision),
+            Case::Unet(_) => precision,
+        };
+        r.gbytes *= dtype.size() as f64 / 4.0;
+    }
     Ok(rows)
 }
 
@@ -551,6 +574,7 @@ pub struct Report {
     pub date: String,
     pub short: bool,
     pub shapes: String,
+    pub precision: String,
     pub cpus: usize,
     /// /proc/loadavg before and after: other work on the machine skews CPU-adapter timings.
     pub load_before: Option<String>,
@@ -664,7 +688,7 @@ fn measure_unet(planned: Planned, case: &UnetCase, opts: &BenchOptions, best_gem
     let u = &cfg.unet;
     let cond_len = case.batch * u.frames * (u.in_channels - u.out_channels) * u.image_size * u.image_size;
     let started = Instant::now();
-    let engine_opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(opts.adapter.clone()), tap_every_op: false };
+    let engine_opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(opts.adapter.clone()), tap_every_op: false, precision: opts.precision };
     let mut engine = Engine::random(cfg, opts.seed, &engine_opts)?;
     let gpu = engine.gpu.clone();
     let scalars = engine.schedule(1, 1.0)?.step(0);
@@ -696,7 +720,7 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
     for (i, p) in planned.into_iter().enumerate() {
         let r = match p.case.clone() {
             Case::Kernel(k) => {
-                let program = k.record(&gpu, opts.seed + i as u64)?;
+                let program = k.record(&gpu, opts.seed + i as u64, opts.precision.activations())?;
                 let s = sample(1, opts.runs(), budget, |s| time_program(&gpu, &program, s))?;
                 row(p, 1, &s, program.len())
             }
@@ -725,6 +749,7 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
         date,
         short: opts.short,
         shapes: opts.shapes(),
+        precision: format!("{:?}", opts.precision).to_lowercase(),
         cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
         load_before,
         load_after: load_average(),
@@ -811,7 +836,16 @@ impl Report {
         let mut out = format!("vidm bench: {} ({}, {}), driver {}\n", self.adapter, self.backend, self.device_type, self.driver);
         out += &format!("timing: {}\n", self.timing);
         let load = |l: &Option<String>| l.clone().unwrap_or_else(|| "?".into());
-        out += &format!("{} ({} mode, kernel shapes of '{}'); {} CPUs, load {} -> {}\n", self.date, if self.short { "short" } else { "full" }, self.shapes, self.cpus, load(&self.load_before), load(&self.load_after));
+        out += &format!(
+            "{} ({} mode, kernel shapes of '{}', {} storage); {} CPUs, load {} -> {}\n",
+            self.date,
+            if self.short { "short" } else { "full" },
+            self.shapes,
+            self.precision,
+            self.cpus,
+            load(&self.load_before),
+            load(&self.load_after)
+        );
         out += &format!("best GEMM {} GFLOP/s ({}); best streaming {} GB/s ({})\n\n", num(self.best_gemm_gflops), self.best_gemm_row, num(self.best_stream_gbps), self.best_stream_row);
         let cells: Vec<Vec<String>> = self
             .rows

@@ -9,7 +9,7 @@ use vidm::model::weights::{SafetensorsFile, TensorSource};
 use vidm::model::ModelConfig;
 use vidm::pipeline::output::{dump_taps, grid, mask_image, save_png, save_safetensors, DumpTensor};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
-use vidm::pipeline::{Clip, Engine, EngineOptions, Inpainted};
+use vidm::pipeline::{Clip, Engine, EngineOptions, Inpainted, Precision};
 use vidm::sampler::NoiseInput;
 use vidm::pipeline::batch::{read_manifest, run_batch, ClipOutcome, Shard};
 use vidm::pipeline::factor::{DotStyle, Factorizer};
@@ -155,6 +155,9 @@ enum Command {
         dump_ops: Option<PathBuf>,
         #[arg(long, default_value_t = DEFAULT_DILATION)]
         dilation: usize,
+        /// U-Net weights and activations: f32, or f16 (f32 accumulation; needs SHADER_F16).
+        #[arg(long, value_enum, default_value = "f32")]
+        precision: Precision,
         #[arg(long)]
         adapter: Option<String>,
     },
@@ -211,6 +214,7 @@ fn inpaint(
     dump_to: Option<PathBuf>,
     dump_ops: Option<PathBuf>,
     dilation: usize,
+    precision: Precision,
     adapter: Option<String>,
 ) -> Result<(), Failure> {
     let example = weights.is_none();
@@ -222,7 +226,7 @@ fn inpaint(
         eprintln!("no --weights: running the bundled tiny example (random weights; the output is not a real inpainting)");
     }
     let cfg = config.map(|c| ModelConfig::from_file(&c)).transpose()?;
-    let opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(adapter), tap_every_op: dump_ops.is_some() };
+    let opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(adapter), tap_every_op: dump_ops.is_some(), precision };
     let mut engine = Engine::from_file(&weights, cfg, &opts)?;
     eprintln!("adapter: {}", engine.gpu.device.describe());
     eprintln!("weights: {} ({} U-Net, {:.1} MB on the device)", weights.display(), if engine.uses_ema() { "EMA" } else { "raw" }, engine.weight_bytes() as f64 / 1e6);
@@ -360,6 +364,9 @@ struct InpainterArgs {
     size: usize,
     #[arg(long, default_value_t = DEFAULT_DILATION)]
     dilation: usize,
+    /// VIDM U-Net weights and activations: f32, or f16 (f32 accumulation; needs SHADER_F16).
+    #[arg(long, value_enum, default_value = "f32")]
+    precision: Precision,
     /// Radius in pixels of the dot at the agent's top-most point.
     #[arg(long, default_value_t = DotStyle::default().radius)]
     dot_radius: usize,
@@ -403,7 +410,7 @@ fn factorizer(args: &InpainterArgs, baseline_by_default: bool) -> Result<Factori
         InpainterKind::Vidm => {
             let weights = args.weights.as_ref().ok_or("--inpainter vidm needs --weights (the authors' checkpoint; tests/fixtures/vidm-tiny/ has a tiny random one)")?;
             let cfg = args.config.as_ref().map(|c| ModelConfig::from_file(c)).transpose()?;
-            let engine = Engine::from_file(weights, cfg, &EngineOptions { adapter, tap_every_op: false })?;
+            let engine = Engine::from_file(weights, cfg, &EngineOptions { adapter, tap_every_op: false, precision: args.precision })?;
             eprintln!("adapter: {}", engine.gpu.device.describe());
             let sampling = Sampling { steps: args.steps, eta: args.eta, seed: args.seed, batch: args.batch };
             Box::new(VidmInpainter::new(engine, sampling))
@@ -528,8 +535,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             print!("{}", device.report());
             Ok(())
         }
-        Command::Inpaint { config, weights, frames, masks, out, steps, eta, seed, target, noise, noise_prefix, dump, dump_ops, dilation, adapter } => {
-            inpaint(config, weights, frames, masks, &out, steps, eta, seed, target, noise, noise_prefix, dump, dump_ops, dilation, adapter)
+        Command::Inpaint { config, weights, frames, masks, out, steps, eta, seed, target, noise, noise_prefix, dump, dump_ops, dilation, precision, adapter } => {
+            inpaint(config, weights, frames, masks, &out, steps, eta, seed, target, noise, noise_prefix, dump, dump_ops, dilation, precision, adapter)
         }
     }
 }

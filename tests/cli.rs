@@ -55,6 +55,25 @@ fn inpaint_replays_the_reference_run() {
     assert!(std::fs::read_dir(&out).unwrap().all(|e| !e.unwrap().path().to_string_lossy().ends_with(".partial")));
 }
 
+/// `--precision f16` reaches the engine: the replayed latent is within the f16 path's tolerance of
+/// the reference (tests/fixture_f16.rs) but not bit-equal to the f32 run's.
+#[test]
+fn inpaint_in_f16() {
+    let out = temp_dir("f16");
+    let dump = out.join("dump.safetensors");
+    let (ok, log) = vidm(&["inpaint", "--steps", "20", "--precision", "f16", "--noise", "tests/fixtures/vidm-tiny/reference.safetensors", "--out", s(&out), "--dump", s(&dump)]);
+    if log.contains("SHADER_F16") {
+        println!("skipped: {log}");
+        return;
+    }
+    assert!(ok, "{log}");
+    use vidm::model::weights::TensorSource;
+    let samples = vidm::model::weights::SafetensorsFile::open(&dump).unwrap().read_f32("samples").unwrap();
+    let want = r("ddim.samples");
+    let (d, m) = max_err(&samples, &want);
+    assert!(d > 0.0 && d <= 5e-3 * m, "f16 samples: max abs err {d:e} of {m:e}");
+}
+
 #[test]
 fn missing_and_mismatched_inputs_are_named() {
     let out = temp_dir("bad-out");

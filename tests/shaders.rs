@@ -1,8 +1,31 @@
 //! Every kernel, in every specialisation the engine builds, parses and validates with naga.
 
-use vidm::gpu::{Kernel, SHADER_FAMILIES};
+use vidm::gpu::{DType, Kernel, SHADER_FAMILIES};
 
+/// The storage-type aliases of each family's bindings that may hold f16.
+fn storage_aliases(family: &str) -> &'static [&'static str] {
+    match family {
+        "conv" | "linear" => &["X_T", "W_T", "Y_T"],
+        "group_norm" | "resample" => &["X_T", "Y_T"],
+        "attention" => &["QKV_T", "OUT_T"],
+        "concat" | "sampler" => &["A_T", "B_T", "Y_T"],
+        _ => &[],
+    }
+}
+
+/// Every kernel the engine builds, with its storage types all f32 and all f16.
 fn kernels() -> Vec<Kernel> {
+    untyped()
+        .into_iter()
+        .flat_map(|k| {
+            let aliases = storage_aliases(k.family);
+            let typed = move |dtype| aliases.iter().fold(k.clone(), |k, a| k.ty(a, dtype));
+            if aliases.is_empty() { vec![typed(DType::F32)] } else { vec![typed(DType::F32), typed(DType::F16)] }
+        })
+        .collect()
+}
+
+fn untyped() -> Vec<Kernel> {
     let mut all = Vec::new();
     for (k, stride) in [(1, 1), (3, 1), (3, 2)] {
         for emb in [false, true] {

@@ -1,11 +1,12 @@
 //! Kernel sources and the pipeline cache.
 //!
 //! A kernel is a shader family (one `.wgsl` file in `shaders/`), an entry point and a set of defines.
-//! Its source is: the defines as WGSL `const`s, then `shaders/common.wgsl`, then the family file, with
+//! Its source is: the defines as WGSL `const`s (type defines as `alias`es: the storage element type of
+//! a binding, with `enable f16;` first when one is f16), then `shaders/common.wgsl`, then the family file, with
 //! `#if NAME` / `#else` / `#endif` lines resolved against boolean defines (so optional bindings vanish
 //! from the pipeline layout). Each distinct kernel is validated by naga and compiled once per device.
 
-use super::{Gpu, GpuError};
+use super::{DType, Gpu, GpuError};
 use std::collections::HashMap;
 use std::fmt::Write;
 use std::sync::{Arc, Mutex};
@@ -30,6 +31,8 @@ pub enum Define {
     U32(u32),
     F32(f32),
     Bool(bool),
+    /// An element type, emitted as `alias NAME = f32|f16|u32;`.
+    Type(DType),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -59,6 +62,17 @@ impl Kernel {
         self
     }
 
+    /// The storage element type `name` of a binding, taken from the tensor bound there.
+    pub fn ty(mut self, name: &'static str, dtype: DType) -> Kernel {
+        self.defines.push((name, Define::Type(dtype)));
+        self
+    }
+
+    /// Whether the kernel needs the SHADER_F16 feature.
+    pub fn uses_f16(&self) -> bool {
+        self.defines.iter().any(|(_, d)| *d == Define::Type(DType::F16))
+    }
+
     fn key(&self) -> String {
         format!("{}::{}{:?}", self.family, self.entry, self.defines)
     }
@@ -79,11 +93,15 @@ impl Kernel {
             .map(|(_, s)| *s)
             .ok_or_else(|| self.error(format!("no shader family '{}'", self.family)))?;
         let mut out = String::new();
+        if self.uses_f16() {
+            out.push_str("enable f16;\n");
+        }
         for (name, value) in &self.defines {
             let _ = match value {
                 Define::U32(v) => writeln!(out, "const {name}: u32 = {v}u;"),
                 Define::F32(v) => writeln!(out, "const {name}: f32 = {v:e};"),
                 Define::Bool(v) => writeln!(out, "const {name}: bool = {v};"),
+                Define::Type(t) => writeln!(out, "alias {name} = {};", t.wgsl()),
             };
         }
         self.preprocess(COMMON, &mut out).map_err(|m| self.error(m))?;
@@ -141,6 +159,9 @@ pub struct KernelCache {
 impl Gpu {
     pub fn pipeline(&self, kernel: &Kernel) -> Result<Arc<wgpu::ComputePipeline>, GpuError> {
         let key = kernel.key();
+        if kernel.uses_f16() && !self.device.features.contains(wgpu::Features::SHADER_F16) {
+            return Err(kernel.error(format!("needs f16 storage, which {} does not offer (SHADER_F16)", self.device.describe())));
+        }
         if let Some(p) = self.kernels.pipelines.lock().unwrap().get(&key) {
             return Ok(p.clone());
         }

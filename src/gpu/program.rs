@@ -148,12 +148,35 @@ pub struct Recorder<'g> {
     taps: Vec<(String, Tensor)>,
     /// Keep every op's output (the bisect mode): nothing is reused, every output is a tap.
     tap_every_op: bool,
+    /// Element type of the activations `alloc` hands out.
+    activations: DType,
     allocated_bytes: u64,
 }
 
 impl<'g> Recorder<'g> {
     pub fn new(gpu: &'g Gpu) -> Recorder<'g> {
-        Recorder { gpu, program: Program::default(), free: Vec::new(), owned: Vec::new(), pinned: Vec::new(), taps: Vec::new(), tap_every_op: false, allocated_bytes: 0 }
+        Recorder {
+            gpu,
+            program: Program::default(),
+            free: Vec::new(),
+            owned: Vec::new(),
+            pinned: Vec::new(),
+            taps: Vec::new(),
+            tap_every_op: false,
+            activations: DType::F32,
+            allocated_bytes: 0,
+        }
+    }
+
+    /// Activations stored as `dtype` (F32 or F16); kernels still compute in f32.
+    pub fn with_activations(mut self, dtype: DType) -> Self {
+        assert!(dtype != DType::U32, "activations are floating point");
+        self.activations = dtype;
+        self
+    }
+
+    pub fn activations(&self) -> DType {
+        self.activations
     }
 
     pub fn tapping_every_op(mut self) -> Self {
@@ -161,8 +184,14 @@ impl<'g> Recorder<'g> {
         self
     }
 
-    /// An f32 activation buffer of `shape`: a released one when one is big enough.
+    /// An activation buffer of `shape` (in the recorder's activation type): a released one when
+    /// one is big enough.
     pub fn alloc(&mut self, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
+        self.alloc_typed(shape, self.activations, label)
+    }
+
+    /// An f32 buffer whatever the activation type (reduction statistics).
+    pub fn alloc_f32(&mut self, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
         self.alloc_typed(shape, DType::F32, label)
     }
 
@@ -171,8 +200,7 @@ impl<'g> Recorder<'g> {
     }
 
     fn alloc_typed(&mut self, shape: &[usize], dtype: DType, label: &str) -> Result<Tensor, GpuError> {
-        let words: usize = shape.iter().product();
-        let bytes = (words.max(1) * 4) as u64;
+        let bytes = dtype.padded_bytes(shape.iter().product()).max(4);
         let best = self
             .free
             .iter()
@@ -184,7 +212,7 @@ impl<'g> Recorder<'g> {
             Some(i) => Tensor { buffer: self.free.swap_remove(i), shape: shape.to_vec(), dtype },
             None => {
                 self.allocated_bytes += bytes;
-                let t = Tensor::with_capacity(self.gpu, shape, dtype, words, label)?;
+                let t = Tensor::with_capacity(self.gpu, shape, dtype, bytes, label)?;
                 self.owned.push(t.buffer.clone());
                 t
             }

@@ -1,4 +1,5 @@
-//! A tensor is a storage buffer of 4-byte words (f32 or u32) plus a row-major shape.
+//! A tensor is a storage buffer of f32, f16 or u32 elements plus a row-major shape. Host data is
+//! always f32 (or u32): f16 tensors are converted on upload and read-back.
 
 use super::{Gpu, GpuError};
 use std::sync::Arc;
@@ -14,7 +15,46 @@ pub struct Tensor {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DType {
     F32,
+    F16,
     U32,
+}
+
+impl DType {
+    pub fn size(self) -> usize {
+        match self {
+            DType::F16 => 2,
+            DType::F32 | DType::U32 => 4,
+        }
+    }
+
+    /// Bytes of `numel` elements, padded to whole 4-byte words (storage bindings are word-sized).
+    pub fn padded_bytes(self, numel: usize) -> u64 {
+        ((numel * self.size()).div_ceil(4) * 4) as u64
+    }
+
+    /// The element type as WGSL spells it.
+    pub fn wgsl(self) -> &'static str {
+        match self {
+            DType::F32 => "f32",
+            DType::F16 => "f16",
+            DType::U32 => "u32",
+        }
+    }
+}
+
+
+fn f32_bytes(data: &[f32], dtype: DType) -> Vec<u8> {
+    match dtype {
+        DType::F16 => {
+            let mut halves: Vec<half::f16> = data.iter().map(|&v| half::f16::from_f32(v)).collect();
+            if halves.len() % 2 == 1 {
+                halves.push(half::f16::ZERO);
+            }
+            bytemuck::cast_slice(&halves).to_vec()
+        }
+        DType::F32 => bytemuck::cast_slice(data).to_vec(),
+        DType::U32 => panic!("f32 data for a u32 tensor"),
+    }
 }
 
 const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
@@ -26,8 +66,9 @@ impl Tensor {
         self.shape.iter().product()
     }
 
+    /// Bytes the tensor occupies (and binds), padded to whole words.
     pub fn bytes(&self) -> u64 {
-        (self.numel() * 4) as u64
+        self.dtype.padded_bytes(self.numel())
     }
 
     /// Same storage, new shape of the same element count.
@@ -44,12 +85,12 @@ impl Tensor {
         })
     }
 
-    /// A zeroed tensor with room for at least `words` 4-byte elements.
-    pub(crate) fn with_capacity(gpu: &Gpu, shape: &[usize], dtype: DType, words: usize, label: &str) -> Result<Tensor, GpuError> {
-        gpu.check_binding(label, (words * 4) as u64)?;
+    /// A zeroed tensor of `shape` in a buffer of at least `bytes`.
+    pub(crate) fn with_capacity(gpu: &Gpu, shape: &[usize], dtype: DType, bytes: u64, label: &str) -> Result<Tensor, GpuError> {
+        gpu.check_binding(label, bytes)?;
         let buffer = gpu.wgpu().create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
-            size: (words.max(1) * 4) as u64,
+            size: bytes.max(4),
             usage: STORAGE,
             mapped_at_creation: false,
         });
@@ -57,11 +98,17 @@ impl Tensor {
     }
 
     pub fn zeros(gpu: &Gpu, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
-        Tensor::with_capacity(gpu, shape, DType::F32, shape.iter().product(), label)
+        Tensor::with_capacity(gpu, shape, DType::F32, DType::F32.padded_bytes(shape.iter().product()), label)
     }
 
     pub fn from_f32(gpu: &Gpu, data: &[f32], shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
-        Tensor::from_words(gpu, bytemuck::cast_slice(data), shape, DType::F32, label)
+        Tensor::from_f32_as(gpu, data, shape, DType::F32, label)
+    }
+
+    /// f32 host data stored as `dtype` (F32 or F16, rounded to nearest).
+    pub fn from_f32_as(gpu: &Gpu, data: &[f32], shape: &[usize], dtype: DType, label: &str) -> Result<Tensor, GpuError> {
+        assert_eq!(data.len(), shape.iter().product::<usize>(), "{label}: data does not match shape {shape:?}");
+        Tensor::from_words(gpu, &f32_bytes(data, dtype), shape, dtype, label)
     }
 
     pub fn from_u32(gpu: &Gpu, data: &[u32], shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
@@ -69,7 +116,7 @@ impl Tensor {
     }
 
     fn from_words(gpu: &Gpu, bytes: &[u8], shape: &[usize], dtype: DType, label: &str) -> Result<Tensor, GpuError> {
-        assert_eq!(bytes.len(), shape.iter().product::<usize>() * 4, "{label}: data does not match shape {shape:?}");
+        assert_eq!(bytes.len() as u64, dtype.padded_bytes(shape.iter().product()), "{label}: data does not match shape {shape:?}");
         gpu.check_binding(label, bytes.len() as u64)?;
         let contents: &[u8] = if bytes.is_empty() { &[0; 4] } else { bytes };
         let buffer = gpu.wgpu().create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -83,11 +130,17 @@ impl Tensor {
     /// Overwrites the tensor's contents (queued; takes effect at the next submit).
     pub fn write_f32(&self, gpu: &Gpu, data: &[f32]) {
         assert_eq!(data.len(), self.numel(), "write of {} values into {:?}", data.len(), self.shape);
-        gpu.queue().write_buffer(&self.buffer, 0, bytemuck::cast_slice(data));
+        gpu.queue().write_buffer(&self.buffer, 0, &f32_bytes(data, self.dtype));
     }
 
+    /// The values as f32 (f16 widened exactly).
     pub fn read_f32(&self, gpu: &Gpu) -> Result<Vec<f32>, GpuError> {
-        Ok(bytemuck::cast_slice(&self.read_bytes(gpu)?).to_vec())
+        let bytes = self.read_bytes(gpu)?;
+        Ok(match self.dtype {
+            DType::F16 => bytes.chunks_exact(2).take(self.numel()).map(|h| half::f16::from_le_bytes([h[0], h[1]]).to_f32()).collect(),
+            DType::F32 => bytemuck::cast_slice(&bytes).to_vec(),
+            DType::U32 => panic!("read_f32 of a u32 tensor"),
+        })
     }
 
     pub fn read_u32(&self, gpu: &Gpu) -> Result<Vec<u32>, GpuError> {

@@ -6,7 +6,7 @@
 //! uploads each requested tensor once, repacked for the kernel that reads it.
 
 use crate::checkpoint::Checkpoint;
-use crate::gpu::{GpuError, Recorder, Tensor};
+use crate::gpu::{DType, GpuError, Recorder, Tensor};
 use crate::ops::conv::pack_weight;
 use std::cell::RefCell;
 use std::collections::{HashMap, HashSet};
@@ -306,8 +306,9 @@ pub struct DeviceWeights {
 }
 
 impl DeviceWeights {
-    /// Uploads each param once; `progress` is called after each with (done, total).
-    pub fn upload(rec: &Recorder, source: &dyn TensorSource, params: &[Param], progress: &mut dyn FnMut(usize, usize)) -> Result<DeviceWeights, WeightsError> {
+    /// Uploads each param once, stored as `dtype_of` says; `progress` is called after each with
+    /// (done, total).
+    pub fn upload(rec: &Recorder, source: &dyn TensorSource, params: &[Param], dtype_of: &dyn Fn(&Param) -> DType, progress: &mut dyn FnMut(usize, usize)) -> Result<DeviceWeights, WeightsError> {
         let mut tensors = HashMap::new();
         for (i, p) in params.iter().enumerate() {
             if tensors.contains_key(&p.key) {
@@ -315,10 +316,10 @@ impl DeviceWeights {
             }
             let data = source.read_f32(&p.key)?;
             let tensor = match p.layout {
-                Layout::Plain => Tensor::from_f32(rec.gpu, &data, &p.shape, &p.key)?,
+                Layout::Plain => Tensor::from_f32_as(rec.gpu, &data, &p.shape, dtype_of(p), &p.key)?,
                 Layout::Conv { cout, cin, k } => {
                     let packed = pack_weight(&data, cout, cin, k);
-                    Tensor::from_f32(rec.gpu, &packed, &[cin * k * k, cout.div_ceil(4) * 4], &p.key)?
+                    Tensor::from_f32_as(rec.gpu, &packed, &[cin * k * k, cout.div_ceil(4) * 4], dtype_of(p), &p.key)?
                 }
             };
             tensors.insert(p.key.clone(), tensor);

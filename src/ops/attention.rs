@@ -13,7 +13,7 @@ pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) ->
     let y = rec.alloc(&[b, c, l], label)?;
     let mut params = u32s(&[b, heads, l]);
     params.push((1.0 / (d as f32).sqrt().sqrt()).to_bits());
-    let kernel = Kernel::new("attention", "attention").u32("HEAD_DIM", d as u32);
+    let kernel = Kernel::new("attention", "attention").u32("HEAD_DIM", d as u32).ty("QKV_T", qkv.dtype).ty("OUT_T", y.dtype);
     let groups = [l.div_ceil(64) as u32, heads as u32, b as u32];
     rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(1, qkv), (2, &y)], groups)?);
     Ok(y)
@@ -45,21 +45,24 @@ pub fn attention_ref(qkv: &[f32], batch: usize, heads: usize, tokens: usize) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testing::{assert_close, gpu, random};
+    use crate::ops::testing::{assert_close, dtypes, gpu, random, tolerance, upload};
 
     #[test]
     fn attention_matches_softmax_reference() {
         let gpu = gpu();
         // Token counts straddle the 64-query and 16-key tiles; head dims include the model's 4/8/12/16.
-        for (b, heads, d, l, scale) in [(1, 8, 4, 16, 1.0), (2, 3, 12, 77, 2.0), (1, 2, 16, 130, 3.0)] {
-            let mut rec = Recorder::new(&gpu);
-            let c = heads * d;
-            let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
-            let t = Tensor::from_f32(&gpu, &qkv, &[b, 3 * c, l], "qkv").unwrap();
-            let y = attention(&mut rec, &t, heads, "attn").unwrap();
-            rec.finish().0.run(&gpu).unwrap();
-            let want = attention_ref(&qkv, b, heads, l);
-            assert_close(&y.read_f32(&gpu).unwrap(), &want, 2e-5, 1e-4, &format!("attention b{b} h{heads} d{d} l{l}"));
+        for dtype in dtypes(&gpu) {
+            for (b, heads, d, l, scale) in [(1, 8, 4, 16, 1.0), (2, 3, 12, 77, 2.0), (1, 2, 16, 130, 3.0)] {
+                let mut rec = Recorder::new(&gpu).with_activations(dtype);
+                let c = heads * d;
+                let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
+                let (t, qkv) = upload(&gpu, &qkv, &[b, 3 * c, l], dtype).unwrap();
+                let y = attention(&mut rec, &t, heads, "attn").unwrap();
+                rec.finish().0.run(&gpu).unwrap();
+                let want = attention_ref(&qkv, b, heads, l);
+                let (atol, rtol) = tolerance(dtype, (2e-5, 1e-4));
+                assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("attention {dtype:?} b{b} h{heads} d{d} l{l}"));
+            }
         }
     }
 }

@@ -11,7 +11,7 @@ pub fn concat_channels(rec: &mut Recorder, a: &Tensor, b: &Tensor, label: &str) 
     let y = rec.alloc(&shape, label)?;
     let spatial: usize = a.shape[2..].iter().product();
     let params = u32s(&[a.shape[0], a.shape[1], b.shape[1], spatial]);
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("concat", "concat_channels"), label, &params, &[(1, a), (2, b), (3, &y)], grid_1d(y.numel(), 64))?);
+    rec.push(Dispatch::new(rec.gpu, &Kernel::new("concat", "concat_channels").ty("A_T", a.dtype).ty("B_T", b.dtype).ty("Y_T", y.dtype), label, &params, &[(1, a), (2, b), (3, &y)], grid_1d(y.numel(), 64))?);
     Ok(y)
 }
 
@@ -23,20 +23,20 @@ pub fn concat_ref(a: &[f32], b: &[f32], batch: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testing::{assert_close, gpu, random};
+    use crate::ops::testing::{assert_close, dtypes, gpu, random, upload};
 
     #[test]
     fn concat_odd_channels() {
         let gpu = gpu();
-        let mut rec = Recorder::new(&gpu);
-        let (sa, sb) = ([3, 5, 2, 3, 7], [3, 4, 2, 3, 7]);
-        let a = random(sa.iter().product(), 41);
-        let b = random(sb.iter().product(), 42);
-        let at = Tensor::from_f32(&gpu, &a, &sa, "a").unwrap();
-        let bt = Tensor::from_f32(&gpu, &b, &sb, "b").unwrap();
-        let y = concat_channels(&mut rec, &at, &bt, "cat").unwrap();
-        rec.finish().0.run(&gpu).unwrap();
-        assert_eq!(y.shape, vec![3, 9, 2, 3, 7]);
-        assert_close(&y.read_f32(&gpu).unwrap(), &concat_ref(&a, &b, 3), 0.0, 0.0, "concat");
+        for dtype in dtypes(&gpu) {
+            let mut rec = Recorder::new(&gpu).with_activations(dtype);
+            let (sa, sb) = ([3, 5, 2, 3, 7], [3, 4, 2, 3, 7]);
+            let (at, a) = upload(&gpu, &random(sa.iter().product(), 41), &sa, dtype).unwrap();
+            let (bt, b) = upload(&gpu, &random(sb.iter().product(), 42), &sb, dtype).unwrap();
+            let y = concat_channels(&mut rec, &at, &bt, "cat").unwrap();
+            rec.finish().0.run(&gpu).unwrap();
+            assert_eq!(y.shape, vec![3, 9, 2, 3, 7]);
+            assert_close(&y.read_f32(&gpu).unwrap(), &concat_ref(&a, &b, 3), 0.0, 0.0, &format!("concat {dtype:?}"));
+        }
     }
 }

@@ -2,7 +2,7 @@
 //! attention qkv / proj_out 1x1s, the time-join conv and every VQ conv.
 
 use super::{dims5, u32s};
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use crate::gpu::{grid_1d, DType, Dispatch, GpuError, Kernel, Recorder, Tensor};
 
 /// Kernel size, stride and zero padding before (top/left) and after (bottom/right).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,14 +48,16 @@ pub fn pack_weight(w: &[f32], cout: usize, cin: usize, k: usize) -> Vec<f32> {
 }
 
 impl ConvWeights {
-    pub fn upload(rec: &Recorder, w: &[f32], bias: &[f32], cout: usize, cin: usize, k: usize, label: &str) -> Result<ConvWeights, GpuError> {
+    /// Packs and uploads `w` ([cout][cin][k][k]) stored as `dtype`; the bias stays f32.
+    #[allow(clippy::too_many_arguments)]
+    pub fn upload(rec: &Recorder, w: &[f32], bias: &[f32], cout: usize, cin: usize, k: usize, dtype: DType, label: &str) -> Result<ConvWeights, GpuError> {
         let packed = pack_weight(w, cout, cin, k);
         let shape = [cin * k * k, cout.div_ceil(4) * 4];
         Ok(ConvWeights {
             cin,
             cout,
             k,
-            packed: Tensor::from_f32(rec.gpu, &packed, &shape, label)?,
+            packed: Tensor::from_f32_as(rec.gpu, &packed, &shape, dtype, label)?,
             bias: Tensor::from_f32(rec.gpu, bias, &[cout], label)?,
         })
     }
@@ -119,6 +121,9 @@ pub fn conv2d_scheduled(
         assert_eq!(r.shape, out_shape, "{label}: residual");
     }
     let y = rec.alloc(&out_shape, label)?;
+    for addend in emb.iter().chain(residual.iter()) {
+        assert_eq!(addend.dtype, y.dtype, "{label}: epilogue addends are stored like the output");
+    }
     let (entry, groups) = match schedule {
         ConvSchedule::Register => ("conv2d", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(8) * b * t, 64)),
         ConvSchedule::Tiled => ("conv2d_tiled", [(ho * wo).div_ceil(64) as u32, w.cout.div_ceil(64) as u32, (b * t) as u32]),
@@ -127,7 +132,10 @@ pub fn conv2d_scheduled(
         .u32("KSIZE", geo.k as u32)
         .u32("STRIDE", geo.stride as u32)
         .flag("HAS_EMB", emb.is_some())
-        .flag("HAS_RESIDUAL", residual.is_some());
+        .flag("HAS_RESIDUAL", residual.is_some())
+        .ty("X_T", x.dtype)
+        .ty("W_T", w.packed.dtype)
+        .ty("Y_T", y.dtype);
     let params = u32s(&[b, t, cin, h, wd, w.cout, ho, wo, geo.pad_before, w.cout.div_ceil(4)]);
     let mut bindings = vec![(1, x), (2, &w.packed), (3, &w.bias), (4, &y)];
     bindings.extend(emb.map(|e| (5, e)));
@@ -172,25 +180,28 @@ pub fn conv2d_ref(x: &[f32], shape: [usize; 5], w: &[f32], bias: &[f32], cout: u
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testing::{assert_close, gpu, random};
+    use crate::ops::testing::{assert_close, dtypes, gpu, random, stored, tolerance, upload};
 
     fn check(shape: [usize; 5], cout: usize, geo: ConvGeometry, with_emb: bool, with_residual: bool, seed: u64) {
-        for schedule in [ConvSchedule::Register, ConvSchedule::Tiled] {
-            check_scheduled(shape, cout, geo, with_emb, with_residual, seed, schedule);
+        for dtype in dtypes(&gpu()) {
+            for schedule in [ConvSchedule::Register, ConvSchedule::Tiled] {
+                check_scheduled(shape, cout, geo, with_emb, with_residual, seed, schedule, dtype);
+            }
         }
     }
 
-    fn check_scheduled(shape: [usize; 5], cout: usize, geo: ConvGeometry, with_emb: bool, with_residual: bool, seed: u64, schedule: ConvSchedule) {
+    #[allow(clippy::too_many_arguments)]
+    fn check_scheduled(shape: [usize; 5], cout: usize, geo: ConvGeometry, with_emb: bool, with_residual: bool, seed: u64, schedule: ConvSchedule, dtype: DType) {
         let gpu = gpu();
-        let mut rec = Recorder::new(&gpu);
+        let mut rec = Recorder::new(&gpu).with_activations(dtype);
         let [b, cin, t, h, wd] = shape;
-        let x = random(shape.iter().product(), seed);
+        let out_shape = [b, cout, t, geo.output(h), geo.output(wd)];
+        let (xt, x) = upload(&gpu, &random(shape.iter().product(), seed), &shape, dtype).unwrap();
         let w = random(cout * cin * geo.k * geo.k, seed + 1);
         let bias = random(cout, seed + 2);
-        let out_shape = [b, cout, t, geo.output(h), geo.output(wd)];
-        let emb = random(cout, seed + 3);
-        let res = random(out_shape.iter().product(), seed + 4);
-        let mut want = conv2d_ref(&x, shape, &w, &bias, cout, geo);
+        let (et, emb) = upload(&gpu, &random(cout, seed + 3), &[cout], dtype).unwrap();
+        let (rt, res) = upload(&gpu, &random(out_shape.iter().product(), seed + 4), &out_shape, dtype).unwrap();
+        let mut want = conv2d_ref(&x, shape, &stored(&w, dtype), &bias, cout, geo);
         let plane = out_shape[2] * out_shape[3] * out_shape[4];
         for (i, v) in want.iter_mut().enumerate() {
             if with_emb {
@@ -200,15 +211,13 @@ mod tests {
                 *v += res[i];
             }
         }
-        let xt = Tensor::from_f32(&gpu, &x, &shape, "x").unwrap();
-        let et = Tensor::from_f32(&gpu, &emb, &[cout], "emb").unwrap();
-        let rt = Tensor::from_f32(&gpu, &res, &out_shape, "res").unwrap();
-        let wt = ConvWeights::upload(&rec, &w, &bias, cout, cin, geo.k, "w").unwrap();
+        let wt = ConvWeights::upload(&rec, &w, &bias, cout, cin, geo.k, dtype, "w").unwrap();
         let y = conv2d_scheduled(&mut rec, &xt, &wt, geo, with_emb.then_some(&et), with_residual.then_some(&rt), schedule, "conv").unwrap();
         let (program, _) = rec.finish();
         program.run(&gpu).unwrap();
         assert_eq!(y.shape, out_shape);
-        assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-4, 1e-5, &format!("{schedule:?} conv {shape:?}->{cout} {geo:?}"));
+        let (atol, rtol) = tolerance(dtype, (1e-4, 1e-5));
+        assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("{schedule:?} {dtype:?} conv {shape:?}->{cout} {geo:?}"));
     }
 
     #[test]

@@ -25,13 +25,13 @@ pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: b
     let mut params = u32s(&[gn.groups, c, spatial, x.numel()]);
     params.push(gn.eps.to_bits());
     params.extend(u32s(&[chunks]));
-    let partials = rec.alloc(&[groups * chunks, 2], &format!("{label}.partials"))?;
-    let stats = rec.alloc(&[groups, 2], &format!("{label}.stats"))?;
-    let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", entry == "group_norm_apply").flag("SILU", silu);
+    let partials = rec.alloc_f32(&[groups * chunks, 2], &format!("{label}.partials"))?;
+    let stats = rec.alloc_f32(&[groups, 2], &format!("{label}.stats"))?;
+    let y = rec.alloc(&x.shape, label)?;
+    let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", entry == "group_norm_apply").flag("SILU", silu).ty("X_T", x.dtype).ty("Y_T", y.dtype);
     let reduce = [(1, x), (2, &partials)];
     rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_partials"), format!("{label}.partials"), &params, &reduce, grid_1d(groups * chunks, 64))?);
     rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &[(2, &partials), (3, &stats)], grid_1d(groups, 64))?);
-    let y = rec.alloc(&x.shape, label)?;
     let bindings = [(1, x), (3, &stats), (4, &gn.gamma), (5, &gn.beta), (6, &y)];
     rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_apply"), label, &params, &bindings, grid_1d(x.numel(), 64))?);
     rec.release(partials);
@@ -61,13 +61,21 @@ pub fn group_norm_ref(x: &[f32], batch: usize, channels: usize, groups: usize, g
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testing::{assert_close, gpu, random};
+    use crate::gpu::DType;
+    use crate::ops::testing::{assert_close, dtypes, gpu, random, tolerance, upload};
 
     fn check(shape: &[usize], groups: usize, eps: f32, silu: bool, offset: f32, seed: u64) {
+        for dtype in dtypes(&gpu()) {
+            check_stored(shape, groups, eps, silu, offset, seed, dtype);
+        }
+    }
+
+    fn check_stored(shape: &[usize], groups: usize, eps: f32, silu: bool, offset: f32, seed: u64, dtype: DType) {
         let gpu = gpu();
-        let mut rec = Recorder::new(&gpu);
+        let mut rec = Recorder::new(&gpu).with_activations(dtype);
         let (b, c) = (shape[0], shape[1]);
         let x: Vec<f32> = random(shape.iter().product(), seed).iter().map(|v| v * 3.0 + offset).collect();
+        let (xt, x) = upload(&gpu, &x, shape, dtype).unwrap();
         let gamma = random(c, seed + 1);
         let beta = random(c, seed + 2);
         let gn = GroupNormWeights {
@@ -76,11 +84,11 @@ mod tests {
             gamma: Tensor::from_f32(&gpu, &gamma, &[c], "g").unwrap(),
             beta: Tensor::from_f32(&gpu, &beta, &[c], "b").unwrap(),
         };
-        let xt = Tensor::from_f32(&gpu, &x, shape, "x").unwrap();
         let y = group_norm(&mut rec, &xt, &gn, silu, "gn").unwrap();
         rec.finish().0.run(&gpu).unwrap();
         let want = group_norm_ref(&x, b, c, groups, &gamma, &beta, eps, silu);
-        assert_close(&y.read_f32(&gpu).unwrap(), &want, 2e-5, 2e-5, &format!("gn {shape:?}/{groups}"));
+        let (atol, rtol) = tolerance(dtype, (2e-5, 2e-5));
+        assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("gn {dtype:?} {shape:?}/{groups}"));
     }
 
     #[test]

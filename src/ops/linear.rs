@@ -15,7 +15,7 @@ pub struct LinearWeights {
 pub fn linear(rec: &mut Recorder, x: &Tensor, x_offset: usize, rows: usize, lin: &LinearWeights, silu_input: bool, label: &str) -> Result<Tensor, GpuError> {
     assert!(x_offset + rows * lin.in_features <= x.numel(), "{label}: input {:?} too small", x.shape);
     let y = rec.alloc(&[rows, lin.out_features], label)?;
-    let kernel = Kernel::new("linear", "linear").flag("SILU_INPUT", silu_input);
+    let kernel = Kernel::new("linear", "linear").flag("SILU_INPUT", silu_input).ty("X_T", x.dtype).ty("W_T", lin.weight.dtype).ty("Y_T", y.dtype);
     let params = u32s(&[rows, lin.in_features, lin.out_features, x_offset]);
     let bindings = [(1, x), (2, &lin.weight), (3, &lin.bias), (4, &y)];
     rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, grid_1d(rows * lin.out_features, 64))?);
@@ -33,27 +33,24 @@ pub fn linear_ref(x: &[f32], w: &[f32], b: &[f32], in_features: usize, silu_inpu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testing::{assert_close, gpu, random};
+    use crate::ops::testing::{assert_close, dtypes, gpu, random, tolerance, upload};
 
     #[test]
     fn linear_with_offset_and_silu() {
         let gpu = gpu();
-        for (rows, inf, outf, off, silu) in [(1, 37, 23, 5, false), (3, 19, 41, 0, true)] {
-            let mut rec = Recorder::new(&gpu);
-            let x = random(off + rows * inf, 21);
-            let w = random(outf * inf, 22);
-            let b = random(outf, 23);
-            let lin = LinearWeights {
-                in_features: inf,
-                out_features: outf,
-                weight: Tensor::from_f32(&gpu, &w, &[outf, inf], "w").unwrap(),
-                bias: Tensor::from_f32(&gpu, &b, &[outf], "b").unwrap(),
-            };
-            let xt = Tensor::from_f32(&gpu, &x, &[x.len()], "x").unwrap();
-            let y = linear(&mut rec, &xt, off, rows, &lin, silu, "lin").unwrap();
-            rec.finish().0.run(&gpu).unwrap();
-            let want = linear_ref(&x[off..], &w, &b, inf, silu);
-            assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-5, 1e-5, "linear");
+        for dtype in dtypes(&gpu) {
+            for (rows, inf, outf, off, silu) in [(1, 37, 23, 5, false), (3, 19, 41, 0, true)] {
+                let mut rec = Recorder::new(&gpu).with_activations(dtype);
+                let (xt, x) = upload(&gpu, &random(off + rows * inf, 21), &[off + rows * inf], dtype).unwrap();
+                let (wt, w) = upload(&gpu, &random(outf * inf, 22), &[outf, inf], dtype).unwrap();
+                let b = random(outf, 23);
+                let lin = LinearWeights { in_features: inf, out_features: outf, weight: wt, bias: Tensor::from_f32(&gpu, &b, &[outf], "b").unwrap() };
+                let y = linear(&mut rec, &xt, off, rows, &lin, silu, "lin").unwrap();
+                rec.finish().0.run(&gpu).unwrap();
+                let want = linear_ref(&x[off..], &w, &b, inf, silu);
+                let (atol, rtol) = tolerance(dtype, (1e-5, 1e-5));
+                assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("linear {dtype:?}"));
+            }
         }
     }
 }

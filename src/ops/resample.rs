@@ -27,7 +27,7 @@ pub fn resample(rec: &mut Recorder, x: &Tensor, mode: Resample, label: &str) -> 
         Resample::Nearest2x => "upsample_nearest2x",
     };
     let params = u32s(&[b * c * t, h, w]);
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("resample", entry), label, &params, &[(1, x), (2, &y)], grid_1d(y.numel(), 64))?);
+    rec.push(Dispatch::new(rec.gpu, &Kernel::new("resample", entry).ty("X_T", x.dtype).ty("Y_T", y.dtype), label, &params, &[(1, x), (2, &y)], grid_1d(y.numel(), 64))?);
     Ok(y)
 }
 
@@ -51,19 +51,21 @@ pub fn resample_ref(x: &[f32], planes: usize, h: usize, w: usize, mode: Resample
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testing::{assert_close, gpu, random};
+    use crate::ops::testing::{assert_close, dtypes, gpu, random, stored, upload};
 
     #[test]
     fn pool_and_upsample_odd_planes() {
         let gpu = gpu();
-        for (mode, shape) in [(Resample::AvgPool2x2, [2, 3, 5, 6, 10]), (Resample::Nearest2x, [1, 7, 3, 5, 3])] {
-            let mut rec = Recorder::new(&gpu);
-            let x = random(shape.iter().product(), 31);
-            let xt = Tensor::from_f32(&gpu, &x, &shape, "x").unwrap();
-            let y = resample(&mut rec, &xt, mode, "r").unwrap();
-            rec.finish().0.run(&gpu).unwrap();
-            let want = resample_ref(&x, shape[0] * shape[1] * shape[2], shape[3], shape[4], mode);
-            assert_close(&y.read_f32(&gpu).unwrap(), &want, 0.0, 0.0, &format!("{mode:?}"));
+        for dtype in dtypes(&gpu) {
+            for (mode, shape) in [(Resample::AvgPool2x2, [2, 3, 5, 6, 10]), (Resample::Nearest2x, [1, 7, 3, 5, 3])] {
+                let mut rec = Recorder::new(&gpu).with_activations(dtype);
+                let (xt, x) = upload(&gpu, &random(shape.iter().product(), 31), &shape, dtype).unwrap();
+                let y = resample(&mut rec, &xt, mode, "r").unwrap();
+                rec.finish().0.run(&gpu).unwrap();
+                // Exact: the f32 result rounded once to the storage type.
+                let want = stored(&resample_ref(&x, shape[0] * shape[1] * shape[2], shape[3], shape[4], mode), dtype);
+                assert_close(&y.read_f32(&gpu).unwrap(), &want, 0.0, 0.0, &format!("{mode:?} {dtype:?}"));
+            }
         }
     }
 }

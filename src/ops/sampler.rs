@@ -12,7 +12,7 @@ pub fn assemble_input(rec: &mut Recorder, x: &Tensor, cond: &Tensor, label: &str
     let y = rec.alloc(&[b, latent + cond_ch, frames, h, w], label)?;
     let params = u32s(&[b, frames, latent, cond_ch, h * w]);
     let bindings = [(2, x), (3, cond), (4, &y)];
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("sampler", "assemble_input"), label, &params, &bindings, grid_1d(y.numel(), 64))?);
+    rec.push(Dispatch::new(rec.gpu, &Kernel::new("sampler", "assemble_input").ty("A_T", x.dtype).ty("B_T", cond.dtype).ty("Y_T", y.dtype), label, &params, &bindings, grid_1d(y.numel(), 64))?);
     Ok(y)
 }
 
@@ -23,7 +23,7 @@ pub fn ddim_step(rec: &mut Recorder, step: &Tensor, x: &Tensor, eps: &Tensor, no
     let (b, latent) = (x.shape[0], x.shape[1]);
     let params = u32s(&[b, 1, latent, 0, x.numel() / (b * latent)]);
     let bindings = [(1, step), (2, eps), (3, noise), (4, x)];
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("sampler", "ddim_step"), label, &params, &bindings, grid_1d(x.numel(), 64))?);
+    rec.push(Dispatch::new(rec.gpu, &Kernel::new("sampler", "ddim_step").ty("A_T", eps.dtype).ty("B_T", noise.dtype).ty("Y_T", x.dtype), label, &params, &bindings, grid_1d(x.numel(), 64))?);
     Ok(())
 }
 
@@ -45,30 +45,37 @@ pub fn assemble_input_ref(x: &[f32], cond: &[f32], batch: usize, latent: usize, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testing::{assert_close, gpu, random};
+    use crate::gpu::DType;
+    use crate::ops::testing::{assert_close, dtypes, gpu, random, stored, upload};
     use crate::sampler::StepScalars;
 
+    /// x, cond and noise are f32 whatever the U-Net's activation type: xc is stored in it, eps read from it.
     #[test]
     fn assemble_and_step() {
+        for dtype in dtypes(&gpu()) {
+            assemble_and_step_with(dtype);
+        }
+    }
+
+    fn assemble_and_step_with(dtype: DType) {
         let gpu = gpu();
-        let mut rec = Recorder::new(&gpu);
+        let mut rec = Recorder::new(&gpu).with_activations(dtype);
         let (b, latent, frames, cond_ch, h, w, steps) = (2, 3, 4, 4, 5, 3, 3);
         let x = random(b * latent * h * w, 71);
         let cond = random(b * frames * cond_ch * h * w, 72);
-        let eps = random(x.len(), 73);
+        let (et, eps) = upload(&gpu, &random(x.len(), 73), &[b, latent, h, w], dtype).unwrap();
         let noise = random(steps * x.len(), 74);
         let scalars = StepScalars { t: 501.0, sqrt_one_minus_a: 0.9, sqrt_a: 0.43, sqrt_a_prev: 0.45, dir: 0.8, sigma: 0.2, index: 2 };
         let step = Tensor::from_f32(&gpu, &scalars.to_vec(&[]), &[StepScalars::HEADER], "step").unwrap();
         let xt = Tensor::from_f32(&gpu, &x, &[b, latent, h, w], "x").unwrap();
         let ct = Tensor::from_f32(&gpu, &cond, &[b, frames, cond_ch, h, w], "cond").unwrap();
-        let et = Tensor::from_f32(&gpu, &eps, &[b, latent, h, w], "eps").unwrap();
         let nt = Tensor::from_f32(&gpu, &noise, &[steps, b, latent, h, w], "noise").unwrap();
         let xc = assemble_input(&mut rec, &xt, &ct, "xc").unwrap();
         ddim_step(&mut rec, &step, &xt, &et, &nt, "ddim").unwrap();
         rec.finish().0.run(&gpu).unwrap();
-        assert_close(&xc.read_f32(&gpu).unwrap(), &assemble_input_ref(&x, &cond, b, latent, frames, cond_ch), 0.0, 0.0, "assemble");
+        assert_close(&xc.read_f32(&gpu).unwrap(), &stored(&assemble_input_ref(&x, &cond, b, latent, frames, cond_ch), dtype), 0.0, 0.0, "assemble");
         let n = x.len();
         let want: Vec<f32> = (0..n).map(|i| scalars.update(x[i], eps[i], noise[2 * n + i])).collect();
-        assert_close(&xt.read_f32(&gpu).unwrap(), &want, 1e-6, 1e-6, "ddim step");
+        assert_close(&xt.read_f32(&gpu).unwrap(), &want, 1e-6, 1e-6, &format!("ddim step, eps {dtype:?}"));
     }
 }

@@ -1,6 +1,6 @@
 //! Shared by the op tests: one device for the whole test binary, random inputs, element-wise checks.
 
-use crate::gpu::{AdapterRequest, Gpu};
+use crate::gpu::{AdapterRequest, DType, Gpu, GpuError, Tensor};
 use crate::rng::Normal;
 use std::sync::{Arc, OnceLock};
 
@@ -12,6 +12,34 @@ pub fn gpu() -> Arc<Gpu> {
 pub fn random(n: usize, seed: u64) -> Vec<f32> {
     let mut rng = Normal::new(seed);
     (0..n).map(|_| rng.sample()).collect()
+}
+
+/// The storage types every op is tested in: f32, and f16 where the adapter has it.
+pub fn dtypes(gpu: &Gpu) -> Vec<DType> {
+    let f16 = gpu.device.features.contains(wgpu::Features::SHADER_F16);
+    [DType::F32].into_iter().chain(f16.then_some(DType::F16)).collect()
+}
+
+/// The values as a `dtype` tensor holds them (what the reference must see).
+pub fn stored(v: &[f32], dtype: DType) -> Vec<f32> {
+    match dtype {
+        DType::F16 => v.iter().map(|&x| half::f16::from_f32(x).to_f32()).collect(),
+        _ => v.to_vec(),
+    }
+}
+
+/// `v` uploaded as `dtype`, and the values it holds.
+pub fn upload(gpu: &Gpu, v: &[f32], shape: &[usize], dtype: DType) -> Result<(Tensor, Vec<f32>), GpuError> {
+    Ok((Tensor::from_f32_as(gpu, v, shape, dtype, "input")?, stored(v, dtype)))
+}
+
+/// Tolerance (atol, rtol) of an f32-accumulated result stored as `dtype`: `f32` as given, f16
+/// adds its rounding of the output (half an ulp is 2^-11 relative) with a margin.
+pub fn tolerance(dtype: DType, f32: (f32, f32)) -> (f32, f32) {
+    match dtype {
+        DType::F16 => (f32.0 + 1e-4, f32.1 + 1e-3),
+        _ => f32,
+    }
 }
 
 /// Every element within `atol + rtol * |want|`; reports the worst element.

@@ -2,7 +2,7 @@
 //! recorded once, then frames in, inpainted targets out (VIDM-SPEC §0).
 
 use super::preprocess::{paste_back, to_pixels, PreparedFrame, Rgb8};
-use crate::gpu::{AdapterRequest, Gpu, GpuError, Program, Recorder, Tensor};
+use crate::gpu::{AdapterRequest, DType, Gpu, GpuError, Program, Recorder, Tensor};
 use crate::model::unet::UNet;
 use crate::model::vq::{Decoder, Encoder};
 use crate::model::weights::{open_weights, DeviceWeights, Param, RandomWeights, TensorSource, VarBuilder, WeightsError};
@@ -82,12 +82,43 @@ impl ModelParts {
     }
 }
 
+/// How the U-Net stores its weights and activations. Kernels accumulate in f32 either way; the VQ
+/// autoencoder, the latent and the DDIM update stay f32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    #[default]
+    F32,
+    /// Conv and linear weights and all activations in f16 (needs SHADER_F16).
+    F16,
+}
+
+impl Precision {
+    pub fn activations(self) -> DType {
+        match self {
+            Precision::F32 => DType::F32,
+            Precision::F16 => DType::F16,
+        }
+    }
+
+    /// The device type of a param: f16 applies to the U-Net's matrices (conv and linear weights);
+    /// biases and norm affines stay f32.
+    fn param_dtype(self, p: &Param) -> DType {
+        let unet = p.key.starts_with(UNET_RAW) || p.key.starts_with(UNET_EMA);
+        if unet && p.shape.len() >= 2 {
+            self.activations()
+        } else {
+            DType::F32
+        }
+    }
+}
+
 /// Options fixed when the engine is built.
 #[derive(Clone, Debug, Default)]
 pub struct EngineOptions {
     pub adapter: AdapterRequest,
     /// Keep every op's output readable (bisect mode); costs memory.
     pub tap_every_op: bool,
+    pub precision: Precision,
 }
 
 pub struct Engine {
@@ -100,6 +131,7 @@ pub struct Engine {
     decoder: Recorded,
     samplers: HashMap<(usize, usize), DdimSampler>,
     tap_every_op: bool,
+    pub precision: Precision,
 }
 
 /// A recorded program with its input and tapped outputs.
@@ -175,11 +207,14 @@ impl Engine {
             None => linear_alphas_cumprod(cfg.linear_start, cfg.linear_end, cfg.timesteps),
         };
         let gpu = Gpu::new(&opts.adapter)?;
+        if opts.precision == Precision::F16 && !gpu.device.features.contains(wgpu::Features::SHADER_F16) {
+            return Err(EngineError::Input(format!("--precision f16 needs an adapter with SHADER_F16; {} has none (use f32)", gpu.device.describe())));
+        }
         let rec = Recorder::new(&gpu);
-        let weights = DeviceWeights::upload(&rec, source.as_ref(), &parts.params, progress)?;
+        let weights = DeviceWeights::upload(&rec, source.as_ref(), &parts.params, &|p| opts.precision.param_dtype(p), progress)?;
         let encoder = Engine::record_encoder(&gpu, &cfg, &parts, &weights, opts.tap_every_op)?;
         let decoder = Engine::record_decoder(&gpu, &cfg, &parts, &weights, opts.tap_every_op)?;
-        Ok(Engine { gpu, cfg, parts, weights, alphas_cumprod, encoder, decoder, samplers: HashMap::new(), tap_every_op: opts.tap_every_op })
+        Ok(Engine { gpu, cfg, parts, weights, alphas_cumprod, encoder, decoder, samplers: HashMap::new(), tap_every_op: opts.tap_every_op, precision: opts.precision })
     }
 
     fn recorder<'g>(gpu: &'g Gpu, tap_every_op: bool) -> Recorder<'g> {
@@ -259,7 +294,7 @@ impl Engine {
     /// The sampler recorded for (batch, steps), recorded on first use.
     pub fn sampler(&mut self, batch: usize, steps: usize) -> Result<&DdimSampler, GpuError> {
         if !self.samplers.contains_key(&(batch, steps)) {
-            let s = DdimSampler::new(&self.gpu, &self.parts.unet, &self.weights, batch, steps, self.tap_every_op)?;
+            let s = DdimSampler::new(&self.gpu, &self.parts.unet, &self.weights, batch, steps, self.tap_every_op, self.precision.activations())?;
             self.samplers.insert((batch, steps), s);
         }
         Ok(&self.samplers[&(batch, steps)])

@@ -16,4 +16,4 @@ pub mod stream;
 pub mod synth;
 
 pub use clip::{Clip, ClipError};
-pub use engine::{frame_order, Engine, EngineError, EngineOptions, Inpainted};
+pub use engine::{frame_order, Engine, EngineError, EngineOptions, Inpainted, Precision};

@@ -92,7 +92,7 @@ pub fn dump_taps(gpu: &crate::gpu::Gpu, path: &Path, groups: &[(&str, &[(String,
     for (group, taps) in groups {
         for (name, t) in taps.iter() {
             let value = match t.dtype {
-                DType::F32 => DumpTensor::F32(t.read_f32(gpu)?, t.shape.clone()),
+                DType::F32 | DType::F16 => DumpTensor::F32(t.read_f32(gpu)?, t.shape.clone()),
                 DType::U32 => DumpTensor::I64(t.read_u32(gpu)?.into_iter().map(i64::from).collect(), t.shape.clone()),
             };
             let key = format!("{group}/{name}");

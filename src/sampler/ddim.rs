@@ -2,7 +2,7 @@
 //! once per batch size; each iteration writes the step scalars and submits the same program.
 
 use super::{DdimSchedule, StepScalars};
-use crate::gpu::{Gpu, GpuError, Program, Recorder, Tensor};
+use crate::gpu::{DType, Gpu, GpuError, Program, Recorder, Tensor};
 use crate::model::unet::{timestep_embedding, UNet};
 use crate::model::weights::DeviceWeights;
 use crate::ops::sampler::{assemble_input, ddim_step};
@@ -46,14 +46,15 @@ pub struct DdimSampler {
 }
 
 impl DdimSampler {
-    /// Records one step for `batch` rows and `steps` iterations. `tap_every_op` keeps every op's
-    /// output readable (the bisect mode).
-    pub fn new(gpu: &Arc<Gpu>, unet: &UNet, weights: &DeviceWeights, batch: usize, steps: usize, tap_every_op: bool) -> Result<DdimSampler, GpuError> {
+    /// Records one step for `batch` rows and `steps` iterations, the U-Net's activations stored as
+    /// `activations` (x, cond and noise stay f32). `tap_every_op` keeps every op's output readable
+    /// (the bisect mode).
+    pub fn new(gpu: &Arc<Gpu>, unet: &UNet, weights: &DeviceWeights, batch: usize, steps: usize, tap_every_op: bool, activations: DType) -> Result<DdimSampler, GpuError> {
         let cfg = &unet.cfg;
         let (c, h) = (cfg.out_channels, cfg.image_size);
         let cond_ch = cfg.in_channels - c;
         let temb_dim = cfg.model_channels;
-        let mut rec = Recorder::new(gpu);
+        let mut rec = Recorder::new(gpu).with_activations(activations);
         if tap_every_op {
             rec = rec.tapping_every_op();
         }
