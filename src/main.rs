@@ -12,6 +12,7 @@ use vidm::pipeline::preprocess::DEFAULT_DILATION;
 use vidm::pipeline::{Clip, Engine, EngineOptions, Inpainted, Precision};
 use vidm::sampler::NoiseInput;
 use vidm::pipeline::batch::{read_manifest, run_batch, ClipOutcome, Shard};
+use vidm::pipeline::bundled::bundled_file as bundled;
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpainter::{Inpainter, Sampling, TemporalInpainter, VidmInpainter};
 use vidm::pipeline::synth::SynthOptions;
@@ -164,10 +165,6 @@ enum Command {
 }
 
 type Failure = Box<dyn std::error::Error>;
-
-fn bundled(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vidm-tiny").join(name)
-}
 
 fn read_noise(path: &Path, prefix: Option<&str>) -> Result<NoiseInput, Failure> {
     let file = SafetensorsFile::open(path)?;

@@ -12,7 +12,7 @@ use vidm::checkpoint::{Checkpoint, CheckpointError, Dtype, PickleProblem};
 // ---------------------------------------------------------------- fixture
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vidm-tiny").join(name)
+    vidm::pipeline::bundled::bundled_file(name)
 }
 
 fn safetensors_dtype(dtype: safetensors::Dtype) -> Dtype {

@@ -7,7 +7,11 @@ use vidm::pipeline::output::save_png;
 use vidm::pipeline::preprocess::Rgb8;
 use vidm::pipeline::synth::{SynthClip, SynthOptions};
 
-const TINY: [&str; 6] = ["--weights", "tests/fixtures/vidm-tiny/model.safetensors", "--config", "tests/fixtures/vidm-tiny/config.yaml", "--steps", "2"];
+/// The tiny fixture model (build.rs unpacks it) with 2 DDIM steps.
+fn tiny() -> [&'static str; 6] {
+    let weights: &'static str = Box::leak(vidm::pipeline::bundled::bundled_file("model.safetensors").to_str().expect("a UTF-8 path").to_owned().into_boxed_str());
+    ["--weights", weights, "--config", "tests/fixtures/vidm-tiny/config.yaml", "--steps", "2"]
+}
 
 fn vidm(args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
@@ -64,7 +68,7 @@ fn factor_with_vidm_writes_every_output() {
     let (frames, masks) = write_clip(&dir, 4, 1);
     let out = dir.join("out");
     let mut args = vec!["factor", "--frames", s(&frames), "--masks", s(&masks), "--out", s(&out)];
-    args.extend(TINY);
+    args.extend(tiny());
     let (ok, log) = vidm(&args);
     assert!(ok, "{log}");
     assert!(log.contains("one sample") && log.contains("VIDM, 2 DDIM steps"), "{log}");
@@ -219,7 +223,7 @@ fn demo_prints_metrics_that_eval_reproduces() {
 fn demo_runs_vidm_with_weights() {
     let out = temp_dir("demo-vidm");
     let mut args = vec!["demo", "--out", s(&out), "--frames", "4"];
-    args.extend(TINY);
+    args.extend(tiny());
     let (ok, log) = vidm(&args);
     assert!(ok, "{log}");
     assert!(log.contains("VIDM, 2 DDIM steps, eta 1, seed 0: inside the masks PSNR"), "{log}");

@@ -84,6 +84,8 @@ elif [[ -x $pack/vidm ]]; then
   # The tests find their fixtures (and the CLI tests the binary) under the packing machine's path.
   if [[ ! -e $manifest ]]; then mkdir -p "$(dirname "$manifest")" && ln -s "$root" "$manifest"; fi
   mkdir -p "$manifest/target/release" && cp -n "$pack/vidm" "$manifest/target/release/vidm" 2>/dev/null
+  # The tests' large fixtures: build.rs unpacks them where cargo builds; here, beside their .gz.
+  for gz in tests/fixtures/vidm-tiny/*.gz; do [[ -f ${gz%.gz} ]] || gunzip -k "$gz"; done
   for t in "$pack"/test-*; do step "tests ${t##*/test-}" 60 "$t"; done
 else
   vidm=

@@ -16,6 +16,7 @@ Set up with `python3 -m venv ENV && ENV/bin/pip install -r tools/requirements.tx
 
 import argparse
 import datetime
+import gzip
 import json
 import math
 import os
@@ -27,10 +28,21 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 import yaml
-from safetensors.torch import load_file
+from safetensors.torch import load, load_file
 
 ROOT = Path(__file__).resolve().parent.parent
 FIXTURE = ROOT / "tests/fixtures/vidm-tiny"
+
+
+def fixture_tensors(name):
+    """A fixture safetensors file; the large ones are stored gzip-compressed (NAME.gz)."""
+    path = FIXTURE / name
+    if path.exists():
+        return load_file(str(path))
+    with gzip.open(f"{path}.gz") as f:
+        return load(f.read())
+
+
 UNET, UNET_EMA, VQ = "model.diffusion_model", "model_ema.diffusion_model", "first_stage_model"
 TOLERANCE = 1e-4  # max |error| relative to the reference's largest magnitude
 
@@ -250,8 +262,8 @@ def vq_decode(z, P, v):
 def check_fixture(device):
     """Max errors against the authors' outputs on the tiny fixture; False when one exceeds TOLERANCE."""
     cfg = load_config((FIXTURE / "config.yaml").read_text())
-    P = Params(load_file(str(FIXTURE / "model.safetensors")), device=device)
-    ref = {k: v.to(device) for k, v in load_file(str(FIXTURE / "reference.safetensors")).items()}
+    P = Params(fixture_tensors("model.safetensors"), device=device)
+    ref = {k: v.to(device) for k, v in fixture_tensors("reference.safetensors").items()}
     hand = ref["cond_in.hand_images"][:, -1].permute(0, 3, 1, 2)  # the last frame, NCHW
     with torch.inference_mode():
         stages = [

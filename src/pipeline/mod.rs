@@ -1,6 +1,7 @@
 //! Pre-processing, the inpainting engine and its outputs.
 
 pub mod batch;
+pub mod bundled;
 pub mod clip;
 pub mod convert;
 pub mod demo;

@@ -570,14 +570,13 @@ mod tests {
     use safetensors::{Dtype, SafeTensors};
     use std::sync::OnceLock;
 
-    const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/vidm-tiny");
     const FRAMES: usize = 4;
     const SIZE: usize = 64;
 
     fn reference_bytes() -> &'static [u8] {
         static BYTES: OnceLock<Vec<u8>> = OnceLock::new();
         BYTES.get_or_init(|| {
-            std::fs::read(format!("{FIXTURE}/reference.safetensors"))
+            std::fs::read(crate::pipeline::bundled::bundled_file("reference.safetensors"))
                 .expect("read reference.safetensors")
         })
     }
@@ -616,8 +615,8 @@ mod tests {
         }
     }
 
-    fn input_path(dir: &str, i: usize) -> String {
-        format!("{FIXTURE}/inputs/{dir}/frame_{i:04}.png")
+    fn input_path(dir: &str, i: usize) -> std::path::PathBuf {
+        crate::pipeline::bundled::bundled_file(&format!("inputs/{dir}/frame_{i:04}.png"))
     }
 
     fn prepared(i: usize) -> PreparedFrame {

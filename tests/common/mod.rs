@@ -9,8 +9,14 @@ use vidm::model::ModelConfig;
 use vidm::pipeline::preprocess::{load_frame, load_mask, prepare_frame, PreparedFrame};
 use vidm::pipeline::{Engine, EngineOptions};
 
+/// A file of the tiny fixture (the large ones unpacked from their .gz by build.rs).
 pub fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/vidm-tiny").join(name)
+    vidm::pipeline::bundled::bundled_file(name)
+}
+
+/// `fixture(name)` as a command-line argument.
+pub fn fixture_arg(name: &str) -> &'static str {
+    Box::leak(fixture(name).to_str().expect("a UTF-8 path").to_owned().into_boxed_str())
 }
 
 pub fn reference() -> &'static SafetensorsFile {
