@@ -13,3 +13,13 @@ fn flat_group(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
 fn silu(x: f32) -> f32 {
     return x / (1.0 + exp(-x));
 }
+
+// GroupNorm of x from its channel's (mean, rstd, gamma, beta) (group_norm_combine) in the
+// reference's order of operations, then SiLU when `with_silu` (a const at every call site).
+fn group_normalize(x: f32, n: vec4<f32>, with_silu: bool) -> f32 {
+    let y = (x - n.x) * n.y * n.z + n.w;
+    if (with_silu) {
+        return silu(y);
+    }
+    return y;
+}

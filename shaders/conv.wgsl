@@ -7,6 +7,9 @@
 //     rate of 4 x 4 there (6.2 vs 4.5 GFLOP/s on one lavapipe thread, 256->256 3x3 at 64x64).
 //   conv2d_tiled: 64 pixels x 64 channels per workgroup through workgroup-memory tiles of K = 16
 //     (for GPUs), 4 x 4 per invocation.
+// Prologue: NORM_INPUT normalizes each loaded input with its channel's GroupNorm (then SiLU under
+// SILU), so the normalized activation is never written; the padding stays zero, as the reference
+// pads the normalized activation.
 // Epilogue: + bias, + emb[co] (HAS_EMB, the ResBlock timestep projection), + residual (HAS_RESIDUAL).
 
 struct Params {
@@ -33,9 +36,31 @@ struct Params {
 #if HAS_RESIDUAL
 @group(0) @binding(6) var<storage, read> residual: array<f32>;
 #endif
+#if NORM_INPUT
+// Per (batch row, input channel): (mean, rstd, gamma, beta), shaders/group_norm.wgsl.
+@group(0) @binding(7) var<storage, read> norm: array<vec4<f32>>;
+#endif
 
 const WG: u32 = 64u;
 const SPAN: u32 = 3u * STRIDE + KSIZE;
+
+// The GroupNorm parameters `input_value` takes for input channel ci of batch row b.
+fn input_norm(b: u32, ci: u32) -> vec4<f32> {
+#if NORM_INPUT
+    return norm[b * p.cin + ci];
+#else
+    return vec4<f32>(0.0);
+#endif
+}
+
+// A loaded input as the GEMM uses it.
+fn input_value(v: f32, n: vec4<f32>) -> f32 {
+#if NORM_INPUT
+    return group_normalize(v, n, SILU);
+#else
+    return v;
+#endif
+}
 
 @compute @workgroup_size(WG)
 fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -71,6 +96,7 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     var xv: array<f32, SPAN>;
     for (var ci = 0u; ci < p.cin; ci++) {
         let c_base = in_base + ci * channel_stride;
+        let n = input_norm(b, ci);
         for (var ky = 0u; ky < KSIZE; ky++) {
             let iy = i32(oy * STRIDE + ky) - i32(p.pad);
             if (iy < 0 || iy >= i32(p.hin)) {
@@ -78,7 +104,7 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
             }
             let row = c_base + u32(iy) * p.win;
             for (var s = 0u; s < SPAN; s++) {
-                xv[s] = x[row + col[s]] * keep[s];
+                xv[s] = input_value(x[row + col[s]], n) * keep[s];
             }
             let w_row = (ci * KSIZE + ky) * KSIZE * p.cout4;
             for (var kx = 0u; kx < KSIZE; kx++) {
@@ -139,7 +165,8 @@ fn im2col(b: u32, f: u32, pixel: u32, k: u32) -> f32 {
     if (iy < 0 || ix < 0 || iy >= i32(p.hin) || ix >= i32(p.win)) {
         return 0.0;
     }
-    return x[((b * p.cin + ci) * p.frames + f) * p.hin * p.win + u32(iy) * p.win + u32(ix)];
+    let v = x[((b * p.cin + ci) * p.frames + f) * p.hin * p.win + u32(iy) * p.win + u32(ix)];
+    return input_value(v, input_norm(b, ci));
 }
 
 // Grid: (pixel tiles, channel tiles, images).

@@ -4,8 +4,10 @@
 //   group_norm_partials: one invocation per CHUNK elements of a group: the chunk's mean and sum of
 //     squared deviations (two passes over the chunk);
 //   group_norm_combine: one invocation per group merges its chunks in order (Chan et al.) into
-//     (mean, 1/sqrt(var + eps)), with no E[x^2]-E[x]^2 cancellation on large inputs;
-//   group_norm_apply: elementwise affine, optionally followed by SiLU (SILU).
+//     (mean, 1/sqrt(var + eps)), with no E[x^2]-E[x]^2 cancellation on large inputs, and gives each
+//     of the group's channels c its (mean, rstd, gamma[c], beta[c]): all a consumer needs to
+//     normalize an element (group_normalize, common.wgsl), so a conv can do it on load;
+//   group_norm_apply (APPLY): writes the normalized activation, optionally through SiLU (SILU).
 
 struct Params {
     groups: u32,
@@ -19,18 +21,23 @@ struct Params {
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> partials: array<vec2<f32>>;
-@group(0) @binding(3) var<storage, read_write> stats: array<vec2<f32>>;
+@group(0) @binding(3) var<storage, read> gamma: array<f32>;
+@group(0) @binding(4) var<storage, read> beta: array<f32>;
+// Per (batch row, channel): (mean, rstd, gamma, beta).
+@group(0) @binding(5) var<storage, read_write> norm: array<vec4<f32>>;
 #if APPLY
-@group(0) @binding(4) var<storage, read> gamma: array<f32>;
-@group(0) @binding(5) var<storage, read> beta: array<f32>;
 @group(0) @binding(6) var<storage, read_write> y: array<f32>;
 #endif
 
 const CHUNK: u32 = 256u;
 const WG_SMALL: u32 = 64u;
 
+fn group_channels() -> u32 {
+    return p.channels / p.groups;
+}
+
 fn group_len() -> u32 {
-    return (p.channels / p.groups) * p.spatial;
+    return group_channels() * p.spatial;
 }
 
 // One invocation per chunk, two sequential passes: no barriers (costly on CPU adapters) and, at
@@ -77,7 +84,13 @@ fn group_norm_combine(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
         m2 += part.y + delta * delta * (count * n / total);
         count = total;
     }
-    stats[group] = vec2<f32>(mean, 1.0 / sqrt(m2 / count + p.eps));
+    let rstd = 1.0 / sqrt(m2 / count + p.eps);
+    // The group's channels are entries group * group_channels() + k of the (row, channel) list.
+    let first = group * group_channels();
+    for (var k = 0u; k < group_channels(); k++) {
+        let c = first % p.channels + k;
+        norm[first + k] = vec4<f32>(mean, rstd, gamma[c], beta[c]);
+    }
 }
 
 #if APPLY
@@ -87,13 +100,6 @@ fn group_norm_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     if (i >= p.total) {
         return;
     }
-    let c = (i / p.spatial) % p.channels;
-    let b = i / (p.spatial * p.channels);
-    let s = stats[b * p.groups + c / (p.channels / p.groups)];
-    var v = (x[i] - s.x) * s.y * gamma[c] + beta[c];
-#if SILU
-    v = silu(v);
-#endif
-    y[i] = v;
+    y[i] = group_normalize(x[i], norm[i / p.spatial], SILU);
 }
 #endif

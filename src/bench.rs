@@ -9,7 +9,7 @@ use crate::model::config::{ConfigError, UNetConfig};
 use crate::model::ModelConfig;
 use crate::ops::attention::attention;
 use crate::ops::concat::concat_channels;
-use crate::ops::conv::{conv2d, ConvGeometry, ConvWeights};
+use crate::ops::conv::{conv2d, ConvFusion, ConvGeometry, ConvWeights};
 use crate::ops::group_norm::{group_norm, GroupNormWeights};
 use crate::ops::quantize::quantize;
 use crate::ops::resample::Resample;
@@ -377,7 +377,7 @@ impl Kernel {
                 let scale = 1.0 / ((cin * k * k) as f32).sqrt();
                 let w: Vec<f32> = Normal::new(seed + 1).fill(cout * cin * k * k).iter().map(|v| v * scale).collect();
                 let weights = ConvWeights::upload(&rec, &w, &vec![0.0; *cout], *cout, cin, *k, "bench weights")?;
-                conv2d(&mut rec, &xt, &weights, self.geometry().expect("a conv"), None, None, "conv")?;
+                conv2d(&mut rec, &xt, &weights, self.geometry().expect("a conv"), ConvFusion::default(), "conv")?;
             }
             Kernel::GroupNorm { x, groups, silu } => {
                 let xt = random(x)?;

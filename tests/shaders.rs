@@ -7,16 +7,20 @@ fn kernels() -> Vec<Kernel> {
     for (k, stride) in [(1, 1), (3, 1), (3, 2)] {
         for emb in [false, true] {
             for res in [false, true] {
-                for entry in ["conv2d", "conv2d_tiled"] {
-                    all.push(Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res));
+                for (norm, silu) in [(false, false), (true, false), (true, true)] {
+                    for entry in ["conv2d", "conv2d_tiled"] {
+                        let kernel = Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res);
+                        all.push(kernel.flag("NORM_INPUT", norm).flag("SILU", silu));
+                    }
                 }
             }
         }
     }
+    for entry in ["group_norm_partials", "group_norm_combine"] {
+        all.push(Kernel::new("group_norm", entry).flag("APPLY", false));
+    }
     for silu in [false, true] {
-        for entry in ["group_norm_partials", "group_norm_combine", "group_norm_apply"] {
-            all.push(Kernel::new("group_norm", entry).flag("APPLY", entry == "group_norm_apply").flag("SILU", silu));
-        }
+        all.push(Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu));
         all.push(Kernel::new("linear", "linear").flag("SILU_INPUT", silu));
     }
     for d in [4, 8, 12, 16, 64, 96, 128] {

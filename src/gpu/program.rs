@@ -161,6 +161,11 @@ impl<'g> Recorder<'g> {
         self
     }
 
+    /// Whether this is the bisect mode: ops that fuse away an intermediate record it instead.
+    pub fn taps_every_op(&self) -> bool {
+        self.tap_every_op
+    }
+
     /// An f32 activation buffer of `shape`: a released one when one is big enough.
     pub fn alloc(&mut self, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
         self.alloc_typed(shape, DType::F32, label)

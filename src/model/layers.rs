@@ -2,8 +2,8 @@
 
 use super::weights::{DeviceWeights, Param, VarBuilder};
 use crate::gpu::{GpuError, Recorder, Tensor};
-use crate::ops::conv::{conv2d, ConvGeometry, ConvWeights};
-use crate::ops::group_norm::{group_norm, GroupNormWeights};
+use crate::ops::conv::{conv2d, ConvFusion, ConvGeometry, ConvWeights};
+use crate::ops::group_norm::{group_norm, group_norm_stats, GroupNormWeights};
 use crate::ops::linear::{linear, LinearWeights};
 
 pub struct Conv {
@@ -36,12 +36,13 @@ impl Conv {
     }
 
     pub fn forward(&self, rec: &mut Recorder, w: &DeviceWeights, x: &Tensor, label: &str) -> Result<Tensor, GpuError> {
-        conv2d(rec, x, &self.weights(w), self.geo, None, None, label)
+        conv2d(rec, x, &self.weights(w), self.geo, ConvFusion::default(), label)
     }
 
-    /// conv(x) + bias + emb[co] + residual, each addend optional.
-    pub fn forward_fused(&self, rec: &mut Recorder, w: &DeviceWeights, x: &Tensor, emb: Option<&Tensor>, residual: Option<&Tensor>, label: &str) -> Result<Tensor, GpuError> {
-        conv2d(rec, x, &self.weights(w), self.geo, emb, residual, label)
+    /// conv(x) + bias with the fusions of `fusion`: the input's GroupNorm(+SiLU) (from
+    /// `GroupNorm::stats`), + emb[co], + residual.
+    pub fn forward_fused(&self, rec: &mut Recorder, w: &DeviceWeights, x: &Tensor, fusion: ConvFusion, label: &str) -> Result<Tensor, GpuError> {
+        conv2d(rec, x, &self.weights(w), self.geo, fusion, label)
     }
 }
 
@@ -57,9 +58,19 @@ impl GroupNorm {
         GroupNorm { weight: vb.get("weight", &[channels]), bias: vb.get("bias", &[channels]), groups, eps }
     }
 
+    fn weights(&self, w: &DeviceWeights) -> GroupNormWeights {
+        GroupNormWeights { groups: self.groups, eps: self.eps, gamma: w.get(&self.weight).clone(), beta: w.get(&self.bias).clone() }
+    }
+
+    /// GN(x) (then SiLU when `silu`), written out.
     pub fn forward(&self, rec: &mut Recorder, w: &DeviceWeights, x: &Tensor, silu: bool, label: &str) -> Result<Tensor, GpuError> {
-        let gn = GroupNormWeights { groups: self.groups, eps: self.eps, gamma: w.get(&self.weight).clone(), beta: w.get(&self.bias).clone() };
-        group_norm(rec, x, &gn, silu, label)
+        group_norm(rec, x, &self.weights(w), silu, label)
+    }
+
+    /// GN(x)'s per-channel parameters, for a conv that normalizes x as it loads it
+    /// (`Conv::forward_fused` with `ConvFusion::norm`). `label` is the normalized activation's.
+    pub fn stats(&self, rec: &mut Recorder, w: &DeviceWeights, x: &Tensor, label: &str) -> Result<Tensor, GpuError> {
+        group_norm_stats(rec, x, &self.weights(w), label)
     }
 }
 

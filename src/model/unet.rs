@@ -8,7 +8,7 @@ use super::weights::{DeviceWeights, VarBuilder};
 use crate::gpu::{GpuError, Recorder, Tensor};
 use crate::ops::attention::attention;
 use crate::ops::concat::concat_channels;
-use crate::ops::conv::ConvGeometry;
+use crate::ops::conv::{ConvFusion, ConvGeometry};
 use crate::ops::resample::{resample, Resample};
 
 const GROUPS: usize = 32;
@@ -39,21 +39,30 @@ impl ResBlock {
     }
 
     fn forward(&self, rec: &mut Recorder, w: &DeviceWeights, x: Tensor, emb: &Tensor, label: &str) -> Result<Tensor, GpuError> {
-        let mut h = self.in_norm.forward(rec, w, &x, true, &format!("{label}.in_layers.1"))?;
-        let mut x = x;
-        if let Some(mode) = self.resample {
-            // Resample after GN+SiLU on the main path, and the raw input on the skip path.
-            let hr = resample(rec, &h, mode, &format!("{label}.h_resample"))?;
-            rec.release(std::mem::replace(&mut h, hr));
-            let xr = resample(rec, &x, mode, &format!("{label}.x_resample"))?;
-            rec.release(std::mem::replace(&mut x, xr));
-        }
         let e = self.emb_proj.forward(rec, w, emb, 0, true, &format!("{label}.emb_layers"))?;
-        let h2 = self.in_conv.forward_fused(rec, w, &h, Some(&e), None, &format!("{label}.in_layers.2"))?;
-        rec.release(h);
+        let (in_norm, in_conv) = (format!("{label}.in_layers.1"), format!("{label}.in_layers.2"));
+        let (h, x) = match self.resample {
+            None => {
+                let stats = self.in_norm.stats(rec, w, &x, &in_norm)?;
+                let h = self.in_conv.forward_fused(rec, w, &x, ConvFusion { emb: Some(&e), ..ConvFusion::with_norm(&stats, true, &in_norm) }, &in_conv)?;
+                rec.release(stats);
+                (h, x)
+            }
+            Some(mode) => {
+                // Resample after GN+SiLU on the main path, and the raw input on the skip path.
+                let n = self.in_norm.forward(rec, w, &x, true, &in_norm)?;
+                let nr = resample(rec, &n, mode, &format!("{label}.h_resample"))?;
+                rec.release(n);
+                let xr = resample(rec, &x, mode, &format!("{label}.x_resample"))?;
+                rec.release(x);
+                let h = self.in_conv.forward_fused(rec, w, &nr, ConvFusion { emb: Some(&e), ..ConvFusion::default() }, &in_conv)?;
+                rec.release(nr);
+                (h, xr)
+            }
+        };
         rec.release(e);
-        let h3 = self.out_norm.forward(rec, w, &h2, true, &format!("{label}.out_layers.1"))?;
-        rec.release(h2);
+        let out_norm = format!("{label}.out_layers.1");
+        let stats = self.out_norm.stats(rec, w, &h, &out_norm)?;
         let skip = match &self.skip {
             Some(conv) => {
                 let s = conv.forward(rec, w, &x, &format!("{label}.skip_connection"))?;
@@ -62,8 +71,9 @@ impl ResBlock {
             }
             None => x,
         };
-        let out = self.out_conv.forward_fused(rec, w, &h3, None, Some(&skip), label)?;
-        rec.release(h3);
+        let out = self.out_conv.forward_fused(rec, w, &h, ConvFusion { residual: Some(&skip), ..ConvFusion::with_norm(&stats, true, &out_norm) }, label)?;
+        rec.release(h);
+        rec.release(stats);
         rec.release(skip);
         Ok(out)
     }
@@ -93,12 +103,13 @@ impl AttentionBlock {
         let l = shape[2..].iter().product::<usize>();
         // The 1x1 convs see the tokens as one row of L pixels.
         let tokens = x.reshape(&[b, c, 1, 1, l]);
-        let y = self.norm.forward(rec, w, &tokens, false, &format!("{label}.norm"))?;
-        let qkv = self.qkv.forward(rec, w, &y, &format!("{label}.qkv"))?;
-        rec.release(y);
+        let norm = format!("{label}.norm");
+        let stats = self.norm.stats(rec, w, &tokens, &norm)?;
+        let qkv = self.qkv.forward_fused(rec, w, &tokens, ConvFusion::with_norm(&stats, false, &norm), &format!("{label}.qkv"))?;
+        rec.release(stats);
         let a = attention(rec, &qkv.reshape(&[b, 3 * c, l]), self.heads, &format!("{label}.attention"))?;
         rec.release(qkv);
-        let out = self.proj_out.forward_fused(rec, w, &a.reshape(&[b, c, 1, 1, l]), None, Some(&tokens), label)?;
+        let out = self.proj_out.forward_fused(rec, w, &a.reshape(&[b, c, 1, 1, l]), ConvFusion { residual: Some(&tokens), ..ConvFusion::default() }, label)?;
         rec.release(a);
         rec.release(x);
         Ok(out.reshape(&shape))

@@ -5,7 +5,7 @@ use super::config::VqConfig;
 use super::layers::{Conv, GroupNorm};
 use super::weights::{DeviceWeights, Param, VarBuilder};
 use crate::gpu::{GpuError, Recorder, Tensor};
-use crate::ops::conv::ConvGeometry;
+use crate::ops::conv::{ConvFusion, ConvGeometry};
 use crate::ops::quantize::quantize;
 use crate::ops::resample::{resample, Resample};
 
@@ -33,11 +33,12 @@ impl ResnetBlock {
     }
 
     fn forward(&self, rec: &mut Recorder, w: &DeviceWeights, x: Tensor, label: &str) -> Result<Tensor, GpuError> {
-        let h = self.norm1.forward(rec, w, &x, true, &format!("{label}.norm1"))?;
-        let h2 = self.conv1.forward(rec, w, &h, &format!("{label}.conv1"))?;
-        rec.release(h);
-        let h3 = self.norm2.forward(rec, w, &h2, true, &format!("{label}.norm2"))?;
-        rec.release(h2);
+        let norm1 = format!("{label}.norm1");
+        let stats = self.norm1.stats(rec, w, &x, &norm1)?;
+        let h = self.conv1.forward_fused(rec, w, &x, ConvFusion::with_norm(&stats, true, &norm1), &format!("{label}.conv1"))?;
+        rec.release(stats);
+        let norm2 = format!("{label}.norm2");
+        let stats = self.norm2.stats(rec, w, &h, &norm2)?;
         let skip = match &self.nin_shortcut {
             Some(c) => {
                 let s = c.forward(rec, w, &x, &format!("{label}.nin_shortcut"))?;
@@ -46,8 +47,9 @@ impl ResnetBlock {
             }
             None => x,
         };
-        let out = self.conv2.forward_fused(rec, w, &h3, None, Some(&skip), label)?;
-        rec.release(h3);
+        let out = self.conv2.forward_fused(rec, w, &h, ConvFusion { residual: Some(&skip), ..ConvFusion::with_norm(&stats, true, &norm2) }, label)?;
+        rec.release(h);
+        rec.release(stats);
         rec.release(skip);
         rec.tap(label, &out);
         Ok(out)
@@ -112,10 +114,10 @@ impl Encoder {
         }
         h = self.mid[0].forward(rec, w, h, "encoder.mid.block_1")?;
         h = self.mid[1].forward(rec, w, h, "encoder.mid.block_2")?;
-        let n = self.norm_out.forward(rec, w, &h, true, "encoder.norm_out")?;
+        let stats = self.norm_out.stats(rec, w, &h, "encoder.norm_out")?;
+        let z = self.conv_out.forward_fused(rec, w, &h, ConvFusion::with_norm(&stats, true, "encoder.norm_out"), "encoder")?;
         rec.release(h);
-        let z = self.conv_out.forward(rec, w, &n, "encoder")?;
-        rec.release(n);
+        rec.release(stats);
         rec.tap("encoder", &z);
         let q = self.quant_conv.forward(rec, w, &z, "quant_conv")?;
         rec.release(z);
@@ -192,10 +194,10 @@ impl Decoder {
                 h = c;
             }
         }
-        let n = self.norm_out.forward(rec, w, &h, true, "decoder.norm_out")?;
+        let stats = self.norm_out.stats(rec, w, &h, "decoder.norm_out")?;
+        let img = self.conv_out.forward_fused(rec, w, &h, ConvFusion::with_norm(&stats, true, "decoder.norm_out"), "decoder")?;
         rec.release(h);
-        let img = self.conv_out.forward(rec, w, &n, "decoder")?;
-        rec.release(n);
+        rec.release(stats);
         rec.tap("decoder", &img);
         Ok((indices, img))
     }

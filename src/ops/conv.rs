@@ -1,6 +1,7 @@
 //! Per-frame 2-D convolution (shaders/conv.wgsl): the U-Net's (1,3,3) and (1,1,1) Conv3d, the
 //! attention qkv / proj_out 1x1s, the time-join conv and every VQ conv.
 
+use super::group_norm::group_norm_apply;
 use super::{dims5, u32s};
 use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
 
@@ -80,30 +81,70 @@ impl ConvSchedule {
             _ => ConvSchedule::Tiled,
         }
     }
+
+    /// Whether `conv2d` normalizes a GroupNorm'd input on load rather than writing it out first.
+    /// Not the register schedule: there an input is normalized (its SiLU exp included) by every
+    /// kernel row and block of 8 output channels that loads it, which on lavapipe costs more than
+    /// the apply pass it saves (3x3 64->64 at 4 x 32² with SiLU: 27.2 ms fused against 1.3 ms
+    /// apply + 25.3 ms conv; the 1x1 qkv 128->384: 12.9 against 0.7 + 11.1).
+    pub fn normalizes_on_load(self) -> bool {
+        self == ConvSchedule::Tiled
+    }
 }
 
-/// y = conv(x) + bias [+ emb[co]] [+ residual], x and y (B, C, T, H, W), scheduled for the device.
-pub fn conv2d(
-    rec: &mut Recorder,
-    x: &Tensor,
-    w: &ConvWeights,
-    geo: ConvGeometry,
-    emb: Option<&Tensor>,
-    residual: Option<&Tensor>,
-    label: &str,
-) -> Result<Tensor, GpuError> {
+/// The input's GroupNorm (then SiLU when `silu`), applied as the conv loads it.
+#[derive(Clone, Copy)]
+pub struct InputNorm<'a> {
+    /// `group_norm_stats` of the conv's input.
+    pub stats: &'a Tensor,
+    pub silu: bool,
+    /// Names the normalized activation where it is written out after all (the bisect mode, and
+    /// schedules that do not normalize on load).
+    pub label: &'a str,
+}
+
+/// What a conv does besides conv(x) + bias; each part optional.
+#[derive(Clone, Copy, Default)]
+pub struct ConvFusion<'a> {
+    /// Normalize the input on load.
+    pub norm: Option<InputNorm<'a>>,
+    /// + emb[co], broadcast over frames and pixels.
+    pub emb: Option<&'a Tensor>,
+    /// + a tensor of the output's shape.
+    pub residual: Option<&'a Tensor>,
+}
+
+impl<'a> ConvFusion<'a> {
+    /// Only the input's GroupNorm(+SiLU); add the epilogues with struct update syntax.
+    pub fn with_norm(stats: &'a Tensor, silu: bool, label: &'a str) -> ConvFusion<'a> {
+        ConvFusion { norm: Some(InputNorm { stats, silu, label }), ..ConvFusion::default() }
+    }
+}
+
+/// y = conv(x') + bias [+ emb[co]] [+ residual], x' = x or its GroupNorm(+SiLU) (`fusion.norm`),
+/// x and y (B, C, T, H, W), scheduled for the device. x' is written out first (under its own
+/// label) where the schedule does not normalize on load, and in the bisect mode, so that every
+/// op's output can still be compared there.
+pub fn conv2d(rec: &mut Recorder, x: &Tensor, w: &ConvWeights, geo: ConvGeometry, fusion: ConvFusion, label: &str) -> Result<Tensor, GpuError> {
     let schedule = ConvSchedule::for_device(rec.gpu.device.info.device_type);
-    conv2d_scheduled(rec, x, w, geo, emb, residual, schedule, label)
+    match fusion.norm {
+        Some(norm) if rec.taps_every_op() || !schedule.normalizes_on_load() => {
+            let normed = group_norm_apply(rec, x, norm.stats, norm.silu, norm.label)?;
+            let y = conv2d_scheduled(rec, &normed, w, geo, ConvFusion { norm: None, ..fusion }, schedule, label)?;
+            rec.release(normed);
+            Ok(y)
+        }
+        _ => conv2d_scheduled(rec, x, w, geo, fusion, schedule, label),
+    }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// `conv2d` with the given schedule, every fusion in the kernel.
 pub fn conv2d_scheduled(
     rec: &mut Recorder,
     x: &Tensor,
     w: &ConvWeights,
     geo: ConvGeometry,
-    emb: Option<&Tensor>,
-    residual: Option<&Tensor>,
+    fusion: ConvFusion,
     schedule: ConvSchedule,
     label: &str,
 ) -> Result<Tensor, GpuError> {
@@ -112,10 +153,13 @@ pub fn conv2d_scheduled(
     assert_eq!(geo.k, w.k, "{label}: kernel size");
     let (ho, wo) = (geo.output(h), geo.output(wd));
     let out_shape = [b, w.cout, t, ho, wo];
-    if let Some(e) = emb {
+    if let Some(n) = fusion.norm {
+        assert_eq!(n.stats.shape, [b * cin, 4], "{label}: input statistics");
+    }
+    if let Some(e) = fusion.emb {
         assert_eq!(e.numel(), w.cout, "{label}: embedding {:?}", e.shape);
     }
-    if let Some(r) = residual {
+    if let Some(r) = fusion.residual {
         assert_eq!(r.shape, out_shape, "{label}: residual");
     }
     let y = rec.alloc(&out_shape, label)?;
@@ -126,12 +170,15 @@ pub fn conv2d_scheduled(
     let kernel = Kernel::new("conv", entry)
         .u32("KSIZE", geo.k as u32)
         .u32("STRIDE", geo.stride as u32)
-        .flag("HAS_EMB", emb.is_some())
-        .flag("HAS_RESIDUAL", residual.is_some());
+        .flag("HAS_EMB", fusion.emb.is_some())
+        .flag("HAS_RESIDUAL", fusion.residual.is_some())
+        .flag("NORM_INPUT", fusion.norm.is_some())
+        .flag("SILU", fusion.norm.is_some_and(|n| n.silu));
     let params = u32s(&[b, t, cin, h, wd, w.cout, ho, wo, geo.pad_before, w.cout.div_ceil(4)]);
     let mut bindings = vec![(1, x), (2, &w.packed), (3, &w.bias), (4, &y)];
-    bindings.extend(emb.map(|e| (5, e)));
-    bindings.extend(residual.map(|r| (6, r)));
+    bindings.extend(fusion.emb.map(|e| (5, e)));
+    bindings.extend(fusion.residual.map(|r| (6, r)));
+    bindings.extend(fusion.norm.map(|n| (7, n.stats)));
     rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, groups)?);
     Ok(y)
 }
@@ -172,31 +219,50 @@ pub fn conv2d_ref(x: &[f32], shape: [usize; 5], w: &[f32], bias: &[f32], cout: u
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ops::group_norm::{group_norm_ref, group_norm_stats, GroupNormWeights};
     use crate::ops::testing::{assert_close, gpu, random};
 
-    fn check(shape: [usize; 5], cout: usize, geo: ConvGeometry, with_emb: bool, with_residual: bool, seed: u64) {
+    /// The fusions a case turns on; `norm`: GroupNorm of the input in this many groups, then SiLU
+    /// when `silu`.
+    #[derive(Clone, Copy, Default)]
+    struct Fused {
+        emb: bool,
+        residual: bool,
+        norm: Option<usize>,
+        silu: bool,
+    }
+
+    const EPS: f32 = 1e-5;
+
+    fn check(shape: [usize; 5], cout: usize, geo: ConvGeometry, fused: Fused, seed: u64) {
         for schedule in [ConvSchedule::Register, ConvSchedule::Tiled] {
-            check_scheduled(shape, cout, geo, with_emb, with_residual, seed, schedule);
+            check_scheduled(shape, cout, geo, fused, seed, schedule);
         }
     }
 
-    fn check_scheduled(shape: [usize; 5], cout: usize, geo: ConvGeometry, with_emb: bool, with_residual: bool, seed: u64, schedule: ConvSchedule) {
+    fn check_scheduled(shape: [usize; 5], cout: usize, geo: ConvGeometry, fused: Fused, seed: u64, schedule: ConvSchedule) {
         let gpu = gpu();
         let mut rec = Recorder::new(&gpu);
         let [b, cin, t, h, wd] = shape;
-        let x = random(shape.iter().product(), seed);
+        // Off-centre inputs, so that a missing normalization shows.
+        let x: Vec<f32> = random(shape.iter().product(), seed).iter().map(|v| 2.0 * v + 0.5).collect();
         let w = random(cout * cin * geo.k * geo.k, seed + 1);
         let bias = random(cout, seed + 2);
         let out_shape = [b, cout, t, geo.output(h), geo.output(wd)];
         let emb = random(cout, seed + 3);
         let res = random(out_shape.iter().product(), seed + 4);
-        let mut want = conv2d_ref(&x, shape, &w, &bias, cout, geo);
+        let (gamma, beta) = (random(cin, seed + 5), random(cin, seed + 6));
+        let conv_input = match fused.norm {
+            Some(groups) => group_norm_ref(&x, b, cin, groups, &gamma, &beta, EPS, fused.silu),
+            None => x.clone(),
+        };
+        let mut want = conv2d_ref(&conv_input, shape, &w, &bias, cout, geo);
         let plane = out_shape[2] * out_shape[3] * out_shape[4];
         for (i, v) in want.iter_mut().enumerate() {
-            if with_emb {
+            if fused.emb {
                 *v += emb[(i / plane) % cout];
             }
-            if with_residual {
+            if fused.residual {
                 *v += res[i];
             }
         }
@@ -204,34 +270,92 @@ mod tests {
         let et = Tensor::from_f32(&gpu, &emb, &[cout], "emb").unwrap();
         let rt = Tensor::from_f32(&gpu, &res, &out_shape, "res").unwrap();
         let wt = ConvWeights::upload(&rec, &w, &bias, cout, cin, geo.k, "w").unwrap();
-        let y = conv2d_scheduled(&mut rec, &xt, &wt, geo, with_emb.then_some(&et), with_residual.then_some(&rt), schedule, "conv").unwrap();
+        let stats = fused.norm.map(|groups| {
+            let gn = GroupNormWeights {
+                groups,
+                eps: EPS,
+                gamma: Tensor::from_f32(&gpu, &gamma, &[cin], "gamma").unwrap(),
+                beta: Tensor::from_f32(&gpu, &beta, &[cin], "beta").unwrap(),
+            };
+            group_norm_stats(&mut rec, &xt, &gn, "gn").unwrap()
+        });
+        let fusion = ConvFusion {
+            norm: stats.as_ref().map(|stats| InputNorm { stats, silu: fused.silu, label: "gn" }),
+            emb: fused.emb.then_some(&et),
+            residual: fused.residual.then_some(&rt),
+        };
+        let y = conv2d_scheduled(&mut rec, &xt, &wt, geo, fusion, schedule, "conv").unwrap();
         let (program, _) = rec.finish();
         program.run(&gpu).unwrap();
         assert_eq!(y.shape, out_shape);
-        assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-4, 1e-5, &format!("{schedule:?} conv {shape:?}->{cout} {geo:?}"));
+        let what = format!("{schedule:?} conv {shape:?}->{cout} {geo:?} norm {:?} silu {}", fused.norm, fused.silu);
+        assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-4, 1e-5, &what);
     }
 
     #[test]
     fn conv3x3_odd_sizes() {
-        check([2, 5, 3, 9, 11], 7, ConvGeometry::SAME3, false, false, 1);
-        check([1, 13, 1, 6, 5], 3, ConvGeometry::SAME3, true, true, 2);
+        check([2, 5, 3, 9, 11], 7, ConvGeometry::SAME3, Fused::default(), 1);
+        check([1, 13, 1, 6, 5], 3, ConvGeometry::SAME3, Fused { emb: true, residual: true, ..Fused::default() }, 2);
     }
 
     #[test]
     fn conv1x1_with_epilogues() {
-        check([2, 9, 2, 5, 7], 6, ConvGeometry::POINTWISE, false, true, 3);
-        check([1, 4, 3, 3, 3], 5, ConvGeometry::POINTWISE, true, false, 4);
+        check([2, 9, 2, 5, 7], 6, ConvGeometry::POINTWISE, Fused { residual: true, ..Fused::default() }, 3);
+        check([1, 4, 3, 3, 3], 5, ConvGeometry::POINTWISE, Fused { emb: true, ..Fused::default() }, 4);
     }
 
     #[test]
     fn conv_spans_several_tiles() {
         // 70 output channels and 9 x 11 x 3 frames span more than one 64 x 64 tile; K = 21 * 9 is ragged.
-        check([1, 21, 3, 9, 11], 70, ConvGeometry::SAME3, true, true, 7);
+        check([1, 21, 3, 9, 11], 70, ConvGeometry::SAME3, Fused { emb: true, residual: true, ..Fused::default() }, 7);
     }
 
     #[test]
     fn conv_stride2_asymmetric_pad() {
-        check([1, 6, 1, 10, 14], 5, ConvGeometry::DOWN3, false, false, 5);
-        check([2, 3, 1, 7, 9], 9, ConvGeometry::DOWN3, false, false, 6);
+        check([1, 6, 1, 10, 14], 5, ConvGeometry::DOWN3, Fused::default(), 5);
+        check([2, 3, 1, 7, 9], 9, ConvGeometry::DOWN3, Fused::default(), 6);
+    }
+
+    #[test]
+    fn conv_normalizes_its_input() {
+        let norm = |groups: usize, silu: bool| Fused { norm: Some(groups), silu, ..Fused::default() };
+        // The ResBlock in_layers (+ emb) and out_layers (+ residual), batch 2 and several frames.
+        check([2, 6, 3, 9, 11], 7, ConvGeometry::SAME3, Fused { emb: true, ..norm(3, true) }, 8);
+        check([2, 8, 2, 5, 7], 70, ConvGeometry::SAME3, Fused { residual: true, ..norm(4, true) }, 9);
+        // The attention qkv (no SiLU) and a 1x1 with SiLU.
+        check([2, 12, 1, 1, 37], 36, ConvGeometry::POINTWISE, norm(4, false), 10);
+        check([1, 9, 3, 5, 3], 5, ConvGeometry::POINTWISE, Fused { residual: true, ..norm(3, true) }, 11);
+        // Padding after the norm on all sides, the VQ downsample's asymmetric pad and stride.
+        check([1, 4, 1, 3, 4], 6, ConvGeometry::SAME3, norm(1, false), 12);
+        check([2, 6, 1, 10, 13], 5, ConvGeometry::DOWN3, norm(2, true), 13);
+    }
+
+    #[test]
+    fn bisect_mode_writes_the_normalized_input() {
+        let gpu = gpu();
+        let mut rec = Recorder::new(&gpu).tapping_every_op();
+        let shape = [2, 4, 2, 5, 6];
+        let (b, c, groups) = (shape[0], shape[1], 2);
+        let x = random(shape.iter().product(), 20);
+        let (gamma, beta) = (random(c, 21), random(c, 22));
+        let w = random(3 * c * 9, 23);
+        let gn = GroupNormWeights {
+            groups,
+            eps: EPS,
+            gamma: Tensor::from_f32(&gpu, &gamma, &[c], "gamma").unwrap(),
+            beta: Tensor::from_f32(&gpu, &beta, &[c], "beta").unwrap(),
+        };
+        let xt = Tensor::from_f32(&gpu, &x, &shape, "x").unwrap();
+        let wt = ConvWeights::upload(&rec, &w, &[0.0; 3], 3, c, 3, "w").unwrap();
+        let stats = group_norm_stats(&mut rec, &xt, &gn, "gn").unwrap();
+        let fusion = ConvFusion { norm: Some(InputNorm { stats: &stats, silu: true, label: "gn" }), ..ConvFusion::default() };
+        let y = conv2d(&mut rec, &xt, &wt, ConvGeometry::SAME3, fusion, "conv").unwrap();
+        let (program, taps) = rec.finish();
+        program.run(&gpu).unwrap();
+        let normed = group_norm_ref(&x, b, c, groups, &gamma, &beta, EPS, true);
+        let tap = &taps.iter().find(|(name, _)| name == "gn").expect("the normalized input is tapped").1;
+        assert_close(&tap.read_f32(&gpu).unwrap(), &normed, 2e-5, 2e-5, "tapped GN");
+        let want = conv2d_ref(&normed, shape, &w, &[0.0; 3], 3, ConvGeometry::SAME3);
+        assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-4, 1e-5, "conv of the tapped GN");
     }
 }

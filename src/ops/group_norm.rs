@@ -1,5 +1,6 @@
 //! GroupNorm with statistics over channels-in-group x all frames x H x W (shaders/group_norm.wgsl),
-//! optionally fused with SiLU.
+//! optionally fused with SiLU. The statistics are an op of their own so that a conv consuming the
+//! normalized activation can normalize on load instead (`conv::InputNorm`).
 
 use super::u32s;
 use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
@@ -14,29 +15,53 @@ pub struct GroupNormWeights {
 /// Elements per first-stage invocation (shaders/group_norm.wgsl `CHUNK`).
 const CHUNK: usize = 256;
 
-/// y = GN(x) (then SiLU when `silu`), x of shape (B, C, ...).
+/// y = GN(x) (then SiLU when `silu`), x of shape (B, C, ...): statistics, then the apply.
 pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: bool, label: &str) -> Result<Tensor, GpuError> {
+    let stats = group_norm_stats(rec, x, gn, label)?;
+    let y = group_norm_apply(rec, x, &stats, silu, label)?;
+    rec.release(stats);
+    Ok(y)
+}
+
+/// GN(x)'s per-channel parameters, shape [B * C, 4]: for channel c of batch row b, the (mean, rstd)
+/// of its group and (gamma[c], beta[c]). A conv can normalize its input on load from these
+/// (`conv::InputNorm`); `group_norm_apply` writes the normalized activation.
+pub fn group_norm_stats(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, label: &str) -> Result<Tensor, GpuError> {
     let (b, c) = (x.shape[0], x.shape[1]);
-    let spatial: usize = x.shape[2..].iter().product();
     assert_eq!(c % gn.groups, 0, "{label}: {c} channels in {} groups", gn.groups);
     assert_eq!(gn.gamma.numel(), c, "{label}: affine size");
     let groups = b * gn.groups;
-    let chunks = (c / gn.groups * spatial).div_ceil(CHUNK);
-    let mut params = u32s(&[gn.groups, c, spatial, x.numel()]);
-    params.push(gn.eps.to_bits());
-    params.extend(u32s(&[chunks]));
+    let chunks = (x.numel() / groups).div_ceil(CHUNK);
+    let params = params(x, gn.groups, gn.eps, chunks);
     let partials = rec.alloc(&[groups * chunks, 2], &format!("{label}.partials"))?;
-    let stats = rec.alloc(&[groups, 2], &format!("{label}.stats"))?;
-    let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", entry == "group_norm_apply").flag("SILU", silu);
-    let reduce = [(1, x), (2, &partials)];
-    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_partials"), format!("{label}.partials"), &params, &reduce, grid_1d(groups * chunks, 64))?);
-    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &[(2, &partials), (3, &stats)], grid_1d(groups, 64))?);
-    let y = rec.alloc(&x.shape, label)?;
-    let bindings = [(1, x), (3, &stats), (4, &gn.gamma), (5, &gn.beta), (6, &y)];
-    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_apply"), label, &params, &bindings, grid_1d(x.numel(), 64))?);
+    let stats = rec.alloc(&[b * c, 4], &format!("{label}.stats"))?;
+    let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", false);
+    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_partials"), format!("{label}.partials"), &params, &[(1, x), (2, &partials)], grid_1d(groups * chunks, 64))?);
+    let combine = [(2, &partials), (3, &gn.gamma), (4, &gn.beta), (5, &stats)];
+    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &combine, grid_1d(groups, 64))?);
     rec.release(partials);
-    rec.release(stats);
+    Ok(stats)
+}
+
+/// y = GN(x) (then SiLU when `silu`) from `stats = group_norm_stats(x)`.
+pub fn group_norm_apply(rec: &mut Recorder, x: &Tensor, stats: &Tensor, silu: bool, label: &str) -> Result<Tensor, GpuError> {
+    let (b, c) = (x.shape[0], x.shape[1]);
+    assert_eq!(stats.shape, [b * c, 4], "{label}: statistics of another tensor");
+    // The apply reads neither the group count, eps nor the chunks.
+    let params = params(x, 1, 0.0, 1);
+    let y = rec.alloc(&x.shape, label)?;
+    let kernel = Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu);
+    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(1, x), (5, stats), (6, &y)], grid_1d(x.numel(), 64))?);
     Ok(y)
+}
+
+/// shaders/group_norm.wgsl `Params`.
+fn params(x: &Tensor, groups: usize, eps: f32, chunks: usize) -> Vec<u32> {
+    let spatial: usize = x.shape[2..].iter().product();
+    let mut params = u32s(&[groups, x.shape[1], spatial, x.numel()]);
+    params.push(eps.to_bits());
+    params.extend(u32s(&[chunks]));
+    params
 }
 
 /// CPU reference, f64 statistics.
