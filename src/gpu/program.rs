@@ -184,6 +184,11 @@ impl<'g> Recorder<'g> {
         self
     }
 
+    /// Whether this is the bisect mode: ops that fuse away an intermediate record it instead.
+    pub fn taps_every_op(&self) -> bool {
+        self.tap_every_op
+    }
+
     /// An activation buffer of `shape` (in the recorder's activation type): a released one when
     /// one is big enough.
     pub fn alloc(&mut self, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
