@@ -2,13 +2,13 @@
 # The GPU check of issue 4, in one call that ends within 8 minutes: build, the test suite on the GPU
 # adapter, `vidm bench` (full mode), the PyTorch baseline on CUDA, and the two side by side. Every
 # step's output goes to one results file, $OUT/gpu-check.txt ($OUT: the device tool's output folder;
-# ./gpu-check-results when unset), with the two bench JSONs beside it.
+# ./gpu-check-results when unset), with the bench JSONs beside it.
 #
 #   tools/gpu-check.sh          run the check (on the machine with the GPU)
 #   tools/gpu-check.sh --pack   on a machine with cargo: put the stripped binaries (vidm, the kernel,
-#                               fixture, full-size, shader and CLI tests) and the Vulkan loader package
-#                               into .gpu-check/ (~27 MB; list it in .git/info/exclude and carry it)
-#                               for a GPU machine without a Rust toolchain
+#                               fixture (f32 and f16), full-size, shader and CLI tests) and the Vulkan
+#                               loader package into .gpu-check/ (~13 MB, gzipped; list it in .git/info/exclude
+#                               and carry it) for a GPU machine without a Rust toolchain
 set -uo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
@@ -22,13 +22,19 @@ if [[ ${1:-} == --pack ]]; then
   # Test executables have the fixtures' path (CARGO_MANIFEST_DIR) baked in: see manifest_dir below.
   cargo test --release --no-run --message-format=json 2>/dev/null | python3 -c '
 import json, shutil, sys
-wanted = {"vidm", "fixture_tiny", "full_size", "shaders", "cli"}
+# The library unit tests (every kernel against its CPU reference) and these integration tests.
+wanted = {"fixture_tiny", "fixture_f16", "full_size", "shaders", "cli"}
 for line in sys.stdin:
     m = json.loads(line)
-    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["profile"]["test"] and m["target"]["name"] in wanted:
-        shutil.copy(m["executable"], sys.argv[1] + "/test-" + m["target"]["name"])
+    if m.get("reason") != "compiler-artifact" or not m.get("executable") or not m["profile"]["test"]:
+        continue
+    name = "lib" if "lib" in m["target"]["kind"] else m["target"]["name"]
+    if name == "lib" or name in wanted:
+        shutil.copy(m["executable"], sys.argv[1] + "/test-" + name)
 ' "$pack"
   strip "$pack"/vidm "$pack"/test-*
+  # Compressed: the device tool carries at most 64 MiB, the checkout included.
+  gzip -9 "$pack"/vidm "$pack"/test-*
   echo "$root" > "$pack/manifest_dir"
   (cd "$pack/gl" && apt-get download libvulkan1 >/dev/null)
   du -sh "$pack"
@@ -77,7 +83,8 @@ if command -v cargo > /dev/null; then
   vidm=target/release/vidm
   step build 240 cargo test --release --no-run
   step tests 120 cargo test --release
-elif [[ -x $pack/vidm ]]; then
+elif [[ -f $pack/vidm.gz ]]; then
+  for f in "$pack"/*.gz; do gunzip -c "$f" > "${f%.gz}" && chmod +x "${f%.gz}"; done
   vidm=$pack/vidm
   log "no cargo: using the binaries packed in $pack"
   manifest=$(cat "$pack/manifest_dir")
@@ -86,7 +93,7 @@ elif [[ -x $pack/vidm ]]; then
   mkdir -p "$manifest/target/release" && cp -n "$pack/vidm" "$manifest/target/release/vidm" 2>/dev/null
   # The tests' large fixtures: build.rs unpacks them where cargo builds; here, beside their .gz.
   for gz in tests/fixtures/vidm-tiny/*.gz; do [[ -f ${gz%.gz} ]] || gunzip -k "$gz"; done
-  for t in "$pack"/test-*; do step "tests ${t##*/test-}" 60 "$t"; done
+  for t in "$pack"/test-*; do [[ $t == *.gz ]] || step "tests ${t##*/test-}" 60 "$t"; done
 else
   vidm=
   log "no cargo and no $pack: nothing to build or test (see --pack)"
@@ -95,6 +102,7 @@ fi
 if [[ -n $vidm && -x $vidm ]]; then
   "$vidm" info >> "$results" 2>&1
   step bench 180 "$vidm" bench --budget-s 5 --json "$out/vidm-bench.json"
+  step bench-f16 60 "$vidm" bench --unet --precision f16 --budget-s 5 --json "$out/vidm-bench-f16.json"
 fi
 
 if python3 -c 'import torch, sys; sys.exit(not torch.cuda.is_available())' 2> /dev/null; then
