@@ -12,6 +12,8 @@
 
 mod common;
 use common::*;
+use std::sync::Arc;
+use vidm::model::weights::{SafetensorsFile, TensorSource, WeightsError};
 use vidm::pipeline::{Engine, EngineOptions, Precision};
 use vidm::sampler::{NoiseInput, StepScalars};
 
@@ -72,4 +74,44 @@ fn f16_ddim_20_steps_within_tolerance() {
     let worst = diffs.iter().copied().max().unwrap_or(0);
     println!("f16 rgb_u8: {:.2} % of pixel values differ, {:.2} % by more than 1, {:.2} % by more than 2, at most {worst}", 100.0 * share_over(0), 100.0 * share_over(1), 100.0 * share_over(2));
     assert!(share_over(1) <= 0.08 && worst <= 32, "f16 rgb_u8: {:.2} % differ by more than 1, by up to {worst}", 100.0 * share_over(1));
+}
+
+/// The fixture's weights with the U-Net's input conv scaled by 1e5: its output exceeds f16's range.
+struct Overflowing(SafetensorsFile);
+
+const INPUT_CONV: &str = "model_ema.diffusion_modelinput_blocks00weight";
+
+impl TensorSource for Overflowing {
+    fn origin(&self) -> String {
+        self.0.origin()
+    }
+    fn names(&self) -> Vec<String> {
+        self.0.names()
+    }
+    fn shape(&self, name: &str) -> Option<Vec<usize>> {
+        self.0.shape(name)
+    }
+    fn read_f32(&self, name: &str) -> Result<Vec<f32>, WeightsError> {
+        let v = self.0.read_f32(name)?;
+        Ok(if name == INPUT_CONV { v.iter().map(|x| x * 1e5).collect() } else { v })
+    }
+}
+
+#[test]
+fn f16_overflow_is_a_named_error() {
+    let run = |precision| {
+        let source = Arc::new(Overflowing(SafetensorsFile::open(&fixture("model.safetensors")).unwrap()));
+        let opts = EngineOptions { precision, ..Default::default() };
+        let mut e = Engine::new(source, tiny_config(), &opts, &mut |_, _| {})?;
+        e.inpaint(&frames(64), &[3], 2, 1.0, NoiseInput::Seed(1), &mut |_| {}).map(|_| ())
+    };
+    if let Err(e) = run(Precision::F16) {
+        if e.to_string().contains("SHADER_F16") {
+            return println!("skipped: {e}");
+        }
+        assert!(e.to_string().contains("non-finite") && e.to_string().contains("--precision f32"), "{e}");
+    } else {
+        panic!("an f16 overflow went unnoticed");
+    }
+    run(Precision::F32).expect("f32 has the range");
 }

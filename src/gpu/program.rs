@@ -175,10 +175,6 @@ impl<'g> Recorder<'g> {
         self
     }
 
-    pub fn activations(&self) -> DType {
-        self.activations
-    }
-
     pub fn tapping_every_op(mut self) -> Self {
         self.tap_every_op = true;
         self

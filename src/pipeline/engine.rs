@@ -356,6 +356,13 @@ impl Engine {
             let done = first / chunk * schedule.len();
             latents.extend(sampler.run(&schedule, &mut |i| progress(done + i))?);
         }
+        if latents.iter().any(|v| !v.is_finite()) {
+            let hint = match self.precision {
+                Precision::F16 => "an f16 activation overflowed (|x| > 65504); run with --precision f32",
+                Precision::F32 => "check the weights file",
+            };
+            return Err(EngineError::Input(format!("the sampled latent has non-finite values: {hint}")));
+        }
         let row = latents.len() / rows;
         let mut out = Vec::with_capacity(rows);
         for (r, (order, cond)) in orders.into_iter().zip(conds).enumerate() {
