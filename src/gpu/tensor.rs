@@ -42,7 +42,6 @@ impl DType {
     }
 }
 
-
 fn f32_bytes(data: &[f32], dtype: DType) -> Vec<u8> {
     match dtype {
         DType::F16 => {
