@@ -5,22 +5,6 @@ use common::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn vidm(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
-    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("vidm-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 /// A copy of the fixture clip that a test may damage.
 fn clip_copy(name: &str) -> (PathBuf, PathBuf) {
     let d = temp_dir(name);

@@ -1,32 +1,16 @@
 //! `vidm factor`, `batch`, `eval` and `demo` end to end, on synthetic clips written as users have
 //! them (VIDM with the tiny random-weight model and 2 DDIM steps; the temporal baseline).
 
+mod common;
+use common::*;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use vidm::pipeline::output::save_png;
 use vidm::pipeline::preprocess::Rgb8;
 use vidm::pipeline::synth::{SynthClip, SynthOptions};
 
 /// The tiny fixture model (build.rs unpacks it) with 2 DDIM steps.
 fn tiny() -> [&'static str; 6] {
-    let weights: &'static str = Box::leak(vidm::pipeline::bundled::bundled_file("model.safetensors").to_str().expect("a UTF-8 path").to_owned().into_boxed_str());
-    ["--weights", weights, "--config", "tests/fixtures/vidm-tiny/config.yaml", "--steps", "2"]
-}
-
-fn vidm(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
-    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("vidm-factor-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
+    ["--weights", fixture_arg("model.safetensors"), "--config", "tests/fixtures/vidm-tiny/config.yaml", "--steps", "2"]
 }
 
 /// A synthetic clip as files: `dir/raw/*.png` (80x64, so it is cropped) and `dir/masks/*.png`.

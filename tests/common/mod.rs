@@ -14,6 +14,24 @@ pub fn fixture(name: &str) -> PathBuf {
     vidm::pipeline::bundled::bundled_file(name)
 }
 
+/// Runs the `vidm` binary: (success, stderr + stdout).
+pub fn vidm(args: &[&str]) -> (bool, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
+}
+
+/// An empty folder of this test process.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vidm-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+pub fn s(p: &std::path::Path) -> &str {
+    p.to_str().unwrap()
+}
+
 /// `fixture(name)` as a command-line argument.
 pub fn fixture_arg(name: &str) -> &'static str {
     Box::leak(fixture(name).to_str().expect("a UTF-8 path").to_owned().into_boxed_str())
