@@ -2,6 +2,7 @@
 //! always f32 (or u32): f16 tensors are converted on upload and read-back.
 
 use super::{Gpu, GpuError};
+use std::borrow::Cow;
 use std::sync::Arc;
 use wgpu::util::DeviceExt;
 
@@ -42,16 +43,17 @@ impl DType {
     }
 }
 
-fn f32_bytes(data: &[f32], dtype: DType) -> Vec<u8> {
+/// f32 host data as `dtype` storage bytes; f32 is borrowed as it is (no copy on upload or per-step writes).
+fn f32_bytes(data: &[f32], dtype: DType) -> Cow<'_, [u8]> {
     match dtype {
         DType::F16 => {
             let mut halves: Vec<half::f16> = data.iter().map(|&v| half::f16::from_f32(v)).collect();
             if halves.len() % 2 == 1 {
                 halves.push(half::f16::ZERO);
             }
-            bytemuck::cast_slice(&halves).to_vec()
+            Cow::Owned(bytemuck::cast_slice(&halves).to_vec())
         }
-        DType::F32 => bytemuck::cast_slice(data).to_vec(),
+        DType::F32 => Cow::Borrowed(bytemuck::cast_slice(data)),
         DType::U32 => panic!("f32 data for a u32 tensor"),
     }
 }
