@@ -266,14 +266,38 @@ pub fn unet_costs(cfg: &UNetConfig, batch: usize) -> Vec<OpCost> {
 #[serde(tag = "op", rename_all = "snake_case")]
 pub enum Kernel {
     /// x (B, C, T, H, W) -> cout channels.
-    Conv { x: [usize; 5], cout: usize, k: usize, stride: usize, pad_before: usize, pad_after: usize },
-    GroupNorm { x: [usize; 5], groups: usize, silu: bool },
+    Conv {
+        x: [usize; 5],
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad_before: usize,
+        pad_after: usize,
+    },
+    GroupNorm {
+        x: [usize; 5],
+        groups: usize,
+        silu: bool,
+    },
     /// qkv (batch, 3 * heads * head_dim, tokens), legacy head-major layout.
-    Attention { batch: usize, heads: usize, head_dim: usize, tokens: usize },
+    Attention {
+        batch: usize,
+        heads: usize,
+        head_dim: usize,
+        tokens: usize,
+    },
     /// z (batch, channels, side, side) against `codes` codebook rows.
-    Quantize { batch: usize, channels: usize, side: usize, codes: usize },
+    Quantize {
+        batch: usize,
+        channels: usize,
+        side: usize,
+        codes: usize,
+    },
     /// cat([a, b], dim=1) with b of `b_channels` channels.
-    Concat { a: [usize; 5], b_channels: usize },
+    Concat {
+        a: [usize; 5],
+        b_channels: usize,
+    },
 }
 
 /// A whole DDIM step of a preset; `model_yaml` is its config in the authors' layout.
@@ -396,7 +420,12 @@ impl Kernel {
             Kernel::GroupNorm { x, groups, silu } => {
                 let xt = random(x)?;
                 let c = x[1];
-                let gn = GroupNormWeights { groups: *groups, eps: 1e-5, gamma: Tensor::from_f32(gpu, &vec![1.0; c], &[c], "gamma")?, beta: Tensor::zeros(gpu, &[c], "beta")? };
+                let gn = GroupNormWeights {
+                    groups: *groups,
+                    eps: 1e-5,
+                    gamma: Tensor::from_f32(gpu, &vec![1.0; c], &[c], "gamma")?,
+                    beta: Tensor::zeros(gpu, &[c], "beta")?,
+                };
                 group_norm(&mut rec, &xt, &gn, *silu, "group_norm")?;
             }
             Kernel::Attention { batch, heads, head_dim, tokens } => {
@@ -436,7 +465,14 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
     let side = |l: usize| s0 >> l;
     let last = levels - 1;
     let x = |c: usize, frames: usize, s: usize| [1, c, frames, s, s];
-    let conv = |x: [usize; 5], cout: usize, geo: ConvGeometry| Kernel::Conv { x, cout, k: geo.k, stride: geo.stride, pad_before: geo.pad_before, pad_after: geo.pad_after };
+    let conv = |x: [usize; 5], cout: usize, geo: ConvGeometry| Kernel::Conv {
+        x,
+        cout,
+        k: geo.k,
+        stride: geo.stride,
+        pad_before: geo.pad_before,
+        pad_after: geo.pad_after,
+    };
     let gn = |x: [usize; 5]| Kernel::GroupNorm { x, groups: 32, silu: true };
     let (pw, same) = (ConvGeometry::POINTWISE, ConvGeometry::SAME3);
     let mut rows = Vec::new();
@@ -452,9 +488,17 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
 
     rows.push(planned(format!("conv3x3 unet@{s0} {}->{mc} (input)", u.in_channels), conv(x(u.in_channels, t, s0), mc, same), false));
     for l in 0..levels {
-        rows.push(planned(format!("conv3x3 unet@{} {}->{}", side(l), width(l), width(l)), conv(x(width(l), t, side(l)), width(l), same), l == 0));
+        rows.push(planned(
+            format!("conv3x3 unet@{} {}->{}", side(l), width(l), width(l)),
+            conv(x(width(l), t, side(l)), width(l), same),
+            l == 0,
+        ));
     }
-    rows.push(planned(format!("conv3x3 unet@{} {}->{cl} (output_blocks.0)", side(last), 2 * cl), conv(x(2 * cl, t, side(last)), cl, same), false));
+    rows.push(planned(
+        format!("conv3x3 unet@{} {}->{cl} (output_blocks.0)", side(last), 2 * cl),
+        conv(x(2 * cl, t, side(last)), cl, same),
+        false,
+    ));
     rows.push(planned(format!("conv3x3 unet@{s0} {mc}->{} (out.4)", u.out_channels), conv(x(mc, 1, s0), u.out_channels, same), false));
     let vq_levels = v.ch_mult.len();
     let vq_width = |l: usize| v.ch * v.ch_mult[l];
@@ -463,7 +507,11 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
         rows.push(planned(format!("conv3x3 vq@{s} {c}->{c}"), conv(x(c, 1, s), c, same), false));
     }
     let c = vq_width(0);
-    rows.push(planned(format!("conv3x3 vq@{} {c}->{c} stride 2 (downsample)", v.resolution), conv(x(c, 1, v.resolution), c, ConvGeometry::DOWN3), false));
+    rows.push(planned(
+        format!("conv3x3 vq@{} {c}->{c} stride 2 (downsample)", v.resolution),
+        conv(x(c, 1, v.resolution), c, ConvGeometry::DOWN3),
+        false,
+    ));
 
     rows.push(planned(format!("conv1x1 unet@{} {c0}->{c1} (skip)", side(1.min(last))), conv(x(c0, t, side(1.min(last))), c1, pw), false));
     rows.push(planned(format!("conv1x1 unet@{s0} {}->{c0} (skip)", c1 + c0), conv(x(c1 + c0, t, s0), c0, pw), false));
@@ -476,7 +524,11 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
     rows.push(planned(format!("conv1x1 unet@{s0} {}->{mc} (out.2 time join)", mc * t), conv(x(mc * t, 1, s0), mc, pw), false));
     if vq_levels > 1 {
         let s = v.resolution >> 1;
-        rows.push(planned(format!("conv1x1 vq@{s} {}->{} (nin_shortcut)", vq_width(0), vq_width(1)), conv(x(vq_width(0), 1, s), vq_width(1), pw), false));
+        rows.push(planned(
+            format!("conv1x1 vq@{s} {}->{} (nin_shortcut)", vq_width(0), vq_width(1)),
+            conv(x(vq_width(0), 1, s), vq_width(1), pw),
+            false,
+        ));
     }
 
     for l in 0..levels {
@@ -493,9 +545,17 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
         let c = width(l);
         let heads = u.num_head_channels.map_or(u.num_heads, |d| c / d);
         let tokens = t * side(l) * side(l);
-        rows.push(planned(format!("attention L{tokens} d{} h{heads}", c / heads), Kernel::Attention { batch: 1, heads, head_dim: c / heads, tokens }, false));
+        rows.push(planned(
+            format!("attention L{tokens} d{} h{heads}", c / heads),
+            Kernel::Attention { batch: 1, heads, head_dim: c / heads, tokens },
+            false,
+        ));
     }
-    rows.push(planned(format!("quantize {s0}x{s0} x {} codes", v.n_embed), Kernel::Quantize { batch: 1, channels: v.embed_dim, side: s0, codes: v.n_embed }, false));
+    rows.push(planned(
+        format!("quantize {s0}x{s0} x {} codes", v.n_embed),
+        Kernel::Quantize { batch: 1, channels: v.embed_dim, side: s0, codes: v.n_embed },
+        false,
+    ));
     rows
 }
 
@@ -606,7 +666,12 @@ fn median(v: &[f64]) -> Option<f64> {
 
 /// `warmup` untimed calls, then timed ones until `runs` or until the next would pass `budget`
 /// (at least one). `once` adds its samples.
-fn sample(warmup: usize, runs: usize, budget: Duration, mut once: impl FnMut(&mut Samples) -> Result<(), BenchError>) -> Result<Samples, BenchError> {
+fn sample(
+    warmup: usize,
+    runs: usize,
+    budget: Duration,
+    mut once: impl FnMut(&mut Samples) -> Result<(), BenchError>,
+) -> Result<Samples, BenchError> {
     let mut scratch = Samples::default();
     for _ in 0..warmup {
         once(&mut scratch)?;
@@ -683,18 +748,30 @@ fn finish_rows(rows: &mut [Row]) -> (f64, String, f64, String) {
     (gemm, gemm_row, stream, stream_row)
 }
 
-fn measure_unet(planned: Planned, case: &UnetCase, opts: &BenchOptions, best_gemm: f64, log: &mut dyn FnMut(&str)) -> Result<Row, BenchError> {
+fn measure_unet(
+    planned: Planned,
+    case: &UnetCase,
+    opts: &BenchOptions,
+    best_gemm: f64,
+    log: &mut dyn FnMut(&str),
+) -> Result<Row, BenchError> {
     let cfg = ModelConfig::preset(&case.config)?;
     let u = &cfg.unet;
     let cond_len = case.batch * u.frames * (u.in_channels - u.out_channels) * u.image_size * u.image_size;
     let started = Instant::now();
-    let engine_opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(opts.adapter.clone()), tap_every_op: false, precision: opts.precision };
+    let engine_opts =
+        EngineOptions { adapter: AdapterRequest::from_arg_or_env(opts.adapter.clone()), tap_every_op: false, precision: opts.precision };
     let mut engine = Engine::random(cfg, opts.seed, &engine_opts)?;
     let gpu = engine.gpu.clone();
     let scalars = engine.schedule(1, 1.0)?.step(0);
     let sampler = engine.sampler(case.batch, 1)?;
     sampler.prepare(&vec![0.0; cond_len], NoiseInput::Seed(opts.seed)).map_err(EngineError::Input)?;
-    log(&format!("{}: random-weight engine built in {:.1} s, {} dispatches per step", planned.name, started.elapsed().as_secs_f64(), sampler.dispatches()));
+    log(&format!(
+        "{}: random-weight engine built in {:.1} s, {} dispatches per step",
+        planned.name,
+        started.elapsed().as_secs_f64(),
+        sampler.dispatches()
+    ));
     // A warm-up run (first-dispatch compiles) only where an evaluation is expected to fit the budget.
     let warmup = usize::from(planned.gflop / best_gemm <= opts.budget_s || best_gemm.is_nan());
     let s = sample(warmup, opts.runs(), Duration::from_secs_f64(opts.budget_s), |s| {
@@ -729,7 +806,14 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
                 measure_unet(p, &u, opts, best_gemm, log)?
             }
         };
-        log(&format!("{:<46} {:>11} ms {:>8} GFLOP/s {:>8} GB/s  ({} runs)", r.planned.name, num(r.time_ms), num(r.gflops), num(r.gbps), r.runs));
+        log(&format!(
+            "{:<46} {:>11} ms {:>8} GFLOP/s {:>8} GB/s  ({} runs)",
+            r.planned.name,
+            num(r.time_ms),
+            num(r.gflops),
+            num(r.gbps),
+            r.runs
+        ));
         rows.push(r);
     }
     let (best_gemm_gflops, best_gemm_row, best_stream_gbps, best_stream_row) = finish_rows(&mut rows);
@@ -818,9 +902,14 @@ fn pct(v: f64) -> String {
 
 /// Columns padded to their widest cell; the first two left-aligned, the rest right-aligned.
 fn render(header: &[&str], cells: &[Vec<String>]) -> String {
-    let width: Vec<usize> = (0..header.len()).map(|c| cells.iter().map(|r| r[c].len()).chain([header[c].len()]).max().unwrap_or(0)).collect();
+    let width: Vec<usize> =
+        (0..header.len()).map(|c| cells.iter().map(|r| r[c].len()).chain([header[c].len()]).max().unwrap_or(0)).collect();
     let line = |r: Vec<&str>| {
-        let cols: Vec<String> = r.iter().enumerate().map(|(c, v)| if c < 2 { format!("{v:<w$}", w = width[c]) } else { format!("{v:>w$}", w = width[c]) }).collect();
+        let cols: Vec<String> = r
+            .iter()
+            .enumerate()
+            .map(|(c, v)| if c < 2 { format!("{v:<w$}", w = width[c]) } else { format!("{v:>w$}", w = width[c]) })
+            .collect();
         cols.join("  ").trim_end().to_string() + "\n"
     };
     let mut out = line(header.to_vec());
@@ -846,13 +935,29 @@ impl Report {
             load(&self.load_before),
             load(&self.load_after)
         );
-        out += &format!("best GEMM {} GFLOP/s ({}); best streaming {} GB/s ({})\n\n", num(self.best_gemm_gflops), self.best_gemm_row, num(self.best_stream_gbps), self.best_stream_row);
+        out += &format!(
+            "best GEMM {} GFLOP/s ({}); best streaming {} GB/s ({})\n\n",
+            num(self.best_gemm_gflops),
+            self.best_gemm_row,
+            num(self.best_stream_gbps),
+            self.best_stream_row
+        );
         let cells: Vec<Vec<String>> = self
             .rows
             .iter()
             .map(|r| {
                 let p = &r.planned;
-                vec![p.name.clone(), p.shape.clone(), r.runs.to_string(), num(r.time_ms), num(r.gflops), num(r.gbps), pct(r.of_best_gemm), r.bound.clone(), pct(r.of_floor)]
+                vec![
+                    p.name.clone(),
+                    p.shape.clone(),
+                    r.runs.to_string(),
+                    num(r.time_ms),
+                    num(r.gflops),
+                    num(r.gbps),
+                    pct(r.of_best_gemm),
+                    r.bound.clone(),
+                    pct(r.of_floor),
+                ]
             })
             .collect();
         out += &render(&["row", "shape", "runs", "ms", "GFLOP/s", "GB/s", "of GEMM", "bound", "of floor"], &cells);
@@ -862,12 +967,24 @@ impl Report {
             .filter(|r| r.planned.kind == "unet")
             .map(|r| {
                 let host = r.host_submit_ms.map_or("-".into(), num);
-                vec![r.planned.name.clone(), num(r.planned.gflop), num(r.planned.gbytes), r.dispatches.to_string(), num(r.time_ms), num(r.wall_ms), host, num(200.0 * r.wall_ms / 1e3)]
+                vec![
+                    r.planned.name.clone(),
+                    num(r.planned.gflop),
+                    num(r.planned.gbytes),
+                    r.dispatches.to_string(),
+                    num(r.time_ms),
+                    num(r.wall_ms),
+                    host,
+                    num(200.0 * r.wall_ms / 1e3),
+                ]
             })
             .collect();
         if !unets.is_empty() {
             out += "\n";
-            out += &render(&["U-Net step", "GFLOP", "GB moved", "dispatches", "ms", "wall ms", "host submit ms", "s/frame at 200 steps (wall)"], &unets);
+            out += &render(
+                &["U-Net step", "GFLOP", "GB moved", "dispatches", "ms", "wall ms", "host submit ms", "s/frame at 200 steps (wall)"],
+                &unets,
+            );
         }
         out
     }
@@ -904,7 +1021,12 @@ mod tests {
         for (kind, want) in kinds {
             close(gflop(&costs, |c| c.kind == kind), want, &format!("{kind:?}"));
         }
-        for (side, conv3, skip, proj, scores) in [(64, 425.73, 15.03, 0.0, 0.0), (32, 338.23, 13.96, 42.95, 85.90), (16, 186.03, 8.05, 24.16, 8.05), (8, 85.16, 3.49, 12.88, 0.81)] {
+        for (side, conv3, skip, proj, scores) in [
+            (64, 425.73, 15.03, 0.0, 0.0),
+            (32, 338.23, 13.96, 42.95, 85.90),
+            (16, 186.03, 8.05, 24.16, 8.05),
+            (8, 85.16, 3.49, 12.88, 0.81),
+        ] {
             let at = |kind: OpKind| gflop(&costs, |c| c.kind == kind && c.side == side);
             close(at(OpKind::Conv3x3), conv3, &format!("3x3 at {side}"));
             close(at(OpKind::Skip1x1), skip, &format!("skip at {side}"));
@@ -946,7 +1068,11 @@ mod tests {
         unique.dedup();
         assert_eq!(unique.len(), names.len(), "row names are unique");
         let unet_only = plan(&BenchOptions::parse_from(["bench", "--unet", "--config", "tiny"])).unwrap();
-        assert!(unet_only.iter().all(|p| p.probe || p.kind == "unet") && unet_only.iter().any(|p| p.kind == "conv1x1") && unet_only.iter().any(|p| p.kind == "concat"));
+        assert!(
+            unet_only.iter().all(|p| p.probe || p.kind == "unet")
+                && unet_only.iter().any(|p| p.kind == "conv1x1")
+                && unet_only.iter().any(|p| p.kind == "concat")
+        );
     }
 
     #[test]

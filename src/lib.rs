@@ -8,11 +8,11 @@
 //! The agent–environment factorization users run (I_env, I_agent, M_agent and the dot abstraction,
 //! for clips, live streams and datasets) starts at [`pipeline::factor`].
 
+pub mod bench;
 pub mod checkpoint;
 pub mod gpu;
+pub mod model;
 pub mod ops;
+pub mod pipeline;
 pub mod rng;
 pub mod sampler;
-pub mod model;
-pub mod pipeline;
-pub mod bench;

@@ -7,15 +7,15 @@ use std::process::ExitCode;
 use vidm::gpu::{AdapterRequest, Device};
 use vidm::model::weights::{SafetensorsFile, TensorSource};
 use vidm::model::ModelConfig;
-use vidm::pipeline::output::{dump_taps, grid, mask_image, save_png, save_safetensors, DumpTensor};
-use vidm::pipeline::preprocess::DEFAULT_DILATION;
-use vidm::pipeline::{Clip, Engine, EngineOptions, Inpainted, Precision};
-use vidm::sampler::NoiseInput;
 use vidm::pipeline::batch::{read_manifest, run_batch, ClipOutcome, Shard};
 use vidm::pipeline::bundled::bundled_file as bundled;
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpainter::{Inpainter, Sampling, TemporalInpainter, VidmInpainter};
+use vidm::pipeline::output::{dump_taps, grid, mask_image, save_png, save_safetensors, DumpTensor};
+use vidm::pipeline::preprocess::DEFAULT_DILATION;
 use vidm::pipeline::synth::SynthOptions;
+use vidm::pipeline::{Clip, Engine, EngineOptions, Inpainted, Precision};
+use vidm::sampler::NoiseInput;
 
 #[derive(Parser)]
 #[command(name = "vidm", version, about = "VIDM video inpainting (agent-environment factorization) on wgpu")]
@@ -226,11 +226,21 @@ fn inpaint(
     let opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(adapter), tap_every_op: dump_ops.is_some(), precision };
     let mut engine = Engine::from_file(&weights, cfg, &opts)?;
     eprintln!("adapter: {}", engine.gpu.device.describe());
-    eprintln!("weights: {} ({} U-Net, {:.1} MB on the device)", weights.display(), if engine.uses_ema() { "EMA" } else { "raw" }, engine.weight_bytes() as f64 / 1e6);
+    eprintln!(
+        "weights: {} ({} U-Net, {:.1} MB on the device)",
+        weights.display(),
+        if engine.uses_ema() { "EMA" } else { "raw" },
+        engine.weight_bytes() as f64 / 1e6
+    );
     let clip = Clip::load(&frames, &masks, engine.cfg.image_size(), dilation)?;
     let t = engine.cfg.unet.frames;
     if clip.frames.len() != t {
-        return Err(format!("{}: {} frames, the model takes exactly {t} (3 context frames + the target)", frames.display(), clip.frames.len()).into());
+        return Err(format!(
+            "{}: {} frames, the model takes exactly {t} (3 context frames + the target)",
+            frames.display(),
+            clip.frames.len()
+        )
+        .into());
     }
     let wanted: Vec<usize> = match target {
         Target::Last => vec![t - 1],
@@ -250,9 +260,17 @@ fn inpaint(
         let schedule_len = engine.schedule(steps, eta)?.len();
         let batch = engine.batch_that_fits(targets.len(), schedule_len)?;
         let sampler = engine.sampler(batch, schedule_len)?;
-        eprintln!("U-Net step: batches of {batch}, {} dispatches in one pass, {:.1} MB of activations", sampler.dispatches(), sampler.activation_bytes as f64 / 1e6);
+        eprintln!(
+            "U-Net step: batches of {batch}, {} dispatches in one pass, {:.1} MB of activations",
+            sampler.dispatches(),
+            sampler.activation_bytes as f64 / 1e6
+        );
         let bar = ProgressBar::new((schedule_len * targets.len().div_ceil(batch)) as u64);
-        bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})").expect("valid template").progress_chars("=> "));
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} steps, {elapsed} (eta {eta})")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
         bar.set_message("sampling");
         let started = std::time::Instant::now();
         let rows = engine.inpaint(&clip.frames, &targets, steps, eta, noise, &mut |i| bar.set_position(i as u64))?;
@@ -284,7 +302,11 @@ fn inpaint(
         let steps = engine.schedule(steps, eta)?.len();
         let batch = engine.batch_that_fits(targets.len().max(1), steps)?;
         let unet_taps = engine.sampler(batch, steps)?.taps().to_vec();
-        let groups = [("vq_encoder", engine.encoder().taps.as_slice()), ("unet", unet_taps.as_slice()), ("vq_decoder", engine.decoder().taps.as_slice())];
+        let groups = [
+            ("vq_encoder", engine.encoder().taps.as_slice()),
+            ("unet", unet_taps.as_slice()),
+            ("vq_decoder", engine.decoder().taps.as_slice()),
+        ];
         dump_taps(&engine.gpu, &path, &groups)?;
         println!("{}", path.display());
     }
@@ -300,7 +322,9 @@ fn convert(input: &Path, output: &Path, config: Option<PathBuf>, half: bool) -> 
         },
     };
     let bar = ProgressBar::new(0);
-    bar.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} tensors, {elapsed}").expect("valid template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} tensors, {elapsed}").expect("valid template").progress_chars("=> "),
+    );
     bar.set_message("converting");
     let started = std::time::Instant::now();
     let report = vidm::pipeline::convert::convert(input, output, &cfg, half, &mut |done, total| {
@@ -309,9 +333,23 @@ fn convert(input: &Path, output: &Path, config: Option<PathBuf>, half: bool) -> 
     })?;
     bar.finish();
     let mb = |b: u64| b as f64 / 1e6;
-    eprintln!("{}: {} tensors; wrote {} ({} U-Net, VQ, schedule buffers), {:.1} MB of {} tensors, {:.1} MB file, in {:.2} s", input.display(), report.source_tensors, report.tensors, if report.uses_ema { "EMA" } else { "raw" }, mb(report.tensor_bytes), if half { "f16" } else { "f32" }, mb(report.file_bytes), started.elapsed().as_secs_f64());
+    eprintln!(
+        "{}: {} tensors; wrote {} ({} U-Net, VQ, schedule buffers), {:.1} MB of {} tensors, {:.1} MB file, in {:.2} s",
+        input.display(),
+        report.source_tensors,
+        report.tensors,
+        if report.uses_ema { "EMA" } else { "raw" },
+        mb(report.tensor_bytes),
+        if half { "f16" } else { "f32" },
+        mb(report.file_bytes),
+        started.elapsed().as_secs_f64()
+    );
     if half {
-        eprintln!("--half saved {:.1} MB ({:.0}% of the f32 size)", mb(report.bytes_saved), 100.0 * report.bytes_saved as f64 / (report.tensor_bytes + report.bytes_saved) as f64);
+        eprintln!(
+            "--half saved {:.1} MB ({:.0}% of the f32 size)",
+            mb(report.bytes_saved),
+            100.0 * report.bytes_saved as f64 / (report.tensor_bytes + report.bytes_saved) as f64
+        );
     }
     if report.overflowed > 0 {
         eprintln!("warning: {} weights exceed the f16 range and became infinite", report.overflowed);
@@ -389,7 +427,9 @@ fn factorizer(args: &InpainterArgs, baseline_by_default: bool) -> Result<Factori
         (Some(kind), _) => kind,
         (None, Some(_)) => InpainterKind::Vidm,
         (None, None) if baseline_by_default => InpainterKind::Temporal,
-        (None, None) => return Err("give --weights W [--config C] to run VIDM, or --inpainter temporal for the weight-free baseline".into()),
+        (None, None) => {
+            return Err("give --weights W [--config C] to run VIDM, or --inpainter temporal for the weight-free baseline".into())
+        }
     };
     if args.size == 0 {
         return Err("--size must be at least 1".into());
@@ -405,7 +445,10 @@ fn factorizer(args: &InpainterArgs, baseline_by_default: bool) -> Result<Factori
             Box::new(baseline)
         }
         InpainterKind::Vidm => {
-            let weights = args.weights.as_ref().ok_or("--inpainter vidm needs --weights (the authors' checkpoint; tests/fixtures/vidm-tiny/ has a tiny random one)")?;
+            let weights = args
+                .weights
+                .as_ref()
+                .ok_or("--inpainter vidm needs --weights (the authors' checkpoint; tests/fixtures/vidm-tiny/ has a tiny random one)")?;
             let cfg = args.config.as_ref().map(|c| ModelConfig::from_file(c)).transpose()?;
             let engine = Engine::from_file(weights, cfg, &EngineOptions { adapter, tap_every_op: false, precision: args.precision })?;
             eprintln!("adapter: {}", engine.gpu.device.describe());
@@ -422,7 +465,11 @@ fn factorizer(args: &InpainterArgs, baseline_by_default: bool) -> Result<Factori
 
 fn progress_bar(unit: &str) -> ProgressBar {
     let bar = ProgressBar::new(0);
-    bar.set_style(ProgressStyle::with_template(&format!("{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} (eta {{eta}})")).expect("valid template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template(&format!("{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{elapsed}} (eta {{eta}})"))
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
     bar
 }
 
@@ -441,7 +488,10 @@ fn factor(frames: &Path, masks: &Path, out: &Path, fps: f64, args: &InpainterArg
     if n == per_sample {
         eprintln!("{n} frames: one sample, each frame inpainted with the other {} as context", n - 1);
     } else {
-        eprintln!("{n} frames at {fps} fps: context frames {} apart, frame 0 standing in before the start", vidm::pipeline::factor::context_gap(fps));
+        eprintln!(
+            "{n} frames at {fps} fps: context frames {} apart, frame 0 standing in before the start",
+            vidm::pipeline::factor::context_gap(fps)
+        );
     }
     let bar = progress_bar("work units");
     bar.set_message("factorizing");
@@ -480,7 +530,13 @@ fn batch(manifest: &Path, shard: Shard, out: &Path, fps: f64, args: &InpainterAr
     bar.finish_and_clear();
     let summary_path = shard.summary_path(out);
     summary.write_json(&summary_path)?;
-    eprintln!("shard {shard}: {} done, {} skipped (already finished), {} failed; summary {}", summary.done.len(), summary.skipped.len(), summary.failed.len(), summary_path.display());
+    eprintln!(
+        "shard {shard}: {} done, {} skipped (already finished), {} failed; summary {}",
+        summary.done.len(),
+        summary.skipped.len(),
+        summary.failed.len(),
+        summary_path.display()
+    );
     for f in &summary.failed {
         eprintln!("  failed: {} ({}:{}): {}", f.clip, manifest.display(), f.line, f.error);
     }
@@ -513,7 +569,14 @@ fn demo(out: &Path, frames: usize, scene_seed: u64, args: &InpainterArgs) -> Res
     print!("{}", report.eval);
     let m = &report.eval.mean;
     let show = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
-    println!("{}: inside the masks PSNR {} dB, SSIM {}; whole frames PSNR {:.2} dB, SSIM {:.4}", factorizer.inpainter().describe(), show(m.psnr_masked, 2), show(m.ssim_masked, 4), m.psnr, m.ssim);
+    println!(
+        "{}: inside the masks PSNR {} dB, SSIM {}; whole frames PSNR {:.2} dB, SSIM {:.4}",
+        factorizer.inpainter().describe(),
+        show(m.psnr_masked, 2),
+        show(m.ssim_masked, 4),
+        m.psnr,
+        m.ssim
+    );
     println!("{}", report.overview.display());
     println!("{}", report.metrics.display());
     Ok(())
@@ -532,9 +595,41 @@ fn run(cli: Cli) -> Result<(), Failure> {
             print!("{}", device.report());
             Ok(())
         }
-        Command::Inpaint { config, weights, frames, masks, out, steps, eta, seed, target, noise, noise_prefix, dump, dump_ops, dilation, precision, adapter } => {
-            inpaint(config, weights, frames, masks, &out, steps, eta, seed, target, noise, noise_prefix, dump, dump_ops, dilation, precision, adapter)
-        }
+        Command::Inpaint {
+            config,
+            weights,
+            frames,
+            masks,
+            out,
+            steps,
+            eta,
+            seed,
+            target,
+            noise,
+            noise_prefix,
+            dump,
+            dump_ops,
+            dilation,
+            precision,
+            adapter,
+        } => inpaint(
+            config,
+            weights,
+            frames,
+            masks,
+            &out,
+            steps,
+            eta,
+            seed,
+            target,
+            noise,
+            noise_prefix,
+            dump,
+            dump_ops,
+            dilation,
+            precision,
+            adapter,
+        ),
     }
 }
 

@@ -40,10 +40,8 @@ fn fixture_matches_safetensors_bit_for_bit() {
         assert_eq!(info.shape, view.shape(), "{name}");
         assert_eq!(ckpt.read_bytes(&name).unwrap(), view.data(), "{name}");
         if info.dtype == Dtype::F32 {
-            let expected =
-                view.data().chunks_exact(4).map(|b| u32::from_le_bytes(b.try_into().unwrap()));
-            let actual: Vec<u32> =
-                ckpt.read_f32(&name).unwrap().iter().map(|v| v.to_bits()).collect();
+            let expected = view.data().chunks_exact(4).map(|b| u32::from_le_bytes(b.try_into().unwrap()));
+            let actual: Vec<u32> = ckpt.read_f32(&name).unwrap().iter().map(|v| v.to_bits()).collect();
             assert_eq!(actual, expected.collect::<Vec<_>>(), "{name}");
         }
     }
@@ -59,11 +57,7 @@ fn fixture_names_order_and_aliases() {
     assert_eq!((num_updates.dtype, num_updates.shape.as_slice()), (Dtype::I32, &[][..]));
     assert_eq!(ckpt.read_f32("model_ema.decay").unwrap(), [0.9999f32]);
 
-    let aliases: Vec<&str> = names
-        .iter()
-        .copied()
-        .filter(|n| n.starts_with("cond_stage_model.first_stage_model."))
-        .collect();
+    let aliases: Vec<&str> = names.iter().copied().filter(|n| n.starts_with("cond_stage_model.first_stage_model.")).collect();
     assert_eq!(aliases.len(), 185);
     for alias in aliases {
         let twin = alias.trim_start_matches("cond_stage_model.");
@@ -158,9 +152,7 @@ impl PickleWriter {
         match value {
             0..=0xff => self.op(op::BININT1).raw(&[value as u8]),
             0x100..=0xffff => self.op(op::BININT2).raw(&(value as u16).to_le_bytes()),
-            _ if i32::try_from(value).is_ok() => {
-                self.op(op::BININT).raw(&(value as i32).to_le_bytes())
-            }
+            _ if i32::try_from(value).is_ok() => self.op(op::BININT).raw(&(value as i32).to_le_bytes()),
             _ => self.op(op::LONG1).raw(&[8]).raw(&value.to_le_bytes()),
         }
     }
@@ -199,11 +191,7 @@ impl PickleWriter {
             self.global("torch._utils", "_rebuild_parameter").op(op::MARK);
         }
         self.global("torch._utils", "_rebuild_tensor_v2").op(op::MARK);
-        self.op(op::MARK)
-            .str("storage")
-            .global("torch", tensor.storage_type)
-            .str(&tensor.key)
-            .str("cpu");
+        self.op(op::MARK).str("storage").global("torch", tensor.storage_type).str(&tensor.key).str("cpu");
         self.int(tensor.numel as i64).op(op::TUPLE).op(op::BINPERSID);
         self.int(tensor.offset as i64).ints(&tensor.shape).ints(&tensor.stride);
         self.op(op::NEWFALSE).ordered_dict().op(op::TUPLE).op(op::REDUCE);
@@ -221,13 +209,7 @@ impl PickleWriter {
         }
         self.op(op::SETITEMS);
         self.op(op::EMPTY_DICT).str("_metadata").ordered_dict();
-        self.op(op::MARK)
-            .str("")
-            .op(op::EMPTY_DICT)
-            .str("version")
-            .int(1)
-            .op(op::SETITEM)
-            .op(op::SETITEMS);
+        self.op(op::MARK).str("").op(op::EMPTY_DICT).str("version").int(1).op(op::SETITEM).op(op::SETITEMS);
         self.op(op::SETITEM).op(op::BUILD)
     }
 
@@ -248,22 +230,8 @@ struct Tensor {
     parameter: bool,
 }
 
-fn strided(
-    storage_type: &'static str,
-    key: &str,
-    numel: usize,
-    shape: &[usize],
-    stride: &[usize],
-) -> Tensor {
-    Tensor {
-        storage_type,
-        key: key.to_string(),
-        numel,
-        offset: 0,
-        shape: shape.to_vec(),
-        stride: stride.to_vec(),
-        parameter: false,
-    }
+fn strided(storage_type: &'static str, key: &str, numel: usize, shape: &[usize], stride: &[usize]) -> Tensor {
+    Tensor { storage_type, key: key.to_string(), numel, offset: 0, shape: shape.to_vec(), stride: stride.to_vec(), parameter: false }
 }
 
 fn contiguous(storage_type: &'static str, key: &str, shape: &[usize]) -> Tensor {
@@ -435,10 +403,7 @@ fn write_file(name: &str, bytes: &[u8]) -> PathBuf {
 
 /// The entries torch.save writes under `top/`.
 fn torch_entries(top: &str, pickle: Vec<u8>, storages: &[(&str, Vec<u8>)]) -> Vec<ZipEntry> {
-    let mut entries = vec![
-        stored(&format!("{top}/data.pkl"), pickle),
-        stored(&format!("{top}/byteorder"), b"little".to_vec()),
-    ];
+    let mut entries = vec![stored(&format!("{top}/data.pkl"), pickle), stored(&format!("{top}/byteorder"), b"little".to_vec())];
     for (key, bytes) in storages {
         entries.push(stored(&format!("{top}/data/{key}"), bytes.clone()));
     }
@@ -508,62 +473,17 @@ fn state_dict_storages() -> Vec<(&'static str, Vec<u8>)> {
 fn state_dict_expectations() -> Vec<Expected> {
     let expand = strided("FloatStorage", "10", 2, &[3, 2], &[0, 1]);
     vec![
-        expected(
-            "model.w",
-            contiguous("FloatStorage", "0", &[2, 3]).parameter(),
-            Dtype::F32,
-            &[0.0, 1.0, 2.0, 3.0, 4.0, 5.0],
-        ),
-        expected(
-            "model.w_t",
-            strided("FloatStorage", "1", 6, &[2, 3], &[1, 2]),
-            Dtype::F32,
-            &[1.0, 3.0, 5.0, 2.0, 4.0, 6.0],
-        ),
-        expected(
-            "model.w_t_row",
-            strided("FloatStorage", "1", 6, &[3], &[2]).at(1),
-            Dtype::F32,
-            &[2.0, 4.0, 6.0],
-        ),
-        expected(
-            "model.view",
-            strided("FloatStorage", "2", 10, &[4], &[1]).at(3),
-            Dtype::F32,
-            &[13.0, 14.0, 15.0, 16.0],
-        ),
-        expected(
-            "model.view_strided",
-            strided("FloatStorage", "2", 10, &[2, 2], &[4, 2]).at(1),
-            Dtype::F32,
-            &[11.0, 13.0, 15.0, 17.0],
-        ),
-        expected(
-            "model.half",
-            contiguous("HalfStorage", "3", &[2, 2]),
-            Dtype::F16,
-            &[1.5, -2.0, 65504.0, 2f32.powi(-14)],
-        ),
-        expected(
-            "model.bf16",
-            contiguous("BFloat16Storage", "4", &[4]).parameter(),
-            Dtype::BF16,
-            &[1.0, -3.5, 2f32.powi(100), 0.0078125],
-        ),
-        expected(
-            "model.steps",
-            contiguous("LongStorage", "5", &[3]),
-            Dtype::I64,
-            &[-5.0, 7.0, 2f32.powi(40)],
-        ),
+        expected("model.w", contiguous("FloatStorage", "0", &[2, 3]).parameter(), Dtype::F32, &[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]),
+        expected("model.w_t", strided("FloatStorage", "1", 6, &[2, 3], &[1, 2]), Dtype::F32, &[1.0, 3.0, 5.0, 2.0, 4.0, 6.0]),
+        expected("model.w_t_row", strided("FloatStorage", "1", 6, &[3], &[2]).at(1), Dtype::F32, &[2.0, 4.0, 6.0]),
+        expected("model.view", strided("FloatStorage", "2", 10, &[4], &[1]).at(3), Dtype::F32, &[13.0, 14.0, 15.0, 16.0]),
+        expected("model.view_strided", strided("FloatStorage", "2", 10, &[2, 2], &[4, 2]).at(1), Dtype::F32, &[11.0, 13.0, 15.0, 17.0]),
+        expected("model.half", contiguous("HalfStorage", "3", &[2, 2]), Dtype::F16, &[1.5, -2.0, 65504.0, 2f32.powi(-14)]),
+        expected("model.bf16", contiguous("BFloat16Storage", "4", &[4]).parameter(), Dtype::BF16, &[1.0, -3.5, 2f32.powi(100), 0.0078125]),
+        expected("model.steps", contiguous("LongStorage", "5", &[3]), Dtype::I64, &[-5.0, 7.0, 2f32.powi(40)]),
         expected("model_ema.num_updates", contiguous("IntStorage", "6", &[]), Dtype::I32, &[42.0]),
         expected("mask.u8", contiguous("ByteStorage", "7", &[3]), Dtype::U8, &[0.0, 7.0, 255.0]),
-        expected(
-            "mask.bool",
-            contiguous("BoolStorage", "8", &[2, 2]),
-            Dtype::Bool,
-            &[1.0, 0.0, 1.0, 1.0],
-        ),
+        expected("mask.bool", contiguous("BoolStorage", "8", &[2, 2]), Dtype::Bool, &[1.0, 0.0, 1.0, 1.0]),
         expected("model.empty", strided("FloatStorage", "9", 0, &[0, 4], &[4, 1]), Dtype::F32, &[]),
         expected("model.expanded", expand, Dtype::F32, &[2.5, -1.0, 2.5, -1.0, 2.5, -1.0]),
     ]
@@ -573,9 +493,7 @@ fn state_dict_expectations() -> Vec<Expected> {
 /// None, floats, bytes, a set, a DoubleStorage tensor and an `eval` call.
 fn callbacks(p: &mut PickleWriter) {
     p.str("callbacks").op(op::EMPTY_DICT).op(op::MARK);
-    p.global("pytorch_lightning.callbacks.model_checkpoint", "ModelCheckpoint")
-        .op(op::EMPTY_DICT)
-        .op(op::MARK);
+    p.global("pytorch_lightning.callbacks.model_checkpoint", "ModelCheckpoint").op(op::EMPTY_DICT).op(op::MARK);
     p.str("monitor").op(op::NONE);
     p.str("best_model_score").tensor(&contiguous("DoubleStorage", "103", &[]));
     p.str("current_score").float(0.25);
@@ -604,10 +522,7 @@ fn optimizer_states(p: &mut PickleWriter) {
 
 fn lr_schedulers(p: &mut PickleWriter) {
     p.str("lr_schedulers").op(op::EMPTY_LIST).op(op::EMPTY_DICT).op(op::MARK);
-    p.str("scheduler")
-        .global("torch.optim.lr_scheduler", "LambdaLR")
-        .op(op::EMPTY_TUPLE)
-        .op(op::NEWOBJ);
+    p.str("scheduler").global("torch.optim.lr_scheduler", "LambdaLR").op(op::EMPTY_TUPLE).op(op::NEWOBJ);
     p.op(op::EMPTY_DICT).str("last_epoch").int(1200).op(op::SETITEM).op(op::BUILD);
     p.str("interval").str("step").str("frequency").int(1);
     p.op(op::SETITEMS).op(op::APPEND);
@@ -653,17 +568,10 @@ fn lightning_checkpoint_loads_only_the_state_dict() {
 
 #[test]
 fn unknown_tensor_name_is_an_error() {
-    let path = write_checkpoint(
-        "unknown-name",
-        lightning_pickle(&expected_state_dict()),
-        &state_dict_storages(),
-    );
+    let path = write_checkpoint("unknown-name", lightning_pickle(&expected_state_dict()), &state_dict_storages());
     let ckpt = Checkpoint::open(&path).unwrap();
     let err = ckpt.read_f32("model.nope").unwrap_err();
-    assert!(
-        matches!(&err, CheckpointError::UnknownTensor { name, .. } if name == "model.nope"),
-        "{err}"
-    );
+    assert!(matches!(&err, CheckpointError::UnknownTensor { name, .. } if name == "model.nope"), "{err}");
     assert_names_file(&err, &path);
 }
 
@@ -687,11 +595,7 @@ fn protocol_4_top_level_tensor_dict() {
     p.int(2).int(1).op(op::TUPLE2).int(1).int(2).op(op::TUPLE2).op(op::NEWTRUE).op(op::NONE);
     p.op(op::NONE).op(op::NONE).op(op::NONE).op(op::TUPLE3).op(op::POP); // a discarded tuple
     p.op(op::TUPLE).op(op::REDUCE).op(op::DICT);
-    let entries = torch_entries(
-        "my.exported-model_v2",
-        p.finish(),
-        &[("blob", f32_bytes(&[1.0, 2.0, 3.0, 4.0]))],
-    );
+    let entries = torch_entries("my.exported-model_v2", p.finish(), &[("blob", f32_bytes(&[1.0, 2.0, 3.0, 4.0]))]);
     let ckpt = Checkpoint::open(&write_file("protocol-4", &zip_bytes(&entries))).unwrap();
     assert_eq!(ckpt.names(), ["a", "b"]);
     assert_eq!(ckpt.read_f32("a").unwrap(), [1.0, 2.0, 3.0]);
@@ -704,8 +608,7 @@ fn repeated_key_replaces_value_in_place() {
     let first = contiguous("FloatStorage", "0", &[2]);
     let second = contiguous("FloatStorage", "0", &[3]);
     let state_dict = [("x", first), ("y", contiguous("FloatStorage", "0", &[1])), ("x", second)];
-    let path =
-        write_checkpoint("repeated-key", lightning_pickle(&state_dict), &state_dict_storages());
+    let path = write_checkpoint("repeated-key", lightning_pickle(&state_dict), &state_dict_storages());
     let ckpt = Checkpoint::open(&path).unwrap();
     assert_eq!(ckpt.names(), ["x", "y"]);
     assert_eq!(ckpt.read_f32("x").unwrap(), [0.0, 1.0, 2.0]);
@@ -731,14 +634,8 @@ fn multi_gigabyte_checkpoint_needs_little_memory() {
     p.op(op::EMPTY_DICT).op(op::MARK).str("optimizer_states").op(op::EMPTY_LIST);
     p.tensor(&contiguous("FloatStorage", "0", &[(big / 4) as usize])).op(op::APPEND);
     p.str("state_dict").state_dict(&[("w", contiguous("FloatStorage", "1", &[values.len()]))]);
-    let mut entries =
-        torch_entries("archive", p.op(op::SETITEMS).finish(), &[("1", f32_bytes(&values))]);
-    let hole = ZipEntry {
-        name: "archive/data/0".into(),
-        data: Data::Zeros(big),
-        method: 0,
-        claimed_len: None,
-    };
+    let mut entries = torch_entries("archive", p.op(op::SETITEMS).finish(), &[("1", f32_bytes(&values))]);
+    let hole = ZipEntry { name: "archive/data/0".into(), data: Data::Zeros(big), method: 0, claimed_len: None };
     entries.insert(2, hole);
     let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("checkpoint-test-sparse.ckpt");
     write_zip(&mut std::fs::File::create(&path).unwrap(), &entries).unwrap();
@@ -763,8 +660,7 @@ fn open_err(name: &str, bytes: &[u8]) -> (CheckpointError, PathBuf) {
 }
 
 fn state_dict_err(name: &str, state_dict: &[(&str, Tensor)]) -> CheckpointError {
-    let bytes =
-        zip_bytes(&torch_entries("archive", lightning_pickle(state_dict), &state_dict_storages()));
+    let bytes = zip_bytes(&torch_entries("archive", lightning_pickle(state_dict), &state_dict_storages()));
     open_err(name, &bytes).0
 }
 
@@ -774,8 +670,7 @@ fn pickle_err(name: &str, pickle: &[u8]) -> CheckpointError {
 
 #[test]
 fn garbage_empty_and_missing_files() {
-    let garbage: Vec<u8> =
-        (0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+    let garbage: Vec<u8> = (0..4096u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
     assert!(matches!(open_err("garbage", &garbage).0, CheckpointError::Zip { .. }));
     assert!(matches!(open_err("empty", &[]).0, CheckpointError::Zip { .. }));
     let missing = Path::new(env!("CARGO_TARGET_TMPDIR")).join("no-such-file.ckpt");
@@ -786,11 +681,7 @@ fn garbage_empty_and_missing_files() {
 
 #[test]
 fn truncated_zip_at_every_length() {
-    let bytes = zip_bytes(&torch_entries(
-        "archive",
-        lightning_pickle(&expected_state_dict()),
-        &state_dict_storages(),
-    ));
+    let bytes = zip_bytes(&torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages()));
     let path = write_file("truncated", &bytes);
     for len in 0..bytes.len() {
         std::fs::write(&path, &bytes[..len]).unwrap();
@@ -801,60 +692,34 @@ fn truncated_zip_at_every_length() {
 
 #[test]
 fn missing_data_pkl() {
-    let bytes = zip_bytes(&[
-        stored("archive/version", b"3\n".to_vec()),
-        stored("archive/data/0", vec![0; 4]),
-    ]);
+    let bytes = zip_bytes(&[stored("archive/version", b"3\n".to_vec()), stored("archive/data/0", vec![0; 4])]);
     assert!(matches!(open_err("no-data-pkl", &bytes).0, CheckpointError::MissingDataPkl { .. }));
 }
 
 #[test]
 fn missing_storage_entry() {
     let err = state_dict_err("missing-storage", &[("w", contiguous("FloatStorage", "77", &[2]))]);
-    assert!(
-        matches!(&err, CheckpointError::MissingEntry { entry, .. } if entry == "archive/data/77"),
-        "{err}"
-    );
+    assert!(matches!(&err, CheckpointError::MissingEntry { entry, .. } if entry == "archive/data/77"), "{err}");
 }
 
 #[test]
 fn storage_shorter_than_tensor() {
     // Offset 3 + 4 elements in a 6-element storage.
-    let err =
-        state_dict_err("short-extent", &[("w", strided("FloatStorage", "0", 6, &[4], &[1]).at(3))]);
-    assert!(
-        matches!(&err, CheckpointError::StorageTooShort { name, needed: 7, available: 6, .. } if name == "w"),
-        "{err}"
-    );
+    let err = state_dict_err("short-extent", &[("w", strided("FloatStorage", "0", 6, &[4], &[1]).at(3))]);
+    assert!(matches!(&err, CheckpointError::StorageTooShort { name, needed: 7, available: 6, .. } if name == "w"), "{err}");
     // A stride reaching past the end.
-    let err =
-        state_dict_err("short-stride", &[("w", strided("FloatStorage", "0", 6, &[2, 3], &[3, 2]))]);
-    assert!(
-        matches!(err, CheckpointError::StorageTooShort { needed: 8, available: 6, .. }),
-        "{err}"
-    );
+    let err = state_dict_err("short-stride", &[("w", strided("FloatStorage", "0", 6, &[2, 3], &[3, 2]))]);
+    assert!(matches!(err, CheckpointError::StorageTooShort { needed: 8, available: 6, .. }), "{err}");
     // The persistent id claims 100 elements; the entry holds 6.
-    let err = state_dict_err(
-        "short-entry",
-        &[("w", strided("FloatStorage", "0", 100, &[10, 10], &[10, 1]))],
-    );
-    assert!(
-        matches!(err, CheckpointError::StorageTooShort { needed: 100, available: 6, .. }),
-        "{err}"
-    );
+    let err = state_dict_err("short-entry", &[("w", strided("FloatStorage", "0", 100, &[10, 10], &[10, 1]))]);
+    assert!(matches!(err, CheckpointError::StorageTooShort { needed: 100, available: 6, .. }), "{err}");
 }
 
 #[test]
 fn huge_claimed_sizes() {
-    let err = state_dict_err(
-        "huge-numel",
-        &[("w", strided("FloatStorage", "0", 6, &[1 << 40, 1 << 40], &[0, 0]))],
-    );
+    let err = state_dict_err("huge-numel", &[("w", strided("FloatStorage", "0", 6, &[1 << 40, 1 << 40], &[0, 0]))]);
     assert!(matches!(err, CheckpointError::TensorTooLarge { .. }), "{err}");
-    let err = state_dict_err(
-        "huge-stride",
-        &[("w", strided("FloatStorage", "0", 6, &[4], &[usize::MAX / 2]))],
-    );
+    let err = state_dict_err("huge-stride", &[("w", strided("FloatStorage", "0", 6, &[4], &[usize::MAX / 2]))]);
     assert!(matches!(err, CheckpointError::TensorTooLarge { .. }), "{err}");
     // 2^50 broadcast elements are addressable but cannot be allocated.
     let path = write_checkpoint(
@@ -869,43 +734,30 @@ fn huge_claimed_sizes() {
 
 #[test]
 fn compressed_entries_are_rejected() {
-    let mut entries =
-        torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages());
+    let mut entries = torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages());
     entries[0].method = 8;
     let err = open_err("compressed-pkl", &zip_bytes(&entries)).0;
-    assert!(
-        matches!(&err, CheckpointError::CompressedEntry { entry, .. } if entry == "archive/data.pkl"),
-        "{err}"
-    );
+    assert!(matches!(&err, CheckpointError::CompressedEntry { entry, .. } if entry == "archive/data.pkl"), "{err}");
 
-    let mut entries =
-        torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages());
+    let mut entries = torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages());
     let storage = entries.iter_mut().find(|e| e.name == "archive/data/3").unwrap();
     storage.method = 8;
     let err = open_err("compressed-storage", &zip_bytes(&entries)).0;
-    assert!(
-        matches!(&err, CheckpointError::CompressedEntry { entry, .. } if entry == "archive/data/3"),
-        "{err}"
-    );
+    assert!(matches!(&err, CheckpointError::CompressedEntry { entry, .. } if entry == "archive/data/3"), "{err}");
 }
 
 #[test]
 fn entry_claiming_more_bytes_than_the_file() {
-    let mut entries =
-        torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages());
+    let mut entries = torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages());
     let storage = entries.iter_mut().find(|e| e.name == "archive/data/0").unwrap();
     storage.claimed_len = Some(1 << 30);
     let (err, _) = open_err("entry-out-of-bounds", &zip_bytes(&entries));
-    assert!(
-        matches!(&err, CheckpointError::EntryOutOfBounds { entry, .. } if entry == "archive/data/0"),
-        "{err}"
-    );
+    assert!(matches!(&err, CheckpointError::EntryOutOfBounds { entry, .. } if entry == "archive/data/0"), "{err}");
 }
 
 #[test]
 fn big_endian_checkpoint_is_rejected() {
-    let mut entries =
-        torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages());
+    let mut entries = torch_entries("archive", lightning_pickle(&expected_state_dict()), &state_dict_storages());
     entries[1].data = Data::Bytes(b"big".to_vec());
     let err = open_err("big-endian", &zip_bytes(&entries)).0;
     assert!(matches!(&err, CheckpointError::ByteOrder { order, .. } if order == "big"), "{err}");
@@ -922,10 +774,7 @@ fn os_system_pickle_does_not_run() {
     let marker = marker("os-system-ran");
     let command = format!("touch {}", marker.display());
     let err = pickle_err("os-system", &PickleWriter::new().call("os", "system", &command).finish());
-    assert!(
-        matches!(&err, CheckpointError::NoStateDict { problem, .. } if problem.contains("os.system")),
-        "{err}"
-    );
+    assert!(matches!(&err, CheckpointError::NoStateDict { problem, .. } if problem.contains("os.system")), "{err}");
     assert!(!marker.exists(), "os.system ran");
 }
 
@@ -934,16 +783,9 @@ fn builtins_eval_in_state_dict_does_not_run() {
     let marker = marker("eval-ran");
     let code = format!("__import__('os').system('touch {}')", marker.display());
     let mut p = PickleWriter::new();
-    p.op(op::EMPTY_DICT)
-        .str("state_dict")
-        .op(op::EMPTY_DICT)
-        .str("w")
-        .call("builtins", "eval", &code);
+    p.op(op::EMPTY_DICT).str("state_dict").op(op::EMPTY_DICT).str("w").call("builtins", "eval", &code);
     let err = pickle_err("eval", &p.op(op::SETITEM).op(op::SETITEM).finish());
-    assert!(
-        matches!(&err, CheckpointError::NotATensor { name, found, .. } if name == "w" && found.contains("builtins.eval")),
-        "{err}"
-    );
+    assert!(matches!(&err, CheckpointError::NotATensor { name, found, .. } if name == "w" && found.contains("builtins.eval")), "{err}");
     assert!(!marker.exists(), "eval ran");
 }
 
@@ -953,9 +795,7 @@ fn dangerous_globals_outside_state_dict_are_inert() {
     let mut p = PickleWriter::new();
     let command = format!("touch {}", marker.display());
     p.op(op::EMPTY_DICT).op(op::MARK).str("hook").call("os", "system", &command);
-    p.str("state_dict")
-        .state_dict(&[("w", contiguous("FloatStorage", "0", &[2]))])
-        .op(op::SETITEMS);
+    p.str("state_dict").state_dict(&[("w", contiguous("FloatStorage", "0", &[2]))]).op(op::SETITEMS);
     let path = write_checkpoint("outside", p.finish(), &state_dict_storages());
     assert_eq!(Checkpoint::open(&path).unwrap().read_f32("w").unwrap(), [0.0, 1.0]);
     assert!(!marker.exists(), "os.system ran");
@@ -978,11 +818,7 @@ fn state_dict_with_wrong_values() {
     assert!(matches!(err, CheckpointError::NonStringKey { .. }), "{err}");
 
     let mut p = PickleWriter::new();
-    p.op(op::EMPTY_DICT)
-        .str("state_dict")
-        .op(op::EMPTY_DICT)
-        .str("w")
-        .global("torch._utils", "_rebuild_tensor_v2");
+    p.op(op::EMPTY_DICT).str("state_dict").op(op::EMPTY_DICT).str("w").global("torch._utils", "_rebuild_tensor_v2");
     p.int(1).op(op::TUPLE1).op(op::REDUCE);
     let err = pickle_err("short-rebuild", &p.op(op::SETITEM).op(op::SETITEM).finish());
     assert!(matches!(err, CheckpointError::MalformedTensor { .. }), "{err}");
@@ -997,46 +833,18 @@ fn state_dict_with_wrong_values() {
 fn malformed_pickles() {
     let cases: Vec<(&str, Vec<u8>, PickleProblem)> = vec![
         ("underflow", vec![op::PROTO, 2, op::POP, op::STOP], PickleProblem::StackUnderflow),
-        (
-            "underflow-below-mark",
-            vec![op::PROTO, 2, op::NONE, op::MARK, op::SETITEM, op::STOP],
-            PickleProblem::StackUnderflow,
-        ),
+        ("underflow-below-mark", vec![op::PROTO, 2, op::NONE, op::MARK, op::SETITEM, op::STOP], PickleProblem::StackUnderflow),
         ("no-mark", vec![op::PROTO, 2, op::NONE, op::TUPLE, op::STOP], PickleProblem::MissingMark),
         ("bad-memo", vec![op::PROTO, 2, op::BINGET, 5, op::STOP], PickleProblem::BadMemo(5)),
         ("no-stop", vec![op::PROTO, 2, op::EMPTY_DICT], PickleProblem::Truncated),
-        (
-            "cut-argument",
-            vec![op::PROTO, 2, op::BINUNICODE, 10, 0, 0, 0, b'a'],
-            PickleProblem::Truncated,
-        ),
-        (
-            "huge-string",
-            [&[op::PROTO, 2, op::BINUNICODE8][..], &u64::MAX.to_le_bytes(), b"x."].concat(),
-            PickleProblem::Truncated,
-        ),
-        (
-            "huge-string-32",
-            vec![op::PROTO, 2, op::BINUNICODE, 0xff, 0xff, 0xff, 0xff, op::STOP],
-            PickleProblem::Truncated,
-        ),
+        ("cut-argument", vec![op::PROTO, 2, op::BINUNICODE, 10, 0, 0, 0, b'a'], PickleProblem::Truncated),
+        ("huge-string", [&[op::PROTO, 2, op::BINUNICODE8][..], &u64::MAX.to_le_bytes(), b"x."].concat(), PickleProblem::Truncated),
+        ("huge-string-32", vec![op::PROTO, 2, op::BINUNICODE, 0xff, 0xff, 0xff, 0xff, op::STOP], PickleProblem::Truncated),
         ("unknown-opcode", vec![op::PROTO, 2, 0xff, op::STOP], PickleProblem::UnknownOpcode(0xff)),
         ("text-opcode", b"\x80\x02I1\n.".to_vec(), PickleProblem::UnknownOpcode(b'I')),
-        (
-            "protocol-6",
-            vec![op::PROTO, 6, op::NONE, op::STOP],
-            PickleProblem::UnsupportedProtocol(6),
-        ),
-        (
-            "odd-dict",
-            vec![op::PROTO, 2, op::MARK, op::NONE, op::DICT, op::STOP],
-            PickleProblem::OddDictItems,
-        ),
-        (
-            "bad-utf8",
-            vec![op::PROTO, 2, op::SHORT_BINUNICODE, 2, 0xc3, 0x28, op::STOP],
-            PickleProblem::InvalidUtf8,
-        ),
+        ("protocol-6", vec![op::PROTO, 6, op::NONE, op::STOP], PickleProblem::UnsupportedProtocol(6)),
+        ("odd-dict", vec![op::PROTO, 2, op::MARK, op::NONE, op::DICT, op::STOP], PickleProblem::OddDictItems),
+        ("bad-utf8", vec![op::PROTO, 2, op::SHORT_BINUNICODE, 2, 0xc3, 0x28, op::STOP], PickleProblem::InvalidUtf8),
         (
             "stack-global-ints",
             vec![op::PROTO, 2, op::BININT1, 1, op::BININT1, 2, op::STACK_GLOBAL, op::STOP],
@@ -1090,11 +898,7 @@ fn mutated_files_never_panic() {
             let at = next(bytes.len());
             bytes[at] = next(256) as u8;
         }
-        let path = if in_pickle {
-            write_checkpoint("mutated", bytes, &storages)
-        } else {
-            write_file("mutated", &bytes)
-        };
+        let path = if in_pickle { write_checkpoint("mutated", bytes, &storages) } else { write_file("mutated", &bytes) };
         let outcome = match Checkpoint::open(&path) {
             Ok(ckpt) => {
                 read_all_small(&ckpt);

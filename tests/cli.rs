@@ -19,13 +19,37 @@ fn clip_copy(name: &str) -> (PathBuf, PathBuf) {
 }
 
 fn inpaint_args<'a>(frames: &'a Path, masks: &'a Path, out: &'a Path) -> Vec<&'a str> {
-    vec!["inpaint", "--config", "tests/fixtures/vidm-tiny/config.yaml", "--weights", fixture_arg("model.safetensors"), "--frames", s(frames), "--masks", s(masks), "--out", s(out), "--steps", "1"]
+    vec![
+        "inpaint",
+        "--config",
+        "tests/fixtures/vidm-tiny/config.yaml",
+        "--weights",
+        fixture_arg("model.safetensors"),
+        "--frames",
+        s(frames),
+        "--masks",
+        s(masks),
+        "--out",
+        s(out),
+        "--steps",
+        "1",
+    ]
 }
 
 #[test]
 fn inpaint_replays_the_reference_run() {
     let out = temp_dir("replay");
-    let (ok, log) = vidm(&["inpaint", "--steps", "20", "--noise", fixture_arg("reference.safetensors"), "--out", s(&out), "--dump", s(&out.join("dump.safetensors"))]);
+    let (ok, log) = vidm(&[
+        "inpaint",
+        "--steps",
+        "20",
+        "--noise",
+        fixture_arg("reference.safetensors"),
+        "--out",
+        s(&out),
+        "--dump",
+        s(&out.join("dump.safetensors")),
+    ]);
     assert!(ok, "{log}");
     let got = image::open(out.join("frame_0003.png")).unwrap().to_rgb8().into_raw();
     let want: Vec<u8> = r("out.rgb_paste").iter().map(|&v| v as u8).collect();
@@ -45,7 +69,19 @@ fn inpaint_replays_the_reference_run() {
 fn inpaint_in_f16() {
     let out = temp_dir("f16");
     let dump = out.join("dump.safetensors");
-    let (ok, log) = vidm(&["inpaint", "--steps", "20", "--precision", "f16", "--noise", fixture_arg("reference.safetensors"), "--out", s(&out), "--dump", s(&dump)]);
+    let (ok, log) = vidm(&[
+        "inpaint",
+        "--steps",
+        "20",
+        "--precision",
+        "f16",
+        "--noise",
+        fixture_arg("reference.safetensors"),
+        "--out",
+        s(&out),
+        "--dump",
+        s(&dump),
+    ]);
     if log.contains("SHADER_F16") {
         println!("skipped: {log}");
         return;
@@ -104,7 +140,8 @@ fn bad_weights_are_named() {
     let (ok, log) = vidm(&args);
     assert!(!ok && log.contains("garbage.safetensors") && log.contains("not a valid safetensors"), "{log}");
     // A file of another model: the full-size config against the tiny weights.
-    let (ok, log) = vidm(&["inpaint", "--weights", fixture_arg("model.safetensors"), "--frames", s(&frames), "--masks", s(&masks), "--out", s(&out)]);
+    let (ok, log) =
+        vidm(&["inpaint", "--weights", fixture_arg("model.safetensors"), "--frames", s(&frames), "--masks", s(&masks), "--out", s(&out)]);
     assert!(!ok && log.contains("does not fit the model config") && log.contains("mis-shaped"), "{log}");
 }
 

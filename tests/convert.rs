@@ -52,7 +52,8 @@ fn converted(half: bool) -> &'static Converted {
     CELLS[half as usize].get_or_init(|| {
         let out = temp(if half { "tiny-f16.safetensors" } else { "tiny.safetensors" });
         let mut last = (0, 0);
-        let report = convert(&fixture("model.ckpt"), &out, &tiny_config(), half, &mut |done, total| last = (done, total)).unwrap_or_else(|e| panic!("{e}"));
+        let report = convert(&fixture("model.ckpt"), &out, &tiny_config(), half, &mut |done, total| last = (done, total))
+            .unwrap_or_else(|e| panic!("{e}"));
         (out, report, last)
     })
 }
@@ -149,7 +150,10 @@ fn converted_file_holds_exactly_what_inference_reads() {
     assert_eq!(ModelConfig::from_yaml(&embedded, "embedded").unwrap(), tiny_config());
     let ckpt = open_weights(&fixture("model.ckpt")).unwrap();
     for name in &names {
-        assert!(bits(&file.read_f32(name).unwrap()) == bits(&ckpt.read_f32(&source_key(name)).unwrap()), "{name}: not the checkpoint's tensor");
+        assert!(
+            bits(&file.read_f32(name).unwrap()) == bits(&ckpt.read_f32(&source_key(name)).unwrap()),
+            "{name}: not the checkpoint's tensor"
+        );
     }
 }
 
@@ -243,7 +247,9 @@ fn ckpt_and_safetensors_give_the_same_image() {
 // ---------------------------------------------------------------- (d) bad files
 
 fn write_safetensors(path: &Path, tensors: &[(&str, Dtype, Vec<usize>, Vec<u8>)]) {
-    let views = tensors.iter().map(|(name, dtype, shape, data)| (name.to_string(), safetensors::tensor::TensorView::new(*dtype, shape.clone(), data).unwrap()));
+    let views = tensors
+        .iter()
+        .map(|(name, dtype, shape, data)| (name.to_string(), safetensors::tensor::TensorView::new(*dtype, shape.clone(), data).unwrap()));
     safetensors::serialize_to_file(views, None, path).unwrap();
 }
 
@@ -254,7 +260,11 @@ fn zeros(shape: &[usize]) -> Vec<u8> {
 #[test]
 fn another_models_checkpoint_lists_every_problem() {
     let input = temp("other-model.safetensors");
-    let tensors = [("encoder.conv_in.weight", vec![8, 3, 3, 3]), ("model.diffusion_model.time_embed.0.weight", vec![1, 1]), ("alphas_cumprod", vec![10])];
+    let tensors = [
+        ("encoder.conv_in.weight", vec![8, 3, 3, 3]),
+        ("model.diffusion_model.time_embed.0.weight", vec![1, 1]),
+        ("alphas_cumprod", vec![10]),
+    ];
     write_safetensors(&input, &tensors.map(|(n, s)| (n, Dtype::F32, s.clone(), zeros(&s))));
     let out = temp("other-model-out.safetensors");
     let err = convert_tiny(&input, &out).unwrap_err();
@@ -264,7 +274,12 @@ fn another_models_checkpoint_lists_every_problem() {
     assert_eq!(misshaped, ["model.diffusion_model.time_embed.0.weight", "alphas_cumprod"]);
     assert_eq!(m.missing.len(), expected_keys().len() - SCHEDULE_BUFFERS.len() - 1);
     let text = err.to_string();
-    for part in [input.display().to_string(), "602 missing, 2 mis-shaped, 1 unexpected".into(), "unexpected encoder.conv_in.weight".into(), "expected [1000], file has [10]".into()] {
+    for part in [
+        input.display().to_string(),
+        "602 missing, 2 mis-shaped, 1 unexpected".into(),
+        "unexpected encoder.conv_in.weight".into(),
+        "expected [1000], file has [10]".into(),
+    ] {
         assert!(text.contains(&part), "{part:?} not in: {text}");
     }
     assert_no_output(&out);
@@ -316,7 +331,10 @@ fn checkpoint_without_data_pkl_is_a_named_error() {
     zip.finish().unwrap();
     let out = temp("no-data-pkl-out.safetensors");
     let err = convert_tiny(&input, &out).unwrap_err();
-    assert!(matches!(&err, ConvertError::Weights(WeightsError::File { message, .. }) if message.contains("no entry ending in data.pkl")), "{err}");
+    assert!(
+        matches!(&err, ConvertError::Weights(WeightsError::File { message, .. }) if message.contains("no entry ending in data.pkl")),
+        "{err}"
+    );
     assert_no_output(&out);
 }
 
@@ -353,7 +371,10 @@ fn failure_while_writing_keeps_the_previous_output() {
     let out = temp("previous-output.safetensors");
     fs::write(&out, "previous").unwrap();
     let err = convert_tiny(&input, &out).unwrap_err();
-    assert!(matches!(&err, ConvertError::Weights(WeightsError::File { message, .. }) if message.contains(unreadable) && message.contains("F64")), "{err}");
+    assert!(
+        matches!(&err, ConvertError::Weights(WeightsError::File { message, .. }) if message.contains(unreadable) && message.contains("F64")),
+        "{err}"
+    );
     assert_eq!(fs::read(&out).unwrap(), b"previous");
     assert!(!partial(&out).exists());
 }
@@ -404,9 +425,12 @@ impl TensorSource for Listing {
 fn full_size_key_list_fits_the_authors_state_dict() {
     let listing = Arc::new(Listing::read());
     assert_eq!(listing.order.len(), 1220);
-    let listed = |prefix: &str| -> BTreeMap<String, Vec<usize>> { listing.order.iter().filter(|k| k.starts_with(prefix)).map(|k| (k.clone(), listing.shapes[k].clone())).collect() };
+    let listed = |prefix: &str| -> BTreeMap<String, Vec<usize>> {
+        listing.order.iter().filter(|k| k.starts_with(prefix)).map(|k| (k.clone(), listing.shapes[k].clone())).collect()
+    };
     let cfg = ModelConfig::default_full();
-    let plain: BTreeMap<String, Vec<usize>> = ModelParts::describe(&cfg, None).unwrap().params.into_iter().map(|p| (p.key, p.shape)).collect();
+    let plain: BTreeMap<String, Vec<usize>> =
+        ModelParts::describe(&cfg, None).unwrap().params.into_iter().map(|p| (p.key, p.shape)).collect();
     let mut want = listed("model.diffusion_model.");
     want.extend(listed("first_stage_model."));
     assert_eq!(plain, want, "plain names and shapes");

@@ -18,7 +18,8 @@ use vidm::pipeline::{Clip, Engine, EngineOptions};
 fn vidm() -> MutexGuard<'static, Factorizer> {
     static F: OnceLock<Mutex<Factorizer>> = OnceLock::new();
     F.get_or_init(|| {
-        let engine = Engine::from_file(&fixture("model.safetensors"), Some(tiny_config()), &EngineOptions::default()).unwrap_or_else(|e| panic!("{e}"));
+        let engine = Engine::from_file(&fixture("model.safetensors"), Some(tiny_config()), &EngineOptions::default())
+            .unwrap_or_else(|e| panic!("{e}"));
         Mutex::new(Factorizer::new(Box::new(VidmInpainter::new(engine, Sampling { steps: 2, ..Sampling::default() }))))
     })
     .lock()
@@ -64,7 +65,11 @@ fn vidm_factorizes_every_frame_of_a_one_sample_clip() {
     let mut f = vidm();
     let (_, clip) = synth_clip(&f, 64, 4);
     let all = f.factorize_clip(&clip, 30.0, &mut |_, _| {}).unwrap();
-    assert_eq!(all.iter().map(|r| r.order.clone()).collect::<Vec<_>>(), [[1, 2, 3, 0], [0, 2, 3, 1], [0, 1, 3, 2], [0, 1, 2, 3]], "the demo's rotations");
+    assert_eq!(
+        all.iter().map(|r| r.order.clone()).collect::<Vec<_>>(),
+        [[1, 2, 3, 0], [0, 2, 3, 1], [0, 1, 3, 2], [0, 1, 2, 3]],
+        "the demo's rotations"
+    );
     for (r, frame) in all.iter().zip(&clip.frames) {
         check_consistent(r, frame, f.dot.colour);
         assert_eq!(r.notice(), None);
@@ -107,7 +112,12 @@ impl Inpainter for Recording {
     fn frames_per_sample(&self) -> usize {
         4
     }
-    fn inpaint(&mut self, frames: &[PreparedFrame], orders: &[Vec<usize>], _: &mut dyn FnMut(usize, usize)) -> Result<Vec<Rgb8>, FactorError> {
+    fn inpaint(
+        &mut self,
+        frames: &[PreparedFrame],
+        orders: &[Vec<usize>],
+        _: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<Rgb8>, FactorError> {
         self.calls.lock().unwrap().extend(orders.iter().cloned());
         Ok(orders.iter().map(|o| Rgb8 { width: 8, height: 8, data: frames[o[3]].rgb.data.iter().map(|_| 128).collect() }).collect())
     }
@@ -127,7 +137,11 @@ fn empty_masks_skip_the_inpainter_and_full_masks_say_so() {
     let frames: Vec<Rgb8> = (0..4).map(|i| flat(8, 40 * i as u8 + 10)).collect();
     let clip = f.clip_from_images((0..4).map(|i| format!("f{i}")).collect(), &frames, &masks).unwrap();
     let all = f.factorize_clip(&clip, 30.0, &mut |_, _| {}).unwrap();
-    assert_eq!(*calls.lock().unwrap(), [vec![1, 2, 3, 0], vec![0, 1, 3, 2], vec![0, 1, 2, 3]], "frame 1 (empty mask) never reaches the inpainter");
+    assert_eq!(
+        *calls.lock().unwrap(),
+        [vec![1, 2, 3, 0], vec![0, 1, 3, 2], vec![0, 1, 2, 3]],
+        "frame 1 (empty mask) never reaches the inpainter"
+    );
     assert_eq!(all[1].env, clip.frames[1].rgb);
     assert_eq!((all[1].point, all[1].abstraction.clone()), (None, clip.frames[1].rgb.clone()));
     assert!(all[1].notice().unwrap().contains("empty"));
@@ -194,8 +208,10 @@ fn temporal_inpainter_matches_its_cpu_reference_across_batches() {
     let got = baseline.inpaint(&clip.frames, &orders, &mut |_, _| {}).unwrap();
     for (o, img) in orders.iter().zip(&got) {
         let slots: Vec<&PreparedFrame> = o.iter().map(|&i| &clip.frames[i]).collect();
-        let chw: Vec<f32> = slots.iter().flat_map(|f| (0..3).flat_map(move |c| f.rgb.data.chunks_exact(3).map(move |p| f32::from(p[c])))).collect();
-        let masks: Vec<f32> = slots.iter().flat_map(|f| Mask::from_image(&f.mask).data.into_iter().map(|m| f32::from(u8::from(m)))).collect();
+        let chw: Vec<f32> =
+            slots.iter().flat_map(|f| (0..3).flat_map(move |c| f.rgb.data.chunks_exact(3).map(move |p| f32::from(p[c])))).collect();
+        let masks: Vec<f32> =
+            slots.iter().flat_map(|f| Mask::from_image(&f.mask).data.into_iter().map(|m| f32::from(u8::from(m)))).collect();
         let want = temporal_fill_ref(&chw, &masks, [1, 4, 16, 16], baseline.sweeps);
         for (p, px) in img.data.chunks_exact(3).enumerate() {
             for c in 0..3 {
@@ -215,7 +231,10 @@ fn temporal_baseline_recovers_what_the_context_shows() {
         check_consistent(r, frame, f.dot.colour);
         let gt = vidm::pipeline::preprocess::maximal_crop_to_shape(&synth.gt[r.target()], 64);
         masked.push(psnr(&r.env, &gt, Some(&r.mask)).unwrap());
-        let black = Rgb8 { data: r.env.data.iter().zip(&r.mask.to_image().data).map(|(&v, &m)| if m == 0 { v } else { 0 }).collect(), ..r.env.clone() };
+        let black = Rgb8 {
+            data: r.env.data.iter().zip(&r.mask.to_image().data).map(|(&v, &m)| if m == 0 { v } else { 0 }).collect(),
+            ..r.env.clone()
+        };
         assert!(masked.last().unwrap() > &psnr(&black, &gt, Some(&r.mask)).unwrap(), "better than leaving the hole black");
     }
     let mean = masked.iter().sum::<f64>() / masked.len() as f64;

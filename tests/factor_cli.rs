@@ -84,7 +84,25 @@ fn factor_with_the_baseline_labels_it_and_samples_a_video() {
     image::open(masks.join("frame_0003.png")).unwrap().to_luma8().save(masks.join("frame_0003.png")).unwrap();
     image::open(masks.join("frame_0005.png")).unwrap().to_rgba8().save(masks.join("frame_0005.png")).unwrap();
     let out = dir.join("out");
-    let (ok, log) = vidm(&["factor", "--frames", s(&frames), "--masks", s(&masks), "--out", s(&out), "--inpainter", "temporal", "--size", "64", "--fps", "4", "--dot-radius", "2", "--dot-colour", "255,0,0"]);
+    let (ok, log) = vidm(&[
+        "factor",
+        "--frames",
+        s(&frames),
+        "--masks",
+        s(&masks),
+        "--out",
+        s(&out),
+        "--inpainter",
+        "temporal",
+        "--size",
+        "64",
+        "--fps",
+        "4",
+        "--dot-radius",
+        "2",
+        "--dot-colour",
+        "255,0,0",
+    ]);
     assert!(ok, "{log}");
     assert!(log.contains("9 frames at 4 fps: context frames 3 apart") && log.contains("temporal baseline (not VIDM)"), "{log}");
     let csv = std::fs::read_to_string(out.join("points.csv")).unwrap();
@@ -106,7 +124,21 @@ fn factor_errors_name_the_problem() {
     let out = dir.join("out");
     let (ok, log) = vidm(&["factor", "--frames", s(&frames), "--masks", s(&masks), "--out", s(&out)]);
     assert!(!ok && log.contains("--inpainter temporal"), "no weights and no --inpainter: {log}");
-    let base = |f: &Path, m: &Path| vec!["factor".to_string(), "--frames".into(), s(f).into(), "--masks".into(), s(m).into(), "--out".into(), s(&out).into(), "--inpainter".into(), "temporal".into(), "--size".into(), "32".into()];
+    let base = |f: &Path, m: &Path| {
+        vec![
+            "factor".to_string(),
+            "--frames".into(),
+            s(f).into(),
+            "--masks".into(),
+            s(m).into(),
+            "--out".into(),
+            s(&out).into(),
+            "--inpainter".into(),
+            "temporal".into(),
+            "--size".into(),
+            "32".into(),
+        ]
+    };
     let run = |args: Vec<String>| vidm(&args.iter().map(String::as_str).collect::<Vec<_>>());
     std::fs::remove_file(frames.join("frame_0000.png")).unwrap();
     std::fs::remove_file(masks.join("frame_0000.png")).unwrap();
@@ -136,13 +168,21 @@ fn batch_shards_resume_and_report_bad_clips() {
     }
     std::fs::remove_dir_all(dir.join("c/masks")).unwrap();
     let manifest = dir.join("clips.txt");
-    std::fs::write(&manifest, "# four clips, c has no masks\na/raw a/masks\nb/raw b/masks clip_b\n\nc/raw c/masks\nd/raw d/masks\n").unwrap();
+    std::fs::write(&manifest, "# four clips, c has no masks\na/raw a/masks\nb/raw b/masks clip_b\n\nc/raw c/masks\nd/raw d/masks\n")
+        .unwrap();
     let out = dir.join("out");
-    let args = |shard: &'static str| -> Vec<String> { ["batch", "--manifest", s(&manifest), "--shard", shard, "--out", s(&out), "--inpainter", "temporal", "--size", "32", "--fps", "4"].map(String::from).to_vec() };
+    let args = |shard: &'static str| -> Vec<String> {
+        ["batch", "--manifest", s(&manifest), "--shard", shard, "--out", s(&out), "--inpainter", "temporal", "--size", "32", "--fps", "4"]
+            .map(String::from)
+            .to_vec()
+    };
     let run = |shard| vidm(&args(shard).iter().map(String::as_str).collect::<Vec<_>>());
     // Shard 0/2 is clips 0 and 2 (a, c): a is done, c fails and the run says so.
     let (ok, log) = run("0/2");
-    assert!(!ok && log.contains("1 done, 0 skipped (already finished), 1 failed") && log.contains("c_raw") && log.contains("clips.txt:5"), "{log}");
+    assert!(
+        !ok && log.contains("1 done, 0 skipped (already finished), 1 failed") && log.contains("c_raw") && log.contains("clips.txt:5"),
+        "{log}"
+    );
     assert!(out.join("a_raw/points.csv").is_file() && !out.join("clip_b").exists() && !out.join("c_raw").exists());
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("batch-shard-0-of-2.json")).unwrap()).unwrap();
     assert_eq!(summary["failed"][0]["clip"], "c_raw");
@@ -151,7 +191,11 @@ fn batch_shards_resume_and_report_bad_clips() {
     let before = std::fs::metadata(out.join("a_raw/env/frame_0000.png")).unwrap().modified().unwrap();
     let (ok, log) = run("0/2");
     assert!(!ok && log.contains("0 done, 1 skipped"), "{log}");
-    assert_eq!(std::fs::metadata(out.join("a_raw/env/frame_0000.png")).unwrap().modified().unwrap(), before, "a finished clip is not redone");
+    assert_eq!(
+        std::fs::metadata(out.join("a_raw/env/frame_0000.png")).unwrap().modified().unwrap(),
+        before,
+        "a finished clip is not redone"
+    );
     // Shard 1/2 is b and d.
     let (ok, log) = run("1/2");
     assert!(ok && log.contains("2 done, 0 skipped"), "{log}");
@@ -170,7 +214,8 @@ fn eval_matches_hand_computed_values() {
     save_png(&dir.join("gt/f0.png"), &img(&[50, 60, 80, 80])).unwrap();
     save_png(&dir.join("masks/f0.png"), &img(&[0, 0, 255, 0])).unwrap();
     let json = dir.join("metrics.json");
-    let (ok, log) = vidm(&["eval", "--pred", s(&dir.join("pred")), "--gt", s(&dir.join("gt")), "--masks", s(&dir.join("masks")), "--json", s(&json)]);
+    let (ok, log) =
+        vidm(&["eval", "--pred", s(&dir.join("pred")), "--gt", s(&dir.join("gt")), "--masks", s(&dir.join("masks")), "--json", s(&json)]);
     assert!(ok, "{log}");
     assert!(log.contains("PSNR mask") && log.contains("28.13") && log.contains("34.15"), "{log}");
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -194,7 +239,8 @@ fn demo_prints_metrics_that_eval_reproduces() {
     let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(metrics["inpainter"], "temporal baseline (not VIDM)");
     let json = out.join("again.json");
-    let (ok, log) = vidm(&["eval", "--pred", s(&out.join("env")), "--gt", s(&out.join("gt")), "--masks", s(&out.join("mask")), "--json", s(&json)]);
+    let (ok, log) =
+        vidm(&["eval", "--pred", s(&out.join("env")), "--gt", s(&out.join("gt")), "--masks", s(&out.join("mask")), "--json", s(&json)]);
     assert!(ok, "{log}");
     let again: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for key in ["psnr_masked", "ssim_masked", "psnr", "ssim"] {

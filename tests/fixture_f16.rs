@@ -72,7 +72,12 @@ fn f16_ddim_20_steps_within_tolerance() {
     let diffs: Vec<i32> = out.generated.data.iter().zip(&want).map(|(&a, &b)| (a as i32 - b as i32).abs()).collect();
     let share_over = |level: i32| diffs.iter().filter(|&&d| d > level).count() as f64 / diffs.len() as f64;
     let worst = diffs.iter().copied().max().unwrap_or(0);
-    println!("f16 rgb_u8: {:.2} % of pixel values differ, {:.2} % by more than 1, {:.2} % by more than 2, at most {worst}", 100.0 * share_over(0), 100.0 * share_over(1), 100.0 * share_over(2));
+    println!(
+        "f16 rgb_u8: {:.2} % of pixel values differ, {:.2} % by more than 1, {:.2} % by more than 2, at most {worst}",
+        100.0 * share_over(0),
+        100.0 * share_over(1),
+        100.0 * share_over(2)
+    );
     assert!(share_over(1) <= 0.08 && worst <= 32, "f16 rgb_u8: {:.2} % differ by more than 1, by up to {worst}", 100.0 * share_over(1));
 }
 

@@ -94,7 +94,15 @@ fn replay(prefix: &str, targets: &[usize]) {
     let frames = frames(S);
     let noise = NoiseInput::Given { x_t: r(&format!("{prefix}.x_T")), noise: r(&format!("{prefix}.noise")) };
     let out = e.inpaint(&frames, targets, 20, 1.0, noise, &mut |_| {}).unwrap();
-    let rows = |key: &str| -> Vec<f32> { out.iter().flat_map(|o| match key { "cond" => o.cond.clone(), "latent" => o.latent.clone(), _ => o.decoded.clone() }).collect() };
+    let rows = |key: &str| -> Vec<f32> {
+        out.iter()
+            .flat_map(|o| match key {
+                "cond" => o.cond.clone(),
+                "latent" => o.latent.clone(),
+                _ => o.decoded.clone(),
+            })
+            .collect()
+    };
     let cond_key = if prefix == "ddim" { "cond".to_string() } else { format!("{prefix}.cond") };
     assert_rel(&rows("cond"), &r(&cond_key), 5e-5, &format!("{prefix} cond"));
     assert_rel(&rows("latent"), &r(&format!("{prefix}.samples")), 1e-4, &format!("{prefix} samples"));

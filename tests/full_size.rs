@@ -15,7 +15,8 @@ fn full_size_model_fits_the_adapter() {
     assert!(largest.key.ends_with(".0.in_layers.2.weight") && largest.key.contains("output_blocks."), "{}", largest.key);
     assert_eq!(largest.shape.iter().product::<usize>() * 4, 75_497_472, "75.5 MB");
     let mut engine = Engine::random(cfg, 1, &EngineOptions::default()).unwrap_or_else(|e| panic!("{e}"));
-    let unet_params: usize = parts.params.iter().filter(|p| p.key.starts_with("model.diffusion_model")).map(|p| p.shape.iter().product::<usize>()).sum();
+    let unet_params: usize =
+        parts.params.iter().filter(|p| p.key.starts_with("model.diffusion_model")).map(|p| p.shape.iter().product::<usize>()).sum();
     assert_eq!(unet_params, 387_508_227, "U-Net parameter count (VIDM-SPEC §8.1)");
     let sampler = engine.sampler(1, 200).unwrap_or_else(|e| panic!("{e}"));
     println!("full-size U-Net step: {} dispatches", sampler.dispatches());

@@ -20,7 +20,11 @@ fn kernels() -> Vec<Kernel> {
         .flat_map(|k| {
             let aliases = storage_aliases(k.family);
             let typed = move |dtype| aliases.iter().fold(k.clone(), |k, a| k.ty(a, dtype));
-            if aliases.is_empty() { vec![typed(DType::F32)] } else { vec![typed(DType::F32), typed(DType::F16)] }
+            if aliases.is_empty() {
+                vec![typed(DType::F32)]
+            } else {
+                vec![typed(DType::F32), typed(DType::F16)]
+            }
         })
         .collect()
 }
@@ -32,7 +36,8 @@ fn untyped() -> Vec<Kernel> {
             for res in [false, true] {
                 for (norm, silu) in [(false, false), (true, false), (true, true)] {
                     for entry in ["conv2d", "conv2d_tiled"] {
-                        let kernel = Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res);
+                        let kernel =
+                            Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res);
                         all.push(kernel.flag("NORM_INPUT", norm).flag("SILU", silu));
                     }
                 }

@@ -19,8 +19,7 @@ pub struct Archive<'a> {
 
 impl<'a> Archive<'a> {
     pub fn open(path: &'a Path, file: &'a [u8]) -> Result<Self, CheckpointError> {
-        let zip = ZipArchive::new(Cursor::new(file))
-            .map_err(|source| CheckpointError::Zip { path: path.to_owned(), source })?;
+        let zip = ZipArchive::new(Cursor::new(file)).map_err(|source| CheckpointError::Zip { path: path.to_owned(), source })?;
         let pickle_name = zip
             .file_names()
             .filter_map(Result::ok)
@@ -50,10 +49,7 @@ impl<'a> Archive<'a> {
         };
         match &self.file[range] {
             b"little" => Ok(()),
-            order => Err(CheckpointError::ByteOrder {
-                path: self.path.to_owned(),
-                order: String::from_utf8_lossy(order).into_owned(),
-            }),
+            order => Err(CheckpointError::ByteOrder { path: self.path.to_owned(), order: String::from_utf8_lossy(order).into_owned() }),
         }
     }
 
@@ -77,10 +73,7 @@ impl<'a> Archive<'a> {
         let end = start.zip(len).and_then(|(start, len)| start.checked_add(len));
         match start.zip(end) {
             Some((start, end)) if end <= self.file.len() => Ok(Some(start..end)),
-            _ => Err(CheckpointError::EntryOutOfBounds {
-                path: path.to_owned(),
-                entry: name.to_string(),
-            }),
+            _ => Err(CheckpointError::EntryOutOfBounds { path: path.to_owned(), entry: name.to_string() }),
         }
     }
 

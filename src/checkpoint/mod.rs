@@ -31,15 +31,11 @@ pub enum CheckpointError {
     MissingDataPkl { path: PathBuf },
     #[error("{path}: the zip has no entry {entry}")]
     MissingEntry { path: PathBuf, entry: String },
-    #[error(
-        "{path}: entry {entry} is compressed ({method}); torch.save stores entries uncompressed"
-    )]
+    #[error("{path}: entry {entry} is compressed ({method}); torch.save stores entries uncompressed")]
     CompressedEntry { path: PathBuf, entry: String, method: String },
     #[error("{path}: entry {entry} extends past the end of the file (truncated?)")]
     EntryOutOfBounds { path: PathBuf, entry: String },
-    #[error(
-        "{path}: storages were written with byte order {order:?}; only little-endian is supported"
-    )]
+    #[error("{path}: storages were written with byte order {order:?}; only little-endian is supported")]
     ByteOrder { path: PathBuf, order: String },
     #[error("{path}: malformed data.pkl at byte {offset}: {problem}")]
     Pickle { path: PathBuf, offset: usize, problem: PickleProblem },
@@ -53,9 +49,7 @@ pub enum CheckpointError {
     MalformedTensor { path: PathBuf, name: String, problem: &'static str },
     #[error("{path}: tensor {name} has unsupported storage type {storage_type}")]
     UnsupportedStorage { path: PathBuf, name: String, storage_type: String },
-    #[error(
-        "{path}: tensor {name} needs {needed} elements of storage {key}, which holds {available}"
-    )]
+    #[error("{path}: tensor {name} needs {needed} elements of storage {key}, which holds {available}")]
     StorageTooShort { path: PathBuf, name: String, key: String, needed: usize, available: usize },
     #[error("{path}: tensor {name} is too large to address or allocate")]
     TensorTooLarge { path: PathBuf, name: String },
@@ -167,14 +161,12 @@ impl Checkpoint {
         let file = unsafe { Mmap::map(&file) }.map_err(io_error)?;
         let mut archive = Archive::open(path, &file)?;
         archive.check_byte_order()?;
-        let pickle =
-            pickle::parse(archive.data_pkl()?).map_err(|failure| CheckpointError::Pickle {
-                path: path.to_owned(),
-                offset: failure.offset,
-                problem: failure.problem,
-            })?;
-        let (names, tensors) =
-            Loader { path, archive, storages: HashMap::new() }.state_dict(&pickle)?;
+        let pickle = pickle::parse(archive.data_pkl()?).map_err(|failure| CheckpointError::Pickle {
+            path: path.to_owned(),
+            offset: failure.offset,
+            problem: failure.problem,
+        })?;
+        let (names, tensors) = Loader { path, archive, storages: HashMap::new() }.state_dict(&pickle)?;
         Ok(Checkpoint { path: path.to_owned(), file, names, tensors })
     }
 
@@ -205,26 +197,18 @@ impl Checkpoint {
         let size = info.dtype.size_bytes();
         let mut out = self.allocate(name, info.numel() * size)?;
         let storage = &self.file[info.storage_bytes.clone()];
-        info.for_each_run(|start, len| {
-            out.extend_from_slice(&storage[start * size..(start + len) * size])
-        });
+        info.for_each_run(|start, len| out.extend_from_slice(&storage[start * size..(start + len) * size]));
         Ok(out)
     }
 
     fn tensor(&self, name: &str) -> Result<&TensorInfo, CheckpointError> {
-        self.info(name).ok_or_else(|| CheckpointError::UnknownTensor {
-            path: self.path.clone(),
-            name: name.to_string(),
-        })
+        self.info(name).ok_or_else(|| CheckpointError::UnknownTensor { path: self.path.clone(), name: name.to_string() })
     }
 
     /// Fails with an error instead of aborting when memory runs out.
     fn allocate<T>(&self, name: &str, len: usize) -> Result<Vec<T>, CheckpointError> {
         let mut out = Vec::new();
-        out.try_reserve_exact(len).map_err(|_| CheckpointError::TensorTooLarge {
-            path: self.path.clone(),
-            name: name.to_string(),
-        })?;
+        out.try_reserve_exact(len).map_err(|_| CheckpointError::TensorTooLarge { path: self.path.clone(), name: name.to_string() })?;
         Ok(out)
     }
 }
@@ -241,10 +225,7 @@ fn extend_f32(out: &mut Vec<f32>, dtype: Dtype, bytes: &[u8]) {
     }
 }
 
-fn decode<const N: usize>(
-    bytes: &[u8],
-    to_f32: fn([u8; N]) -> f32,
-) -> impl Iterator<Item = f32> + '_ {
+fn decode<const N: usize>(bytes: &[u8], to_f32: fn([u8; N]) -> f32) -> impl Iterator<Item = f32> + '_ {
     bytes.as_chunks::<N>().0.iter().map(move |&b| to_f32(b))
 }
 
@@ -260,18 +241,14 @@ type Tensors = (Vec<String>, HashMap<String, TensorInfo>);
 
 impl Loader<'_> {
     fn state_dict(mut self, pickle: &pickle::Pickle) -> Result<Tensors, CheckpointError> {
-        let entries = record::state_dict(pickle).map_err(|problem| {
-            CheckpointError::NoStateDict { path: self.path.to_owned(), problem }
-        })?;
+        let entries = record::state_dict(pickle).map_err(|problem| CheckpointError::NoStateDict { path: self.path.to_owned(), problem })?;
         let mut names = Vec::new();
         let mut tensors = HashMap::new();
         for &(key, value) in entries {
-            let name = pickle.as_str(key).ok_or_else(|| CheckpointError::NonStringKey {
-                path: self.path.to_owned(),
-                key: pickle.describe(key),
-            })?;
-            let record =
-                record::tensor(pickle, value).map_err(|error| self.record_error(name, error))?;
+            let name = pickle
+                .as_str(key)
+                .ok_or_else(|| CheckpointError::NonStringKey { path: self.path.to_owned(), key: pickle.describe(key) })?;
+            let record = record::tensor(pickle, value).map_err(|error| self.record_error(name, error))?;
             let info = self.locate(name, record)?;
             // A repeated key replaces the value but keeps its place, as in Python.
             if tensors.insert(name.to_string(), info).is_none() {
@@ -285,21 +262,14 @@ impl Loader<'_> {
         let (path, name) = (self.path.to_owned(), name.to_string());
         match error {
             RecordError::NotATensor(found) => CheckpointError::NotATensor { path, name, found },
-            RecordError::Malformed(problem) => {
-                CheckpointError::MalformedTensor { path, name, problem }
-            }
-            RecordError::UnsupportedStorage(storage_type) => {
-                CheckpointError::UnsupportedStorage { path, name, storage_type }
-            }
+            RecordError::Malformed(problem) => CheckpointError::MalformedTensor { path, name, problem },
+            RecordError::UnsupportedStorage(storage_type) => CheckpointError::UnsupportedStorage { path, name, storage_type },
         }
     }
 
     /// Checks that the storage entry holds every element the tensor addresses.
     fn locate(&mut self, name: &str, record: TensorRecord) -> Result<TensorInfo, CheckpointError> {
-        let too_large = || CheckpointError::TensorTooLarge {
-            path: self.path.to_owned(),
-            name: name.to_string(),
-        };
+        let too_large = || CheckpointError::TensorTooLarge { path: self.path.to_owned(), name: name.to_string() };
         let size = record.dtype.size_bytes();
         let numel = checked_product(&record.shape).ok_or_else(too_large)?;
         numel.checked_mul(size).ok_or_else(too_large)?;
@@ -348,8 +318,6 @@ fn elements_needed(record: &TensorRecord) -> Option<usize> {
         .shape
         .iter()
         .zip(&record.stride)
-        .try_fold(record.storage_offset, |last, (&size, &stride)| {
-            last.checked_add((size - 1).checked_mul(stride)?)
-        })?;
+        .try_fold(record.storage_offset, |last, (&size, &stride)| last.checked_add((size - 1).checked_mul(stride)?))?;
     last.checked_add(1)
 }

@@ -202,13 +202,8 @@ impl Pickle {
 }
 
 pub fn parse(data: &[u8]) -> Result<Pickle, PickleFailure> {
-    let mut machine = Machine {
-        input: Input { data, pos: 0 },
-        objects: Vec::new(),
-        stack: Vec::new(),
-        marks: Vec::new(),
-        memo: HashMap::new(),
-    };
+    let mut machine =
+        Machine { input: Input { data, pos: 0 }, objects: Vec::new(), stack: Vec::new(), marks: Vec::new(), memo: HashMap::new() };
     loop {
         let offset = machine.input.pos;
         let fail = |problem| PickleFailure { offset, problem };
@@ -481,9 +476,7 @@ impl Machine<'_> {
         let name = self.pop()?;
         let module = self.pop()?;
         match (&self.objects[module], &self.objects[name]) {
-            (Object::Str(module), Object::Str(name)) => {
-                Ok(Object::Global { module: module.clone(), name: name.clone() })
-            }
+            (Object::Str(module), Object::Str(name)) => Ok(Object::Global { module: module.clone(), name: name.clone() }),
             _ => Err(PickleProblem::StackGlobalNotStrings),
         }
     }

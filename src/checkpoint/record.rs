@@ -29,9 +29,7 @@ pub fn state_dict(pickle: &Pickle) -> Result<&[(ObjId, ObjId)], String> {
     };
     let nested = top.iter().find(|&&(key, _)| pickle.as_str(key) == Some("state_dict"));
     match nested {
-        Some(&(_, value)) => pickle
-            .as_dict(value)
-            .ok_or_else(|| format!("'state_dict' is {}, not a dict", pickle.describe(value))),
+        Some(&(_, value)) => pickle.as_dict(value).ok_or_else(|| format!("'state_dict' is {}, not a dict", pickle.describe(value))),
         None if top.iter().any(|&(_, value)| is_tensor(pickle, value)) => Ok(top),
         None => Err("the top-level dict has no 'state_dict' key and no tensors".into()),
     }
@@ -52,9 +50,7 @@ enum Rebuild {
 fn rebuild_function(pickle: &Pickle, callable: ObjId) -> Option<Rebuild> {
     match pickle.as_global(callable)? {
         ("torch._utils", "_rebuild_tensor_v2") => Some(Rebuild::Tensor),
-        ("torch._utils", "_rebuild_parameter" | "_rebuild_parameter_with_state") => {
-            Some(Rebuild::Parameter)
-        }
+        ("torch._utils", "_rebuild_parameter" | "_rebuild_parameter_with_state") => Some(Rebuild::Parameter),
         _ => None,
     }
 }
@@ -69,18 +65,12 @@ pub fn tensor(pickle: &Pickle, id: ObjId) -> Result<TensorRecord, RecordError> {
         Rebuild::Tensor => rebuild_tensor(pickle, *args),
         Rebuild::Parameter => {
             // The data must be a plain tensor: no nesting, so no deep recursion.
-            let data =
-                first_arg(pickle, *args).ok_or(RecordError::Malformed("parameter without data"))?;
+            let data = first_arg(pickle, *args).ok_or(RecordError::Malformed("parameter without data"))?;
             match pickle.get(data) {
-                Object::Call { callable, args }
-                    if matches!(rebuild_function(pickle, *callable), Some(Rebuild::Tensor)) =>
-                {
+                Object::Call { callable, args } if matches!(rebuild_function(pickle, *callable), Some(Rebuild::Tensor)) => {
                     rebuild_tensor(pickle, *args)
                 }
-                _ => Err(RecordError::NotATensor(format!(
-                    "a parameter of {}",
-                    pickle.describe(data)
-                ))),
+                _ => Err(RecordError::NotATensor(format!("a parameter of {}", pickle.describe(data)))),
             }
         }
     }
@@ -93,15 +83,11 @@ fn first_arg(pickle: &Pickle, args: ObjId) -> Option<ObjId> {
 /// `_rebuild_tensor_v2(storage, storage_offset, size, stride, requires_grad, hooks[, metadata])`.
 fn rebuild_tensor(pickle: &Pickle, args: ObjId) -> Result<TensorRecord, RecordError> {
     let args = pickle.as_tuple(args).filter(|args| args.len() >= 4);
-    let args =
-        args.ok_or(RecordError::Malformed("_rebuild_tensor_v2 needs at least 4 arguments"))?;
+    let args = args.ok_or(RecordError::Malformed("_rebuild_tensor_v2 needs at least 4 arguments"))?;
     let (dtype, storage_key, storage_numel) = storage(pickle, args[0])?;
-    let storage_offset = index(pickle.as_int(args[1]))
-        .ok_or(RecordError::Malformed("storage offset is not a non-negative int"))?;
-    let shape = indices(pickle, args[2])
-        .ok_or(RecordError::Malformed("size is not a tuple of non-negative ints"))?;
-    let stride = indices(pickle, args[3])
-        .ok_or(RecordError::Malformed("stride is not a tuple of non-negative ints"))?;
+    let storage_offset = index(pickle.as_int(args[1])).ok_or(RecordError::Malformed("storage offset is not a non-negative int"))?;
+    let shape = indices(pickle, args[2]).ok_or(RecordError::Malformed("size is not a tuple of non-negative ints"))?;
+    let stride = indices(pickle, args[3]).ok_or(RecordError::Malformed("stride is not a tuple of non-negative ints"))?;
     if shape.len() != stride.len() {
         return Err(RecordError::Malformed("size and stride differ in length"));
     }
@@ -110,9 +96,7 @@ fn rebuild_tensor(pickle: &Pickle, args: ObjId) -> Result<TensorRecord, RecordEr
 
 /// The persistent id `('storage', <torch.XStorage>, key, location, numel)`.
 fn storage(pickle: &Pickle, id: ObjId) -> Result<(Dtype, String, usize), RecordError> {
-    let malformed = RecordError::Malformed(
-        "storage is not a ('storage', type, key, location, numel) persistent id",
-    );
+    let malformed = RecordError::Malformed("storage is not a ('storage', type, key, location, numel) persistent id");
     let Object::PersistentId(pid) = pickle.get(id) else {
         return Err(malformed);
     };

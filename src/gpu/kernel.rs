@@ -167,10 +167,9 @@ impl Gpu {
         }
         kernel.validate()?;
         let source = kernel.source()?;
-        let module = self.wgpu().create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(&key),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
+        let module = self
+            .wgpu()
+            .create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(&key), source: wgpu::ShaderSource::Wgsl(source.into()) });
         let pipeline = Arc::new(self.wgpu().create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&key),
             layout: None,

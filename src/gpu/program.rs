@@ -108,7 +108,8 @@ impl Program {
             return Ok(None);
         }
         let n = self.dispatches.len() as u32;
-        let queries = gpu.wgpu().create_query_set(&wgpu::QuerySetDescriptor { label: Some("profile"), ty: wgpu::QueryType::Timestamp, count: 2 * n });
+        let queries =
+            gpu.wgpu().create_query_set(&wgpu::QuerySetDescriptor { label: Some("profile"), ty: wgpu::QueryType::Timestamp, count: 2 * n });
         let resolved = gpu.wgpu().create_buffer(&wgpu::BufferDescriptor {
             label: Some("profile"),
             size: 16 * n as u64,
@@ -117,8 +118,13 @@ impl Program {
         });
         let mut encoder = gpu.wgpu().create_command_encoder(&Default::default());
         for (i, d) in self.dispatches.iter().enumerate() {
-            let writes = wgpu::ComputePassTimestampWrites { query_set: &queries, beginning_of_pass_write_index: Some(2 * i as u32), end_of_pass_write_index: Some(2 * i as u32 + 1) };
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&d.label), timestamp_writes: Some(writes) });
+            let writes = wgpu::ComputePassTimestampWrites {
+                query_set: &queries,
+                beginning_of_pass_write_index: Some(2 * i as u32),
+                end_of_pass_write_index: Some(2 * i as u32 + 1),
+            };
+            let mut pass =
+                encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&d.label), timestamp_writes: Some(writes) });
             pass.set_pipeline(&d.pipeline);
             pass.set_bind_group(0, &d.bind_group, &[]);
             let [x, y, z] = d.groups;
@@ -130,7 +136,9 @@ impl Program {
         let words = ticks.read_u32(gpu)?;
         let period = gpu.queue().get_timestamp_period() as f64;
         let stamp = |i: usize| (words[2 * i] as u64 | (words[2 * i + 1] as u64) << 32) as f64;
-        Ok(Some(self.dispatches.iter().enumerate().map(|(i, d)| (d.label.clone(), (stamp(2 * i + 1) - stamp(2 * i)) * period / 1e6)).collect()))
+        Ok(Some(
+            self.dispatches.iter().enumerate().map(|(i, d)| (d.label.clone(), (stamp(2 * i + 1) - stamp(2 * i)) * period / 1e6)).collect(),
+        ))
     }
 
     pub fn is_empty(&self) -> bool {

@@ -58,9 +58,7 @@ fn f32_bytes(data: &[f32], dtype: DType) -> Cow<'_, [u8]> {
     }
 }
 
-const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
-    .union(wgpu::BufferUsages::COPY_DST)
-    .union(wgpu::BufferUsages::COPY_SRC);
+const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE.union(wgpu::BufferUsages::COPY_DST).union(wgpu::BufferUsages::COPY_SRC);
 
 impl Tensor {
     pub fn numel(&self) -> usize {
@@ -120,11 +118,7 @@ impl Tensor {
         assert_eq!(bytes.len() as u64, dtype.padded_bytes(shape.iter().product()), "{label}: data does not match shape {shape:?}");
         gpu.check_binding(label, bytes.len() as u64)?;
         let contents: &[u8] = if bytes.is_empty() { &[0; 4] } else { bytes };
-        let buffer = gpu.wgpu().create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents,
-            usage: STORAGE,
-        });
+        let buffer = gpu.wgpu().create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: STORAGE });
         Ok(Tensor { buffer: Arc::new(buffer), shape: shape.to_vec(), dtype })
     }
 
@@ -165,9 +159,7 @@ impl Tensor {
             let _ = tx.send(r);
         });
         gpu.wait()?;
-        rx.recv()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        rx.recv().map_err(|e| GpuError::Readback(e.to_string()))?.map_err(|e| GpuError::Readback(e.to_string()))?;
         let view = slice.get_mapped_range().map_err(|e| GpuError::Readback(e.to_string()))?;
         Ok(view.to_vec())
     }

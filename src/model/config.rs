@@ -7,7 +7,8 @@ use std::path::Path;
 pub const DEFAULT_CONFIG_YAML: &str = include_str!("inpaint_4frame.yaml");
 
 /// Named configs: `full` (the authors'), `medium` (1/64 of its cost) and `tiny` (the fixture's, ~1/1000).
-pub const PRESETS: &[(&str, &str)] = &[("full", DEFAULT_CONFIG_YAML), ("medium", include_str!("presets/medium.yaml")), ("tiny", include_str!("presets/tiny.yaml"))];
+pub const PRESETS: &[(&str, &str)] =
+    &[("full", DEFAULT_CONFIG_YAML), ("medium", include_str!("presets/medium.yaml")), ("tiny", include_str!("presets/tiny.yaml"))];
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -163,7 +164,9 @@ impl ModelConfig {
             return unsupported("unet dims must be 3 with a 'conv' dim_join");
         }
         if u.use_scale_shift_norm || !u.resblock_updown || u.use_spatial_transformer || u.use_new_attention_order {
-            return unsupported("use_scale_shift_norm, use_spatial_transformer and use_new_attention_order must be off, resblock_updown on");
+            return unsupported(
+                "use_scale_shift_norm, use_spatial_transformer and use_new_attention_order must be off, resblock_updown on",
+            );
         }
         if dd.double_z || !dd.attn_resolutions.is_empty() {
             return unsupported("VQ double_z and attention are not part of VIDM");
@@ -212,7 +215,14 @@ impl ModelConfig {
             return Err(format!("image_size {} is not divisible by 2^{}", u.image_size, levels - 1));
         }
         if u.in_channels != 2 * v.embed_dim + 1 || u.out_channels != v.embed_dim {
-            return Err(format!("U-Net in/out channels {}/{} do not fit embed_dim {} (expected {}/{})", u.in_channels, u.out_channels, v.embed_dim, 2 * v.embed_dim + 1, v.embed_dim));
+            return Err(format!(
+                "U-Net in/out channels {}/{} do not fit embed_dim {} (expected {}/{})",
+                u.in_channels,
+                u.out_channels,
+                v.embed_dim,
+                2 * v.embed_dim + 1,
+                v.embed_dim
+            ));
         }
         let widths = u.channel_mult.iter().map(|m| m * u.model_channels).chain(v.ch_mult.iter().map(|m| m * v.ch));
         if let Some(c) = widths.clone().find(|c| c % 32 != 0) {
@@ -236,10 +246,28 @@ impl ModelConfig {
         if u.num_res_blocks > MAX_BLOCKS || v.num_res_blocks > MAX_BLOCKS {
             return Err(format!("num_res_blocks above {MAX_BLOCKS}"));
         }
-        let widths = u.channel_mult.iter().map(|m| m.saturating_mul(u.model_channels)).chain(v.ch_mult.iter().map(|m| m.saturating_mul(v.ch)));
-        let named = [("model_channels", u.model_channels), ("in_channels", u.in_channels), ("out_channels", u.out_channels), ("num_heads", u.num_heads), ("frames", u.frames), ("image_size", u.image_size)];
-        let named = named.into_iter().chain([("ch", v.ch), ("VQ in_channels", v.in_channels), ("out_ch", v.out_ch), ("z_channels", v.z_channels), ("embed_dim", v.embed_dim), ("n_embed", v.n_embed), ("resolution", v.resolution), ("timesteps", self.timesteps)]);
-        let mut all = named.chain(widths.map(|w| ("a level's channel count", w))).chain(u.num_head_channels.map(|c| ("num_head_channels", c)));
+        let widths =
+            u.channel_mult.iter().map(|m| m.saturating_mul(u.model_channels)).chain(v.ch_mult.iter().map(|m| m.saturating_mul(v.ch)));
+        let named = [
+            ("model_channels", u.model_channels),
+            ("in_channels", u.in_channels),
+            ("out_channels", u.out_channels),
+            ("num_heads", u.num_heads),
+            ("frames", u.frames),
+            ("image_size", u.image_size),
+        ];
+        let named = named.into_iter().chain([
+            ("ch", v.ch),
+            ("VQ in_channels", v.in_channels),
+            ("out_ch", v.out_ch),
+            ("z_channels", v.z_channels),
+            ("embed_dim", v.embed_dim),
+            ("n_embed", v.n_embed),
+            ("resolution", v.resolution),
+            ("timesteps", self.timesteps),
+        ]);
+        let mut all =
+            named.chain(widths.map(|w| ("a level's channel count", w))).chain(u.num_head_channels.map(|c| ("num_head_channels", c)));
         match all.find(|&(_, n)| n == 0 || n > MAX_SIZE) {
             Some((name, n)) => Err(format!("{name} {n} is outside 1..={MAX_SIZE}")),
             None => Ok(()),
@@ -252,7 +280,8 @@ impl ModelConfig {
     fn check_heads(&self) -> Result<(), String> {
         let u = &self.unet;
         let deepest = u.channel_mult.len() - 1;
-        let attended = u.channel_mult.iter().enumerate().filter(|&(level, _)| level == deepest || u.attention_resolutions.contains(&(1 << level)));
+        let attended =
+            u.channel_mult.iter().enumerate().filter(|&(level, _)| level == deepest || u.attention_resolutions.contains(&(1 << level)));
         for (_, mult) in attended {
             let ch = mult * u.model_channels;
             let split = match u.num_head_channels {

@@ -41,7 +41,14 @@ impl Conv {
 
     /// conv(x) + bias with the fusions of `fusion`: the input's GroupNorm(+SiLU) (from
     /// `GroupNorm::stats`), + emb[co], + residual.
-    pub fn forward_fused(&self, rec: &mut Recorder, w: &DeviceWeights, x: &Tensor, fusion: ConvFusion, label: &str) -> Result<Tensor, GpuError> {
+    pub fn forward_fused(
+        &self,
+        rec: &mut Recorder,
+        w: &DeviceWeights,
+        x: &Tensor,
+        fusion: ConvFusion,
+        label: &str,
+    ) -> Result<Tensor, GpuError> {
         conv2d(rec, x, &self.weights(w), self.geo, fusion, label)
     }
 }
@@ -87,8 +94,21 @@ impl Linear {
     }
 
     /// One row read at `x_offset` of `x`, optionally through SiLU first.
-    pub fn forward(&self, rec: &mut Recorder, w: &DeviceWeights, x: &Tensor, x_offset: usize, silu_input: bool, label: &str) -> Result<Tensor, GpuError> {
-        let lin = LinearWeights { in_features: self.in_features, out_features: self.out_features, weight: w.get(&self.weight).clone(), bias: w.get(&self.bias).clone() };
+    pub fn forward(
+        &self,
+        rec: &mut Recorder,
+        w: &DeviceWeights,
+        x: &Tensor,
+        x_offset: usize,
+        silu_input: bool,
+        label: &str,
+    ) -> Result<Tensor, GpuError> {
+        let lin = LinearWeights {
+            in_features: self.in_features,
+            out_features: self.out_features,
+            weight: w.get(&self.weight).clone(),
+            bias: w.get(&self.bias).clone(),
+        };
         linear(rec, x, x_offset, 1, &lin, silu_input, label)
     }
 }

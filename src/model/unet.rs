@@ -44,7 +44,13 @@ impl ResBlock {
         let (h, x) = match self.resample {
             None => {
                 let stats = self.in_norm.stats(rec, w, &x, &in_norm)?;
-                let h = self.in_conv.forward_fused(rec, w, &x, ConvFusion { emb: Some(&e), ..ConvFusion::with_norm(&stats, true, &in_norm) }, &in_conv)?;
+                let h = self.in_conv.forward_fused(
+                    rec,
+                    w,
+                    &x,
+                    ConvFusion { emb: Some(&e), ..ConvFusion::with_norm(&stats, true, &in_norm) },
+                    &in_conv,
+                )?;
                 rec.release(stats);
                 (h, x)
             }
@@ -71,7 +77,13 @@ impl ResBlock {
             }
             None => x,
         };
-        let out = self.out_conv.forward_fused(rec, w, &h, ConvFusion { residual: Some(&skip), ..ConvFusion::with_norm(&stats, true, &out_norm) }, label)?;
+        let out = self.out_conv.forward_fused(
+            rec,
+            w,
+            &h,
+            ConvFusion { residual: Some(&skip), ..ConvFusion::with_norm(&stats, true, &out_norm) },
+            label,
+        )?;
         rec.release(h);
         rec.release(stats);
         rec.release(skip);
@@ -109,7 +121,13 @@ impl AttentionBlock {
         rec.release(stats);
         let a = attention(rec, &qkv.reshape(&[b, 3 * c, l]), self.heads, &format!("{label}.attention"))?;
         rec.release(qkv);
-        let out = self.proj_out.forward_fused(rec, w, &a.reshape(&[b, c, 1, 1, l]), ConvFusion { residual: Some(&tokens), ..ConvFusion::default() }, label)?;
+        let out = self.proj_out.forward_fused(
+            rec,
+            w,
+            &a.reshape(&[b, c, 1, 1, l]),
+            ConvFusion { residual: Some(&tokens), ..ConvFusion::default() },
+            label,
+        )?;
         rec.release(a);
         rec.release(x);
         Ok(out.reshape(&shape))
@@ -225,7 +243,15 @@ impl UNet {
         }
     }
 
-    fn run_block(&self, rec: &mut Recorder, w: &DeviceWeights, block: &Block, mut h: Tensor, emb: &Tensor, label: &str) -> Result<Tensor, GpuError> {
+    fn run_block(
+        &self,
+        rec: &mut Recorder,
+        w: &DeviceWeights,
+        block: &Block,
+        mut h: Tensor,
+        emb: &Tensor,
+        label: &str,
+    ) -> Result<Tensor, GpuError> {
         for (i, layer) in block.iter().enumerate() {
             h = layer.forward(rec, w, h, emb, &format!("{label}.{i}"))?;
         }
@@ -235,7 +261,14 @@ impl UNet {
 
     /// Records eps = UNet(xc, t): `temb` holds the timestep embedding of t at `temb_offset` (it is
     /// written per step), xc (B, in_channels, T, h, w). Returns eps (B, out_channels, h, w).
-    pub fn forward(&self, rec: &mut Recorder, w: &DeviceWeights, temb: &Tensor, temb_offset: usize, xc: &Tensor) -> Result<Tensor, GpuError> {
+    pub fn forward(
+        &self,
+        rec: &mut Recorder,
+        w: &DeviceWeights,
+        temb: &Tensor,
+        temb_offset: usize,
+        xc: &Tensor,
+    ) -> Result<Tensor, GpuError> {
         let t1 = self.time_embed[0].forward(rec, w, temb, temb_offset, false, "time_embed.0")?;
         let emb = self.time_embed[1].forward(rec, w, &t1, 0, true, "time_embed")?;
         rec.release(t1);

@@ -47,7 +47,13 @@ impl ResnetBlock {
             }
             None => x,
         };
-        let out = self.conv2.forward_fused(rec, w, &h, ConvFusion { residual: Some(&skip), ..ConvFusion::with_norm(&stats, true, &norm2) }, label)?;
+        let out = self.conv2.forward_fused(
+            rec,
+            w,
+            &h,
+            ConvFusion { residual: Some(&skip), ..ConvFusion::with_norm(&stats, true, &norm2) },
+            label,
+        )?;
         rec.release(h);
         rec.release(stats);
         rec.release(skip);
@@ -82,14 +88,18 @@ impl Encoder {
                         b
                     })
                     .collect();
-                let downsample = (i != levels - 1).then(|| Conv::new2d(&e.pp("down").pp(i).pp("downsample").pp("conv"), block_in, block_in, ConvGeometry::DOWN3));
+                let downsample = (i != levels - 1)
+                    .then(|| Conv::new2d(&e.pp("down").pp(i).pp("downsample").pp("conv"), block_in, block_in, ConvGeometry::DOWN3));
                 (blocks, downsample)
             })
             .collect();
         Encoder {
             conv_in: Conv::new2d(&e.pp("conv_in"), cfg.in_channels, cfg.ch, ConvGeometry::SAME3),
             down,
-            mid: [ResnetBlock::new(&e.pp("mid").pp("block_1"), block_in, block_in), ResnetBlock::new(&e.pp("mid").pp("block_2"), block_in, block_in)],
+            mid: [
+                ResnetBlock::new(&e.pp("mid").pp("block_1"), block_in, block_in),
+                ResnetBlock::new(&e.pp("mid").pp("block_2"), block_in, block_in),
+            ],
             norm_out: GroupNorm::new(&e.pp("norm_out"), block_in, GROUPS, EPS),
             conv_out: Conv::new2d(&e.pp("conv_out"), block_in, cfg.z_channels, ConvGeometry::SAME3),
             quant_conv: Conv::new2d(&vb.pp("quant_conv"), cfg.z_channels, cfg.embed_dim, ConvGeometry::POINTWISE),
@@ -143,7 +153,10 @@ impl Decoder {
         let levels = cfg.ch_mult.len();
         let mut block_in = cfg.ch * cfg.ch_mult[levels - 1];
         let conv_in = Conv::new2d(&d.pp("conv_in"), cfg.z_channels, block_in, ConvGeometry::SAME3);
-        let mid = [ResnetBlock::new(&d.pp("mid").pp("block_1"), block_in, block_in), ResnetBlock::new(&d.pp("mid").pp("block_2"), block_in, block_in)];
+        let mid = [
+            ResnetBlock::new(&d.pp("mid").pp("block_1"), block_in, block_in),
+            ResnetBlock::new(&d.pp("mid").pp("block_2"), block_in, block_in),
+        ];
         let mut up: Vec<(Vec<ResnetBlock>, Option<Conv>)> = Vec::new();
         for i in (0..levels).rev() {
             let block_out = cfg.ch * cfg.ch_mult[i];
@@ -154,7 +167,8 @@ impl Decoder {
                     b
                 })
                 .collect();
-            let upsample = (i != 0).then(|| Conv::new2d(&d.pp("up").pp(i).pp("upsample").pp("conv"), block_in, block_in, ConvGeometry::SAME3));
+            let upsample =
+                (i != 0).then(|| Conv::new2d(&d.pp("up").pp(i).pp("upsample").pp("conv"), block_in, block_in, ConvGeometry::SAME3));
             up.insert(0, (blocks, upsample));
         }
         Decoder {

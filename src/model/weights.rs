@@ -54,7 +54,8 @@ impl fmt::Display for Mismatch {
         for k in self.unexpected.iter().take(SHOWN) {
             writeln!(f, "  unexpected {k}")?;
         }
-        let hidden = [&self.missing.len(), &self.misshaped.len(), &self.unexpected.len()].iter().map(|&&n| n.saturating_sub(SHOWN)).sum::<usize>();
+        let hidden =
+            [&self.missing.len(), &self.misshaped.len(), &self.unexpected.len()].iter().map(|&&n| n.saturating_sub(SHOWN)).sum::<usize>();
         if hidden > 0 {
             writeln!(f, "  ... and {hidden} more")?;
         }
@@ -93,7 +94,8 @@ impl SafetensorsFile {
         let file = std::fs::File::open(path).map_err(|e| err(format!("cannot open: {e}")))?;
         // SAFETY: the mapping is read-only; a file truncated while mapped is the caller's race.
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| err(format!("cannot map: {e}")))?;
-        let (header, meta) = safetensors::SafeTensors::read_metadata(&map).map_err(|e| err(format!("not a valid safetensors file: {e}")))?;
+        let (header, meta) =
+            safetensors::SafeTensors::read_metadata(&map).map_err(|e| err(format!("not a valid safetensors file: {e}")))?;
         let mut order: Vec<(usize, String)> = meta.tensors().iter().map(|(k, v)| (v.data_offsets.0, k.clone())).collect();
         order.sort();
         let tensors = meta.tensors().into_iter().map(|(k, v)| (k, v.clone())).collect();
@@ -183,7 +185,11 @@ impl TensorSource for CheckpointFile {
 pub enum Layout {
     Plain,
     /// A conv weight stored [cout][cin][k][k] (any singleton axes), repacked for shaders/conv.wgsl.
-    Conv { cout: usize, cin: usize, k: usize },
+    Conv {
+        cout: usize,
+        cin: usize,
+        k: usize,
+    },
 }
 
 /// One requested tensor: the key in the file, the expected shape, the device layout.
@@ -198,7 +204,9 @@ pub struct Param {
 enum Naming {
     Plain,
     /// LitEma buffers: `prefix` + the module path with every '.' removed (VIDM-SPEC §7.3).
-    Dotless { prefix: String },
+    Dotless {
+        prefix: String,
+    },
 }
 
 /// (key, expected shape, shape in the file)
@@ -308,7 +316,13 @@ pub struct DeviceWeights {
 impl DeviceWeights {
     /// Uploads each param once, stored as `dtype_of` says; `progress` is called after each with
     /// (done, total).
-    pub fn upload(rec: &Recorder, source: &dyn TensorSource, params: &[Param], dtype_of: &dyn Fn(&Param) -> DType, progress: &mut dyn FnMut(usize, usize)) -> Result<DeviceWeights, WeightsError> {
+    pub fn upload(
+        rec: &Recorder,
+        source: &dyn TensorSource,
+        params: &[Param],
+        dtype_of: &dyn Fn(&Param) -> DType,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<DeviceWeights, WeightsError> {
         let mut tensors = HashMap::new();
         for (i, p) in params.iter().enumerate() {
             if tensors.contains_key(&p.key) {
@@ -372,11 +386,18 @@ impl TensorSource for RandomWeights {
     }
 
     fn read_f32(&self, name: &str) -> Result<Vec<f32>, WeightsError> {
-        let shape = self.shapes.get(name).ok_or_else(|| WeightsError::File { path: self.origin(), message: format!("{name}: no such tensor") })?;
+        let shape =
+            self.shapes.get(name).ok_or_else(|| WeightsError::File { path: self.origin(), message: format!("{name}: no such tensor") })?;
         let key_hash = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
         let mut rng = crate::rng::Normal::new(self.seed ^ key_hash);
         let n: usize = shape.iter().product();
-        let is_norm = name.contains("norm") || name.contains("in_layers0") || name.contains("out_layers0") || name.contains("in_layers.0") || name.contains("out_layers.0") || name.ends_with("out.0.weight") || name.ends_with("out0weight");
+        let is_norm = name.contains("norm")
+            || name.contains("in_layers0")
+            || name.contains("out_layers0")
+            || name.contains("in_layers.0")
+            || name.contains("out_layers.0")
+            || name.ends_with("out.0.weight")
+            || name.ends_with("out0weight");
         Ok(match shape.len() {
             1 if is_norm && name.ends_with("weight") => (0..n).map(|_| 1.0 + 0.1 * rng.sample()).collect(),
             1 => (0..n).map(|_| 0.05 * rng.sample()).collect(),
@@ -395,7 +416,8 @@ mod tests {
 
     /// A source with the given names and shapes (no data needed to check names).
     fn source(entries: &[(&str, &[usize])]) -> Arc<dyn TensorSource> {
-        let params: Vec<Param> = entries.iter().map(|(k, s)| Param { key: k.to_string(), shape: s.to_vec(), layout: Layout::Plain }).collect();
+        let params: Vec<Param> =
+            entries.iter().map(|(k, s)| Param { key: k.to_string(), shape: s.to_vec(), layout: Layout::Plain }).collect();
         Arc::new(RandomWeights::new(&params, &[], 0))
     }
 

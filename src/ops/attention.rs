@@ -28,7 +28,8 @@ pub fn attention_ref(qkv: &[f32], batch: usize, heads: usize, tokens: usize) -> 
         for n in 0..heads {
             let row = |part: usize, j: usize, t: usize| qkv[((b * 3 * c) + n * 3 * d + part * d + j) * tokens + t] as f64;
             for t in 0..tokens {
-                let scores: Vec<f64> = (0..tokens).map(|s| (0..d).map(|j| row(0, j, t) * row(1, j, s)).sum::<f64>() / (d as f64).sqrt()).collect();
+                let scores: Vec<f64> =
+                    (0..tokens).map(|s| (0..d).map(|j| row(0, j, t) * row(1, j, s)).sum::<f64>() / (d as f64).sqrt()).collect();
                 let max = scores.iter().cloned().fold(f64::MIN, f64::max);
                 let e: Vec<f64> = scores.iter().map(|s| (s - max).exp()).collect();
                 let sum: f64 = e.iter().sum();

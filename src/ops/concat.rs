@@ -11,7 +11,14 @@ pub fn concat_channels(rec: &mut Recorder, a: &Tensor, b: &Tensor, label: &str) 
     let y = rec.alloc(&shape, label)?;
     let spatial: usize = a.shape[2..].iter().product();
     let params = u32s(&[a.shape[0], a.shape[1], b.shape[1], spatial]);
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("concat", "concat_channels").ty("A_T", a.dtype).ty("B_T", b.dtype).ty("Y_T", y.dtype), label, &params, &[(1, a), (2, b), (3, &y)], grid_1d(y.numel(), 64))?);
+    rec.push(Dispatch::new(
+        rec.gpu,
+        &Kernel::new("concat", "concat_channels").ty("A_T", a.dtype).ty("B_T", b.dtype).ty("Y_T", y.dtype),
+        label,
+        &params,
+        &[(1, a), (2, b), (3, &y)],
+        grid_1d(y.numel(), 64),
+    )?);
     Ok(y)
 }
 

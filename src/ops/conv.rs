@@ -51,7 +51,16 @@ pub fn pack_weight(w: &[f32], cout: usize, cin: usize, k: usize) -> Vec<f32> {
 impl ConvWeights {
     /// Packs and uploads `w` ([cout][cin][k][k]) stored as `dtype`; the bias stays f32.
     #[allow(clippy::too_many_arguments)]
-    pub fn upload(rec: &Recorder, w: &[f32], bias: &[f32], cout: usize, cin: usize, k: usize, dtype: DType, label: &str) -> Result<ConvWeights, GpuError> {
+    pub fn upload(
+        rec: &Recorder,
+        w: &[f32],
+        bias: &[f32],
+        cout: usize,
+        cin: usize,
+        k: usize,
+        dtype: DType,
+        label: &str,
+    ) -> Result<ConvWeights, GpuError> {
         let packed = pack_weight(w, cout, cin, k);
         let shape = [cin * k * k, cout.div_ceil(4) * 4];
         Ok(ConvWeights {
@@ -127,7 +136,14 @@ impl<'a> ConvFusion<'a> {
 /// x and y (B, C, T, H, W), scheduled for the device. x' is written out first (under its own
 /// label) where the schedule does not normalize on load, and in the bisect mode, so that every
 /// op's output can still be compared there.
-pub fn conv2d(rec: &mut Recorder, x: &Tensor, w: &ConvWeights, geo: ConvGeometry, fusion: ConvFusion, label: &str) -> Result<Tensor, GpuError> {
+pub fn conv2d(
+    rec: &mut Recorder,
+    x: &Tensor,
+    w: &ConvWeights,
+    geo: ConvGeometry,
+    fusion: ConvFusion,
+    label: &str,
+) -> Result<Tensor, GpuError> {
     let schedule = ConvSchedule::for_device(rec.gpu.device.info.device_type);
     match fusion.norm {
         Some(norm) if rec.taps_every_op() || !schedule.normalizes_on_load() => {

@@ -36,7 +36,14 @@ pub fn group_norm_stats(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, l
     let partials = rec.alloc_f32(&[groups * chunks, 2], &format!("{label}.partials"))?;
     let stats = rec.alloc_f32(&[b * c, 4], &format!("{label}.stats"))?;
     let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", false).ty("X_T", x.dtype);
-    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_partials"), format!("{label}.partials"), &params, &[(1, x), (2, &partials)], grid_1d(groups * chunks, 64))?);
+    rec.push(Dispatch::new(
+        rec.gpu,
+        &kernel("group_norm_partials"),
+        format!("{label}.partials"),
+        &params,
+        &[(1, x), (2, &partials)],
+        grid_1d(groups * chunks, 64),
+    )?);
     let combine = [(2, &partials), (3, &gn.gamma), (4, &gn.beta), (5, &stats)];
     rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &combine, grid_1d(groups, 64))?);
     rec.release(partials);
@@ -66,7 +73,16 @@ fn params(x: &Tensor, groups: usize, eps: f32, chunks: usize) -> Vec<u32> {
 
 /// CPU reference, f64 statistics.
 #[allow(clippy::too_many_arguments)]
-pub fn group_norm_ref(x: &[f32], batch: usize, channels: usize, groups: usize, gamma: &[f32], beta: &[f32], eps: f32, silu: bool) -> Vec<f32> {
+pub fn group_norm_ref(
+    x: &[f32],
+    batch: usize,
+    channels: usize,
+    groups: usize,
+    gamma: &[f32],
+    beta: &[f32],
+    eps: f32,
+    silu: bool,
+) -> Vec<f32> {
     let spatial = x.len() / (batch * channels);
     let n = channels / groups * spatial;
     let mut y = vec![0.0; x.len()];

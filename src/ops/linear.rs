@@ -12,10 +12,19 @@ pub struct LinearWeights {
 }
 
 /// y[r] = W act(x[x_offset + r*in ..]) + b for `rows` rows; act = SiLU when `silu_input`.
-pub fn linear(rec: &mut Recorder, x: &Tensor, x_offset: usize, rows: usize, lin: &LinearWeights, silu_input: bool, label: &str) -> Result<Tensor, GpuError> {
+pub fn linear(
+    rec: &mut Recorder,
+    x: &Tensor,
+    x_offset: usize,
+    rows: usize,
+    lin: &LinearWeights,
+    silu_input: bool,
+    label: &str,
+) -> Result<Tensor, GpuError> {
     assert!(x_offset + rows * lin.in_features <= x.numel(), "{label}: input {:?} too small", x.shape);
     let y = rec.alloc(&[rows, lin.out_features], label)?;
-    let kernel = Kernel::new("linear", "linear").flag("SILU_INPUT", silu_input).ty("X_T", x.dtype).ty("W_T", lin.weight.dtype).ty("Y_T", y.dtype);
+    let kernel =
+        Kernel::new("linear", "linear").flag("SILU_INPUT", silu_input).ty("X_T", x.dtype).ty("W_T", lin.weight.dtype).ty("Y_T", y.dtype);
     let params = u32s(&[rows, lin.in_features, lin.out_features, x_offset]);
     let bindings = [(1, x), (2, &lin.weight), (3, &lin.bias), (4, &y)];
     rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, grid_1d(rows * lin.out_features, 64))?);
@@ -26,7 +35,9 @@ pub fn linear_ref(x: &[f32], w: &[f32], b: &[f32], in_features: usize, silu_inpu
     let act = |v: f32| if silu_input { v as f64 / (1.0 + (-v as f64).exp()) } else { v as f64 };
     let out = b.len();
     x.chunks(in_features)
-        .flat_map(|row| (0..out).map(move |o| (b[o] as f64 + (0..in_features).map(|i| w[o * in_features + i] as f64 * act(row[i])).sum::<f64>()) as f32))
+        .flat_map(|row| {
+            (0..out).map(move |o| (b[o] as f64 + (0..in_features).map(|i| w[o * in_features + i] as f64 * act(row[i])).sum::<f64>()) as f32)
+        })
         .collect()
 }
 
@@ -44,7 +55,12 @@ mod tests {
                 let (xt, x) = upload(&gpu, &random(off + rows * inf, 21), &[off + rows * inf], dtype).unwrap();
                 let (wt, w) = upload(&gpu, &random(outf * inf, 22), &[outf, inf], dtype).unwrap();
                 let b = random(outf, 23);
-                let lin = LinearWeights { in_features: inf, out_features: outf, weight: wt, bias: Tensor::from_f32(&gpu, &b, &[outf], "b").unwrap() };
+                let lin = LinearWeights {
+                    in_features: inf,
+                    out_features: outf,
+                    weight: wt,
+                    bias: Tensor::from_f32(&gpu, &b, &[outf], "b").unwrap(),
+                };
                 let y = linear(&mut rec, &xt, off, rows, &lin, silu, "lin").unwrap();
                 rec.finish().0.run(&gpu).unwrap();
                 let want = linear_ref(&x[off..], &w, &b, inf, silu);

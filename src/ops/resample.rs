@@ -27,7 +27,14 @@ pub fn resample(rec: &mut Recorder, x: &Tensor, mode: Resample, label: &str) -> 
         Resample::Nearest2x => "upsample_nearest2x",
     };
     let params = u32s(&[b * c * t, h, w]);
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("resample", entry).ty("X_T", x.dtype).ty("Y_T", y.dtype), label, &params, &[(1, x), (2, &y)], grid_1d(y.numel(), 64))?);
+    rec.push(Dispatch::new(
+        rec.gpu,
+        &Kernel::new("resample", entry).ty("X_T", x.dtype).ty("Y_T", y.dtype),
+        label,
+        &params,
+        &[(1, x), (2, &y)],
+        grid_1d(y.numel(), 64),
+    )?);
     Ok(y)
 }
 
@@ -39,7 +46,10 @@ pub fn resample_ref(x: &[f32], planes: usize, h: usize, w: usize, mode: Resample
         for oy in 0..ho {
             for ox in 0..wo {
                 out.push(match mode {
-                    Resample::AvgPool2x2 => (at(p, 2 * oy, 2 * ox) + at(p, 2 * oy, 2 * ox + 1) + at(p, 2 * oy + 1, 2 * ox) + at(p, 2 * oy + 1, 2 * ox + 1)) * 0.25,
+                    Resample::AvgPool2x2 => {
+                        (at(p, 2 * oy, 2 * ox) + at(p, 2 * oy, 2 * ox + 1) + at(p, 2 * oy + 1, 2 * ox) + at(p, 2 * oy + 1, 2 * ox + 1))
+                            * 0.25
+                    }
                     Resample::Nearest2x => at(p, oy / 2, ox / 2),
                 });
             }

@@ -12,7 +12,14 @@ pub fn assemble_input(rec: &mut Recorder, x: &Tensor, cond: &Tensor, label: &str
     let y = rec.alloc(&[b, latent + cond_ch, frames, h, w], label)?;
     let params = u32s(&[b, frames, latent, cond_ch, h * w]);
     let bindings = [(2, x), (3, cond), (4, &y)];
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("sampler", "assemble_input").ty("A_T", x.dtype).ty("B_T", cond.dtype).ty("Y_T", y.dtype), label, &params, &bindings, grid_1d(y.numel(), 64))?);
+    rec.push(Dispatch::new(
+        rec.gpu,
+        &Kernel::new("sampler", "assemble_input").ty("A_T", x.dtype).ty("B_T", cond.dtype).ty("Y_T", y.dtype),
+        label,
+        &params,
+        &bindings,
+        grid_1d(y.numel(), 64),
+    )?);
     Ok(y)
 }
 
@@ -23,7 +30,14 @@ pub fn ddim_step(rec: &mut Recorder, step: &Tensor, x: &Tensor, eps: &Tensor, no
     let (b, latent) = (x.shape[0], x.shape[1]);
     let params = u32s(&[b, 1, latent, 0, x.numel() / (b * latent)]);
     let bindings = [(1, step), (2, eps), (3, noise), (4, x)];
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("sampler", "ddim_step").ty("A_T", eps.dtype).ty("B_T", noise.dtype).ty("Y_T", x.dtype), label, &params, &bindings, grid_1d(x.numel(), 64))?);
+    rec.push(Dispatch::new(
+        rec.gpu,
+        &Kernel::new("sampler", "ddim_step").ty("A_T", eps.dtype).ty("B_T", noise.dtype).ty("Y_T", x.dtype),
+        label,
+        &params,
+        &bindings,
+        grid_1d(x.numel(), 64),
+    )?);
     Ok(())
 }
 
@@ -34,7 +48,11 @@ pub fn assemble_input_ref(x: &[f32], cond: &[f32], batch: usize, latent: usize, 
         for c in 0..latent + cond_ch {
             for f in 0..frames {
                 for s in 0..plane {
-                    out.push(if c < latent { x[(b * latent + c) * plane + s] } else { cond[((b * frames + f) * cond_ch + c - latent) * plane + s] });
+                    out.push(if c < latent {
+                        x[(b * latent + c) * plane + s]
+                    } else {
+                        cond[((b * frames + f) * cond_ch + c - latent) * plane + s]
+                    });
                 }
             }
         }
@@ -73,7 +91,13 @@ mod tests {
         let xc = assemble_input(&mut rec, &xt, &ct, "xc").unwrap();
         ddim_step(&mut rec, &step, &xt, &et, &nt, "ddim").unwrap();
         rec.finish().0.run(&gpu).unwrap();
-        assert_close(&xc.read_f32(&gpu).unwrap(), &stored(&assemble_input_ref(&x, &cond, b, latent, frames, cond_ch), dtype), 0.0, 0.0, "assemble");
+        assert_close(
+            &xc.read_f32(&gpu).unwrap(),
+            &stored(&assemble_input_ref(&x, &cond, b, latent, frames, cond_ch), dtype),
+            0.0,
+            0.0,
+            "assemble",
+        );
         let n = x.len();
         let want: Vec<f32> = (0..n).map(|i| scalars.update(x[i], eps[i], noise[2 * n + i])).collect();
         assert_close(&xt.read_f32(&gpu).unwrap(), &want, 1e-6, 1e-6, &format!("ddim step, eps {dtype:?}"));

@@ -48,7 +48,14 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
         let (fine, coarse) = (levels[l], levels[l + 1]);
         let bindings = [(3, &values[l]), (4, &knowns[l]), (5, &values[l + 1]), (6, &knowns[l + 1])];
         let p = params(rows, t, fine, coarse, 0);
-        rec.push(Dispatch::new(rec.gpu, &kernel("pull"), format!("{label}.pull{l}"), &p, &bindings, grid_1d(rows * coarse.0 * coarse.1, 64))?);
+        rec.push(Dispatch::new(
+            rec.gpu,
+            &kernel("pull"),
+            format!("{label}.pull{l}"),
+            &p,
+            &bindings,
+            grid_1d(rows * coarse.0 * coarse.1, 64),
+        )?);
     }
     for l in (0..levels.len()).rev() {
         let size = levels[l];
@@ -60,7 +67,14 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
         }
         for sweep in 0..2 * sweeps {
             let p = params(rows, t, size, size, sweep % 2);
-            rec.push(Dispatch::new(rec.gpu, &kernel("relax"), format!("{label}.relax{l}"), &p, &[(3, &values[l]), (4, &knowns[l])], threads)?);
+            rec.push(Dispatch::new(
+                rec.gpu,
+                &kernel("relax"),
+                format!("{label}.relax{l}"),
+                &p,
+                &[(3, &values[l]), (4, &knowns[l])],
+                threads,
+            )?);
         }
     }
     let out = values.swap_remove(0);

@@ -47,7 +47,11 @@ pub fn assert_close(got: &[f32], want: &[f32], atol: f32, rtol: f32, what: &str)
     assert_eq!(got.len(), want.len(), "{what}: length");
     let excess = |i: usize| {
         let e = (got[i] - want[i]).abs() - (atol + rtol * want[i].abs());
-        if e.is_nan() { f32::INFINITY } else { e }
+        if e.is_nan() {
+            f32::INFINITY
+        } else {
+            e
+        }
     };
     let worst = (0..got.len()).max_by(|&a, &b| excess(a).total_cmp(&excess(b)));
     if let Some(i) = worst.filter(|&i| excess(i) > 0.0) {

@@ -29,7 +29,9 @@ fn folder_name(path: &str) -> String {
     let parts: Vec<String> = Path::new(path)
         .components()
         .filter_map(|c| match c {
-            Component::Normal(s) => Some(s.to_string_lossy().chars().map(|ch| if ch.is_ascii_alphanumeric() || "-_.".contains(ch) { ch } else { '_' }).collect()),
+            Component::Normal(s) => Some(
+                s.to_string_lossy().chars().map(|ch| if ch.is_ascii_alphanumeric() || "-_.".contains(ch) { ch } else { '_' }).collect(),
+            ),
             _ => None,
         })
         .collect();
@@ -37,7 +39,8 @@ fn folder_name(path: &str) -> String {
 }
 
 pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>, FactorError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FactorError::Input(format!("{}: cannot read the manifest: {e}", path.display())))?;
+    let text =
+        std::fs::read_to_string(path).map_err(|e| FactorError::Input(format!("{}: cannot read the manifest: {e}", path.display())))?;
     let base = path.parent().unwrap_or(Path::new(""));
     let mut entries: Vec<ManifestEntry> = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -46,7 +49,11 @@ pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>, FactorError> {
         if trimmed.is_empty() || trimmed.starts_with('#') {
             continue;
         }
-        let fields: Vec<&str> = if trimmed.contains('\t') { trimmed.split('\t').map(str::trim).filter(|f| !f.is_empty()).collect() } else { trimmed.split_whitespace().collect() };
+        let fields: Vec<&str> = if trimmed.contains('\t') {
+            trimmed.split('\t').map(str::trim).filter(|f| !f.is_empty()).collect()
+        } else {
+            trimmed.split_whitespace().collect()
+        };
         let (frames, masks, name) = match fields[..] {
             [f, m] => (f, m, folder_name(f)),
             [f, m, n] => (f, m, n.to_string()),
@@ -110,7 +117,10 @@ impl Shard {
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum ClipOutcome {
     /// Factorized and written; with the frames' notices (empty or whole-frame masks).
-    Done { frames: usize, notices: Vec<String> },
+    Done {
+        frames: usize,
+        notices: Vec<String>,
+    },
     /// Its output was already finished.
     Skipped,
     Failed(String),
@@ -150,7 +160,14 @@ fn factor_clip(factorizer: &mut Factorizer, entry: &ManifestEntry, out: &Path, f
 
 /// Factorizes `entries` (a shard's clips) into `out/<name>/`, skipping finished ones;
 /// `on_clip(entry, outcome)` after each.
-pub fn run_batch(factorizer: &mut Factorizer, entries: &[ManifestEntry], shard: Shard, out: &Path, fps: f64, on_clip: &mut dyn FnMut(&ManifestEntry, &ClipOutcome)) -> BatchSummary {
+pub fn run_batch(
+    factorizer: &mut Factorizer,
+    entries: &[ManifestEntry],
+    shard: Shard,
+    out: &Path,
+    fps: f64,
+    on_clip: &mut dyn FnMut(&ManifestEntry, &ClipOutcome),
+) -> BatchSummary {
     let mut summary = BatchSummary { inpainter: factorizer.inpainter().describe(), shard: shard.to_string(), ..Default::default() };
     for entry in entries {
         let outcome = if is_finished(&out.join(&entry.name)) {
@@ -161,7 +178,9 @@ pub fn run_batch(factorizer: &mut Factorizer, entries: &[ManifestEntry], shard: 
         match &outcome {
             ClipOutcome::Done { .. } => summary.done.push(entry.name.clone()),
             ClipOutcome::Skipped => summary.skipped.push(entry.name.clone()),
-            ClipOutcome::Failed(error) => summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: error.clone() }),
+            ClipOutcome::Failed(error) => {
+                summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: error.clone() })
+            }
         }
         on_clip(entry, &outcome);
     }
@@ -178,7 +197,8 @@ mod tests {
         for bad in ["3/3", "1", "a/2", "0/0", "-1/2"] {
             assert!(bad.parse::<Shard>().is_err(), "{bad}");
         }
-        let entries: Vec<ManifestEntry> = (0..7).map(|i| ManifestEntry { line: i + 1, frames: PathBuf::new(), masks: PathBuf::new(), name: i.to_string() }).collect();
+        let entries: Vec<ManifestEntry> =
+            (0..7).map(|i| ManifestEntry { line: i + 1, frames: PathBuf::new(), masks: PathBuf::new(), name: i.to_string() }).collect();
         let names = |s: &str| s.parse::<Shard>().unwrap().select(&entries).into_iter().map(|e| e.name).collect::<Vec<_>>();
         assert_eq!(names("1/3"), ["1", "4"]);
         assert_eq!(names("0/1").len(), 7);
@@ -191,7 +211,10 @@ mod tests {
         let path = dir.join("clips.txt");
         std::fs::write(&path, "# clips\n\nP01/raw P01/masks\n/data/my clip/raw\t/data/my clip/masks\tmine\n").unwrap();
         let entries = read_manifest(&path).unwrap();
-        assert_eq!(entries[0], ManifestEntry { line: 3, frames: dir.join("P01/raw"), masks: dir.join("P01/masks"), name: "P01_raw".into() });
+        assert_eq!(
+            entries[0],
+            ManifestEntry { line: 3, frames: dir.join("P01/raw"), masks: dir.join("P01/masks"), name: "P01_raw".into() }
+        );
         assert_eq!((entries[1].frames.as_path(), entries[1].name.as_str()), (Path::new("/data/my clip/raw"), "mine"));
         std::fs::write(&path, "a b\nc d a_x\na b\n").unwrap();
         let e = read_manifest(&path).unwrap_err().to_string();

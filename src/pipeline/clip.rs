@@ -27,7 +27,9 @@ pub fn list_images(dir: &Path, extensions: &[&str]) -> Result<Vec<PathBuf>, Clip
     let entries = std::fs::read_dir(dir).map_err(|e| err(format!("cannot read folder: {e}")))?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && p.extension().and_then(|x| x.to_str()).is_some_and(|x| extensions.contains(&x.to_ascii_lowercase().as_str())))
+        .filter(|p| {
+            p.is_file() && p.extension().and_then(|x| x.to_str()).is_some_and(|x| extensions.contains(&x.to_ascii_lowercase().as_str()))
+        })
         .collect();
     files.sort();
     if files.is_empty() {
@@ -54,12 +56,22 @@ impl Clip {
         let mut clip = Clip { names: Vec::new(), frames: Vec::new() };
         for (f, m) in frames.iter().zip(&masks) {
             if stem(f) != stem(m) {
-                return Err(ClipError::Folder { path: m.clone(), message: format!("does not pair with frame {} (names differ)", f.display()) });
+                return Err(ClipError::Folder {
+                    path: m.clone(),
+                    message: format!("does not pair with frame {} (names differ)", f.display()),
+                });
             }
             let rgb = load_frame(f)?;
             let mask = load_mask(m)?;
             if (rgb.width, rgb.height) != (mask.width, mask.height) {
-                return Err(ClipError::SizeMismatch { frame: f.clone(), mask: m.clone(), fw: rgb.width, fh: rgb.height, mw: mask.width, mh: mask.height });
+                return Err(ClipError::SizeMismatch {
+                    frame: f.clone(),
+                    mask: m.clone(),
+                    fw: rgb.width,
+                    fh: rgb.height,
+                    mw: mask.width,
+                    mh: mask.height,
+                });
             }
             clip.names.push(stem(f));
             clip.frames.push(prepare_frame(&rgb, &mask, size, dilation));

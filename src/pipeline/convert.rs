@@ -62,11 +62,24 @@ impl Planned {
 
 /// Converts `input` to `output` for `cfg`; `half` stores the weights as f16 (the schedule buffers
 /// stay f32). `progress` gets (tensors done, total). On any failure no output file is left.
-pub fn convert(input: &Path, output: &Path, cfg: &ModelConfig, half: bool, progress: &mut dyn FnMut(usize, usize)) -> Result<ConvertReport, ConvertError> {
+pub fn convert(
+    input: &Path,
+    output: &Path,
+    cfg: &ModelConfig,
+    half: bool,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<ConvertReport, ConvertError> {
     let source = open_weights(input)?;
     let (plan, uses_ema) = plan(source.clone(), cfg, half)?;
     let metadata = HashMap::from([(CONFIG_METADATA_KEY.to_string(), cfg.to_yaml()), ("format".to_string(), "pt".to_string())]);
-    let stream = Stream { source: source.as_ref(), failure: RefCell::new(None), done: Cell::new(0), overflowed: Cell::new(0), total: plan.len(), progress: RefCell::new(progress) };
+    let stream = Stream {
+        source: source.as_ref(),
+        failure: RefCell::new(None),
+        done: Cell::new(0),
+        overflowed: Cell::new(0),
+        total: plan.len(),
+        progress: RefCell::new(progress),
+    };
     let written = write_atomically(output, |tmp| {
         let views = plan.iter().map(|p| (p.name.as_str(), Lazy { plan: p, stream: &stream }));
         safetensors::serialize_to_file(views, Some(metadata), tmp).map_err(|e| e.to_string())?;
@@ -111,7 +124,8 @@ fn plan(source: Arc<dyn TensorSource>, cfg: &ModelConfig, half: bool) -> Result<
     let weight_dtype = if half { Dtype::F16 } else { Dtype::F32 };
     let mut seen = HashSet::new();
     let weights = plain.into_iter().zip(parts.params).filter(|(p, _)| seen.insert(p.key.clone()));
-    let mut planned: Vec<Planned> = weights.map(|(p, s)| Planned { name: p.key, key: s.key, shape: s.shape, dtype: weight_dtype }).collect();
+    let mut planned: Vec<Planned> =
+        weights.map(|(p, s)| Planned { name: p.key, key: s.key, shape: s.shape, dtype: weight_dtype }).collect();
     let buffers = SCHEDULE_BUFFERS.iter().filter(|k| source.shape(k).is_some());
     planned.extend(buffers.map(|k| Planned { name: k.to_string(), key: k.to_string(), shape: vec![cfg.timesteps], dtype: Dtype::F32 }));
     Ok((planned, parts.uses_ema))
@@ -144,7 +158,12 @@ impl Stream<'_> {
     fn encode(&self, p: &Planned) -> Option<Vec<u8>> {
         let values = match self.source.read_f32(&p.key) {
             Ok(v) if v.len() == p.numel() => v,
-            Ok(v) => return self.fail(WeightsError::File { path: self.source.origin(), message: format!("{}: {} values for shape {:?}", p.key, v.len(), p.shape) }),
+            Ok(v) => {
+                return self.fail(WeightsError::File {
+                    path: self.source.origin(),
+                    message: format!("{}: {} values for shape {:?}", p.key, v.len(), p.shape),
+                })
+            }
             Err(e) => return self.fail(e),
         };
         if p.dtype == Dtype::F32 {

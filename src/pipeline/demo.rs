@@ -22,7 +22,12 @@ pub struct DemoReport {
 /// Synthesises the clip of `opts` and writes under `out`: its inputs (`raw/`, `masks/` at the
 /// synthetic size, for `vidm factor`), `gt/` (the ground truth at the output size, for `vidm eval`),
 /// the factorization (the `export` layout), `grid.png` and `metrics.json`.
-pub fn run_demo(factorizer: &mut Factorizer, opts: &SynthOptions, out: &Path, progress: &mut dyn FnMut(usize, usize)) -> Result<DemoReport, FactorError> {
+pub fn run_demo(
+    factorizer: &mut Factorizer,
+    opts: &SynthOptions,
+    out: &Path,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<DemoReport, FactorError> {
     let synth = SynthClip::generate(opts);
     let size = factorizer.inpainter().image_size();
     let clip = factorizer.clip_from_images(synth.names.clone(), &synth.raw, &synth.masks)?;

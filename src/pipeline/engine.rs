@@ -71,7 +71,9 @@ impl ModelParts {
             Some(s) => VarBuilder::new(s.clone()),
             None => VarBuilder::collecting(),
         };
-        let uses_ema = source.as_ref().is_some_and(|s| s.names().iter().any(|k| k.starts_with(UNET_EMA) && k != "model_ema.decay" && k != "model_ema.num_updates"));
+        let uses_ema = source
+            .as_ref()
+            .is_some_and(|s| s.names().iter().any(|k| k.starts_with(UNET_EMA) && k != "model_ema.decay" && k != "model_ema.num_updates"));
         let unet_vb = if uses_ema { root.pp(UNET_RAW).ema(UNET_EMA, "model") } else { root.pp(UNET_RAW) };
         let vq = root.pp(VQ);
         let unet = UNet::new(&unet_vb, &cfg.unet);
@@ -199,22 +201,47 @@ impl Engine {
         Engine::new(source, cfg, opts, &mut |_, _| {})
     }
 
-    pub fn new(source: Arc<dyn TensorSource>, cfg: ModelConfig, opts: &EngineOptions, progress: &mut dyn FnMut(usize, usize)) -> Result<Engine, EngineError> {
+    pub fn new(
+        source: Arc<dyn TensorSource>,
+        cfg: ModelConfig,
+        opts: &EngineOptions,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Engine, EngineError> {
         let parts = ModelParts::describe(&cfg, Some(source.clone()))?;
         let alphas_cumprod = match source.shape("alphas_cumprod") {
             Some(s) if s == [cfg.timesteps] => source.read_f32("alphas_cumprod")?,
-            Some(s) => return Err(EngineError::Input(format!("{}: alphas_cumprod has shape {s:?}, the config has {} timesteps", source.origin(), cfg.timesteps))),
+            Some(s) => {
+                return Err(EngineError::Input(format!(
+                    "{}: alphas_cumprod has shape {s:?}, the config has {} timesteps",
+                    source.origin(),
+                    cfg.timesteps
+                )))
+            }
             None => linear_alphas_cumprod(cfg.linear_start, cfg.linear_end, cfg.timesteps),
         };
         let gpu = Gpu::new(&opts.adapter)?;
         if opts.precision == Precision::F16 && !gpu.device.features.contains(wgpu::Features::SHADER_F16) {
-            return Err(EngineError::Input(format!("--precision f16 needs an adapter with SHADER_F16; {} has none (use f32)", gpu.device.describe())));
+            return Err(EngineError::Input(format!(
+                "--precision f16 needs an adapter with SHADER_F16; {} has none (use f32)",
+                gpu.device.describe()
+            )));
         }
         let rec = Recorder::new(&gpu);
         let weights = DeviceWeights::upload(&rec, source.as_ref(), &parts.params, &|p| opts.precision.param_dtype(p), progress)?;
         let encoder = Engine::record_encoder(&gpu, &cfg, &parts, &weights, opts.tap_every_op)?;
         let decoder = Engine::record_decoder(&gpu, &cfg, &parts, &weights, opts.tap_every_op)?;
-        Ok(Engine { gpu, cfg, parts, weights, alphas_cumprod, encoder, decoder, samplers: HashMap::new(), tap_every_op: opts.tap_every_op, precision: opts.precision })
+        Ok(Engine {
+            gpu,
+            cfg,
+            parts,
+            weights,
+            alphas_cumprod,
+            encoder,
+            decoder,
+            samplers: HashMap::new(),
+            tap_every_op: opts.tap_every_op,
+            precision: opts.precision,
+        })
     }
 
     fn recorder<'g>(gpu: &'g Gpu, tap_every_op: bool) -> Recorder<'g> {
@@ -294,7 +321,15 @@ impl Engine {
     /// The sampler recorded for (batch, steps), recorded on first use.
     pub fn sampler(&mut self, batch: usize, steps: usize) -> Result<&DdimSampler, GpuError> {
         if !self.samplers.contains_key(&(batch, steps)) {
-            let s = DdimSampler::new(&self.gpu, &self.parts.unet, &self.weights, batch, steps, self.tap_every_op, self.precision.activations())?;
+            let s = DdimSampler::new(
+                &self.gpu,
+                &self.parts.unet,
+                &self.weights,
+                batch,
+                steps,
+                self.tap_every_op,
+                self.precision.activations(),
+            )?;
             self.samplers.insert((batch, steps), s);
         }
         Ok(&self.samplers[&(batch, steps)])
@@ -313,7 +348,15 @@ impl Engine {
     /// Inpaints each of `targets` (file indices into `frames`), encoding every frame once and
     /// sampling the targets in as few batches as the adapter's limits allow. The noise, seeded or
     /// given, is laid out for all targets as one batch, as the reference draws it.
-    pub fn inpaint(&mut self, frames: &[PreparedFrame], targets: &[usize], steps: usize, eta: f64, noise: NoiseInput, progress: &mut dyn FnMut(usize)) -> Result<Vec<Inpainted>, EngineError> {
+    pub fn inpaint(
+        &mut self,
+        frames: &[PreparedFrame],
+        targets: &[usize],
+        steps: usize,
+        eta: f64,
+        noise: NoiseInput,
+        progress: &mut dyn FnMut(usize),
+    ) -> Result<Vec<Inpainted>, EngineError> {
         let t = self.cfg.unet.frames;
         let s = self.cfg.image_size();
         if frames.len() != t {
@@ -334,9 +377,20 @@ impl Engine {
     /// as few batches as fit (`batch_that_fits`), from `encoded` (`encode` of each indexed frame's
     /// `hand_image`; others may be empty). `progress` counts steps across all batches.
     #[allow(clippy::too_many_arguments)]
-    pub fn inpaint_orders(&mut self, frames: &[PreparedFrame], encoded: &[Vec<f32>], orders: Vec<Vec<usize>>, steps: usize, eta: f64, noise: NoiseInput, progress: &mut dyn FnMut(usize)) -> Result<Vec<Inpainted>, EngineError> {
+    pub fn inpaint_orders(
+        &mut self,
+        frames: &[PreparedFrame],
+        encoded: &[Vec<f32>],
+        orders: Vec<Vec<usize>>,
+        steps: usize,
+        eta: f64,
+        noise: NoiseInput,
+        progress: &mut dyn FnMut(usize),
+    ) -> Result<Vec<Inpainted>, EngineError> {
         let (t, s) = (self.cfg.unet.frames, self.cfg.image_size());
-        if let Some(o) = orders.iter().find(|o| o.len() != t || o.iter().any(|&f| f >= frames.len() || f >= encoded.len() || encoded[f].is_empty())) {
+        if let Some(o) =
+            orders.iter().find(|o| o.len() != t || o.iter().any(|&f| f >= frames.len() || f >= encoded.len() || encoded[f].is_empty()))
+        {
             return Err(EngineError::Input(format!("frame order {o:?}: the model takes {t} of the {} frames, each encoded", frames.len())));
         }
         if orders.is_empty() {
@@ -351,7 +405,8 @@ impl Engine {
         for first in (0..rows).step_by(chunk) {
             let batch = chunk.min(rows - first);
             let sampler = self.sampler(batch, schedule.len())?;
-            let part = NoiseInput::Given { x_t: rows_of(&x_t, 1, rows, first, batch)?, noise: rows_of(&z, schedule.len(), rows, first, batch)? };
+            let part =
+                NoiseInput::Given { x_t: rows_of(&x_t, 1, rows, first, batch)?, noise: rows_of(&z, schedule.len(), rows, first, batch)? };
             sampler.prepare(&conds[first..first + batch].concat(), part).map_err(EngineError::Input)?;
             let done = first / chunk * schedule.len();
             latents.extend(sampler.run(&schedule, &mut |i| progress(done + i))?);

@@ -144,7 +144,12 @@ pub const PROTOCOL: &str = "PSNR (peak 255) and SSIM (11x11 Gaussian window, sig
 pub fn evaluate_frame(name: &str, pred: &Rgb8, gt: &Rgb8, mask: &Mask) -> Result<FrameMetrics, String> {
     let size = |w: usize, h: usize| format!("{w}x{h}");
     if (pred.width, pred.height) != (gt.width, gt.height) || (pred.width, pred.height) != (mask.width, mask.height) {
-        return Err(format!("{name}: prediction {}, ground truth {} and mask {} differ in size", size(pred.width, pred.height), size(gt.width, gt.height), size(mask.width, mask.height)));
+        return Err(format!(
+            "{name}: prediction {}, ground truth {} and mask {} differ in size",
+            size(pred.width, pred.height),
+            size(gt.width, gt.height),
+            size(mask.width, mask.height)
+        ));
     }
     if pred.data.is_empty() {
         return Err(format!("{name}: the images are empty"));
@@ -200,7 +205,14 @@ impl fmt::Display for EvalReport {
         let width = self.frames.iter().map(|m| m.name.len()).chain([5]).max().unwrap_or(5);
         writeln!(f, "{:<width$}  {:>9}  {:>10}  {:>10}  {:>8}  {:>8}", "frame", "masked px", "PSNR mask", "SSIM mask", "PSNR", "SSIM")?;
         let row = |f: &mut fmt::Formatter<'_>, name: &str, px: String, pm: Option<f64>, sm: Option<f64>, p: f64, s: f64| {
-            writeln!(f, "{name:<width$}  {px:>9}  {:>10}  {:>10}  {:>8}  {:>8}", cell(pm, 2), cell(sm, 4), cell(Some(p), 2), cell(Some(s), 4))
+            writeln!(
+                f,
+                "{name:<width$}  {px:>9}  {:>10}  {:>10}  {:>8}  {:>8}",
+                cell(pm, 2),
+                cell(sm, 4),
+                cell(Some(p), 2),
+                cell(Some(s), 4)
+            )
         };
         for m in &self.frames {
             row(f, &m.name, m.masked_pixels.to_string(), m.psnr_masked, m.ssim_masked, m.psnr, m.ssim)?;
@@ -216,7 +228,11 @@ fn stem(p: &Path) -> String {
 
 /// `dir`'s file with the stem `name` (any image extension).
 fn paired(files: &[PathBuf], name: &str, dir: &Path, what: &str) -> Result<PathBuf, EvalError> {
-    files.iter().find(|p| stem(p) == name).cloned().ok_or_else(|| EvalError::Input(format!("{}: no {what} for {name} (files pair by name)", dir.display())))
+    files
+        .iter()
+        .find(|p| stem(p) == name)
+        .cloned()
+        .ok_or_else(|| EvalError::Input(format!("{}: no {what} for {name} (files pair by name)", dir.display())))
 }
 
 /// Evaluates every prediction in `pred` against the same-named ground truth in `gt`, inside the
@@ -231,7 +247,8 @@ pub fn evaluate_dirs(pred: &Path, gt: &Path, masks: &Path) -> Result<EvalReport,
         let g = paired(&gt_files, &name, gt, "ground truth")?;
         let m = paired(&mask_files, &name, masks, "mask")?;
         let mask = Mask::from_image(&binarise(&load_mask(&m)?));
-        let metrics = evaluate_frame(&name, &load_frame(p)?, &load_frame(&g)?, &mask).map_err(|e| EvalError::Input(format!("{e} ({}, {}, {})", p.display(), g.display(), m.display())))?;
+        let metrics = evaluate_frame(&name, &load_frame(p)?, &load_frame(&g)?, &mask)
+            .map_err(|e| EvalError::Input(format!("{e} ({}, {}, {})", p.display(), g.display(), m.display())))?;
         frames.push(metrics);
     }
     Ok(EvalReport::new(frames, None))

@@ -27,7 +27,14 @@ pub const POINTS_FILE: &str = "points.csv";
 const COLUMNS: [&str; 4] = ["raw", "mask", "env", "env + dot"];
 
 /// Writes an 8-bit PNG (`color` = Grayscale, Rgb or Rgba) with `description` in a text chunk.
-pub fn save_labelled_png(path: &Path, width: usize, height: usize, color: png::ColorType, data: &[u8], description: &str) -> Result<(), WriteError> {
+pub fn save_labelled_png(
+    path: &Path,
+    width: usize,
+    height: usize,
+    color: png::ColorType,
+    data: &[u8],
+    description: &str,
+) -> Result<(), WriteError> {
     write_atomically(path, |tmp| {
         let file = std::fs::File::create(tmp).map_err(|e| e.to_string())?;
         let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
@@ -76,7 +83,13 @@ pub fn points_csv(names: &[String], factored: &[Factored], inpainter: &str) -> S
 
 /// Writes the layout above under `out` for frames `factored` of a clip whose frame names are
 /// `names`; `inpainter` is the short id, `description` the line for people. Returns the grid paths.
-pub fn write_factored(out: &Path, names: &[String], factored: &[Factored], inpainter: &str, description: &str) -> Result<Vec<PathBuf>, WriteError> {
+pub fn write_factored(
+    out: &Path,
+    names: &[String],
+    factored: &[Factored],
+    inpainter: &str,
+    description: &str,
+) -> Result<Vec<PathBuf>, WriteError> {
     let mut grids = Vec::with_capacity(factored.len());
     for f in factored {
         let name = &names[f.target()];

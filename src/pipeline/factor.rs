@@ -176,7 +176,10 @@ pub struct AgentLayer {
 impl AgentLayer {
     pub fn new(raw: &Rgb8, mask: &Mask) -> AgentLayer {
         let rgb = raw.data.chunks_exact(3).zip(&mask.data).flat_map(|(p, &m)| if m { [p[0], p[1], p[2]] } else { [0; 3] }).collect();
-        AgentLayer { rgb: Rgb8 { width: raw.width, height: raw.height, data: rgb }, alpha: mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect() }
+        AgentLayer {
+            rgb: Rgb8 { width: raw.width, height: raw.height, data: rgb },
+            alpha: mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect(),
+        }
     }
 
     /// Interleaved RGBA bytes.
@@ -247,7 +250,10 @@ impl Factorizer {
     /// Crops, resizes and dilates a frame and its mask for the inpainter; they must share a size.
     pub fn prepare(&self, rgb: &Rgb8, mask: &Rgb8) -> Result<PreparedFrame, FactorError> {
         if (rgb.width, rgb.height) != (mask.width, mask.height) || rgb.width == 0 || rgb.height == 0 {
-            return Err(FactorError::Input(format!("the frame is {}x{} and its mask {}x{}: they must share a non-empty size", rgb.width, rgb.height, mask.width, mask.height)));
+            return Err(FactorError::Input(format!(
+                "the frame is {}x{} and its mask {}x{}: they must share a non-empty size",
+                rgb.width, rgb.height, mask.width, mask.height
+            )));
         }
         Ok(prepare_frame(rgb, mask, self.inpainter.image_size(), self.dilation))
     }
@@ -262,9 +268,19 @@ impl Factorizer {
     /// A clip from images in memory, as [`Self::load_clip`] from files.
     pub fn clip_from_images(&self, names: Vec<String>, frames: &[Rgb8], masks: &[Rgb8]) -> Result<Clip, FactorError> {
         if names.len() != frames.len() || frames.len() != masks.len() {
-            return Err(FactorError::Input(format!("{} names, {} frames and {} masks: they must pair up", names.len(), frames.len(), masks.len())));
+            return Err(FactorError::Input(format!(
+                "{} names, {} frames and {} masks: they must pair up",
+                names.len(),
+                frames.len(),
+                masks.len()
+            )));
         }
-        let prepared = frames.iter().zip(masks).zip(&names).map(|((f, m), n)| self.prepare(f, m).map_err(|e| FactorError::Input(format!("{n}: {e}")))).collect::<Result<_, _>>()?;
+        let prepared = frames
+            .iter()
+            .zip(masks)
+            .zip(&names)
+            .map(|((f, m), n)| self.prepare(f, m).map_err(|e| FactorError::Input(format!("{n}: {e}"))))
+            .collect::<Result<_, _>>()?;
         let clip = Clip { names, frames: prepared };
         self.check_length(&clip, None)?;
         Ok(clip)
@@ -280,7 +296,11 @@ impl Factorizer {
             Some((f, Ok(files))) => (f.display().to_string(), files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
             _ => ("the clip".to_string(), clip.names.join(", ")),
         };
-        Err(FactorError::Input(format!("{source}: {} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)", clip.frames.len(), need - 1)))
+        Err(FactorError::Input(format!(
+            "{source}: {} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)",
+            clip.frames.len(),
+            need - 1
+        )))
     }
 
     /// Frame `target` of `clip`, its context chosen by [`clip_order`] (`fps` is the video's frame
@@ -306,10 +326,18 @@ impl Factorizer {
 
     /// The factorization of the last frame of each order (indices into `frames`, context first).
     /// Targets with an empty mask are returned unchanged without running the inpainter.
-    pub fn factorize_orders(&mut self, frames: &[PreparedFrame], orders: &[Vec<usize>], progress: &mut dyn FnMut(usize, usize)) -> Result<Vec<Factored>, FactorError> {
+    pub fn factorize_orders(
+        &mut self,
+        frames: &[PreparedFrame],
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<Factored>, FactorError> {
         let (size, per_sample) = (self.inpainter.image_size(), self.frames_per_sample());
         if let Some(f) = frames.iter().position(|f| f.size() != size || f.rgb.height != size) {
-            return Err(FactorError::Input(format!("frame {f} is {}x{}, the inpainter takes {size}x{size}", frames[f].rgb.width, frames[f].rgb.height)));
+            return Err(FactorError::Input(format!(
+                "frame {f} is {}x{}, the inpainter takes {size}x{size}",
+                frames[f].rgb.width, frames[f].rgb.height
+            )));
         }
         if let Some(o) = orders.iter().find(|o| o.len() != per_sample || o.iter().any(|&i| i >= frames.len())) {
             return Err(FactorError::Input(format!("frame order {o:?}: needs {per_sample} indices into the {} frames", frames.len())));
@@ -320,7 +348,13 @@ impl Factorizer {
         let mut out = Vec::with_capacity(orders.len());
         for (order, mask) in orders.iter().zip(masks) {
             let raw = frames[*order.last().expect("checked length")].rgb.clone();
-            let env = if mask.count() > 0 { inpainted.next().ok_or_else(|| FactorError::Input(format!("the {} inpainter returned too few frames", self.inpainter.name())))? } else { raw.clone() };
+            let env = if mask.count() > 0 {
+                inpainted
+                    .next()
+                    .ok_or_else(|| FactorError::Input(format!("the {} inpainter returned too few frames", self.inpainter.name())))?
+            } else {
+                raw.clone()
+            };
             let point = mask.top_point();
             let abstraction = match point {
                 Some(p) => draw_dot(&env, p, self.dot),

@@ -22,7 +22,12 @@ pub trait Inpainter: Send {
     fn frames_per_sample(&self) -> usize;
     /// The last frame of each order (`frames_per_sample` indices into `frames`, context oldest
     /// first) with its dilated mask filled in and its own pixels elsewhere. `progress(done, total)`.
-    fn inpaint(&mut self, frames: &[PreparedFrame], orders: &[Vec<usize>], progress: &mut dyn FnMut(usize, usize)) -> Result<Vec<Rgb8>, FactorError>;
+    fn inpaint(
+        &mut self,
+        frames: &[PreparedFrame],
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<Rgb8>, FactorError>;
 }
 
 /// DDIM settings of a VIDM run.
@@ -85,7 +90,12 @@ impl Inpainter for VidmInpainter {
         self.engine.cfg.unet.frames
     }
 
-    fn inpaint(&mut self, frames: &[PreparedFrame], orders: &[Vec<usize>], progress: &mut dyn FnMut(usize, usize)) -> Result<Vec<Rgb8>, FactorError> {
+    fn inpaint(
+        &mut self,
+        frames: &[PreparedFrame],
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<Rgb8>, FactorError> {
         let Sampling { steps, eta, batch, .. } = self.sampling;
         let schedule_len = self.engine.schedule(steps, eta)?.len();
         let mut encoded = vec![Vec::new(); frames.len()];
@@ -101,7 +111,9 @@ impl Inpainter for VidmInpainter {
         let mut out = Vec::with_capacity(orders.len());
         for (i, chunk) in chunks.into_iter().enumerate() {
             let noise = self.shared_noise(chunk.len(), schedule_len);
-            let rows = self.engine.inpaint_orders(frames, &encoded, chunk.to_vec(), steps, eta, noise, &mut |s| progress(i * schedule_len + s, total))?;
+            let rows = self
+                .engine
+                .inpaint_orders(frames, &encoded, chunk.to_vec(), steps, eta, noise, &mut |s| progress(i * schedule_len + s, total))?;
             out.extend(rows.into_iter().map(|r| r.result));
         }
         Ok(out)
@@ -175,15 +187,23 @@ impl Inpainter for TemporalInpainter {
         self.frames_per_sample
     }
 
-    fn inpaint(&mut self, frames: &[PreparedFrame], orders: &[Vec<usize>], progress: &mut dyn FnMut(usize, usize)) -> Result<Vec<Rgb8>, FactorError> {
+    fn inpaint(
+        &mut self,
+        frames: &[PreparedFrame],
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<Rgb8>, FactorError> {
         let plane = self.size * self.size;
         let chunks: Vec<&[Vec<usize>]> = orders.chunks(self.batch.max(1)).collect();
         let total = chunks.len();
         let mut out = Vec::with_capacity(orders.len());
         for (i, chunk) in chunks.into_iter().enumerate() {
             let slots = || chunk.iter().flatten().map(|&f| &frames[f]);
-            let chw: Vec<f32> = slots().flat_map(|f| (0..CHANNELS).flat_map(move |c| f.rgb.data.chunks_exact(CHANNELS).map(move |p| f32::from(p[c])))).collect();
-            let masks: Vec<f32> = slots().flat_map(|f| Mask::from_image(&f.mask).data.into_iter().map(|m| f32::from(u8::from(m)))).collect();
+            let chw: Vec<f32> = slots()
+                .flat_map(|f| (0..CHANNELS).flat_map(move |c| f.rgb.data.chunks_exact(CHANNELS).map(move |p| f32::from(p[c]))))
+                .collect();
+            let masks: Vec<f32> =
+                slots().flat_map(|f| Mask::from_image(&f.mask).data.into_iter().map(|m| f32::from(u8::from(m)))).collect();
             let gpu = self.gpu.clone();
             let fill = self.program(chunk.len())?;
             fill.frames.write_f32(&gpu, &chw);
@@ -191,7 +211,8 @@ impl Inpainter for TemporalInpainter {
             fill.program.run(&gpu)?;
             let values = fill.out.read_f32(&gpu)?;
             for row in values.chunks_exact(CHANNELS * plane) {
-                let data = (0..plane).flat_map(|p| (0..CHANNELS).map(move |c| row[c * plane + p].round().clamp(0.0, 255.0) as u8)).collect();
+                let data =
+                    (0..plane).flat_map(|p| (0..CHANNELS).map(move |c| row[c * plane + p].round().clamp(0.0, 255.0) as u8)).collect();
                 out.push(Rgb8 { width: self.size, height: self.size, data });
             }
             progress(i + 1, total);

@@ -32,7 +32,15 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<(), Str
 
 pub fn save_png(path: &Path, img: &Rgb8) -> Result<(), WriteError> {
     write_atomically(path, |tmp| {
-        image::save_buffer_with_format(tmp, &img.data, img.width as u32, img.height as u32, image::ExtendedColorType::Rgb8, image::ImageFormat::Png).map_err(|e| e.to_string())
+        image::save_buffer_with_format(
+            tmp,
+            &img.data,
+            img.width as u32,
+            img.height as u32,
+            image::ExtendedColorType::Rgb8,
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| e.to_string())
     })
 }
 
@@ -86,7 +94,11 @@ pub fn save_safetensors(path: &Path, tensors: &[(String, DumpTensor)]) -> Result
 
 /// Reads tapped device tensors (the bisect mode's op outputs) into a safetensors file, each named
 /// `<group>/<tap>` with its shape and dtype.
-pub fn dump_taps(gpu: &crate::gpu::Gpu, path: &Path, groups: &[(&str, &[(String, crate::gpu::Tensor)])]) -> Result<(), Box<dyn std::error::Error>> {
+pub fn dump_taps(
+    gpu: &crate::gpu::Gpu,
+    path: &Path,
+    groups: &[(&str, &[(String, crate::gpu::Tensor)])],
+) -> Result<(), Box<dyn std::error::Error>> {
     use crate::gpu::DType;
     let mut tensors = Vec::new();
     for (group, taps) in groups {

@@ -27,11 +27,7 @@ pub struct Rgb8 {
 
 impl Rgb8 {
     fn zeroed(width: usize, height: usize) -> Self {
-        Rgb8 {
-            width,
-            height,
-            data: vec![0; width * height * CHANNELS],
-        }
+        Rgb8 { width, height, data: vec![0; width * height * CHANNELS] }
     }
 
     fn row(&self, y: usize) -> &[u8] {
@@ -55,39 +51,24 @@ impl Rgb8 {
 #[derive(Debug, thiserror::Error)]
 pub enum PreprocessError {
     #[error("cannot read image file {}: {cause}", path.display())]
-    Read {
-        path: PathBuf,
-        cause: std::io::Error,
-    },
+    Read { path: PathBuf, cause: std::io::Error },
     #[error("{} is not a decodable PNG or JPEG image: {cause}", path.display())]
-    Decode {
-        path: PathBuf,
-        cause: image::ImageError,
-    },
+    Decode { path: PathBuf, cause: image::ImageError },
     #[error(
         "mask {} has pixel format {color:?}; expected 8-bit grey, grey+alpha, RGB or RGBA",
         path.display()
     )]
-    UnsupportedMaskFormat {
-        path: PathBuf,
-        color: image::ColorType,
-    },
+    UnsupportedMaskFormat { path: PathBuf, color: image::ColorType },
 }
 
 fn decode(path: &Path) -> Result<DynamicImage, PreprocessError> {
-    let read_error = |cause| PreprocessError::Read {
-        path: path.to_path_buf(),
-        cause,
-    };
+    let read_error = |cause| PreprocessError::Read { path: path.to_path_buf(), cause };
     image::ImageReader::open(path)
         .map_err(read_error)?
         .with_guessed_format()
         .map_err(read_error)?
         .decode()
-        .map_err(|cause| PreprocessError::Decode {
-            path: path.to_path_buf(),
-            cause,
-        })
+        .map_err(|cause| PreprocessError::Decode { path: path.to_path_buf(), cause })
 }
 
 /// Loads a PNG or JPEG frame of any size as RGB8 (grey is replicated, alpha dropped, 16-bit
@@ -97,11 +78,7 @@ fn decode(path: &Path) -> Result<DynamicImage, PreprocessError> {
 pub fn load_frame(path: impl AsRef<Path>) -> Result<Rgb8, PreprocessError> {
     let img = decode(path.as_ref())?.into_rgb8();
     let (width, height) = (img.width() as usize, img.height() as usize);
-    Ok(Rgb8 {
-        width,
-        height,
-        data: img.into_raw(),
-    })
+    Ok(Rgb8 { width, height, data: img.into_raw() })
 }
 
 /// Loads an 8-bit mask with 1, 2, 3 or 4 channels. Grey is replicated to 3 channels and alpha
@@ -112,31 +89,12 @@ pub fn load_mask(path: impl AsRef<Path>) -> Result<Rgb8, PreprocessError> {
     let (width, height) = (img.width() as usize, img.height() as usize);
     let data = match img {
         DynamicImage::ImageRgb8(rgb) => rgb.into_raw(),
-        DynamicImage::ImageRgba8(rgba) => rgba
-            .into_raw()
-            .chunks_exact(4)
-            .flat_map(|p| [p[0], p[1], p[2]])
-            .collect(),
-        DynamicImage::ImageLuma8(grey) => {
-            grey.into_raw().into_iter().flat_map(|v| [v; 3]).collect()
-        }
-        DynamicImage::ImageLumaA8(grey_alpha) => grey_alpha
-            .into_raw()
-            .chunks_exact(2)
-            .flat_map(|p| [p[0]; 3])
-            .collect(),
-        other => {
-            return Err(PreprocessError::UnsupportedMaskFormat {
-                path: path.to_path_buf(),
-                color: other.color(),
-            })
-        }
+        DynamicImage::ImageRgba8(rgba) => rgba.into_raw().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+        DynamicImage::ImageLuma8(grey) => grey.into_raw().into_iter().flat_map(|v| [v; 3]).collect(),
+        DynamicImage::ImageLumaA8(grey_alpha) => grey_alpha.into_raw().chunks_exact(2).flat_map(|p| [p[0]; 3]).collect(),
+        other => return Err(PreprocessError::UnsupportedMaskFormat { path: path.to_path_buf(), color: other.color() }),
     };
-    Ok(Rgb8 {
-        width,
-        height,
-        data,
-    })
+    Ok(Rgb8 { width, height, data })
 }
 
 /// `utils/cv2.maximal_crop_to_shape(img, (size, size))`: the largest centred square crop
@@ -174,10 +132,7 @@ pub fn resize_inter_area(src: &Rgb8, dst_width: usize, dst_height: usize) -> Rgb
     if dst_width == 0 || dst_height == 0 {
         return Rgb8::zeroed(dst_width, dst_height);
     }
-    assert!(
-        src.width > 0 && src.height > 0,
-        "cannot resize an empty image"
-    );
+    assert!(src.width > 0 && src.height > 0, "cannot resize an empty image");
     let inv_scale_x = dst_width as f64 / src.width as f64;
     let inv_scale_y = dst_height as f64 / src.height as f64;
     let scale_x = 1.0 / inv_scale_x;
@@ -186,27 +141,14 @@ pub fn resize_inter_area(src: &Rgb8, dst_width: usize, dst_height: usize) -> Rgb
         // saturate_cast<int>(double) rounds half to even.
         let iscale_x = scale_x.round_ties_even();
         let iscale_y = scale_y.round_ties_even();
-        let is_area_fast =
-            (scale_x - iscale_x).abs() < f64::EPSILON && (scale_y - iscale_y).abs() < f64::EPSILON;
+        let is_area_fast = (scale_x - iscale_x).abs() < f64::EPSILON && (scale_y - iscale_y).abs() < f64::EPSILON;
         if is_area_fast {
-            resize_area_fast(
-                src,
-                dst_width,
-                dst_height,
-                iscale_x as usize,
-                iscale_y as usize,
-            )
+            resize_area_fast(src, dst_width, dst_height, iscale_x as usize, iscale_y as usize)
         } else {
             resize_area(src, dst_width, dst_height, scale_x, scale_y)
         }
     } else {
-        resize_linear_area_mode(
-            src,
-            dst_width,
-            dst_height,
-            [scale_x, scale_y],
-            [inv_scale_x, inv_scale_y],
-        )
+        resize_linear_area_mode(src, dst_width, dst_height, [scale_x, scale_y], [inv_scale_x, inv_scale_y])
     }
 }
 
@@ -231,11 +173,8 @@ fn resize_area_fast(src: &Rgb8, dw: usize, dh: usize, kx: usize, ky: usize) -> R
                         sum += u32::from(row[sx * CHANNELS + c]);
                     }
                 }
-                dst.data[(dy * dw + dx) * CHANNELS + c] = if kx == 2 && ky == 2 {
-                    ((sum + 2) >> 2) as u8
-                } else {
-                    saturate_u8(sum as f32 * scale)
-                };
+                dst.data[(dy * dw + dx) * CHANNELS + c] =
+                    if kx == 2 && ky == 2 { ((sum + 2) >> 2) as u8 } else { saturate_u8(sum as f32 * scale) };
             }
         }
     }
@@ -261,26 +200,14 @@ fn area_taps(ssize: usize, dsize: usize, scale: f64) -> Vec<AreaTap> {
         let sx2 = (fsx2.floor() as usize).min(ssize - 1);
         let sx1 = (fsx1.ceil() as usize).min(sx2);
         if sx1 as f64 - fsx1 > 1e-3 {
-            taps.push(AreaTap {
-                src: sx1 - 1,
-                dst: dx,
-                alpha: ((sx1 as f64 - fsx1) / cell_width) as f32,
-            });
+            taps.push(AreaTap { src: sx1 - 1, dst: dx, alpha: ((sx1 as f64 - fsx1) / cell_width) as f32 });
         }
         for sx in sx1..sx2 {
-            taps.push(AreaTap {
-                src: sx,
-                dst: dx,
-                alpha: (1.0 / cell_width) as f32,
-            });
+            taps.push(AreaTap { src: sx, dst: dx, alpha: (1.0 / cell_width) as f32 });
         }
         if fsx2 - sx2 as f64 > 1e-3 {
             let covered = (fsx2 - sx2 as f64).min(1.0).min(cell_width);
-            taps.push(AreaTap {
-                src: sx2,
-                dst: dx,
-                alpha: (covered / cell_width) as f32,
-            });
+            taps.push(AreaTap { src: sx2, dst: dx, alpha: (covered / cell_width) as f32 });
         }
     }
     taps
@@ -297,10 +224,7 @@ fn resize_area(src: &Rgb8, dw: usize, dh: usize, scale_x: f64, scale_y: f64) -> 
     let mut buf = vec![0f32; row_len];
     let mut sum = vec![0f32; row_len];
     let flush = |dst: &mut Rgb8, dy: usize, sum: &[f32]| {
-        for (d, &s) in dst.data[dy * row_len..(dy + 1) * row_len]
-            .iter_mut()
-            .zip(sum)
-        {
+        for (d, &s) in dst.data[dy * row_len..(dy + 1) * row_len].iter_mut().zip(sum) {
             *d = saturate_u8(s);
         }
     };
@@ -310,8 +234,7 @@ fn resize_area(src: &Rgb8, dw: usize, dh: usize, scale_x: f64, scale_y: f64) -> 
         buf.fill(0.0);
         for xtap in &xtab {
             for c in 0..CHANNELS {
-                buf[xtap.dst * CHANNELS + c] +=
-                    f32::from(row[xtap.src * CHANNELS + c]) * xtap.alpha;
+                buf[xtap.dst * CHANNELS + c] += f32::from(row[xtap.src * CHANNELS + c]) * xtap.alpha;
             }
         }
         let beta = ytap.alpha;
@@ -355,32 +278,21 @@ fn fixed_point_weights(f: f32) -> [i32; 2] {
 /// (not the half-pixel centres of plain `INTER_LINEAR`). The vertical pass is OpenCV's 16-bit
 /// SIMD kernel, which drops 4 bits of each horizontal sum before its `mul_hi`; OpenCV 4.10 and
 /// 5.1 produce that rounding in every column.
-fn resize_linear_area_mode(
-    src: &Rgb8,
-    dw: usize,
-    dh: usize,
-    scale: [f64; 2],
-    inv_scale: [f64; 2],
-) -> Rgb8 {
+fn resize_linear_area_mode(src: &Rgb8, dw: usize, dh: usize, scale: [f64; 2], inv_scale: [f64; 2]) -> Rgb8 {
     let (sw, sh) = (src.width, src.height);
     // A column whose right neighbour is outside the image takes the edge pixel at full weight.
     let xtaps: Vec<(usize, [i32; 2])> = (0..dw)
-        .map(
-            |dx| match area_mode_coordinate(dx, scale[0], inv_scale[0]) {
-                (sx, fx) if sx + 1 < sw => (sx, fixed_point_weights(fx)),
-                _ => (sw - 1, fixed_point_weights(0.0)),
-            },
-        )
+        .map(|dx| match area_mode_coordinate(dx, scale[0], inv_scale[0]) {
+            (sx, fx) if sx + 1 < sw => (sx, fixed_point_weights(fx)),
+            _ => (sw - 1, fixed_point_weights(0.0)),
+        })
         .collect();
     let hresize = |row: &[u8]| -> Vec<i32> {
         let mut out = Vec::with_capacity(dw * CHANNELS);
         for &(sx, [a0, a1]) in &xtaps {
             let right = (sx + 1).min(sw - 1);
             for c in 0..CHANNELS {
-                out.push(
-                    i32::from(row[sx * CHANNELS + c]) * a0
-                        + i32::from(row[right * CHANNELS + c]) * a1,
-                );
+                out.push(i32::from(row[sx * CHANNELS + c]) * a0 + i32::from(row[right * CHANNELS + c]) * a1);
             }
         }
         out
@@ -418,20 +330,14 @@ pub fn dilate(mask: &Rgb8, k: usize) -> Rgb8 {
         let src = mask.row(y);
         for x in 0..w {
             for c in 0..CHANNELS {
-                rows.data[(y * w + x) * CHANNELS + c] = window(x, w)
-                    .map(|sx| src[sx * CHANNELS + c])
-                    .max()
-                    .unwrap_or(0);
+                rows.data[(y * w + x) * CHANNELS + c] = window(x, w).map(|sx| src[sx * CHANNELS + c]).max().unwrap_or(0);
             }
         }
     }
     let mut out = Rgb8::zeroed(w, h);
     for y in 0..h {
         for i in 0..w * CHANNELS {
-            out.data[y * w * CHANNELS + i] = window(y, h)
-                .map(|sy| rows.data[sy * w * CHANNELS + i])
-                .max()
-                .unwrap_or(0);
+            out.data[y * w * CHANNELS + i] = window(y, h).map(|sy| rows.data[sy * w * CHANNELS + i]).max().unwrap_or(0);
         }
     }
     out
@@ -439,15 +345,7 @@ pub fn dilate(mask: &Rgb8, k: usize) -> Rgb8 {
 
 /// `mask > MASK_THRESHOLD` per channel, as 0/1 bytes.
 pub fn binarise(mask: &Rgb8) -> Rgb8 {
-    Rgb8 {
-        width: mask.width,
-        height: mask.height,
-        data: mask
-            .data
-            .iter()
-            .map(|&v| u8::from(v > MASK_THRESHOLD))
-            .collect(),
-    }
+    Rgb8 { width: mask.width, height: mask.height, data: mask.data.iter().map(|&v| u8::from(v > MASK_THRESHOLD)).collect() }
 }
 
 /// A frame and its mask after spec §1.2-1.4, ready for the engine.
@@ -465,10 +363,7 @@ pub struct PreparedFrame {
 /// # Panics
 /// If either image is empty or its data length does not match its size.
 pub fn prepare_frame(rgb: &Rgb8, mask: &Rgb8, size: usize, dilation: usize) -> PreparedFrame {
-    PreparedFrame {
-        rgb: maximal_crop_to_shape(rgb, size),
-        mask: binarise(&dilate(&maximal_crop_to_shape(mask, size), dilation)),
-    }
+    PreparedFrame { rgb: maximal_crop_to_shape(rgb, size), mask: binarise(&dilate(&maximal_crop_to_shape(mask, size), dilation)) }
 }
 
 impl PreparedFrame {
@@ -481,13 +376,7 @@ impl PreparedFrame {
     pub fn hand_image(&self) -> Vec<f32> {
         let plane = self.size() * self.size();
         let mut chw = vec![0f32; CHANNELS * plane];
-        for (p, (rgb, m)) in self
-            .rgb
-            .data
-            .chunks_exact(CHANNELS)
-            .zip(self.mask.data.chunks_exact(CHANNELS))
-            .enumerate()
-        {
+        for (p, (rgb, m)) in self.rgb.data.chunks_exact(CHANNELS).zip(self.mask.data.chunks_exact(CHANNELS)).enumerate() {
             for c in 0..CHANNELS {
                 chw[c * plane + p] = f32::from(rgb[c]) * (1.0 - f32::from(m[c])) / 127.5 - 1.0;
             }
@@ -497,11 +386,7 @@ impl PreparedFrame {
 
     /// Spec §1.7, float32 `[size][size]`: `m[..., 0]*2 - 1`, +1 = hand (to inpaint), -1 = keep.
     pub fn mask_channel(&self) -> Vec<f32> {
-        self.mask
-            .data
-            .chunks_exact(CHANNELS)
-            .map(|m| f32::from(m[0]) * 2.0 - 1.0)
-            .collect()
+        self.mask.data.chunks_exact(CHANNELS).map(|m| f32::from(m[0]) * 2.0 - 1.0).collect()
     }
 
     /// Spec §1.8: [`Self::mask_channel`] sampled at `[::factor, ::factor]` (top-left of every
@@ -510,11 +395,7 @@ impl PreparedFrame {
     pub fn mask_down(&self, factor: usize) -> Vec<f32> {
         let size = self.size();
         let full = self.mask_channel();
-        (0..size)
-            .step_by(factor)
-            .flat_map(|y| (0..size).step_by(factor).map(move |x| y * size + x))
-            .map(|i| full[i])
-            .collect()
+        (0..size).step_by(factor).flat_map(|y| (0..size).step_by(factor).map(move |x| y * size + x)).map(|i| full[i]).collect()
     }
 }
 
@@ -525,16 +406,11 @@ impl PreparedFrame {
 /// If `decoded.len() != 3 * width * height`.
 pub fn to_pixels(decoded: &[f32], width: usize, height: usize) -> Rgb8 {
     let plane = width * height;
-    assert_eq!(
-        decoded.len(),
-        CHANNELS * plane,
-        "decoded image is not 3x{height}x{width}"
-    );
+    assert_eq!(decoded.len(), CHANNELS * plane, "decoded image is not 3x{height}x{width}");
     let mut out = Rgb8::zeroed(width, height);
     for p in 0..plane {
         for c in 0..CHANNELS {
-            out.data[p * CHANNELS + c] =
-                ((decoded[c * plane + p] + 1.0) * 128.0).clamp(0.0, 255.0) as u8;
+            out.data[p * CHANNELS + c] = ((decoded[c * plane + p] + 1.0) * 128.0).clamp(0.0, 255.0) as u8;
         }
     }
     out
@@ -547,20 +423,11 @@ pub fn to_pixels(decoded: &[f32], width: usize, height: usize) -> Rgb8 {
 /// If the three images differ in size.
 pub fn paste_back(raw: &Rgb8, generated: &Rgb8, mask: &Rgb8) -> Rgb8 {
     let dims = |i: &Rgb8| (i.width, i.height, i.data.len());
-    assert!(
-        dims(raw) == dims(generated) && dims(raw) == dims(mask),
-        "paste_back: raw, generated and mask differ in size"
-    );
+    assert!(dims(raw) == dims(generated) && dims(raw) == dims(mask), "paste_back: raw, generated and mask differ in size");
     Rgb8 {
         width: raw.width,
         height: raw.height,
-        data: raw
-            .data
-            .iter()
-            .zip(&generated.data)
-            .zip(&mask.data)
-            .map(|((&r, &g), &m)| if m != 0 { g } else { r })
-            .collect(),
+        data: raw.data.iter().zip(&generated.data).zip(&mask.data).map(|((&r, &g), &m)| if m != 0 { g } else { r }).collect(),
     }
 }
 
@@ -576,8 +443,7 @@ mod tests {
     fn reference_bytes() -> &'static [u8] {
         static BYTES: OnceLock<Vec<u8>> = OnceLock::new();
         BYTES.get_or_init(|| {
-            std::fs::read(crate::pipeline::bundled::bundled_file("reference.safetensors"))
-                .expect("read reference.safetensors")
+            std::fs::read(crate::pipeline::bundled::bundled_file("reference.safetensors")).expect("read reference.safetensors")
         })
     }
 
@@ -594,13 +460,7 @@ mod tests {
 
     fn f32_tensor(name: &str) -> (Vec<usize>, Vec<f32>) {
         let (shape, bytes) = tensor(name, Dtype::F32);
-        (
-            shape,
-            bytes
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
-                .collect(),
-        )
+        (shape, bytes.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect())
     }
 
     /// Frame `i` of a `[N, H, W, 3]` u8 tensor.
@@ -608,11 +468,7 @@ mod tests {
         let (shape, data) = u8_tensor(name);
         let (height, width) = (shape[1], shape[2]);
         let len = height * width * CHANNELS;
-        Rgb8 {
-            width,
-            height,
-            data: data[i * len..(i + 1) * len].to_vec(),
-        }
+        Rgb8 { width, height, data: data[i * len..(i + 1) * len].to_vec() }
     }
 
     fn input_path(dir: &str, i: usize) -> std::path::PathBuf {
@@ -642,11 +498,7 @@ mod tests {
                 (state >> 24) as u8
             })
             .collect();
-        Rgb8 {
-            width,
-            height,
-            data,
-        }
+        Rgb8 { width, height, data }
     }
 
     fn temp_path(name: &str) -> PathBuf {
@@ -656,16 +508,8 @@ mod tests {
     #[test]
     fn fixture_loaders_match_the_demos_imageio_reads() {
         for i in 0..FRAMES {
-            assert_eq!(
-                load_frame(input_path("raw", i)).unwrap(),
-                frame("input.raw_rgb", i),
-                "frame {i}"
-            );
-            assert_eq!(
-                load_mask(input_path("masks", i)).unwrap(),
-                frame("input.raw_mask", i),
-                "mask {i}"
-            );
+            assert_eq!(load_frame(input_path("raw", i)).unwrap(), frame("input.raw_rgb", i), "frame {i}");
+            assert_eq!(load_mask(input_path("masks", i)).unwrap(), frame("input.raw_mask", i), "mask {i}");
         }
     }
 
@@ -675,11 +519,7 @@ mod tests {
             let rgb = maximal_crop_to_shape(&frame("input.raw_rgb", i), SIZE);
             assert_eq!(rgb, frame("prep.rgb", i), "prep.rgb[{i}]");
             let mask = maximal_crop_to_shape(&frame("input.raw_mask", i), SIZE);
-            assert_eq!(
-                mask,
-                frame("prep.mask_resized", i),
-                "prep.mask_resized[{i}]"
-            );
+            assert_eq!(mask, frame("prep.mask_resized", i), "prep.mask_resized[{i}]");
             let gt = maximal_crop_to_shape(&frame("input.gt_rgb", i), SIZE);
             assert_eq!(gt, frame("prep.gt_rgb", i), "prep.gt_rgb[{i}]");
         }
@@ -689,11 +529,7 @@ mod tests {
     fn fixture_dilation_and_threshold_are_bit_exact() {
         for i in 0..FRAMES {
             let dilated = dilate(&frame("prep.mask_resized", i), DEFAULT_DILATION);
-            assert_eq!(
-                dilated,
-                frame("prep.mask_dilated", i),
-                "prep.mask_dilated[{i}]"
-            );
+            assert_eq!(dilated, frame("prep.mask_dilated", i), "prep.mask_dilated[{i}]");
             assert_eq!(binarise(&dilated), frame("prep.mask", i), "prep.mask[{i}]");
         }
     }
@@ -723,11 +559,7 @@ mod tests {
                 .map(|(c, px)| hand[(t * plane + px) * CHANNELS + c])
                 .collect();
             assert_bits_eq(&chw, &want, &format!("hand_images frame {t}"));
-            assert_bits_eq(
-                &p.mask_channel(),
-                &mask[t * plane..(t + 1) * plane],
-                &format!("mask frame {t}"),
-            );
+            assert_bits_eq(&p.mask_channel(), &mask[t * plane..(t + 1) * plane], &format!("mask frame {t}"));
         }
     }
 
@@ -737,11 +569,7 @@ mod tests {
         let h = SIZE / 4;
         assert_eq!(shape, [1, FRAMES, h, h]);
         for t in 0..FRAMES {
-            assert_bits_eq(
-                &prepared(t).mask_down(4),
-                &want[t * h * h..(t + 1) * h * h],
-                &format!("mask_down frame {t}"),
-            );
+            assert_bits_eq(&prepared(t).mask_down(4), &want[t * h * h..(t + 1) * h * h], &format!("mask_down frame {t}"));
         }
     }
 
@@ -753,11 +581,7 @@ mod tests {
         assert_eq!(rgb, frame("out.rgb_u8", 0), "out.rgb_u8");
         // The target is the last slot of the batch row [0, 1, 2, 3], i.e. frame 3.
         let target = prepared(3);
-        assert_eq!(
-            paste_back(&target.rgb, &rgb, &target.mask),
-            frame("out.rgb_paste", 0),
-            "out.rgb_paste"
-        );
+        assert_eq!(paste_back(&target.rgb, &rgb, &target.mask), frame("out.rgb_paste", 0), "out.rgb_paste");
     }
 
     fn naive_box_mean(src: &Rgb8, k: usize, round: impl Fn(u32) -> u8) -> Rgb8 {
@@ -766,23 +590,12 @@ mod tests {
         for y in 0..h {
             for x in 0..w {
                 for c in 0..CHANNELS {
-                    let sum = (0..k * k)
-                        .map(|i| {
-                            u32::from(
-                                src.data
-                                    [((y * k + i / k) * src.width + x * k + i % k) * CHANNELS + c],
-                            )
-                        })
-                        .sum();
+                    let sum = (0..k * k).map(|i| u32::from(src.data[((y * k + i / k) * src.width + x * k + i % k) * CHANNELS + c])).sum();
                     data.push(round(sum));
                 }
             }
         }
-        Rgb8 {
-            width: w,
-            height: h,
-            data,
-        }
+        Rgb8 { width: w, height: h, data }
     }
 
     #[test]
@@ -817,37 +630,26 @@ mod tests {
             width: 7,
             height: 5,
             data: vec![
-                63, 96, 236, 131, 118, 4, 87, 161, 124, 71, 42, 73, 237, 16, 194, 250, 10, 103,
-                206, 13, 143, 2, 38, 71, 133, 118, 36, 98, 196, 35, 57, 146, 50, 179, 145, 104,
-                206, 53, 141, 33, 181, 39, 151, 11, 180, 138, 66, 0, 165, 98, 123, 12, 144, 184,
-                24, 38, 129, 1, 202, 255, 85, 54, 228, 48, 127, 169, 1, 167, 109, 247, 16, 192, 78,
-                220, 8, 60, 189, 181, 64, 72, 8, 185, 88, 111, 191, 138, 99, 67, 48, 68, 100, 249,
-                67, 40, 127, 45, 33, 51, 206, 229, 217, 85, 53, 204, 120,
+                63, 96, 236, 131, 118, 4, 87, 161, 124, 71, 42, 73, 237, 16, 194, 250, 10, 103, 206, 13, 143, 2, 38, 71, 133, 118, 36, 98,
+                196, 35, 57, 146, 50, 179, 145, 104, 206, 53, 141, 33, 181, 39, 151, 11, 180, 138, 66, 0, 165, 98, 123, 12, 144, 184, 24,
+                38, 129, 1, 202, 255, 85, 54, 228, 48, 127, 169, 1, 167, 109, 247, 16, 192, 78, 220, 8, 60, 189, 181, 64, 72, 8, 185, 88,
+                111, 191, 138, 99, 67, 48, 68, 100, 249, 67, 40, 127, 45, 33, 51, 206, 229, 217, 85, 53, 204, 120,
             ],
         };
-        let want = [
-            96, 93, 88, 102, 112, 103, 151, 76, 135, 102, 107, 110, 82, 137, 113, 104, 136, 123,
-        ];
+        let want = [96, 93, 88, 102, 112, 103, 151, 76, 135, 102, 107, 110, 82, 137, 113, 104, 136, 123];
         assert_eq!(resize_inter_area(&src, 3, 2).data, want);
     }
 
     #[test]
     fn resize_upscale_matches_opencv() {
         // cv2.resize(src 3x2, (7, 5), interpolation=cv2.INTER_AREA), OpenCV 4.10 and 5.1.
-        let src = Rgb8 {
-            width: 3,
-            height: 2,
-            data: vec![
-                168, 229, 184, 171, 238, 171, 20, 206, 245, 153, 204, 5, 37, 53, 213, 206, 192, 173,
-            ],
-        };
+        let src =
+            Rgb8 { width: 3, height: 2, data: vec![168, 229, 184, 171, 238, 171, 20, 206, 245, 153, 204, 5, 37, 53, 213, 206, 192, 173] };
         let want = [
-            168, 229, 184, 168, 229, 184, 170, 235, 175, 171, 238, 171, 121, 227, 196, 20, 206,
-            245, 20, 206, 245, 168, 229, 184, 168, 229, 184, 170, 235, 175, 171, 238, 171, 121,
-            227, 196, 20, 206, 245, 20, 206, 245, 161, 217, 95, 161, 217, 95, 123, 169, 159, 104,
-            146, 192, 107, 163, 198, 113, 199, 209, 113, 199, 209, 153, 204, 5, 153, 204, 5, 76,
-            103, 144, 37, 53, 213, 93, 99, 200, 206, 192, 173, 206, 192, 173, 153, 204, 5, 153,
-            204, 5, 76, 103, 144, 37, 53, 213, 93, 99, 200, 206, 192, 173, 206, 192, 173,
+            168, 229, 184, 168, 229, 184, 170, 235, 175, 171, 238, 171, 121, 227, 196, 20, 206, 245, 20, 206, 245, 168, 229, 184, 168, 229,
+            184, 170, 235, 175, 171, 238, 171, 121, 227, 196, 20, 206, 245, 20, 206, 245, 161, 217, 95, 161, 217, 95, 123, 169, 159, 104,
+            146, 192, 107, 163, 198, 113, 199, 209, 113, 199, 209, 153, 204, 5, 153, 204, 5, 76, 103, 144, 37, 53, 213, 93, 99, 200, 206,
+            192, 173, 206, 192, 173, 153, 204, 5, 153, 204, 5, 76, 103, 144, 37, 53, 213, 93, 99, 200, 206, 192, 173, 206, 192, 173,
         ];
         assert_eq!(resize_inter_area(&src, 7, 5).data, want);
     }
@@ -883,19 +685,10 @@ mod tests {
 
     #[test]
     fn dilate_matches_a_naive_max_filter() {
-        for (w, h, k) in [
-            (13, 9, 7),
-            (5, 3, 7),
-            (1, 1, 7),
-            (11, 17, 3),
-            (8, 6, 4),
-            (9, 7, 1),
-        ] {
+        for (w, h, k) in [(13, 9, 7), (5, 3, 7), (1, 1, 7), (11, 17, 3), (8, 6, 4), (9, 7, 1)] {
             let mut src = pattern(w, h, (w * h + k) as u32);
             // Sparse masks exercise the window edges.
-            src.data
-                .iter_mut()
-                .for_each(|v| *v = if *v > 230 { *v } else { 0 });
+            src.data.iter_mut().for_each(|v| *v = if *v > 230 { *v } else { 0 });
             assert_eq!(dilate(&src, k), naive_dilate(&src, k), "{w}x{h} k={k}");
         }
     }
@@ -912,9 +705,7 @@ mod tests {
         }
         let crop = maximal_crop_to_shape(&img, h);
         assert_eq!((crop.width, crop.height), (h, h));
-        let column = |x: usize| {
-            usize::from(crop.data[x * CHANNELS]) + 256 * usize::from(crop.data[x * CHANNELS + 1])
-        };
+        let column = |x: usize| usize::from(crop.data[x * CHANNELS]) + 256 * usize::from(crop.data[x * CHANNELS + 1]);
         assert_eq!(column(0), 420);
         assert_eq!(column(h - 1), 1499);
         assert_eq!(crop.data[(5 * h) * CHANNELS + 2], 5, "all rows are kept");
@@ -935,16 +726,8 @@ mod tests {
     #[test]
     fn hand_image_blanks_masked_channels_only() {
         let frame = PreparedFrame {
-            rgb: Rgb8 {
-                width: 1,
-                height: 1,
-                data: vec![255, 0, 51],
-            },
-            mask: Rgb8 {
-                width: 1,
-                height: 1,
-                data: vec![0, 0, 1],
-            },
+            rgb: Rgb8 { width: 1, height: 1, data: vec![255, 0, 51] },
+            mask: Rgb8 { width: 1, height: 1, data: vec![0, 0, 1] },
         };
         assert_eq!(frame.hand_image(), [1.0, -1.0, -1.0]);
         assert_eq!(frame.mask_channel(), [-1.0]);
@@ -963,10 +746,7 @@ mod tests {
         let path = temp_path("does-not-exist.png");
         let err = load_frame(&path).unwrap_err();
         assert!(matches!(err, PreprocessError::Read { .. }), "{err:?}");
-        assert!(
-            err.to_string().contains(&path.display().to_string()),
-            "{err}"
-        );
+        assert!(err.to_string().contains(&path.display().to_string()), "{err}");
         assert!(load_mask(&path).is_err());
     }
 
@@ -979,10 +759,7 @@ mod tests {
         std::fs::remove_file(&path).unwrap();
         for err in [frame_err, mask_err] {
             assert!(matches!(err, PreprocessError::Decode { .. }), "{err:?}");
-            assert!(
-                err.to_string().contains(&path.display().to_string()),
-                "{err}"
-            );
+            assert!(err.to_string().contains(&path.display().to_string()), "{err}");
         }
     }
 
@@ -993,11 +770,7 @@ mod tests {
         let rgba = image::RgbaImage::from_raw(2, 1, vec![1, 2, 3, 0, 4, 5, 6, 9]).unwrap();
         let cases: [(&str, DynamicImage, [u8; 6]); 3] = [
             ("grey.png", grey.into(), [0, 0, 0, 255, 255, 255]),
-            (
-                "grey-alpha.png",
-                grey_alpha.into(),
-                [0, 0, 0, 255, 255, 255],
-            ),
+            ("grey-alpha.png", grey_alpha.into(), [0, 0, 0, 255, 255, 255]),
             ("rgba.png", rgba.into(), [1, 2, 3, 4, 5, 6]),
         ];
         for (name, img, want) in cases {
@@ -1006,30 +779,17 @@ mod tests {
             let mask = load_mask(&path);
             std::fs::remove_file(&path).unwrap();
             let mask = mask.unwrap();
-            assert_eq!(
-                (mask.width, mask.height, mask.data.as_slice()),
-                (2, 1, want.as_slice()),
-                "{name}"
-            );
+            assert_eq!((mask.width, mask.height, mask.data.as_slice()), (2, 1, want.as_slice()), "{name}");
         }
     }
 
     #[test]
     fn sixteen_bit_mask_is_rejected_naming_the_file() {
         let path = temp_path("mask16.png");
-        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(1, 1, vec![4000u16])
-            .unwrap()
-            .save(&path)
-            .unwrap();
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(1, 1, vec![4000u16]).unwrap().save(&path).unwrap();
         let err = load_mask(&path).unwrap_err();
         std::fs::remove_file(&path).unwrap();
-        assert!(
-            matches!(err, PreprocessError::UnsupportedMaskFormat { .. }),
-            "{err:?}"
-        );
-        assert!(
-            err.to_string().contains(&path.display().to_string()),
-            "{err}"
-        );
+        assert!(matches!(err, PreprocessError::UnsupportedMaskFormat { .. }), "{err:?}");
+        assert!(err.to_string().contains(&path.display().to_string()), "{err}");
     }
 }

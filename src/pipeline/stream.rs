@@ -73,7 +73,10 @@ impl<'f> Stream<'f> {
     pub fn push_prepared(&mut self, frame: PreparedFrame) -> Result<Factored, FactorError> {
         let size = self.factorizer.inpainter().image_size();
         if (frame.rgb.width, frame.rgb.height) != (size, size) {
-            return Err(FactorError::Input(format!("stream frame {}: prepared at {}x{}, the inpainter takes {size}x{size}", self.next, frame.rgb.width, frame.rgb.height)));
+            return Err(FactorError::Input(format!(
+                "stream frame {}: prepared at {}x{}, the inpainter takes {size}x{size}",
+                self.next, frame.rgb.width, frame.rgb.height
+            )));
         }
         if self.ring.len() == self.capacity() {
             self.ring.pop_front();

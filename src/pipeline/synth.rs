@@ -109,7 +109,16 @@ struct Object {
     pattern: Pattern,
 }
 
-const PALETTE: [Colour; 8] = [[200.0, 60.0, 50.0], [50.0, 110.0, 190.0], [240.0, 200.0, 60.0], [70.0, 150.0, 80.0], [150.0, 80.0, 160.0], [240.0, 240.0, 235.0], [30.0, 40.0, 60.0], [230.0, 130.0, 50.0]];
+const PALETTE: [Colour; 8] = [
+    [200.0, 60.0, 50.0],
+    [50.0, 110.0, 190.0],
+    [240.0, 200.0, 60.0],
+    [70.0, 150.0, 80.0],
+    [150.0, 80.0, 160.0],
+    [240.0, 240.0, 235.0],
+    [30.0, 40.0, 60.0],
+    [230.0, 130.0, 50.0],
+];
 
 /// The table, in world units (1 = the frame's side), spans [0, 2] x [0, 2].
 struct Scene {
@@ -119,7 +128,17 @@ struct Scene {
 
 impl Scene {
     fn new(seed: u64) -> Scene {
-        let patterns = [Pattern::Plate, Pattern::Stripes, Pattern::Checker, Pattern::Mug, Pattern::Board, Pattern::Stripes, Pattern::Plate, Pattern::Checker, Pattern::Mug];
+        let patterns = [
+            Pattern::Plate,
+            Pattern::Stripes,
+            Pattern::Checker,
+            Pattern::Mug,
+            Pattern::Board,
+            Pattern::Stripes,
+            Pattern::Plate,
+            Pattern::Checker,
+            Pattern::Mug,
+        ];
         let objects = patterns
             .iter()
             .enumerate()

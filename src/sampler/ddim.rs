@@ -49,7 +49,15 @@ impl DdimSampler {
     /// Records one step for `batch` rows and `steps` iterations, the U-Net's activations stored as
     /// `activations` (x, cond and noise stay f32). `tap_every_op` keeps every op's output readable
     /// (the bisect mode).
-    pub fn new(gpu: &Arc<Gpu>, unet: &UNet, weights: &DeviceWeights, batch: usize, steps: usize, tap_every_op: bool, activations: DType) -> Result<DdimSampler, GpuError> {
+    pub fn new(
+        gpu: &Arc<Gpu>,
+        unet: &UNet,
+        weights: &DeviceWeights,
+        batch: usize,
+        steps: usize,
+        tap_every_op: bool,
+        activations: DType,
+    ) -> Result<DdimSampler, GpuError> {
         let cfg = &unet.cfg;
         let (c, h) = (cfg.out_channels, cfg.image_size);
         let cond_ch = cfg.in_channels - c;
@@ -68,7 +76,20 @@ impl DdimSampler {
         ddim_step(&mut rec, &step, &x, &eps, &noise, "ddim_step")?;
         let activation_bytes = rec.allocated_bytes() + [&step, &x, &cond, &noise].iter().map(|t| t.bytes()).sum::<u64>();
         let (program, taps) = rec.finish();
-        Ok(DdimSampler { gpu: gpu.clone(), batch, steps, latent: [c, h, h], program, step, x, cond, noise, taps, temb_dim, activation_bytes })
+        Ok(DdimSampler {
+            gpu: gpu.clone(),
+            batch,
+            steps,
+            latent: [c, h, h],
+            program,
+            step,
+            x,
+            cond,
+            noise,
+            taps,
+            temb_dim,
+            activation_bytes,
+        })
     }
 
     pub fn dispatches(&self) -> usize {
