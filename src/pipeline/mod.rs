@@ -4,6 +4,7 @@ pub mod batch;
 pub mod bundled;
 pub mod clip;
 pub mod convert;
+pub mod decode;
 pub mod demo;
 pub mod engine;
 pub mod eval;

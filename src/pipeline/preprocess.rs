@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 
 use image::DynamicImage;
 
+use super::decode::{decode_image, DecodeError};
+
 /// Channels per pixel of every [`Rgb8`].
 pub const CHANNELS: usize = 3;
 /// The demo's `--dilation` default: side of the square dilation kernel.
@@ -50,10 +52,8 @@ impl Rgb8 {
 /// Why a frame or mask file could not be loaded; every message names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum PreprocessError {
-    #[error("cannot read image file {}: {cause}", path.display())]
-    Read { path: PathBuf, cause: std::io::Error },
-    #[error("{} is not a decodable PNG or JPEG image: {cause}", path.display())]
-    Decode { path: PathBuf, cause: image::ImageError },
+    #[error(transparent)]
+    Decode(#[from] DecodeError),
     #[error(
         "mask {} has pixel format {color:?}; expected 8-bit grey, grey+alpha, RGB or RGBA",
         path.display()
@@ -61,22 +61,12 @@ pub enum PreprocessError {
     UnsupportedMaskFormat { path: PathBuf, color: image::ColorType },
 }
 
-fn decode(path: &Path) -> Result<DynamicImage, PreprocessError> {
-    let read_error = |cause| PreprocessError::Read { path: path.to_path_buf(), cause };
-    image::ImageReader::open(path)
-        .map_err(read_error)?
-        .with_guessed_format()
-        .map_err(read_error)?
-        .decode()
-        .map_err(|cause| PreprocessError::Decode { path: path.to_path_buf(), cause })
-}
-
 /// Loads a PNG or JPEG frame of any size as RGB8 (grey is replicated, alpha dropped, 16-bit
 /// samples scaled to 8 bits).
 ///
-/// PNGs decode exactly as imageio does; JPEG decoders may differ from Pillow's by a few levels.
+/// PNG and JPEG decode to the bytes imageio gives (see [`decode_image`]).
 pub fn load_frame(path: impl AsRef<Path>) -> Result<Rgb8, PreprocessError> {
-    let img = decode(path.as_ref())?.into_rgb8();
+    let img = decode_image(path.as_ref())?.into_rgb8();
     let (width, height) = (img.width() as usize, img.height() as usize);
     Ok(Rgb8 { width, height, data: img.into_raw() })
 }
@@ -85,7 +75,7 @@ pub fn load_frame(path: impl AsRef<Path>) -> Result<Rgb8, PreprocessError> {
 /// is dropped, without any colour conversion: the values stay as stored.
 pub fn load_mask(path: impl AsRef<Path>) -> Result<Rgb8, PreprocessError> {
     let path = path.as_ref();
-    let img = decode(path)?;
+    let img = decode_image(path)?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     let data = match img {
         DynamicImage::ImageRgb8(rgb) => rgb.into_raw(),
@@ -745,7 +735,7 @@ mod tests {
     fn missing_file_error_names_the_file() {
         let path = temp_path("does-not-exist.png");
         let err = load_frame(&path).unwrap_err();
-        assert!(matches!(err, PreprocessError::Read { .. }), "{err:?}");
+        assert!(matches!(err, PreprocessError::Decode(DecodeError::Read { .. })), "{err:?}");
         assert!(err.to_string().contains(&path.display().to_string()), "{err}");
         assert!(load_mask(&path).is_err());
     }
@@ -758,7 +748,7 @@ mod tests {
         let mask_err = load_mask(&path).unwrap_err();
         std::fs::remove_file(&path).unwrap();
         for err in [frame_err, mask_err] {
-            assert!(matches!(err, PreprocessError::Decode { .. }), "{err:?}");
+            assert!(matches!(err, PreprocessError::Decode(DecodeError::UnknownFormat { .. })), "{err:?}");
             assert!(err.to_string().contains(&path.display().to_string()), "{err}");
         }
     }
