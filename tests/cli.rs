@@ -130,6 +130,23 @@ fn missing_and_mismatched_inputs_are_named() {
 }
 
 #[test]
+fn a_truncated_jpeg_context_frame_is_an_error_naming_it() {
+    let (frames, masks) = clip_copy("jpeg");
+    let (png, jpeg) = (frames.join("frame_0001.png"), frames.join("frame_0001.jpg"));
+    image::open(&png).unwrap().save(&jpeg).unwrap();
+    std::fs::remove_file(&png).unwrap();
+    let (ok, log) = vidm(&inpaint_args(&frames, &masks, &temp_dir("jpeg-intact")));
+    assert!(ok, "the intact JPEG runs: {log}");
+
+    let bytes = std::fs::read(&jpeg).unwrap();
+    std::fs::write(&jpeg, &bytes[..bytes.len() / 2]).unwrap();
+    let out = temp_dir("jpeg-cut");
+    let (ok, log) = vidm(&inpaint_args(&frames, &masks, &out));
+    assert!(!ok && log.contains(s(&jpeg)) && log.contains("truncated or corrupt"), "{log}");
+    assert!(std::fs::read_dir(&out).unwrap().next().is_none(), "nothing written on failure");
+}
+
+#[test]
 fn bad_weights_are_named() {
     let out = temp_dir("weights");
     let (frames, masks) = clip_copy("weights-clip");
