@@ -112,6 +112,18 @@ fn corrupt_jpegs_are_errors_naming_the_file() {
 }
 
 #[test]
+fn a_forged_huge_jpeg_header_is_refused_before_decoding() {
+    let mut bytes = std::fs::read(fixtures().join("baseline-420-64x48.jpg")).unwrap();
+    let sof = bytes.windows(2).position(|w| w == [0xFF, 0xC0]).unwrap();
+    // SOF0: marker, length (2), precision (1), height (2), width (2).
+    bytes[sof + 5..sof + 9].copy_from_slice(&[0xFD, 0xE8, 0xFD, 0xE8]);
+    let (path, got) = load_bytes("huge.jpg", &bytes);
+    let err = got.unwrap_err();
+    assert!(matches!(err, PreprocessError::Decode(DecodeError::TooLarge { width: 65000, height: 65000, .. })), "{err:?}");
+    assert!(err.to_string().contains(&path.display().to_string()), "{err}");
+}
+
+#[test]
 fn truncated_and_corrupt_pngs_are_errors_naming_the_file() {
     let png = std::fs::read(fixtures().join("baseline-420-64x48.png")).unwrap();
     load_bytes("intact.png", &png).1.unwrap();

@@ -13,6 +13,12 @@ use turbojpeg::{Colorspace, Decompressor, PixelFormat};
 const PNG_SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
 /// SOI followed by the first marker's 0xFF.
 const JPEG_SIGNATURE: &[u8] = &[0xFF, 0xD8, 0xFF];
+/// The most decoded bytes a JPEG may claim: the `image` crate's default allocation limit, which
+/// guards the PNG path, so a small file with a forged header cannot claim gigabytes.
+pub const MAX_DECODED_BYTES: usize = 512 << 20;
+/// More scans than any encoder writes (libjpeg-turbo's tools suggest this bound): a progressive
+/// file crafted with many thousands of scans would otherwise take minutes of CPU.
+const MAX_PROGRESSIVE_SCANS: u32 = 500;
 
 /// Why an image file could not be decoded; every message names the file.
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +39,8 @@ pub enum DecodeError {
         path.display()
     )]
     UnsupportedJpegColorspace { path: PathBuf, colorspace: Colorspace },
+    #[error("JPEG {} claims {width}x{height} pixels, more than the {} MiB an image may decode to", path.display(), MAX_DECODED_BYTES >> 20)]
+    TooLarge { path: PathBuf, width: usize, height: usize },
 }
 
 /// Decodes a PNG or JPEG file, told apart by its signature, not its name.
@@ -60,6 +68,10 @@ fn decode_jpeg(path: &Path, bytes: &[u8]) -> Result<DynamicImage, DecodeError> {
         colorspace => return Err(DecodeError::UnsupportedJpegColorspace { path: path.to_path_buf(), colorspace }),
     };
     let (width, height) = (header.width, header.height);
+    if width.saturating_mul(height).saturating_mul(channels) > MAX_DECODED_BYTES {
+        return Err(DecodeError::TooLarge { path: path.to_path_buf(), width, height });
+    }
+    decompressor.set_scan_limit(MAX_PROGRESSIVE_SCANS).map_err(jpeg_error)?;
     let mut pixels = vec![0; width * height * channels];
     let output = turbojpeg::Image { pixels: pixels.as_mut_slice(), width, pitch: width * channels, height, format };
     decompressor.decompress(bytes, output).map_err(jpeg_error)?;
