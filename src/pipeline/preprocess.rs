@@ -64,7 +64,7 @@ pub enum PreprocessError {
 /// Loads a PNG or JPEG frame of any size as RGB8 (grey is replicated, alpha dropped, 16-bit
 /// samples scaled to 8 bits).
 ///
-/// PNG and JPEG decode to the bytes imageio gives (see [`decode_image`]).
+/// 8-bit PNGs and JPEGs decode to the bytes imageio gives (see [`decode_image`]).
 pub fn load_frame(path: impl AsRef<Path>) -> Result<Rgb8, PreprocessError> {
     let img = decode_image(path.as_ref())?.into_rgb8();
     let (width, height) = (img.width() as usize, img.height() as usize);
