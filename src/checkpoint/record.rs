@@ -20,18 +20,21 @@ pub enum RecordError {
     UnsupportedStorage(String),
 }
 
-/// The `(key, value)` pairs of the state dict: `root['state_dict']`, or the
-/// root itself when it directly holds tensors.
+/// The `(key, value)` pairs of the state dict: `root['state_dict']`, else `root['model']` (how
+/// many training scripts save theirs), or the root itself when it directly holds tensors.
 pub fn state_dict(pickle: &Pickle) -> Result<&[(ObjId, ObjId)], String> {
     let root = pickle.root();
     let Some(top) = pickle.as_dict(root) else {
         return Err(format!("the pickle holds {}, not a dict", pickle.describe(root)));
     };
-    let nested = top.iter().find(|&&(key, _)| pickle.as_str(key) == Some("state_dict"));
+    let entry = |name| top.iter().find(|&&(key, _)| pickle.as_str(key) == Some(name));
+    let nested = entry("state_dict").or_else(|| entry("model").filter(|&&(_, value)| pickle.as_dict(value).is_some()));
     match nested {
-        Some(&(_, value)) => pickle.as_dict(value).ok_or_else(|| format!("'state_dict' is {}, not a dict", pickle.describe(value))),
+        Some(&(key, value)) => pickle
+            .as_dict(value)
+            .ok_or_else(|| format!("'{}' is {}, not a dict", pickle.as_str(key).unwrap_or_default(), pickle.describe(value))),
         None if top.iter().any(|&(_, value)| is_tensor(pickle, value)) => Ok(top),
-        None => Err("the top-level dict has no 'state_dict' key and no tensors".into()),
+        None => Err("the top-level dict has no 'state_dict' or 'model' key and no tensors".into()),
     }
 }
 

@@ -1,6 +1,7 @@
 //! The model: config, weights (naming, EMA, checking, upload), and the VQ and U-Net networks.
 
 pub mod config;
+pub mod deeplab;
 pub mod layers;
 pub mod unet;
 pub mod vq;

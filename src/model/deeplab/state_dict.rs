@@ -1,0 +1,115 @@
+//! The state dict a DeepLabV3 is read from: `module.` prefixes dropped, `aux_classifier.*`
+//! ignored, every tensor taken checked for shape, and every tensor left over reported.
+
+use super::layers::{fold_batch_norm, Conv, ConvSpec};
+use super::DeepLabError;
+use crate::checkpoint::{Checkpoint, CheckpointError};
+use std::cell::RefCell;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+/// Training-only heads torchvision saves beside the model.
+const IGNORED_PREFIX: &str = "aux_classifier.";
+/// BatchNorm's step counter: not needed for inference.
+const IGNORED_SUFFIX: &str = ".num_batches_tracked";
+
+pub struct StateDict {
+    path: PathBuf,
+    checkpoint: Checkpoint,
+    /// Prepended to a key to find it in the file (`module.` from DataParallel, or nothing).
+    prefix: &'static str,
+    names: Vec<String>,
+    used: RefCell<BTreeSet<String>>,
+}
+
+impl StateDict {
+    pub fn open(path: &Path) -> Result<StateDict, DeepLabError> {
+        let checkpoint = Checkpoint::open(path).map_err(|error| match error {
+            CheckpointError::NoStateDict { problem, .. } => DeepLabError::NotAStateDict { path: path.to_owned(), found: problem },
+            other => DeepLabError::Checkpoint(other),
+        })?;
+        let all: Vec<String> = checkpoint.names().into_iter().map(str::to_string).collect();
+        let prefix = if !all.is_empty() && all.iter().all(|name| name.starts_with("module.")) { "module." } else { "" };
+        let names = all
+            .iter()
+            .map(|name| name[prefix.len()..].to_string())
+            .filter(|name| !name.starts_with(IGNORED_PREFIX) && !name.ends_with(IGNORED_SUFFIX))
+            .collect();
+        Ok(StateDict { path: path.to_owned(), checkpoint, prefix, names, used: RefCell::new(BTreeSet::new()) })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    pub fn shape(&self, key: &str) -> Option<&[usize]> {
+        self.checkpoint.info(&format!("{}{key}", self.prefix)).map(|info| info.shape.as_slice())
+    }
+
+    pub fn has(&self, key: &str) -> bool {
+        self.shape(key).is_some()
+    }
+
+    fn error(&self, key: &str, problem: String) -> DeepLabError {
+        DeepLabError::Tensor { path: self.path.clone(), key: key.to_string(), problem }
+    }
+
+    /// The tensor `key`, which must have `shape`.
+    pub fn tensor(&self, key: &str, shape: &[usize]) -> Result<Vec<f32>, DeepLabError> {
+        let found = self.shape(key).ok_or_else(|| self.error(key, format!("missing (expected shape {shape:?})")))?;
+        if found != shape {
+            return Err(self.error(key, format!("has shape {found:?}, expected {shape:?}")));
+        }
+        self.used.borrow_mut().insert(key.to_string());
+        Ok(self.checkpoint.read_f32(&format!("{}{key}", self.prefix))?)
+    }
+
+    /// `[cout, cin / groups, k, k]` of conv `key`, checked against the input channels `cin`.
+    fn conv_shape(&self, key: &str, cin: usize, groups: usize) -> Result<(usize, usize), DeepLabError> {
+        let shape = self.shape(key).ok_or_else(|| self.error(key, format!("missing (a conv from {cin} channels)")))?;
+        match *shape {
+            [cout, per_group, k, k2] if k == k2 && k % 2 == 1 && per_group * groups == cin && cout % groups == 0 => Ok((cout, k)),
+            _ => Err(self.error(key, format!("has shape {shape:?}, expected a square odd conv from {cin} channels in {groups} groups"))),
+        }
+    }
+
+    /// Conv `conv` (no bias) followed by BatchNorm `bn`, folded.
+    pub fn conv_bn(&self, conv: &str, bn: &str, eps: f64, cin: usize, spec: ConvSpec) -> Result<Conv, DeepLabError> {
+        let key = format!("{conv}.weight");
+        let (cout, k) = self.conv_shape(&key, cin, spec.groups)?;
+        let mut weight = self.tensor(&key, &[cout, cin / spec.groups, k, k])?;
+        let read = |name: &str| self.tensor(&format!("{bn}.{name}"), &[cout]);
+        let (gamma, beta, mean, var) = (read("weight")?, read("bias")?, read("running_mean")?, read("running_var")?);
+        let mut bias = vec![0.0; cout];
+        fold_batch_norm(&mut weight, &mut bias, &gamma, &beta, &mean, &var, eps);
+        Ok(Conv { cin, cout, k, spec, weight, bias })
+    }
+
+    /// Conv `conv` with its own bias and no BatchNorm.
+    pub fn conv_bias(&self, conv: &str, cin: usize, spec: ConvSpec) -> Result<Conv, DeepLabError> {
+        let key = format!("{conv}.weight");
+        let (cout, k) = self.conv_shape(&key, cin, spec.groups)?;
+        let weight = self.tensor(&key, &[cout, cin / spec.groups, k, k])?;
+        let bias = self.tensor(&format!("{conv}.bias"), &[cout])?;
+        Ok(Conv { cin, cout, k, spec, weight, bias })
+    }
+
+    /// The largest `n` such that `format(i)` is a key for every `i < n`.
+    pub fn count(&self, format: impl Fn(usize) -> String) -> usize {
+        (0..).take_while(|&i| self.has(&format(i))).count()
+    }
+
+    /// Fails if any tensor was not taken by the model `architecture`.
+    pub fn finish(&self, architecture: &str) -> Result<(), DeepLabError> {
+        let used = self.used.borrow();
+        let unexpected: Vec<String> = self.names.iter().filter(|name| !used.contains(*name)).cloned().collect();
+        if unexpected.is_empty() {
+            return Ok(());
+        }
+        Err(DeepLabError::Unexpected { path: self.path.clone(), architecture: architecture.to_string(), keys: unexpected })
+    }
+}

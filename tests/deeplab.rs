@@ -1,0 +1,164 @@
+//! The DeepLabV3 segmenter against torchvision (tests/fixtures/deeplab, written by
+//! tools/make_deeplab_fixtures.py): the preset's pre-processing bit for bit, the loader on
+//! reduced-width models with torchvision's own key layout, and the CPU reference forward's logits.
+
+use std::path::{Path, PathBuf};
+use vidm::model::deeplab::preset::preprocess;
+use vidm::model::deeplab::reference::{argmax, Cpu, Map};
+use vidm::model::deeplab::{DeepLabError, DeepLabV3};
+use vidm::pipeline::preprocess::load_frame;
+
+/// A fixture file, unpacked by build.rs where it is stored gzip-compressed.
+fn fixture(name: &str) -> PathBuf {
+    let unpacked = Path::new(env!("VIDM_DEEPLAB_UNPACKED")).join(name);
+    if unpacked.exists() {
+        unpacked
+    } else {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/deeplab").join(name)
+    }
+}
+
+/// `(shape, values)` of tensor `name` in a safetensors file (f32).
+fn tensor(path: &Path, name: &str) -> (Vec<usize>, Vec<f32>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let file = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let view = file.tensor(name).unwrap_or_else(|e| panic!("{}: {name}: {e}", path.display()));
+    let values = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    (view.shape().to_vec(), values)
+}
+
+/// The network input for a frame at a preset size, as `[3, h, w]`.
+fn network_input(frame: &Path, size: usize) -> Map {
+    let rgb = load_frame(frame).unwrap();
+    let (data, h, w) = preprocess(&rgb.data, rgb.width, rgb.height, size);
+    Map::new(3, h, w, data)
+}
+
+#[test]
+fn preprocessing_matches_torchvision_exactly() {
+    let reference = fixture("preprocess.safetensors");
+    for (frame, size) in [("landscape", 37), ("landscape", 61), ("landscape", 97), ("portrait", 45), ("large", 29), ("large", 120)] {
+        let input = network_input(&fixture(&format!("pre-{frame}.png")), size);
+        let (shape, want) = tensor(&reference, &format!("{frame}_{size}"));
+        assert_eq!(shape, [3, input.height, input.width], "{frame} at {size}: size");
+        let differing = input.data.iter().zip(&want).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+        assert_eq!(differing, 0, "{frame} at {size}: {differing} of {} values differ from torchvision's", want.len());
+    }
+}
+
+/// Logits error relative to the largest reference logit, and the argmax agreement.
+fn compare_logits(got: &Map, want: &[f32]) -> (f32, f64) {
+    let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    let err = got.data.iter().zip(want).fold(0.0f32, |m, (a, b)| m.max((a - b).abs())) / scale;
+    let reference = argmax(&Map::new(got.channels, got.height, got.width, want.to_vec()));
+    let agree = argmax(got).iter().zip(&reference).filter(|(a, b)| a == b).count();
+    (err, agree as f64 / reference.len() as f64)
+}
+
+/// Loads `name.pth`, checks the pre-processed frame against torchvision's input and the CPU
+/// reference logits against torchvision's.
+fn check_model(dir: &dyn Fn(&str) -> PathBuf, name: &str, classes: usize) {
+    let model = DeepLabV3::load(&dir(&format!("{name}.pth"))).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(model.classes(), classes);
+    let reference = dir(&format!("{name}.safetensors"));
+    let (shape, want_input) = tensor(&reference, "input");
+    let size = shape[2].min(shape[3]);
+    let input = network_input(&dir("frame.png"), size);
+    let differing = input.data.iter().zip(&want_input).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+    assert_eq!((input.data.len(), differing), (want_input.len(), 0), "{name}: network input values differing from torchvision's");
+    let start = std::time::Instant::now();
+    let logits = model.forward(&mut Cpu, &input).unwrap();
+    let seconds = start.elapsed().as_secs_f64();
+    let (shape, want) = tensor(&reference, "logits");
+    assert_eq!(shape, [1, logits.channels, logits.height, logits.width], "{name}: logits shape");
+    let (err, agree) = compare_logits(&logits, &want);
+    println!(
+        "{name} ({}): logits max-abs error {err:.2e} of max|ref|, argmax agreement {:.4} %, CPU reference {seconds:.2} s",
+        model.architecture(),
+        agree * 100.0
+    );
+    assert!(err <= 1e-3, "{name}: logits error {err:e} of max|ref|");
+    assert!(agree >= 0.999, "{name}: argmax agreement {agree}");
+}
+
+#[test]
+fn resnet50_reduced_matches_torchvision() {
+    check_model(&fixture, "resnet50-reduced", 21);
+}
+
+#[test]
+fn resnet101_reduced_matches_torchvision() {
+    check_model(&fixture, "resnet101-reduced", 2);
+}
+
+#[test]
+fn mobilenet_reduced_matches_torchvision() {
+    check_model(&fixture, "mobilenet-reduced", 5);
+}
+
+/// `tools/make_deeplab_fixtures.py --full DIR`, then `VIDM_DEEPLAB_FULL=DIR cargo test --release
+/// --test deeplab -- --ignored`: the three full-size architectures.
+#[test]
+#[ignore]
+fn full_size_architectures_match_torchvision() {
+    let dir = PathBuf::from(std::env::var("VIDM_DEEPLAB_FULL").expect("VIDM_DEEPLAB_FULL names the --full folder"));
+    let at = |name: &str| dir.join(name);
+    for (name, architecture) in
+        [("resnet50", "deeplabv3_resnet50"), ("resnet101", "deeplabv3_resnet101"), ("mobilenet_v3_large", "deeplabv3_mobilenet_v3_large")]
+    {
+        let model = DeepLabV3::load(&at(&format!("{name}.pth"))).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(model.architecture(), architecture);
+        check_model(&at, name, 21);
+    }
+}
+
+/// A tiny input's logits, to compare one file's weights with another's.
+fn logits_of(path: &Path) -> Map {
+    let model = DeepLabV3::load(path).unwrap_or_else(|e| panic!("{e}"));
+    let input = Map::new(3, 19, 23, (0..3 * 19 * 23).map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0).collect());
+    model.forward(&mut Cpu, &input).unwrap()
+}
+
+#[test]
+fn wrapped_state_dicts_load_the_same_weights() {
+    let plain = logits_of(&fixture("resnet101-reduced.pth"));
+    assert_eq!(logits_of(&fixture("resnet101-reduced-wrapped-state-dict.pth")), plain, "{{'state_dict': ...}}");
+    assert_eq!(logits_of(&fixture("resnet101-reduced-wrapped-module.pth")), plain, "{{'model': module.*}}");
+}
+
+#[test]
+fn a_pickled_module_is_refused_with_how_to_save_a_state_dict() {
+    let err = DeepLabV3::load(&fixture("whole-module.pth")).err().expect("a whole module is refused");
+    let text = err.to_string();
+    assert!(matches!(err, DeepLabError::NotAStateDict { .. }), "{text}");
+    assert!(text.contains("DeepLabV3") && text.contains("torch.save(model.state_dict()"), "{text}");
+}
+
+#[test]
+fn another_models_state_dict_is_refused_by_name() {
+    let err = DeepLabV3::load(&fixture("other-model.pth")).err().expect("another model is refused");
+    let text = err.to_string();
+    assert!(matches!(err, DeepLabError::NotDeepLab { .. }), "{text}");
+    assert!(text.contains("other-model.pth") && text.contains("no classifier.4.weight") && text.contains("0.weight"), "{text}");
+}
+
+#[test]
+fn a_missing_file_names_the_file() {
+    let err = DeepLabV3::load(Path::new("/nonexistent/w.pth")).err().expect("no file");
+    assert!(err.to_string().contains("/nonexistent/w.pth"), "{err}");
+}
+
+#[test]
+fn a_misshaped_tensor_is_named_with_both_shapes() {
+    let err = DeepLabV3::load(&fixture("misshaped.pth")).err().expect("a mis-shaped conv is refused");
+    let text = err.to_string();
+    assert!(matches!(err, DeepLabError::Tensor { ref key, .. } if key == "classifier.1.weight"), "{text}");
+    assert!(text.contains("[8, 7, 3, 3]") && text.contains("from 8 channels"), "{text}");
+}
+
+#[test]
+fn a_tensor_the_architecture_lacks_is_refused() {
+    let err = DeepLabV3::load(&fixture("extra-tensor.pth")).err().expect("an extra ASPP branch is refused");
+    let text = err.to_string();
+    assert!(matches!(err, DeepLabError::Unexpected { ref keys, .. } if keys == &["classifier.0.convs.5.0.weight"]), "{text}");
+}
