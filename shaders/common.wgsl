@@ -25,3 +25,28 @@ fn group_normalize(x: f32, n: vec4<f32>, with_silu: bool) -> f32 {
     }
     return y;
 }
+
+// Activations applied by conv epilogues (the ACT define), torchvision's definitions.
+const ACT_NONE: u32 = 0u;
+const ACT_RELU: u32 = 1u;
+// x * relu6(x + 3) / 6
+const ACT_HARDSWISH: u32 = 2u;
+// relu6(x + 3) / 6
+const ACT_HARDSIGMOID: u32 = 3u;
+
+fn activate(x: f32, act: u32) -> f32 {
+    switch act {
+        case ACT_RELU: {
+            return max(x, 0.0);
+        }
+        case ACT_HARDSWISH: {
+            return x * clamp(x + 3.0, 0.0, 6.0) / 6.0;
+        }
+        case ACT_HARDSIGMOID: {
+            return clamp(x + 3.0, 0.0, 6.0) / 6.0;
+        }
+        default: {
+            return x;
+        }
+    }
+}

@@ -1,5 +1,6 @@
-// Per-frame 2-D convolution, KSIZE x KSIZE, stride STRIDE, zero padding `pad` on the top/left (the
-// bottom/right padding follows from the output size, which gives the VQ encoder's asymmetric pad).
+// Per-frame 2-D convolution, KSIZE x KSIZE, stride STRIDE, dilation DILATION, zero padding `pad` on
+// the top/left (the bottom/right padding follows from the output size, which gives the VQ encoder's
+// asymmetric pad).
 // Layout (B, C, T, H, W): frame f of batch row b is one image. The weights are repacked at load as
 // [ci][ky][kx][cout4] vec4s (the GEMM's K x N operand). Two schedules of the same implicit GEMM:
 //   conv2d: register blocks, no shared memory (fastest on CPU adapters such as lavapipe, where
@@ -7,11 +8,14 @@
 //     rate of 4 x 4 there (6.2 vs 4.5 GFLOP/s on one lavapipe thread, 256->256 3x3 at 64x64).
 //   conv2d_tiled: 64 pixels x 64 channels per workgroup through workgroup-memory tiles of K = 16
 //     (for GPUs), 4 x 4 per invocation.
+//   conv2d_depthwise: groups = channels (MobileNetV3), weights packed as [ky][kx][c4] vec4s, one
+//     invocation per pixel and 4 channels.
 // Prologue: NORM_INPUT normalizes each loaded input with its channel's GroupNorm (then SiLU under
 // SILU), so the normalized activation is never written; the padding stays zero, as the reference
-// pads the normalized activation.
-// Epilogue: + bias, + emb[co] (HAS_EMB, the ResBlock timestep projection), + residual (HAS_RESIDUAL).
-// emb and residual are stored like y (Y_T); bias is f32.
+// pads the normalized activation. SCALE_INPUT multiplies it by scale[b, ci] (squeeze-excitation).
+// Epilogue: + bias, + emb[co] (HAS_EMB, the ResBlock timestep projection), + residual (HAS_RESIDUAL),
+// then the activation ACT (ACT_NONE, ACT_RELU, ACT_HARDSWISH, ACT_HARDSIGMOID: common.wgsl).
+// emb and residual are stored like y (Y_T); bias and scale are f32.
 
 struct Params {
     batch: u32,
@@ -41,16 +45,26 @@ struct Params {
 // Per (batch row, input channel): (mean, rstd, gamma, beta), shaders/group_norm.wgsl.
 @group(0) @binding(7) var<storage, read> norm: array<vec4<f32>>;
 #endif
+#if SCALE_INPUT
+// Per (batch row, input channel).
+@group(0) @binding(8) var<storage, read> scale: array<f32>;
+#endif
 
 const WG: u32 = 64u;
-const SPAN: u32 = 3u * STRIDE + KSIZE;
+// Input columns the 4 adjacent outputs of the register schedule read per kernel row.
+const SPAN: u32 = 3u * STRIDE + (KSIZE - 1u) * DILATION + 1u;
 
-// The GroupNorm parameters `input_value` takes for input channel ci of batch row b.
+// What `input_value` takes for input channel ci of batch row b: the GroupNorm parameters, or the
+// scale as (0, 1, scale, 0).
 fn input_norm(b: u32, ci: u32) -> vec4<f32> {
 #if NORM_INPUT
     return norm[b * p.cin + ci];
 #else
+#if SCALE_INPUT
+    return vec4<f32>(0.0, 1.0, scale[b * p.cin + ci], 0.0);
+#else
     return vec4<f32>(0.0);
+#endif
 #endif
 }
 
@@ -59,7 +73,11 @@ fn input_value(v: f32, n: vec4<f32>) -> f32 {
 #if NORM_INPUT
     return group_normalize(v, n, SILU);
 #else
+#if SCALE_INPUT
+    return v * n.z;
+#else
     return v;
+#endif
 #endif
 }
 
@@ -99,7 +117,7 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
         let c_base = in_base + ci * channel_stride;
         let n = input_norm(b, ci);
         for (var ky = 0u; ky < KSIZE; ky++) {
-            let iy = i32(oy * STRIDE + ky) - i32(p.pad);
+            let iy = i32(oy * STRIDE + ky * DILATION) - i32(p.pad);
             if (iy < 0 || iy >= i32(p.hin)) {
                 continue;
             }
@@ -112,7 +130,7 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
                 let w_lo = vec4<f32>(w[w_row + kx * p.cout4 + cq]);
                 let w_hi = vec4<f32>(w[w_row + kx * p.cout4 + cq_hi]);
                 for (var j = 0u; j < 4u; j++) {
-                    let v = vec4<f32>(xv[j * STRIDE + kx]);
+                    let v = vec4<f32>(xv[j * STRIDE + kx * DILATION]);
                     lo[j] = fma(v, w_lo, lo[j]);
                     hi[j] = fma(v, w_hi, hi[j]);
                 }
@@ -130,7 +148,7 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     }
 }
 
-// y at (b, co, f, pixel) = acc + bias + emb + residual, for co < cout.
+// y at (b, co, f, pixel) = act(acc + bias + emb + residual), for co < cout.
 fn store(b: u32, f: u32, co: u32, pixel: u32, acc: f32) {
     if (co >= p.cout) {
         return;
@@ -143,7 +161,7 @@ fn store(b: u32, f: u32, co: u32, pixel: u32, acc: f32) {
 #if HAS_RESIDUAL
     v += f32(residual[at]);
 #endif
-    y[at] = Y_T(v);
+    y[at] = Y_T(activate(v, ACT));
 }
 
 const TILE_M: u32 = 64u;
@@ -161,8 +179,8 @@ fn im2col(b: u32, f: u32, pixel: u32, k: u32) -> f32 {
     let ci = k / taps;
     let ky = (k % taps) / KSIZE;
     let kx = k % KSIZE;
-    let iy = i32((pixel / p.wout) * STRIDE + ky) - i32(p.pad);
-    let ix = i32((pixel % p.wout) * STRIDE + kx) - i32(p.pad);
+    let iy = i32((pixel / p.wout) * STRIDE + ky * DILATION) - i32(p.pad);
+    let ix = i32((pixel % p.wout) * STRIDE + kx * DILATION) - i32(p.pad);
     if (iy < 0 || ix < 0 || iy >= i32(p.hin) || ix >= i32(p.win)) {
         return 0.0;
     }
@@ -209,5 +227,52 @@ fn conv2d_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
                 store(b, f, (n4 + tx) * 4u + c, pixel, acc[i][c]);
             }
         }
+    }
+}
+
+// Grid: one invocation per (image, vec4 of channels, output pixel); cin == cout.
+@compute @workgroup_size(WG)
+fn conv2d_depthwise(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let id = flat_id(gid, nwg, WG);
+    let pixels = p.hout * p.wout;
+    if (id >= pixels * p.cout4 * p.batch * p.frames) {
+        return;
+    }
+    let pixel = id % pixels;
+    let cq = (id / pixels) % p.cout4;
+    let image = id / (pixels * p.cout4);
+    let b = image / p.frames;
+    let f = image % p.frames;
+    let oy = pixel / p.wout;
+    let ox = pixel % p.wout;
+    let plane_in = p.hin * p.win;
+    let channel_stride = p.frames * plane_in;
+    // Channels past cin read the last one; their results are dropped by `store`.
+    var base: array<u32, 4>;
+    var n: array<vec4<f32>, 4>;
+    for (var c = 0u; c < 4u; c++) {
+        let ci = min(cq * 4u + c, p.cin - 1u);
+        base[c] = (b * p.cin + ci) * channel_stride + f * plane_in;
+        n[c] = input_norm(b, ci);
+    }
+    var acc = vec4<f32>(0.0);
+    for (var ky = 0u; ky < KSIZE; ky++) {
+        let iy = i32(oy * STRIDE + ky * DILATION) - i32(p.pad);
+        if (iy < 0 || iy >= i32(p.hin)) {
+            continue;
+        }
+        for (var kx = 0u; kx < KSIZE; kx++) {
+            let ix = i32(ox * STRIDE + kx * DILATION) - i32(p.pad);
+            if (ix < 0 || ix >= i32(p.win)) {
+                continue;
+            }
+            let at = u32(iy) * p.win + u32(ix);
+            let v = vec4<f32>(input_value(f32(x[base[0] + at]), n[0]), input_value(f32(x[base[1] + at]), n[1]),
+                              input_value(f32(x[base[2] + at]), n[2]), input_value(f32(x[base[3] + at]), n[3]));
+            acc = fma(v, vec4<f32>(w[(ky * KSIZE + kx) * p.cout4 + cq]), acc);
+        }
+    }
+    for (var c = 0u; c < 4u; c++) {
+        store(b, f, cq * 4u + c, pixel, acc[c]);
     }
 }

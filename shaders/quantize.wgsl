@@ -1,6 +1,8 @@
 // VQ nearest-codebook quantisation (taming VectorQuantizer2): for each latent position z (C values),
 // k* = argmin_k (|z|^2 + |e_k|^2) - 2 z.e_k in f32, first index on ties; z_q = z + (e_k* - z) as the
 // reference computes it (straight-through form, not bit-equal to e_k* for large z).
+// argmax_channels: the same per-position selection over a segmenter's class logits (z with
+// `channels` classes): the first class of highest logit, as torch.argmax.
 
 struct Params {
     positions: u32,
@@ -54,4 +56,23 @@ fn quantize(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     for (var c = 0u; c < p.channels; c++) {
         zq[(b * p.channels + c) * p.plane + s] = v[c] + (codebook[best * p.channels + c] - v[c]) * p.one;
     }
+}
+
+@compute @workgroup_size(WG)
+fn argmax_channels(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_id(gid, nwg, WG);
+    if (i >= p.positions) {
+        return;
+    }
+    let base = (i / p.plane) * p.channels * p.plane + i % p.plane;
+    var best = 0u;
+    var best_v = z[base];
+    for (var c = 1u; c < p.channels; c++) {
+        let v = z[base + c * p.plane];
+        if (v > best_v) {
+            best = c;
+            best_v = v;
+        }
+    }
+    indices[i] = best;
 }

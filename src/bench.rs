@@ -337,7 +337,7 @@ fn dims(x: &[usize]) -> String {
 impl Kernel {
     fn geometry(&self) -> Option<ConvGeometry> {
         match *self {
-            Kernel::Conv { k, stride, pad_before, pad_after, .. } => Some(ConvGeometry { k, stride, pad_before, pad_after }),
+            Kernel::Conv { k, stride, pad_before, pad_after, .. } => Some(ConvGeometry { k, stride, dilation: 1, pad_before, pad_after }),
             _ => None,
         }
     }

@@ -32,7 +32,14 @@ impl Conv {
     }
 
     fn weights(&self, w: &DeviceWeights) -> ConvWeights {
-        ConvWeights { cin: self.cin, cout: self.cout, k: self.geo.k, packed: w.get(&self.weight).clone(), bias: w.get(&self.bias).clone() }
+        ConvWeights {
+            cin: self.cin,
+            cout: self.cout,
+            k: self.geo.k,
+            depthwise: false,
+            packed: w.get(&self.weight).clone(),
+            bias: w.get(&self.bias).clone(),
+        }
     }
 
     pub fn forward(&self, rec: &mut Recorder, w: &DeviceWeights, x: &Tensor, label: &str) -> Result<Tensor, GpuError> {

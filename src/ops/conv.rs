@@ -1,36 +1,76 @@
 //! Per-frame 2-D convolution (shaders/conv.wgsl): the U-Net's (1,3,3) and (1,1,1) Conv3d, the
-//! attention qkv / proj_out 1x1s, the time-join conv and every VQ conv.
+//! attention qkv / proj_out 1x1s, the time-join conv, every VQ conv, and DeepLabV3's convs
+//! (dilated, strided, depthwise, with ReLU/Hardswish/Hardsigmoid epilogues and the
+//! squeeze-excitation scale on load).
 
 use super::group_norm::group_norm_apply;
 use super::{dims5, u32s};
 use crate::gpu::{grid_1d, DType, Dispatch, GpuError, Kernel, Recorder, Tensor};
 
-/// Kernel size, stride and zero padding before (top/left) and after (bottom/right).
+/// Kernel size, stride, dilation and zero padding before (top/left) and after (bottom/right).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ConvGeometry {
     pub k: usize,
     pub stride: usize,
+    pub dilation: usize,
     pub pad_before: usize,
     pub pad_after: usize,
 }
 
 impl ConvGeometry {
     /// 3x3, stride 1, padding 1.
-    pub const SAME3: ConvGeometry = ConvGeometry { k: 3, stride: 1, pad_before: 1, pad_after: 1 };
-    pub const POINTWISE: ConvGeometry = ConvGeometry { k: 1, stride: 1, pad_before: 0, pad_after: 0 };
+    pub const SAME3: ConvGeometry = ConvGeometry { k: 3, stride: 1, dilation: 1, pad_before: 1, pad_after: 1 };
+    pub const POINTWISE: ConvGeometry = ConvGeometry { k: 1, stride: 1, dilation: 1, pad_before: 0, pad_after: 0 };
     /// The VQ encoder's downsample: pad right/bottom by one, 3x3 stride 2.
-    pub const DOWN3: ConvGeometry = ConvGeometry { k: 3, stride: 2, pad_before: 0, pad_after: 1 };
+    pub const DOWN3: ConvGeometry = ConvGeometry { k: 3, stride: 2, dilation: 1, pad_before: 0, pad_after: 1 };
+
+    /// PyTorch's `padding = dilation * (k - 1) / 2` on every side (odd k).
+    pub fn symmetric(k: usize, stride: usize, dilation: usize) -> ConvGeometry {
+        let pad = dilation * (k - 1) / 2;
+        ConvGeometry { k, stride, dilation, pad_before: pad, pad_after: pad }
+    }
 
     pub fn output(&self, size: usize) -> usize {
-        (size + self.pad_before + self.pad_after - self.k) / self.stride + 1
+        (size + self.pad_before + self.pad_after - self.dilation * (self.k - 1) - 1) / self.stride + 1
     }
 }
 
-/// A conv's weights on the device: repacked [ci][ky][kx][cout rounded up to 4], and the bias.
+/// The activation a conv's epilogue applies last (ACT in shaders/conv.wgsl).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Activation {
+    #[default]
+    None,
+    Relu,
+    /// `x * relu6(x + 3) / 6`
+    Hardswish,
+    /// `relu6(x + 3) / 6`
+    Hardsigmoid,
+}
+
+impl Activation {
+    pub fn apply(self, x: f32) -> f32 {
+        match self {
+            Activation::None => x,
+            Activation::Relu => x.max(0.0),
+            Activation::Hardswish => x * (x + 3.0).clamp(0.0, 6.0) / 6.0,
+            Activation::Hardsigmoid => (x + 3.0).clamp(0.0, 6.0) / 6.0,
+        }
+    }
+
+    /// The kernel's ACT_* constant (shaders/common.wgsl).
+    fn code(self) -> u32 {
+        self as u32
+    }
+}
+
+/// A conv's weights on the device: repacked [ci][ky][kx][cout rounded up to 4] ([ky][kx][c4] for a
+/// depthwise conv), and the bias.
 pub struct ConvWeights {
     pub cin: usize,
     pub cout: usize,
     pub k: usize,
+    /// groups = cin = cout: each output channel sees only its own input channel.
+    pub depthwise: bool,
     pub packed: Tensor,
     pub bias: Tensor,
 }
@@ -67,9 +107,23 @@ impl ConvWeights {
             cin,
             cout,
             k,
+            depthwise: false,
             packed: Tensor::from_f32_as(rec.gpu, &packed, &shape, dtype, label)?,
             bias: Tensor::from_f32(rec.gpu, bias, &[cout], label)?,
         })
+    }
+
+    /// A depthwise conv's `w` ([c][1][k][k]), packed as one input channel's taps over c outputs.
+    pub fn upload_depthwise(
+        rec: &Recorder,
+        w: &[f32],
+        bias: &[f32],
+        c: usize,
+        k: usize,
+        dtype: DType,
+        label: &str,
+    ) -> Result<ConvWeights, GpuError> {
+        Ok(ConvWeights { cin: c, depthwise: true, ..ConvWeights::upload(rec, w, bias, c, 1, k, dtype, label)? })
     }
 }
 
@@ -119,10 +173,14 @@ pub struct InputNorm<'a> {
 pub struct ConvFusion<'a> {
     /// Normalize the input on load.
     pub norm: Option<InputNorm<'a>>,
+    /// Multiply the input by scale[b, ci] on load (f32, `b * cin` values; not with `norm`).
+    pub scale: Option<&'a Tensor>,
     /// + emb[co], broadcast over frames and pixels.
     pub emb: Option<&'a Tensor>,
     /// + a tensor of the output's shape.
     pub residual: Option<&'a Tensor>,
+    /// Applied last.
+    pub act: Activation,
 }
 
 impl<'a> ConvFusion<'a> {
@@ -169,6 +227,10 @@ pub fn conv2d_scheduled(
     let [b, cin, t, h, wd] = dims5(&x.shape);
     assert_eq!(cin, w.cin, "{label}: input has {cin} channels, weights {}", w.cin);
     assert_eq!(geo.k, w.k, "{label}: kernel size");
+    if let Some(s) = fusion.scale {
+        assert!(fusion.norm.is_none(), "{label}: an input scale and an input norm");
+        assert_eq!((s.numel(), s.dtype), (b * cin, DType::F32), "{label}: input scale");
+    }
     let (ho, wo) = (geo.output(h), geo.output(wd));
     let out_shape = [b, w.cout, t, ho, wo];
     if let Some(n) = fusion.norm {
@@ -185,15 +247,19 @@ pub fn conv2d_scheduled(
         assert_eq!(addend.dtype, y.dtype, "{label}: epilogue addends are stored like the output");
     }
     let (entry, groups) = match schedule {
+        _ if w.depthwise => ("conv2d_depthwise", grid_1d(ho * wo * w.cout.div_ceil(4) * b * t, 64)),
         ConvSchedule::Register => ("conv2d", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(8) * b * t, 64)),
         ConvSchedule::Tiled => ("conv2d_tiled", [(ho * wo).div_ceil(64) as u32, w.cout.div_ceil(64) as u32, (b * t) as u32]),
     };
     let kernel = Kernel::new("conv", entry)
         .u32("KSIZE", geo.k as u32)
         .u32("STRIDE", geo.stride as u32)
+        .u32("DILATION", geo.dilation as u32)
+        .u32("ACT", fusion.act.code())
         .flag("HAS_EMB", fusion.emb.is_some())
         .flag("HAS_RESIDUAL", fusion.residual.is_some())
         .flag("NORM_INPUT", fusion.norm.is_some())
+        .flag("SCALE_INPUT", fusion.scale.is_some())
         .flag("SILU", fusion.norm.is_some_and(|n| n.silu))
         .ty("X_T", x.dtype)
         .ty("W_T", w.packed.dtype)
@@ -203,14 +269,29 @@ pub fn conv2d_scheduled(
     bindings.extend(fusion.emb.map(|e| (5, e)));
     bindings.extend(fusion.residual.map(|r| (6, r)));
     bindings.extend(fusion.norm.map(|n| (7, n.stats)));
+    bindings.extend(fusion.scale.map(|s| (8, s)));
     rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, groups)?);
     Ok(y)
 }
 
 /// CPU reference: `w` as [cout][cin][k][k], x (B, C, T, H, W); accumulates in f64.
 pub fn conv2d_ref(x: &[f32], shape: [usize; 5], w: &[f32], bias: &[f32], cout: usize, geo: ConvGeometry) -> Vec<f32> {
+    conv2d_grouped_ref(x, shape, w, bias, cout, geo, 1)
+}
+
+/// CPU reference of a conv in `groups` groups: `w` as [cout][cin / groups][k][k].
+pub fn conv2d_grouped_ref(
+    x: &[f32],
+    shape: [usize; 5],
+    w: &[f32],
+    bias: &[f32],
+    cout: usize,
+    geo: ConvGeometry,
+    groups: usize,
+) -> Vec<f32> {
     let [b, cin, t, h, wd] = shape;
     let (ho, wo, k) = (geo.output(h), geo.output(wd), geo.k);
+    let (cin_g, cout_g) = (cin / groups, cout / groups);
     let mut y = vec![0.0; b * cout * t * ho * wo];
     for bi in 0..b {
         for co in 0..cout {
@@ -218,16 +299,17 @@ pub fn conv2d_ref(x: &[f32], shape: [usize; 5], w: &[f32], bias: &[f32], cout: u
                 for oy in 0..ho {
                     for ox in 0..wo {
                         let mut acc = bias[co] as f64;
-                        for ci in 0..cin {
+                        for cg in 0..cin_g {
+                            let ci = co / cout_g * cin_g + cg;
                             for ky in 0..k {
                                 for kx in 0..k {
-                                    let iy = (oy * geo.stride + ky) as isize - geo.pad_before as isize;
-                                    let ix = (ox * geo.stride + kx) as isize - geo.pad_before as isize;
+                                    let iy = (oy * geo.stride + ky * geo.dilation) as isize - geo.pad_before as isize;
+                                    let ix = (ox * geo.stride + kx * geo.dilation) as isize - geo.pad_before as isize;
                                     if iy < 0 || ix < 0 || iy >= h as isize || ix >= wd as isize {
                                         continue;
                                     }
                                     let xv = x[(((bi * cin + ci) * t + f) * h + iy as usize) * wd + ix as usize];
-                                    acc += xv as f64 * w[((co * cin + ci) * k + ky) * k + kx] as f64;
+                                    acc += xv as f64 * w[((co * cin_g + cg) * k + ky) * k + kx] as f64;
                                 }
                             }
                         }
@@ -254,6 +336,11 @@ mod tests {
         residual: bool,
         norm: Option<usize>,
         silu: bool,
+        /// Scale the input by a per-(b, ci) factor.
+        scale: bool,
+        act: Activation,
+        /// groups = cin = cout.
+        depthwise: bool,
     }
 
     const EPS: f32 = 1e-5;
@@ -274,16 +361,20 @@ mod tests {
         // Off-centre inputs, so that a missing normalization shows.
         let x: Vec<f32> = random(shape.iter().product(), seed).iter().map(|v| 2.0 * v + 0.5).collect();
         let (xt, x) = upload(&gpu, &x, &shape, dtype).unwrap();
-        let w = random(cout * cin * geo.k * geo.k, seed + 1);
+        let cin_g = if fused.depthwise { 1 } else { cin };
+        let w = random(cout * cin_g * geo.k * geo.k, seed + 1);
         let bias = random(cout, seed + 2);
         let (et, emb) = upload(&gpu, &random(cout, seed + 3), &[cout], dtype).unwrap();
         let (rt, res) = upload(&gpu, &random(out_shape.iter().product(), seed + 4), &out_shape, dtype).unwrap();
         let (gamma, beta) = (random(cin, seed + 5), random(cin, seed + 6));
+        let scale: Vec<f32> = random(b * cin, seed + 7).iter().map(|v| v + 1.0).collect();
         let conv_input = match fused.norm {
             Some(groups) => group_norm_ref(&x, b, cin, groups, &gamma, &beta, EPS, fused.silu),
+            None if fused.scale => x.iter().enumerate().map(|(i, v)| v * scale[i / (t * h * wd)]).collect(),
             None => x.clone(),
         };
-        let mut want = conv2d_ref(&conv_input, shape, &stored(&w, dtype), &bias, cout, geo);
+        let groups = if fused.depthwise { cin } else { 1 };
+        let mut want = conv2d_grouped_ref(&conv_input, shape, &stored(&w, dtype), &bias, cout, geo, groups);
         let plane = out_shape[2] * out_shape[3] * out_shape[4];
         for (i, v) in want.iter_mut().enumerate() {
             if fused.emb {
@@ -292,8 +383,14 @@ mod tests {
             if fused.residual {
                 *v += res[i];
             }
+            *v = fused.act.apply(*v);
         }
-        let wt = ConvWeights::upload(&rec, &w, &bias, cout, cin, geo.k, dtype, "w").unwrap();
+        let wt = if fused.depthwise {
+            ConvWeights::upload_depthwise(&rec, &w, &bias, cout, geo.k, dtype, "w").unwrap()
+        } else {
+            ConvWeights::upload(&rec, &w, &bias, cout, cin, geo.k, dtype, "w").unwrap()
+        };
+        let st = Tensor::from_f32(&gpu, &scale, &[b, cin], "scale").unwrap();
         let stats = fused.norm.map(|groups| {
             let gn = GroupNormWeights {
                 groups,
@@ -305,14 +402,19 @@ mod tests {
         });
         let fusion = ConvFusion {
             norm: stats.as_ref().map(|stats| InputNorm { stats, silu: fused.silu, label: "gn" }),
+            scale: fused.scale.then_some(&st),
             emb: fused.emb.then_some(&et),
             residual: fused.residual.then_some(&rt),
+            act: fused.act,
         };
         let y = conv2d_scheduled(&mut rec, &xt, &wt, geo, fusion, schedule, "conv").unwrap();
         let (program, _) = rec.finish();
         program.run(&gpu).unwrap();
         assert_eq!(y.shape, out_shape);
-        let what = format!("{schedule:?} {dtype:?} conv {shape:?}->{cout} {geo:?} norm {:?} silu {}", fused.norm, fused.silu);
+        let what = format!(
+            "{schedule:?} {dtype:?} conv {shape:?}->{cout} {geo:?} norm {:?} silu {} scale {} {:?} depthwise {}",
+            fused.norm, fused.silu, fused.scale, fused.act, fused.depthwise
+        );
         let (atol, rtol) = tolerance(dtype, (1e-4, 1e-5));
         assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &what);
     }
@@ -353,6 +455,32 @@ mod tests {
         // Padding after the norm on all sides, the VQ downsample's asymmetric pad and stride.
         check([1, 4, 1, 3, 4], 6, ConvGeometry::SAME3, norm(1, false), 12);
         check([2, 6, 1, 10, 13], 5, ConvGeometry::DOWN3, norm(2, true), 13);
+    }
+
+    #[test]
+    fn conv_dilated_and_strided_with_activations() {
+        let relu = Fused { act: Activation::Relu, ..Fused::default() };
+        // ResNet's dilated 3x3s and the ASPP rates (wider than the image: only the centre tap hits).
+        check([1, 6, 1, 13, 11], 5, ConvGeometry::symmetric(3, 1, 2), Fused { residual: true, ..relu }, 30);
+        check([2, 5, 1, 9, 17], 9, ConvGeometry::symmetric(3, 1, 12), relu, 31);
+        check([1, 4, 1, 7, 6], 3, ConvGeometry::symmetric(3, 1, 36), relu, 32);
+        // The ResNet stem and a strided bottleneck 3x3; a strided, dilated 3x3.
+        check([1, 3, 1, 19, 23], 6, ConvGeometry::symmetric(7, 2, 1), relu, 33);
+        check([1, 5, 1, 10, 9], 7, ConvGeometry::symmetric(3, 2, 1), Fused { act: Activation::Hardswish, ..Fused::default() }, 34);
+        check([1, 4, 1, 15, 13], 5, ConvGeometry::symmetric(3, 2, 3), Fused { act: Activation::Hardsigmoid, ..Fused::default() }, 35);
+        // A strided 1x1 (the bottleneck downsample) and a 1x1 with the squeeze-excitation scale.
+        check([1, 6, 1, 9, 7], 10, ConvGeometry { stride: 2, ..ConvGeometry::POINTWISE }, Fused::default(), 36);
+        check([2, 7, 1, 5, 9], 6, ConvGeometry::POINTWISE, Fused { scale: true, residual: true, ..Fused::default() }, 37);
+    }
+
+    #[test]
+    fn conv_depthwise_odd_channels() {
+        let dw = |act| Fused { depthwise: true, act, ..Fused::default() };
+        // MobileNetV3's depthwise 3x3 and 5x5: strided, dilated (the last stage), a ragged channel vec4.
+        check([1, 7, 1, 11, 9], 7, ConvGeometry::symmetric(3, 1, 1), dw(Activation::Relu), 40);
+        check([2, 9, 1, 12, 13], 9, ConvGeometry::symmetric(3, 2, 1), dw(Activation::Hardswish), 41);
+        check([1, 6, 1, 13, 10], 6, ConvGeometry::symmetric(5, 2, 1), dw(Activation::Relu), 42);
+        check([1, 5, 1, 9, 11], 5, ConvGeometry::symmetric(5, 1, 2), Fused { residual: true, ..dw(Activation::Hardswish) }, 43);
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! VQ nearest-codebook quantisation (shaders/quantize.wgsl).
+//! VQ nearest-codebook quantisation and the segmenter's per-pixel argmax (shaders/quantize.wgsl).
 
 use super::u32s;
 use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
@@ -16,6 +16,30 @@ pub fn quantize(rec: &mut Recorder, z: &Tensor, codebook: &Tensor, label: &str) 
     let bindings = [(1, z), (2, codebook), (3, &indices), (4, &zq)];
     rec.push(Dispatch::new(rec.gpu, &Kernel::new("quantize", "quantize"), label, &params, &bindings, grid_1d(b * plane, 64))?);
     Ok((indices, zq))
+}
+
+/// The class of highest logit at each position of (B, classes, ...) logits: u32 [B * positions]
+/// (the first on ties, as `torch.argmax`).
+pub fn argmax_channels(rec: &mut Recorder, logits: &Tensor, label: &str) -> Result<Tensor, GpuError> {
+    let (b, c) = (logits.shape[0], logits.shape[1]);
+    let plane: usize = logits.shape[2..].iter().product();
+    assert_eq!(logits.dtype, crate::gpu::DType::F32, "{label}: f32 logits");
+    let indices = rec.alloc_u32(&[b * plane], label)?;
+    let mut params = u32s(&[b * plane, 0, c, plane]);
+    params.push(1.0f32.to_bits());
+    let kernel = Kernel::new("quantize", "argmax_channels");
+    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(1, logits), (3, &indices)], grid_1d(b * plane, 64))?);
+    Ok(indices)
+}
+
+pub fn argmax_channels_ref(logits: &[f32], batch: usize, classes: usize) -> Vec<u32> {
+    let plane = logits.len() / (batch * classes);
+    (0..batch * plane)
+        .map(|i| {
+            let at = |c: usize| logits[((i / plane) * classes + c) * plane + i % plane];
+            (1..classes).fold(0, |best, c| if at(c) > at(best) { c } else { best }) as u32
+        })
+        .collect()
 }
 
 /// CPU reference with the same f32 distance expression; first index wins ties.
@@ -68,6 +92,24 @@ mod tests {
                 let at = ((i / (h * w)) * c + ch) * h * w + i % (h * w);
                 assert_eq!(zq[at], z[at] + (codebook[k as usize * c + ch] - z[at]));
             }
+        }
+    }
+
+    #[test]
+    fn argmax_over_odd_class_counts_takes_the_first_on_ties() {
+        let gpu = gpu();
+        for (b, classes, h, w) in [(2, 21, 5, 7), (1, 2, 9, 3), (1, 1, 3, 3)] {
+            let mut rec = Recorder::new(&gpu);
+            let mut logits = random(b * classes * h * w, 53);
+            // Position 0: classes 0 and the last tie at the maximum.
+            logits[0] = 10.0;
+            logits[(classes - 1) * h * w] = 10.0;
+            let lt = Tensor::from_f32(&gpu, &logits, &[b, classes, h, w], "logits").unwrap();
+            let idx = argmax_channels(&mut rec, &lt, "argmax").unwrap();
+            rec.finish().0.run(&gpu).unwrap();
+            let got = idx.read_u32(&gpu).unwrap();
+            assert_eq!(got, argmax_channels_ref(&logits, b, classes), "{classes} classes");
+            assert_eq!(got[0], 0);
         }
     }
 }

@@ -3,26 +3,7 @@
 //! which the CPU reference and the GPU recording both implement, so the block structure in
 //! `resnet.rs`, `mobilenetv3.rs` and `deeplabv3.rs` is written once.
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Activation {
-    None,
-    Relu,
-    /// `x * relu6(x + 3) / 6`
-    Hardswish,
-    /// `relu6(x + 3) / 6`
-    Hardsigmoid,
-}
-
-impl Activation {
-    pub fn apply(self, x: f32) -> f32 {
-        match self {
-            Activation::None => x,
-            Activation::Relu => x.max(0.0),
-            Activation::Hardswish => x * (x + 3.0).clamp(0.0, 6.0) / 6.0,
-            Activation::Hardsigmoid => (x + 3.0).clamp(0.0, 6.0) / 6.0,
-        }
-    }
-}
+pub use crate::ops::conv::Activation;
 
 /// Where a conv sits: everything about it that the state dict does not say.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
