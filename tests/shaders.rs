@@ -38,7 +38,7 @@ fn untyped() -> Vec<Kernel> {
                     for entry in ["conv2d", "conv2d_tiled"] {
                         let kernel =
                             Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res);
-                        all.push(kernel.flag("NORM_INPUT", norm).flag("SILU", silu));
+                        all.push(kernel.flag("NORM_INPUT", norm).flag("SILU", silu).u32("DILATION", 1).u32("ACT", 0).flag("SCALE_INPUT", false));
                     }
                 }
             }
@@ -55,9 +55,23 @@ fn untyped() -> Vec<Kernel> {
         all.push(Kernel::new("attention", "attention").u32("HEAD_DIM", d));
     }
     all.push(Kernel::new("concat", "concat_channels"));
+    // DeepLabV3's convs: dilated, strided, depthwise, every activation, the squeeze-excitation scale.
+    for (entry, k, stride, dilation) in
+        [("conv2d", 3, 1, 12), ("conv2d", 3, 2, 1), ("conv2d", 7, 2, 1), ("conv2d_tiled", 3, 1, 36), ("conv2d_depthwise", 5, 1, 2), ("conv2d_depthwise", 3, 2, 1)]
+    {
+        for act in 0..4 {
+            for (res, scale) in [(false, false), (true, false), (false, true)] {
+                let kernel = Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).u32("DILATION", dilation).u32("ACT", act);
+                let kernel = kernel.flag("HAS_EMB", false).flag("HAS_RESIDUAL", res).flag("NORM_INPUT", false).flag("SILU", false);
+                all.push(kernel.flag("SCALE_INPUT", scale));
+            }
+        }
+    }
     all.push(Kernel::new("quantize", "quantize"));
-    all.push(Kernel::new("resample", "avg_pool2x2"));
-    all.push(Kernel::new("resample", "upsample_nearest2x"));
+    all.push(Kernel::new("quantize", "argmax_channels"));
+    for entry in ["avg_pool2x2", "upsample_nearest2x", "max_pool3x3s2", "global_avg_pool", "resize_bilinear"] {
+        all.push(Kernel::new("resample", entry));
+    }
     all.push(Kernel::new("sampler", "assemble_input"));
     all.push(Kernel::new("sampler", "ddim_step"));
     for entry in ["copy_visible", "pull", "push", "relax"] {
