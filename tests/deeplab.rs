@@ -3,6 +3,9 @@
 //! reduced-width models with torchvision's own key layout, and the CPU reference forward's logits.
 
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
+use vidm::gpu::{AdapterRequest, Gpu};
+use vidm::model::deeplab::gpu::DeviceDeepLab;
 use vidm::model::deeplab::preset::preprocess;
 use vidm::model::deeplab::reference::{argmax, Cpu, Map};
 use vidm::model::deeplab::{DeepLabError, DeepLabV3};
@@ -55,8 +58,13 @@ fn compare_logits(got: &Map, want: &[f32]) -> (f32, f64) {
     (err, agree as f64 / reference.len() as f64)
 }
 
-/// Loads `name.pth`, checks the pre-processed frame against torchvision's input and the CPU
-/// reference logits against torchvision's.
+fn gpu() -> Arc<Gpu> {
+    static GPU: OnceLock<Arc<Gpu>> = OnceLock::new();
+    GPU.get_or_init(|| Gpu::new(&AdapterRequest::from_arg_or_env(None)).unwrap_or_else(|e| panic!("{e}"))).clone()
+}
+
+/// Loads `name.pth`, checks the pre-processed frame against torchvision's input, and the CPU
+/// reference's and the GPU's logits (and argmax) against torchvision's.
 fn check_model(dir: &dyn Fn(&str) -> PathBuf, name: &str, classes: usize) {
     let model = DeepLabV3::load(&dir(&format!("{name}.pth"))).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(model.classes(), classes);
@@ -79,6 +87,26 @@ fn check_model(dir: &dyn Fn(&str) -> PathBuf, name: &str, classes: usize) {
     );
     assert!(err <= 1e-3, "{name}: logits error {err:e} of max|ref|");
     assert!(agree >= 0.999, "{name}: argmax agreement {agree}");
+
+    let gpu = gpu();
+    let mut device = DeviceDeepLab::new(gpu.clone());
+    let start = std::time::Instant::now();
+    let (gpu_logits, gpu_classes) = device.forward(&model, &input.data, input.height, input.width).unwrap();
+    let first = start.elapsed().as_secs_f64();
+    let start = std::time::Instant::now();
+    let again = device.forward(&model, &input.data, input.height, input.width).unwrap();
+    let replay = start.elapsed().as_secs_f64();
+    assert_eq!(again.1, gpu_classes, "{name}: a replay gives the same classes");
+    let gpu_logits = Map::new(logits.channels, logits.height, logits.width, gpu_logits);
+    assert_eq!(gpu_classes, argmax(&gpu_logits), "{name}: the GPU argmax of the GPU logits");
+    let (err, agree) = compare_logits(&gpu_logits, &want);
+    println!(
+        "{name} on {}: logits max-abs error {err:.2e} of max|ref|, argmax agreement {:.4} %, {first:.2} s recording + first run, {replay:.2} s a frame",
+        gpu.device.describe(),
+        agree * 100.0
+    );
+    assert!(err <= 1e-3, "{name}: GPU logits error {err:e} of max|ref|");
+    assert!(agree >= 0.999, "{name}: GPU argmax agreement {agree}");
 }
 
 #[test]

@@ -38,7 +38,9 @@ fn untyped() -> Vec<Kernel> {
                     for entry in ["conv2d", "conv2d_tiled"] {
                         let kernel =
                             Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res);
-                        all.push(kernel.flag("NORM_INPUT", norm).flag("SILU", silu).u32("DILATION", 1).u32("ACT", 0).flag("SCALE_INPUT", false));
+                        all.push(
+                            kernel.flag("NORM_INPUT", norm).flag("SILU", silu).u32("DILATION", 1).u32("ACT", 0).flag("SCALE_INPUT", false),
+                        );
                     }
                 }
             }
@@ -56,9 +58,14 @@ fn untyped() -> Vec<Kernel> {
     }
     all.push(Kernel::new("concat", "concat_channels"));
     // DeepLabV3's convs: dilated, strided, depthwise, every activation, the squeeze-excitation scale.
-    for (entry, k, stride, dilation) in
-        [("conv2d", 3, 1, 12), ("conv2d", 3, 2, 1), ("conv2d", 7, 2, 1), ("conv2d_tiled", 3, 1, 36), ("conv2d_depthwise", 5, 1, 2), ("conv2d_depthwise", 3, 2, 1)]
-    {
+    for (entry, k, stride, dilation) in [
+        ("conv2d", 3, 1, 12),
+        ("conv2d", 3, 2, 1),
+        ("conv2d", 7, 2, 1),
+        ("conv2d_tiled", 3, 1, 36),
+        ("conv2d_depthwise", 5, 1, 2),
+        ("conv2d_depthwise", 3, 2, 1),
+    ] {
         for act in 0..4 {
             for (res, scale) in [(false, false), (true, false), (false, true)] {
                 let kernel = Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).u32("DILATION", dilation).u32("ACT", act);

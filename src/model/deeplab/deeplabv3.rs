@@ -60,14 +60,14 @@ impl DeepLabHead {
         let [_, h, w] = ops.dims(x);
         let mut parts = Vec::with_capacity(self.branches.len() + 1);
         for branch in &self.branches {
-            parts.push(ops.conv(x, branch, None)?);
+            parts.push(ops.conv(x, branch, None, None)?);
         }
         let pooled = ops.global_average(x)?;
-        let pooled = ops.conv(&pooled, &self.pooling, None)?;
+        let pooled = ops.conv(&pooled, &self.pooling, None, None)?;
         parts.push(ops.resize(&pooled, h, w)?);
         let cat = ops.concat(&parts)?;
-        let y = ops.conv(&cat, &self.project, None)?;
-        let y = ops.conv(&y, &self.conv, None)?;
-        ops.conv(&y, &self.classifier, None)
+        let y = ops.conv(&cat, &self.project, None, None)?;
+        let y = ops.conv(&y, &self.conv, None, None)?;
+        ops.conv(&y, &self.classifier, None, None)
     }
 }

@@ -25,6 +25,8 @@ impl ConvSpec {
 /// conv in these networks has) with any BatchNorm after it folded into `weight` and `bias`.
 #[derive(Clone, Debug)]
 pub struct Conv {
+    /// Numbers the model's convs in load order (the GPU keeps their uploaded weights by it).
+    pub id: usize,
     pub cin: usize,
     pub cout: usize,
     pub k: usize,
@@ -63,14 +65,18 @@ pub trait Ops {
     type Error;
     /// `[channels, height, width]`
     fn dims(&self, x: &Self::Map) -> [usize; 3];
-    /// `act(conv(x) + residual)`
-    fn conv(&mut self, x: &Self::Map, conv: &Conv, residual: Option<&Self::Map>) -> Result<Self::Map, Self::Error>;
+    /// `act(conv(x * scale[c]) + residual)`; `scale` of dims `[c, 1, 1]` (squeeze-excitation).
+    fn conv(
+        &mut self,
+        x: &Self::Map,
+        conv: &Conv,
+        scale: Option<&Self::Map>,
+        residual: Option<&Self::Map>,
+    ) -> Result<Self::Map, Self::Error>;
     /// 3x3, stride 2, padding 1 (ResNet's stem).
     fn max_pool(&mut self, x: &Self::Map) -> Result<Self::Map, Self::Error>;
     /// `[c, 1, 1]`: the mean over each channel.
     fn global_average(&mut self, x: &Self::Map) -> Result<Self::Map, Self::Error>;
-    /// `x * scale[c]` with `scale` of dims `[c, 1, 1]` (squeeze-excitation).
-    fn scale_channels(&mut self, x: &Self::Map, scale: &Self::Map) -> Result<Self::Map, Self::Error>;
     /// Bilinear, `align_corners=False` (no antialiasing), as `F.interpolate` in the head.
     fn resize(&mut self, x: &Self::Map, height: usize, width: usize) -> Result<Self::Map, Self::Error>;
     /// Along channels.

@@ -46,18 +46,18 @@ const LARGE: [BlockConf; 15] = [
 const DILATED_FROM: usize = 12;
 
 /// `SqueezeExcitation(scale_activation=nn.Hardsigmoid)`: global average -> fc1 (ReLU) -> fc2
-/// (Hardsigmoid) -> scales the input's channels.
+/// (Hardsigmoid) -> scales the input's channels (which the next conv does as it loads them).
 pub struct SqueezeExcitation {
     fc1: Conv,
     fc2: Conv,
 }
 
 impl SqueezeExcitation {
-    fn forward<O: Ops>(&self, ops: &mut O, x: &O::Map) -> Result<O::Map, O::Error> {
+    /// The per-channel scale, `[c, 1, 1]`.
+    fn scale<O: Ops>(&self, ops: &mut O, x: &O::Map) -> Result<O::Map, O::Error> {
         let pooled = ops.global_average(x)?;
-        let squeezed = ops.conv(&pooled, &self.fc1, None)?;
-        let scale = ops.conv(&squeezed, &self.fc2, None)?;
-        ops.scale_channels(x, &scale)
+        let squeezed = ops.conv(&pooled, &self.fc1, None, None)?;
+        ops.conv(&squeezed, &self.fc2, None, None)
     }
 }
 
@@ -127,14 +127,15 @@ impl InvertedResidual {
 
     fn forward<O: Ops>(&self, ops: &mut O, x: &O::Map) -> Result<O::Map, O::Error> {
         let expanded = match &self.expand {
-            Some(e) => Some(ops.conv(x, e, None)?),
+            Some(e) => Some(ops.conv(x, e, None, None)?),
             None => None,
         };
-        let mut y = ops.conv(expanded.as_ref().unwrap_or(x), &self.depthwise, None)?;
-        if let Some(se) = &self.se {
-            y = se.forward(ops, &y)?;
-        }
-        ops.conv(&y, &self.project, self.residual.then_some(x))
+        let y = ops.conv(expanded.as_ref().unwrap_or(x), &self.depthwise, None, None)?;
+        let scale = match &self.se {
+            Some(se) => Some(se.scale(ops, &y)?),
+            None => None,
+        };
+        ops.conv(&y, &self.project, scale.as_ref(), self.residual.then_some(x))
     }
 }
 
@@ -187,10 +188,10 @@ impl MobileNetV3 {
     }
 
     pub fn forward<O: Ops>(&self, ops: &mut O, x: &O::Map) -> Result<O::Map, O::Error> {
-        let mut x = ops.conv(x, &self.stem, None)?;
+        let mut x = ops.conv(x, &self.stem, None, None)?;
         for block in &self.blocks {
             x = block.forward(ops, &x)?;
         }
-        ops.conv(&x, &self.last, None)
+        ops.conv(&x, &self.last, None, None)
     }
 }

@@ -9,6 +9,7 @@
 //! `preset.rs` is the weights' pre-processing.
 
 pub mod deeplabv3;
+pub mod gpu;
 pub mod layers;
 pub mod mobilenetv3;
 pub mod preset;

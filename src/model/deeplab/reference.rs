@@ -1,9 +1,12 @@
 //! A plain CPU forward of the networks in f32 ([`Cpu`] implements [`Ops`]): the oracle the GPU
 //! kernels and the loader are tested against, itself tested against torchvision's logits.
-//! Convolutions are im2col + a blocked matrix product, fast enough for the full-size
-//! architectures in a test.
+//! Convolutions are im2col + a blocked matrix product in f32, fast enough for the full-size
+//! architectures in a test (the ops' f64 `conv2d_grouped_ref` is for small shapes); the other
+//! operations are the ops' CPU references.
 
 use super::layers::{Conv, Ops};
+use crate::ops::quantize::argmax_channels_ref;
+use crate::ops::resample::{global_avg_pool_ref, max_pool3x3s2_ref, resize_bilinear_ref};
 use std::convert::Infallible;
 
 /// One frame's feature map, `[channels][height][width]`.
@@ -37,27 +40,29 @@ impl Ops for Cpu {
         [x.channels, x.height, x.width]
     }
 
-    fn conv(&mut self, x: &Map, conv: &Conv, residual: Option<&Map>) -> Result<Map, Infallible> {
-        Ok(conv2d(x, conv, residual))
+    fn conv(&mut self, x: &Map, conv: &Conv, scale: Option<&Map>, residual: Option<&Map>) -> Result<Map, Infallible> {
+        Ok(match scale {
+            Some(s) => {
+                let n = x.height * x.width;
+                let data = x.data.iter().enumerate().map(|(i, &v)| v * s.data[i / n]).collect();
+                conv2d(&Map::new(x.channels, x.height, x.width, data), conv, residual)
+            }
+            None => conv2d(x, conv, residual),
+        })
     }
 
     fn max_pool(&mut self, x: &Map) -> Result<Map, Infallible> {
-        Ok(max_pool_3x3s2(x))
+        let data = max_pool3x3s2_ref(&x.data, x.channels, x.height, x.width);
+        let out = |size: usize| (size + 2 - 3) / 2 + 1;
+        Ok(Map::new(x.channels, out(x.height), out(x.width), data))
     }
 
     fn global_average(&mut self, x: &Map) -> Result<Map, Infallible> {
-        let data = (0..x.channels).map(|c| (x.plane(c).iter().map(|&v| f64::from(v)).sum::<f64>() / x.plane(c).len() as f64) as f32);
-        Ok(Map::new(x.channels, 1, 1, data.collect()))
-    }
-
-    fn scale_channels(&mut self, x: &Map, scale: &Map) -> Result<Map, Infallible> {
-        let n = x.height * x.width;
-        let data = x.data.iter().enumerate().map(|(i, &v)| v * scale.data[i / n]).collect();
-        Ok(Map::new(x.channels, x.height, x.width, data))
+        Ok(Map::new(x.channels, 1, 1, global_avg_pool_ref(&x.data, x.channels)))
     }
 
     fn resize(&mut self, x: &Map, height: usize, width: usize) -> Result<Map, Infallible> {
-        Ok(resize_bilinear(x, height, width))
+        Ok(Map::new(x.channels, height, width, resize_bilinear_ref(&x.data, x.channels, x.height, x.width, height, width)))
     }
 
     fn concat(&mut self, parts: &[Map]) -> Result<Map, Infallible> {
@@ -146,76 +151,8 @@ fn matmul_accumulate(w: &[f32], col: &[f32], y: &mut [f32], m: usize, rows: usiz
     }
 }
 
-/// `nn.MaxPool2d(kernel_size=3, stride=2, padding=1)`: the padding never wins.
-pub fn max_pool_3x3s2(x: &Map) -> Map {
-    let out = |size: usize| (size + 2 - 3) / 2 + 1;
-    let (ho, wo) = (out(x.height), out(x.width));
-    let mut data = Vec::with_capacity(x.channels * ho * wo);
-    for c in 0..x.channels {
-        let plane = x.plane(c);
-        for oy in 0..ho {
-            for ox in 0..wo {
-                let mut best = f32::NEG_INFINITY;
-                for iy in (2 * oy).saturating_sub(1)..(2 * oy + 2).min(x.height) {
-                    for ix in (2 * ox).saturating_sub(1)..(2 * ox + 2).min(x.width) {
-                        best = best.max(plane[iy * x.width + ix]);
-                    }
-                }
-                data.push(best);
-            }
-        }
-    }
-    Map::new(x.channels, ho, wo, data)
-}
-
-/// Source indices and weights of `F.interpolate(mode="bilinear", align_corners=False)` along one
-/// axis (`compute_source_index_and_lambda`): `(i0, i1, w0, w1)`.
-pub fn bilinear_taps(input: usize, output: usize) -> Vec<(usize, usize, f32, f32)> {
-    let scale = input as f32 / output as f32;
-    (0..output)
-        .map(|i| {
-            if input == output {
-                return (i, i, 1.0, 0.0);
-            }
-            let src = (scale * (i as f32 + 0.5) - 0.5).max(0.0);
-            let i0 = (src.floor() as usize).min(input - 1);
-            let w1 = (src - i0 as f32).clamp(0.0, 1.0);
-            let i1 = if i0 < input - 1 { i0 + 1 } else { i0 };
-            (i0, i1, 1.0 - w1, w1)
-        })
-        .collect()
-}
-
-pub fn resize_bilinear(x: &Map, height: usize, width: usize) -> Map {
-    let (ty, tx) = (bilinear_taps(x.height, height), bilinear_taps(x.width, width));
-    let mut data = Vec::with_capacity(x.channels * height * width);
-    for c in 0..x.channels {
-        let p = x.plane(c);
-        let at = |y: usize, xx: usize| p[y * x.width + xx];
-        for &(y0, y1, wy0, wy1) in &ty {
-            for &(x0, x1, wx0, wx1) in &tx {
-                let top = at(y0, x0) * wx0 + at(y0, x1) * wx1;
-                let bottom = at(y1, x0) * wx0 + at(y1, x1) * wx1;
-                data.push(top * wy0 + bottom * wy1);
-            }
-        }
-    }
-    Map::new(x.channels, height, width, data)
-}
-
 /// The class of highest logit at each pixel of `[classes, h, w]` logits (the first on ties, as
 /// `torch.argmax`).
 pub fn argmax(logits: &Map) -> Vec<u32> {
-    let n = logits.height * logits.width;
-    (0..n)
-        .map(|i| {
-            let mut best = 0;
-            for c in 1..logits.channels {
-                if logits.data[c * n + i] > logits.data[best * n + i] {
-                    best = c;
-                }
-            }
-            best as u32
-        })
-        .collect()
+    argmax_channels_ref(&logits.data, 1, logits.channels)
 }

@@ -45,12 +45,12 @@ impl Bottleneck {
 
     fn forward<O: Ops>(&self, ops: &mut O, x: &O::Map) -> Result<O::Map, O::Error> {
         let identity = match &self.downsample {
-            Some(d) => Some(ops.conv(x, d, None)?),
+            Some(d) => Some(ops.conv(x, d, None, None)?),
             None => None,
         };
-        let out = ops.conv(x, &self.conv1, None)?;
-        let out = ops.conv(&out, &self.conv2, None)?;
-        ops.conv(&out, &self.conv3, Some(identity.as_ref().unwrap_or(x)))
+        let out = ops.conv(x, &self.conv1, None, None)?;
+        let out = ops.conv(&out, &self.conv2, None, None)?;
+        ops.conv(&out, &self.conv3, None, Some(identity.as_ref().unwrap_or(x)))
     }
 }
 
@@ -114,7 +114,7 @@ impl ResNet {
     }
 
     pub fn forward<O: Ops>(&self, ops: &mut O, x: &O::Map) -> Result<O::Map, O::Error> {
-        let x = ops.conv(x, &self.stem, None)?;
+        let x = ops.conv(x, &self.stem, None, None)?;
         let mut x = ops.max_pool(&x)?;
         for block in self.layers.iter().flatten() {
             x = block.forward(ops, &x)?;

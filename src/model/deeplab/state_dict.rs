@@ -4,7 +4,7 @@
 use super::layers::{fold_batch_norm, Conv, ConvSpec};
 use super::DeepLabError;
 use crate::checkpoint::{Checkpoint, CheckpointError};
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -20,6 +20,7 @@ pub struct StateDict {
     prefix: &'static str,
     names: Vec<String>,
     used: RefCell<BTreeSet<String>>,
+    convs: Cell<usize>,
 }
 
 impl StateDict {
@@ -35,7 +36,7 @@ impl StateDict {
             .map(|name| name[prefix.len()..].to_string())
             .filter(|name| !name.starts_with(IGNORED_PREFIX) && !name.ends_with(IGNORED_SUFFIX))
             .collect();
-        Ok(StateDict { path: path.to_owned(), checkpoint, prefix, names, used: RefCell::new(BTreeSet::new()) })
+        Ok(StateDict { path: path.to_owned(), checkpoint, prefix, names, used: RefCell::new(BTreeSet::new()), convs: Cell::new(0) })
     }
 
     pub fn path(&self) -> &Path {
@@ -86,7 +87,7 @@ impl StateDict {
         let (gamma, beta, mean, var) = (read("weight")?, read("bias")?, read("running_mean")?, read("running_var")?);
         let mut bias = vec![0.0; cout];
         fold_batch_norm(&mut weight, &mut bias, &gamma, &beta, &mean, &var, eps);
-        Ok(Conv { cin, cout, k, spec, weight, bias })
+        Ok(Conv { id: self.next_id(), cin, cout, k, spec, weight, bias })
     }
 
     /// Conv `conv` with its own bias and no BatchNorm.
@@ -95,7 +96,11 @@ impl StateDict {
         let (cout, k) = self.conv_shape(&key, cin, spec.groups)?;
         let weight = self.tensor(&key, &[cout, cin / spec.groups, k, k])?;
         let bias = self.tensor(&format!("{conv}.bias"), &[cout])?;
-        Ok(Conv { cin, cout, k, spec, weight, bias })
+        Ok(Conv { id: self.next_id(), cin, cout, k, spec, weight, bias })
+    }
+
+    fn next_id(&self) -> usize {
+        self.convs.replace(self.convs.get() + 1)
     }
 
     /// The largest `n` such that `format(i)` is a key for every `i < n`.
