@@ -13,6 +13,7 @@ use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpainter::{Inpainter, Sampling, TemporalInpainter, VidmInpainter};
 use vidm::pipeline::output::{dump_taps, grid, mask_image, save_png, save_safetensors, DumpTensor};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
+use vidm::pipeline::segment::{segment_folder, Segmenter};
 use vidm::pipeline::synth::SynthOptions;
 use vidm::pipeline::{Clip, Engine, EngineOptions, Inpainted, Precision};
 use vidm::sampler::NoiseInput;
@@ -77,6 +78,30 @@ enum Command {
         video: VideoArgs,
         #[command(flatten)]
         inpainter: InpainterArgs,
+    },
+    /// Agent masks from frames with torchvision's DeepLabV3 (ResNet-50/101 or MobileNetV3-Large,
+    /// a `torch.save(model.state_dict())` file): out/<frame>.png (255 = agent, at the frame's
+    /// size) and out/grid.png (frame | mask | overlay).
+    Segment {
+        /// The DeepLabV3 state dict (.pth).
+        #[arg(long)]
+        weights: PathBuf,
+        /// Folder of frames (PNG/JPEG, any size).
+        #[arg(long)]
+        frames: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// The weights' pre-processing resizes the shorter side to this.
+        #[arg(long, default_value_t = vidm::model::deeplab::preset::DEFAULT_SIZE)]
+        size: usize,
+        /// Agent classes (default: 1 for a 2-class model, 15 = person for a 21-class one).
+        #[arg(long, value_delimiter = ',')]
+        agent_class: Vec<usize>,
+        /// Also write `input` [N,3,H,W] (normalised) and `logits` [N,classes,H,W] as safetensors.
+        #[arg(long)]
+        dump: Option<PathBuf>,
+        #[arg(long)]
+        adapter: Option<String>,
     },
     /// PSNR and SSIM of predictions against ground truth, inside the masks and over whole frames.
     Eval {
@@ -547,6 +572,33 @@ fn batch(manifest: &Path, shard: Shard, out: &Path, fps: f64, args: &InpainterAr
     }
 }
 
+#[allow(clippy::too_many_arguments)]
+fn segment(
+    weights: &Path,
+    frames: &Path,
+    out: &Path,
+    size: usize,
+    agent_class: &[usize],
+    dump: Option<&Path>,
+    adapter: Option<String>,
+) -> Result<(), Failure> {
+    let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
+    let mut segmenter = Segmenter::open(gpu, weights, size, agent_class)?;
+    eprintln!(
+        "{}: {} classes, agent class(es) {:?}",
+        segmenter.model().architecture(),
+        segmenter.model().classes(),
+        segmenter.agent_classes()
+    );
+    let start = std::time::Instant::now();
+    let folder = segment_folder(&mut segmenter, frames)?;
+    let n = folder.names.len();
+    eprintln!("{n} frames in {:.2} s ({:.1} ms per frame)", start.elapsed().as_secs_f64(), 1e3 * start.elapsed().as_secs_f64() / n as f64);
+    folder.write(out, segmenter.model().classes(), dump)?;
+    println!("{}", out.display());
+    Ok(())
+}
+
 fn eval(pred: &Path, gt: &Path, masks: &Path, json: Option<&Path>) -> Result<(), Failure> {
     let report = vidm::pipeline::eval::evaluate_dirs(pred, gt, masks)?;
     print!("{report}");
@@ -588,6 +640,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Factor { frames, masks, out, video, inpainter } => factor(&frames, &masks, &out, video.fps, &inpainter),
         Command::Batch { manifest, shard, out, video, inpainter } => batch(&manifest, shard, &out, video.fps, &inpainter),
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
+        Command::Segment { weights, frames, out, size, agent_class, dump, adapter } => {
+            segment(&weights, &frames, &out, size, &agent_class, dump.as_deref(), adapter)
+        }
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
         Command::Bench(opts) => Ok(vidm::bench::main(&opts)?),
         Command::Info { adapter } => {

@@ -91,10 +91,10 @@ fn check_model(dir: &dyn Fn(&str) -> PathBuf, name: &str, classes: usize) {
     let gpu = gpu();
     let mut device = DeviceDeepLab::new(gpu.clone());
     let start = std::time::Instant::now();
-    let (gpu_logits, gpu_classes) = device.forward(&model, &input.data, input.height, input.width).unwrap();
+    let (gpu_logits, gpu_classes) = device.forward(&model, &input.data, input.height, input.width, (input.height, input.width)).unwrap();
     let first = start.elapsed().as_secs_f64();
     let start = std::time::Instant::now();
-    let again = device.forward(&model, &input.data, input.height, input.width).unwrap();
+    let again = device.forward(&model, &input.data, input.height, input.width, (input.height, input.width)).unwrap();
     let replay = start.elapsed().as_secs_f64();
     assert_eq!(again.1, gpu_classes, "{name}: a replay gives the same classes");
     let gpu_logits = Map::new(logits.channels, logits.height, logits.width, gpu_logits);
@@ -189,4 +189,62 @@ fn a_tensor_the_architecture_lacks_is_refused() {
     let err = DeepLabV3::load(&fixture("extra-tensor.pth")).err().expect("an extra ASPP branch is refused");
     let text = err.to_string();
     assert!(matches!(err, DeepLabError::Unexpected { ref keys, .. } if keys == &["classifier.0.convs.5.0.weight"]), "{text}");
+}
+
+/// Runs the `vidm` binary: (success, stderr + stdout).
+fn vidm(args: &[&str]) -> (bool, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("vidm-deeplab-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn segment_cli_writes_masks_at_frame_size_and_dumps_torchvisions_tensors() {
+    let dir = temp_dir("cli");
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    std::fs::copy(fixture("frame.png"), frames.join("f0.png")).unwrap();
+    let (out, dump) = (dir.join("out"), dir.join("dump.safetensors"));
+    let pth = fixture("resnet50-reduced.pth");
+    let args = ["segment", "--weights", pth.to_str().unwrap(), "--frames", frames.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let (ok, text) = vidm(&[&args[..], &["--size", "121", "--dump", dump.to_str().unwrap()]].concat());
+    assert!(ok, "{text}");
+    let reference = fixture("resnet50-reduced.safetensors");
+    for name in ["input", "logits"] {
+        let ((shape, got), (want_shape, want)) = (tensor(&dump, name), tensor(&reference, name));
+        assert_eq!(shape, want_shape, "{name}");
+        let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let err = got.iter().zip(&want).fold(0.0f32, |m, (a, b)| m.max((a - b).abs())) / scale;
+        assert!(err <= 1e-3, "{name}: error {err:e} of max|ref|");
+    }
+    // The mask: class 15 (person, the 21-class default) of torchvision's logits resized to 83x61.
+    let mask = load_frame(out.join("f0.png")).unwrap();
+    assert_eq!((mask.width, mask.height), (83, 61));
+    let (shape, logits) = tensor(&reference, "logits");
+    let resized = vidm::ops::resample::resize_bilinear_ref(&logits, shape[1], shape[2], shape[3], 61, 83);
+    let classes = argmax(&Map::new(shape[1], 61, 83, resized));
+    let agree = classes.iter().zip(mask.data.chunks(3)).filter(|(&c, m)| (c == 15) == (m == &[255, 255, 255])).count();
+    assert!(mask.data.iter().all(|&v| v == 0 || v == 255));
+    assert!(classes.contains(&15) && agree as f64 >= 0.999 * classes.len() as f64, "{agree} of {} pixels agree", classes.len());
+    assert!(out.join("grid.png").exists());
+}
+
+#[test]
+fn segment_cli_refuses_a_missing_or_out_of_range_agent_class_before_writing() {
+    let dir = temp_dir("cli-bad");
+    let out = dir.join("out");
+    let pth = fixture("mobilenet-reduced.pth");
+    let frames = fixture("frame.png").parent().unwrap().to_str().unwrap().to_string();
+    let base = ["segment", "--weights", pth.to_str().unwrap(), "--frames", &frames, "--out", out.to_str().unwrap(), "--size", "31"];
+    let (ok, text) = vidm(&base);
+    assert!(!ok && text.contains("5-class") && text.contains("--agent-class"), "{text}");
+    let (ok, text) = vidm(&[&base[..], &["--agent-class", "2,9"]].concat());
+    assert!(!ok && text.contains("--agent-class 9") && text.contains("0..4"), "{text}");
+    assert!(!out.exists(), "nothing written");
 }

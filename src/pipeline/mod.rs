@@ -14,6 +14,7 @@ pub mod inpainter;
 pub mod label;
 pub mod output;
 pub mod preprocess;
+pub mod segment;
 pub mod stream;
 pub mod synth;
 

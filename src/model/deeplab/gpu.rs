@@ -85,7 +85,8 @@ pub struct DeviceDeepLab {
 }
 
 struct Recorded {
-    dims: [usize; 3],
+    /// Input height and width, then the height and width the classes are wanted at.
+    dims: [usize; 4],
     input: Tensor,
     program: Program,
     logits: Tensor,
@@ -98,17 +99,29 @@ impl DeviceDeepLab {
     }
 
     /// Runs `model` on one normalised `[3, h, w]` input: the logits `[classes, h, w]` (after the
-    /// model's upsample) and their argmax per pixel. Records the forward on the first input of
-    /// each size.
-    pub fn forward(&mut self, model: &DeepLabV3, input: &[f32], height: usize, width: usize) -> Result<(Vec<f32>, Vec<u32>), GpuError> {
-        let dims = [1, height, width];
+    /// model's upsample) and the argmax per pixel of the logits resized bilinearly to `at`
+    /// (height, width: the frame's own size). Records the forward on the first input of each size.
+    pub fn forward(
+        &mut self,
+        model: &DeepLabV3,
+        input: &[f32],
+        height: usize,
+        width: usize,
+        at: (usize, usize),
+    ) -> Result<(Vec<f32>, Vec<u32>), GpuError> {
+        let dims = [height, width, at.0, at.1];
         if self.recorded.as_ref().is_none_or(|r| r.dims != dims) {
             self.recorded = None;
             let mut rec = Recorder::new(&self.gpu);
             let x = Tensor::zeros(&self.gpu, &[1, 3, 1, height, width], "deeplab.input")?;
             let mut ops = Recording { rec: &mut rec, weights: &mut self.weights, ops: 0 };
             let logits = model.forward(&mut ops, &x)?;
-            let classes = argmax_channels(&mut rec, &logits, "deeplab.argmax")?;
+            let classes = if at == (height, width) {
+                argmax_channels(&mut rec, &logits, "deeplab.argmax")?
+            } else {
+                let resized = resize_bilinear(&mut rec, &logits, at.0, at.1, "deeplab.frame_logits")?;
+                argmax_channels(&mut rec, &resized, "deeplab.argmax")?
+            };
             rec.tap("logits", &logits);
             rec.tap("classes", &classes);
             let (program, _) = rec.finish();

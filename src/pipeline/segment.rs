@@ -1,0 +1,171 @@
+//! The agent layer from frames alone: torchvision's DeepLabV3 ([`crate::model::deeplab`]) on each
+//! frame, after the weights' own pre-processing; the agent mask is where the argmax of the logits
+//! (resized bilinearly to the frame's own size) is an agent class.
+
+use super::clip::{list_images, ClipError, FRAME_EXTENSIONS};
+use super::output::{grid, save_png, save_safetensors, DumpTensor, WriteError};
+use super::preprocess::{load_frame, PreprocessError, Rgb8};
+use crate::gpu::{Gpu, GpuError};
+use crate::model::deeplab::gpu::DeviceDeepLab;
+use crate::model::deeplab::preset::preprocess;
+use crate::model::deeplab::{DeepLabError, DeepLabV3};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// `person` in the COCO-with-VOC-labels weights torchvision publishes (21 classes).
+pub const VOC_PERSON: usize = 15;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SegmentError {
+    #[error(transparent)]
+    Model(#[from] DeepLabError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error("{path}: a {classes}-class model has no agent class by default; name it with --agent-class")]
+    AgentClassRequired { path: PathBuf, classes: usize },
+    #[error("--agent-class {class}: {path} has classes 0..{classes}", classes = classes - 1)]
+    AgentClassOutOfRange { path: PathBuf, class: usize, classes: usize },
+    #[error("--seg-size 0: the shorter side must be resized to at least one pixel")]
+    ZeroSize,
+    #[error(transparent)]
+    Folder(#[from] ClipError),
+    #[error(transparent)]
+    Frame(#[from] PreprocessError),
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    #[error(
+        "--dump: {first} gives a {}x{} network input and {other} {}x{}; one tensor needs frames of one size",
+        first_dims.1, first_dims.0, other_dims.1, other_dims.0
+    )]
+    DumpSizes { first: String, first_dims: (usize, usize), other: String, other_dims: (usize, usize) },
+}
+
+/// One frame's segmentation.
+pub struct Segmentation {
+    /// The normalised network input `[3, h, w]`.
+    pub input: Vec<f32>,
+    /// `[classes, h, w]`, after the model's own upsample, before softmax.
+    pub logits: Vec<f32>,
+    /// (h, w) of `input` and `logits`.
+    pub dims: (usize, usize),
+    /// At the frame's size: 255 where the class is an agent class, 0 elsewhere (3 channels).
+    pub mask: Rgb8,
+}
+
+pub struct Segmenter {
+    model: DeepLabV3,
+    device: DeviceDeepLab,
+    size: usize,
+    agent: Vec<usize>,
+}
+
+impl Segmenter {
+    /// `size`: the preset's resize (520 for torchvision's weights); `agent`: the agent classes,
+    /// by default 1 for a 2-class model and `person` for a 21-class one.
+    pub fn open(gpu: Arc<Gpu>, weights: &Path, size: usize, agent: &[usize]) -> Result<Segmenter, SegmentError> {
+        if size == 0 {
+            return Err(SegmentError::ZeroSize);
+        }
+        let model = DeepLabV3::load(weights)?;
+        let classes = model.classes();
+        let agent = match (agent, classes) {
+            ([], 2) => vec![1],
+            ([], 21) => vec![VOC_PERSON],
+            ([], _) => return Err(SegmentError::AgentClassRequired { path: weights.to_owned(), classes }),
+            (given, _) => given.to_vec(),
+        };
+        if let Some(&class) = agent.iter().find(|&&c| c >= classes) {
+            return Err(SegmentError::AgentClassOutOfRange { path: weights.to_owned(), class, classes });
+        }
+        Ok(Segmenter { model, device: DeviceDeepLab::new(gpu), size, agent })
+    }
+
+    pub fn model(&self) -> &DeepLabV3 {
+        &self.model
+    }
+
+    pub fn agent_classes(&self) -> &[usize] {
+        &self.agent
+    }
+
+    pub fn segment(&mut self, frame: &Rgb8) -> Result<Segmentation, SegmentError> {
+        let (input, h, w) = preprocess(&frame.data, frame.width, frame.height, self.size);
+        let (logits, classes) = self.device.forward(&self.model, &input, h, w, (frame.height, frame.width))?;
+        let data = classes.iter().flat_map(|&c| [if self.agent.contains(&(c as usize)) { 255 } else { 0 }; 3]).collect();
+        Ok(Segmentation { input, logits, dims: (h, w), mask: Rgb8 { width: frame.width, height: frame.height, data } })
+    }
+}
+
+/// The masks of a folder of frames, in file order, with the frames' names (stems).
+pub struct SegmentedFolder {
+    pub names: Vec<String>,
+    pub frames: Vec<Rgb8>,
+    pub segmentations: Vec<Segmentation>,
+}
+
+/// Segments every frame of `dir` (PNG/JPEG, sorted by name).
+pub fn segment_folder(segmenter: &mut Segmenter, dir: &Path) -> Result<SegmentedFolder, SegmentError> {
+    let mut folder = SegmentedFolder { names: Vec::new(), frames: Vec::new(), segmentations: Vec::new() };
+    for path in list_images(dir, FRAME_EXTENSIONS)? {
+        let frame = load_frame(&path)?;
+        folder.segmentations.push(segmenter.segment(&frame)?);
+        folder.names.push(path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+        folder.frames.push(frame);
+    }
+    Ok(folder)
+}
+
+/// The frame with its agent pixels tinted red.
+pub fn overlay(frame: &Rgb8, mask: &Rgb8) -> Rgb8 {
+    let tint = [255u16, 40, 40];
+    let data = frame
+        .data
+        .iter()
+        .zip(&mask.data)
+        .enumerate()
+        .map(|(i, (&v, &m))| if m == 0 { v } else { ((u16::from(v) + tint[i % 3]) / 2) as u8 })
+        .collect();
+    Rgb8 { width: frame.width, height: frame.height, data }
+}
+
+impl SegmentedFolder {
+    /// `out/<name>.png` per mask, `out/grid.png` (frame | mask | overlay rows, when the frames share
+    /// a size), and with `dump` its `input` [N,3,H,W] and `logits` [N,classes,H,W]. Checks the dump
+    /// first, so nothing is written when it cannot be.
+    pub fn write(&self, out: &Path, classes: usize, dump: Option<&Path>) -> Result<(), SegmentError> {
+        let dump_tensors = dump.map(|_| self.dump_tensors(classes)).transpose()?;
+        for (name, s) in self.names.iter().zip(&self.segmentations) {
+            save_png(&out.join(format!("{name}.png")), &s.mask)?;
+        }
+        let (w, h) = (self.frames[0].width, self.frames[0].height);
+        if self.frames.iter().all(|f| (f.width, f.height) == (w, h)) {
+            let overlays: Vec<Rgb8> = self.frames.iter().zip(&self.segmentations).map(|(f, s)| overlay(f, &s.mask)).collect();
+            let rows: Vec<Vec<&Rgb8>> =
+                self.frames.iter().zip(&self.segmentations).zip(&overlays).map(|((f, s), o)| vec![f, &s.mask, o]).collect();
+            save_png(&out.join("grid.png"), &grid(&rows))?;
+        }
+        if let (Some(path), Some(tensors)) = (dump, dump_tensors) {
+            save_safetensors(path, &tensors)?;
+        }
+        Ok(())
+    }
+
+    fn dump_tensors(&self, classes: usize) -> Result<Vec<(String, DumpTensor)>, SegmentError> {
+        let (h, w) = self.segmentations[0].dims;
+        if let Some((i, s)) = self.segmentations.iter().enumerate().find(|(_, s)| s.dims != (h, w)) {
+            return Err(SegmentError::DumpSizes {
+                first: self.names[0].clone(),
+                first_dims: (h, w),
+                other: self.names[i].clone(),
+                other_dims: s.dims,
+            });
+        }
+        let n = self.segmentations.len();
+        let input = self.segmentations.iter().flat_map(|s| s.input.iter().copied()).collect();
+        let logits = self.segmentations.iter().flat_map(|s| s.logits.iter().copied()).collect();
+        Ok(vec![
+            ("input".to_string(), DumpTensor::F32(input, vec![n, 3, h, w])),
+            ("logits".to_string(), DumpTensor::F32(logits, vec![n, classes, h, w])),
+        ])
+    }
+}
