@@ -13,7 +13,7 @@ use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpainter::{Inpainter, Sampling, TemporalInpainter, VidmInpainter};
 use vidm::pipeline::output::{dump_taps, grid, mask_image, save_png, save_safetensors, DumpTensor};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
-use vidm::pipeline::segment::{segment_folder, Segmenter};
+use vidm::pipeline::segment::{segment_folder, segmented_clip, Segmenter};
 use vidm::pipeline::synth::SynthOptions;
 use vidm::pipeline::{Clip, Engine, EngineOptions, Inpainted, Precision};
 use vidm::sampler::NoiseInput;
@@ -56,7 +56,9 @@ enum Command {
         frames: PathBuf,
         /// Folder of masks (PNG, 1/3/4 channels, > 10 = agent), paired with the frames by name.
         #[arg(long)]
-        masks: PathBuf,
+        masks: Option<PathBuf>,
+        #[command(flatten)]
+        segmenter: SegmenterArgs,
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
@@ -81,7 +83,7 @@ enum Command {
     },
     /// Agent masks from frames with torchvision's DeepLabV3 (ResNet-50/101 or MobileNetV3-Large,
     /// a `torch.save(model.state_dict())` file): out/<frame>.png (255 = agent, at the frame's
-    /// size) and out/grid.png (frame | mask | overlay).
+    /// size; the folder serves as --masks) and out/overlay/grid.png (frame | mask | overlay).
     Segment {
         /// The DeepLabV3 state dict (.pth).
         #[arg(long)]
@@ -399,6 +401,42 @@ struct VideoArgs {
     fps: f64,
 }
 
+/// Agent masks from a DeepLabV3 instead of --masks.
+#[derive(clap::Args)]
+struct SegmenterArgs {
+    /// A torchvision DeepLabV3 state dict (.pth): its masks replace --masks.
+    #[arg(long)]
+    segmenter: Option<PathBuf>,
+    /// The segmenter's pre-processing resizes the shorter side to this.
+    #[arg(long, default_value_t = vidm::model::deeplab::preset::DEFAULT_SIZE)]
+    seg_size: usize,
+    /// The segmenter's agent classes (default: 1 of a 2-class model, 15 = person of a 21-class one).
+    #[arg(long, value_delimiter = ',')]
+    agent_class: Vec<usize>,
+}
+
+impl SegmenterArgs {
+    /// Where the masks come from: a folder, or the segmenter (opened on `adapter`).
+    fn masks(&self, masks: Option<&Path>, adapter: Option<String>) -> Result<MaskSource, Failure> {
+        match (masks, &self.segmenter) {
+            (Some(_), Some(_)) => Err("--masks and --segmenter: give one (the segmenter makes the masks from the frames)".into()),
+            (Some(dir), None) => Ok(MaskSource::Folder(dir.to_owned())),
+            (None, Some(weights)) => {
+                let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
+                let segmenter = Segmenter::open(gpu, weights, self.seg_size, &self.agent_class)?;
+                eprintln!("segmenter: {}, agent class(es) {:?}", segmenter.model().architecture(), segmenter.agent_classes());
+                Ok(MaskSource::Segmenter(Box::new(segmenter)))
+            }
+            (None, None) => Err("give --masks DIR, or --segmenter W.pth to segment the frames".into()),
+        }
+    }
+}
+
+enum MaskSource {
+    Folder(PathBuf),
+    Segmenter(Box<Segmenter>),
+}
+
 #[derive(clap::Args)]
 struct InpainterArgs {
     /// What inpaints [default: vidm when --weights is given].
@@ -506,9 +544,12 @@ fn advance(bar: &ProgressBar) -> impl FnMut(usize, usize) + '_ {
     }
 }
 
-fn factor(frames: &Path, masks: &Path, out: &Path, fps: f64, args: &InpainterArgs) -> Result<(), Failure> {
+fn factor(frames: &Path, masks: MaskSource, out: &Path, fps: f64, args: &InpainterArgs) -> Result<(), Failure> {
     let mut factorizer = factorizer(args, false)?;
-    let clip = factorizer.load_clip(frames, masks)?;
+    let clip = match masks {
+        MaskSource::Folder(masks) => factorizer.load_clip(frames, &masks)?,
+        MaskSource::Segmenter(mut segmenter) => segmented_clip(&factorizer, &mut segmenter, frames)?,
+    };
     let (n, per_sample) = (clip.frames.len(), factorizer.frames_per_sample());
     if n == per_sample {
         eprintln!("{n} frames: one sample, each frame inpainted with the other {} as context", n - 1);
@@ -637,7 +678,10 @@ fn demo(out: &Path, frames: usize, scene_seed: u64, args: &InpainterArgs) -> Res
 fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Demo { out, frames, scene_seed, inpainter } => demo(&out, frames, scene_seed, &inpainter),
-        Command::Factor { frames, masks, out, video, inpainter } => factor(&frames, &masks, &out, video.fps, &inpainter),
+        Command::Factor { frames, masks, segmenter, out, video, inpainter } => {
+            let masks = segmenter.masks(masks.as_deref(), inpainter.adapter.clone())?;
+            factor(&frames, masks, &out, video.fps, &inpainter)
+        }
         Command::Batch { manifest, shard, out, video, inpainter } => batch(&manifest, shard, &out, video.fps, &inpainter),
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
         Command::Segment { weights, frames, out, size, agent_class, dump, adapter } => {

@@ -232,7 +232,7 @@ fn segment_cli_writes_masks_at_frame_size_and_dumps_torchvisions_tensors() {
     let agree = classes.iter().zip(mask.data.chunks(3)).filter(|(&c, m)| (c == 15) == (m == &[255, 255, 255])).count();
     assert!(mask.data.iter().all(|&v| v == 0 || v == 255));
     assert!(classes.contains(&15) && agree as f64 >= 0.999 * classes.len() as f64, "{agree} of {} pixels agree", classes.len());
-    assert!(out.join("grid.png").exists());
+    assert!(out.join("overlay/grid.png").exists());
 }
 
 #[test]
@@ -247,4 +247,52 @@ fn segment_cli_refuses_a_missing_or_out_of_range_agent_class_before_writing() {
     let (ok, text) = vidm(&[&base[..], &["--agent-class", "2,9"]].concat());
     assert!(!ok && text.contains("--agent-class 9") && text.contains("0..4"), "{text}");
     assert!(!out.exists(), "nothing written");
+}
+
+fn files(dir: &Path) -> Vec<PathBuf> {
+    let mut all = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            all.extend(files(&path));
+        } else {
+            all.push(path);
+        }
+    }
+    all.sort();
+    all
+}
+
+#[test]
+fn factor_with_a_segmenter_equals_factor_with_its_masks() {
+    use vidm::pipeline::output::save_png;
+    use vidm::pipeline::synth::{SynthClip, SynthOptions};
+    let dir = temp_dir("factor");
+    let synth = SynthClip::generate(&SynthOptions { size: 48, frames: 5, seed: 3 });
+    for (name, raw) in synth.names.iter().zip(&synth.raw) {
+        save_png(&dir.join("raw").join(format!("{name}.png")), raw).unwrap();
+    }
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let (raw, masks, pth) = (s(&dir.join("raw")), s(&dir.join("masks")), s(&fixture("resnet101-reduced.pth")));
+    let (ok, text) = vidm(&["segment", "--weights", &pth, "--frames", &raw, "--out", &masks, "--size", "57"]);
+    assert!(ok, "{text}");
+    let common = ["factor", "--frames", &raw, "--inpainter", "temporal", "--size", "32"];
+    let (given, segmented) = (dir.join("given"), dir.join("segmented"));
+    let (ok, text) = vidm(&[&common[..], &["--masks", &masks, "--out", &s(&given)]].concat());
+    assert!(ok, "{text}");
+    let (ok, text) = vidm(&[&common[..], &["--segmenter", &pth, "--seg-size", "57", "--out", &s(&segmented)]].concat());
+    assert!(ok, "{text}");
+    let (a, b) = (files(&given), files(&segmented));
+    assert_eq!(
+        a.iter().map(|p| p.strip_prefix(&given).unwrap()).collect::<Vec<_>>(),
+        b.iter().map(|p| p.strip_prefix(&segmented).unwrap()).collect::<Vec<_>>()
+    );
+    for (x, y) in a.iter().zip(&b) {
+        assert!(std::fs::read(x).unwrap() == std::fs::read(y).unwrap(), "{} differs from {}", y.display(), x.display());
+    }
+    for sub in ["env", "agent", "mask"] {
+        assert_eq!(files(&segmented.join(sub)).len(), 5, "{sub}/ has every frame");
+    }
+    let (ok, text) = vidm(&[&common[..], &["--masks", &masks, "--segmenter", &pth, "--out", &s(&dir.join("both"))]].concat());
+    assert!(!ok && text.contains("--masks and --segmenter"), "{text}");
 }

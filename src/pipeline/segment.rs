@@ -2,7 +2,8 @@
 //! frame, after the weights' own pre-processing; the agent mask is where the argmax of the logits
 //! (resized bilinearly to the frame's own size) is an agent class.
 
-use super::clip::{list_images, ClipError, FRAME_EXTENSIONS};
+use super::clip::{list_images, Clip, ClipError, FRAME_EXTENSIONS};
+use super::factor::{FactorError, Factorizer};
 use super::output::{grid, save_png, save_safetensors, DumpTensor, WriteError};
 use super::preprocess::{load_frame, PreprocessError, Rgb8};
 use crate::gpu::{Gpu, GpuError};
@@ -33,6 +34,8 @@ pub enum SegmentError {
     Frame(#[from] PreprocessError),
     #[error(transparent)]
     Write(#[from] WriteError),
+    #[error(transparent)]
+    Factor(#[from] FactorError),
     #[error(
         "--dump: {first} gives a {}x{} network input and {other} {}x{}; one tensor needs frames of one size",
         first_dims.1, first_dims.0, other_dims.1, other_dims.0
@@ -129,9 +132,9 @@ pub fn overlay(frame: &Rgb8, mask: &Rgb8) -> Rgb8 {
 }
 
 impl SegmentedFolder {
-    /// `out/<name>.png` per mask, `out/grid.png` (frame | mask | overlay rows, when the frames share
-    /// a size), and with `dump` its `input` [N,3,H,W] and `logits` [N,classes,H,W]. Checks the dump
-    /// first, so nothing is written when it cannot be.
+    /// `out/<name>.png` per mask (so `out` serves as `--masks`), `out/overlay/grid.png` (frame |
+    /// mask | overlay rows, when the frames share a size), and with `dump` its `input` [N,3,H,W]
+    /// and `logits` [N,classes,H,W]. Checks the dump first, so nothing is written when it cannot be.
     pub fn write(&self, out: &Path, classes: usize, dump: Option<&Path>) -> Result<(), SegmentError> {
         let dump_tensors = dump.map(|_| self.dump_tensors(classes)).transpose()?;
         for (name, s) in self.names.iter().zip(&self.segmentations) {
@@ -142,7 +145,7 @@ impl SegmentedFolder {
             let overlays: Vec<Rgb8> = self.frames.iter().zip(&self.segmentations).map(|(f, s)| overlay(f, &s.mask)).collect();
             let rows: Vec<Vec<&Rgb8>> =
                 self.frames.iter().zip(&self.segmentations).zip(&overlays).map(|((f, s), o)| vec![f, &s.mask, o]).collect();
-            save_png(&out.join("grid.png"), &grid(&rows))?;
+            save_png(&out.join("overlay").join("grid.png"), &grid(&rows))?;
         }
         if let (Some(path), Some(tensors)) = (dump, dump_tensors) {
             save_safetensors(path, &tensors)?;
@@ -168,4 +171,12 @@ impl SegmentedFolder {
             ("logits".to_string(), DumpTensor::F32(logits, vec![n, classes, h, w])),
         ])
     }
+}
+
+/// A clip for `factorizer` from a folder of frames alone: the segmenter's masks (255 = agent)
+/// take exactly the path loaded masks take (binarisation, dilation, the dot's point).
+pub fn segmented_clip(factorizer: &Factorizer, segmenter: &mut Segmenter, frames: &Path) -> Result<Clip, SegmentError> {
+    let folder = segment_folder(segmenter, frames)?;
+    let masks: Vec<Rgb8> = folder.segmentations.into_iter().map(|s| s.mask).collect();
+    Ok(factorizer.clip_from_images(folder.names, &folder.frames, &masks)?)
 }
