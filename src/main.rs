@@ -47,6 +47,8 @@ enum Command {
         #[arg(long, default_value_t = SynthOptions::default().seed)]
         scene_seed: u64,
         #[command(flatten)]
+        segmenter: SegmenterArgs,
+        #[command(flatten)]
         inpainter: InpainterArgs,
     },
     /// Agent-environment factorization of a clip: env/, agent/, mask/, grid/ and points.csv.
@@ -650,13 +652,13 @@ fn eval(pred: &Path, gt: &Path, masks: &Path, json: Option<&Path>) -> Result<(),
     Ok(())
 }
 
-fn demo(out: &Path, frames: usize, scene_seed: u64, args: &InpainterArgs) -> Result<(), Failure> {
+fn demo(out: &Path, frames: usize, scene_seed: u64, mut segmenter: Option<Box<Segmenter>>, args: &InpainterArgs) -> Result<(), Failure> {
     let mut factorizer = factorizer(args, true)?;
     let opts = SynthOptions { size: factorizer.inpainter().image_size().max(SynthOptions::default().size), frames, seed: scene_seed };
     eprintln!("synthetic clip: {frames} frames of {0}x{0}, scene seed {scene_seed}", opts.size);
     let bar = progress_bar("work units");
     bar.set_message("factorizing");
-    let report = vidm::pipeline::demo::run_demo(&mut factorizer, &opts, out, &mut advance(&bar))?;
+    let report = vidm::pipeline::demo::run_demo(&mut factorizer, &opts, out, segmenter.as_deref_mut(), &mut advance(&bar))?;
     bar.finish_and_clear();
     eprintln!("{frames} frames in {:.2} s ({:.1} ms per frame)", report.seconds, 1e3 * report.seconds / frames as f64);
     print!("{}", report.eval);
@@ -677,7 +679,17 @@ fn demo(out: &Path, frames: usize, scene_seed: u64, args: &InpainterArgs) -> Res
 
 fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
-        Command::Demo { out, frames, scene_seed, inpainter } => demo(&out, frames, scene_seed, &inpainter),
+        Command::Demo { out, frames, scene_seed, segmenter, inpainter } => {
+            // The synthetic clip's ground-truth masks unless a segmenter makes them.
+            let segmenter = match segmenter.segmenter {
+                Some(_) => match segmenter.masks(None, inpainter.adapter.clone())? {
+                    MaskSource::Segmenter(s) => Some(s),
+                    MaskSource::Folder(_) => None,
+                },
+                None => None,
+            };
+            demo(&out, frames, scene_seed, segmenter, &inpainter)
+        }
         Command::Factor { frames, masks, segmenter, out, video, inpainter } => {
             let masks = segmenter.masks(masks.as_deref(), inpainter.adapter.clone())?;
             factor(&frames, masks, &out, video.fps, &inpainter)

@@ -296,3 +296,18 @@ fn factor_with_a_segmenter_equals_factor_with_its_masks() {
     let (ok, text) = vidm(&[&common[..], &["--masks", &masks, "--segmenter", &pth, "--out", &s(&dir.join("both"))]].concat());
     assert!(!ok && text.contains("--masks and --segmenter"), "{text}");
 }
+
+#[test]
+fn demo_takes_its_masks_from_a_segmenter() {
+    let out = temp_dir("demo");
+    let pth = fixture("resnet101-reduced.pth");
+    let args = ["demo", "--segmenter", pth.to_str().unwrap(), "--seg-size", "57", "--frames", "5", "--out", out.to_str().unwrap()];
+    let (ok, text) = vidm(&args);
+    assert!(ok, "{text}");
+    let masks = files(&out.join("masks"));
+    assert_eq!(masks.len(), 5);
+    // The segmenter's masks (0/255 from the reduced random model), not the synthetic ground truth.
+    let mask = load_frame(&masks[0]).unwrap();
+    assert!(mask.data.iter().all(|&v| v == 0 || v == 255) && mask.data.contains(&255) && mask.data.contains(&0));
+    assert_eq!(files(&out.join("env")).len(), 5);
+}

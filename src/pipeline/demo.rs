@@ -5,6 +5,7 @@ use super::export::{factor_grid, save_labelled_rgb, write_factored};
 use super::factor::{FactorError, Factorizer};
 use super::output::{grid, save_png};
 use super::preprocess::maximal_crop_to_shape;
+use super::segment::Segmenter;
 use super::synth::{SynthClip, SynthOptions};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -26,15 +27,23 @@ pub fn run_demo(
     factorizer: &mut Factorizer,
     opts: &SynthOptions,
     out: &Path,
+    segmenter: Option<&mut Segmenter>,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<DemoReport, FactorError> {
     let synth = SynthClip::generate(opts);
     let size = factorizer.inpainter().image_size();
-    let clip = factorizer.clip_from_images(synth.names.clone(), &synth.raw, &synth.masks)?;
+    // With a segmenter, its masks of the raw frames replace the ground-truth ones.
+    let masks = match segmenter {
+        Some(segmenter) => {
+            synth.raw.iter().map(|frame| segmenter.segment(frame).map(|s| s.mask)).collect::<Result<Vec<_>, _>>().map_err(Box::new)?
+        }
+        None => synth.masks.clone(),
+    };
+    let clip = factorizer.clip_from_images(synth.names.clone(), &synth.raw, &masks)?;
     for (i, name) in synth.names.iter().enumerate() {
         let file = format!("{name}.png");
         save_png(&out.join("raw").join(&file), &synth.raw[i])?;
-        save_png(&out.join("masks").join(&file), &synth.masks[i])?;
+        save_png(&out.join("masks").join(&file), &masks[i])?;
         save_png(&out.join("gt").join(&file), &maximal_crop_to_shape(&synth.gt[i], size))?;
     }
     let started = Instant::now();

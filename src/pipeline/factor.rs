@@ -64,6 +64,8 @@ pub enum FactorError {
     Write(#[from] WriteError),
     #[error("{0}")]
     Input(String),
+    #[error(transparent)]
+    Segment(#[from] Box<super::segment::SegmentError>),
 }
 
 /// Seconds between context frames: the model was trained on frames 36 apart at EPIC-KITCHENS' 50 fps.
