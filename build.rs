@@ -1,5 +1,7 @@
 //! Unpacks the tiny fixture's large files, kept gzip-compressed in git so the checkout stays small
-//! (tests/fixtures/vidm-tiny/*.gz), into OUT_DIR, where `pipeline::bundled` finds them.
+//! (tests/fixtures/vidm-tiny/*.gz), into OUT_DIR, where `pipeline::bundled` finds them; and lists
+//! the files of `vidm inpaint`'s bundled example in OUT_DIR/bundled_example.rs, which the binary
+//! embeds (`include_bytes!`), so an installed binary runs the example without the checkout.
 
 use std::fs;
 use std::io;
@@ -11,9 +13,39 @@ fn unpack(gz: &Path, to: &Path) -> io::Result<()> {
     fs::rename(&partial, to)
 }
 
+/// The example's files, relative to the fixture folder; the model stays gzip-compressed.
+fn example_files(fixture: &Path) -> Vec<String> {
+    let mut files = vec!["config.yaml".to_string(), "model.safetensors.gz".to_string()];
+    for dir in ["inputs/raw", "inputs/masks"] {
+        let mut names: Vec<String> = fs::read_dir(fixture.join(dir))
+            .map(|e| e.flatten().filter_map(|e| e.file_name().into_string().ok()).map(|n| format!("{dir}/{n}")).collect())
+            .unwrap_or_default();
+        names.sort();
+        files.extend(names);
+    }
+    files.retain(|f| fixture.join(f).is_file());
+    files
+}
+
+fn write_example_list(fixture: &Path, out_dir: &Path) {
+    let root = fs::canonicalize(fixture).ok();
+    let entries: String = match &root {
+        Some(root) => example_files(fixture)
+            .iter()
+            .map(|f| format!("    ({f:?}, include_bytes!({:?})),\n", root.join(f).display().to_string()))
+            .collect(),
+        None => String::new(),
+    };
+    let text =
+        format!("/// (path in the fixture folder, bytes) of the bundled example.\npub const FILES: &[(&str, &[u8])] = &[\n{entries}];\n");
+    fs::write(out_dir.join("bundled_example.rs"), text).expect("write OUT_DIR/bundled_example.rs");
+}
+
 fn main() {
     let fixture = Path::new("tests/fixtures/vidm-tiny");
-    let out = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR")).join("vidm-tiny");
+    let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
+    write_example_list(fixture, &out_dir);
+    let out = out_dir.join("vidm-tiny");
     fs::create_dir_all(&out).expect("create OUT_DIR/vidm-tiny");
     println!("cargo:rustc-env=VIDM_BUNDLED_UNPACKED={}", out.display());
     println!("cargo:rerun-if-changed=build.rs");

@@ -11,6 +11,7 @@
 pub mod bench;
 pub mod checkpoint;
 pub mod gpu;
+pub mod limits;
 pub mod model;
 pub mod ops;
 pub mod pipeline;

@@ -8,7 +8,6 @@ use vidm::gpu::{AdapterRequest, Device};
 use vidm::model::weights::{SafetensorsFile, TensorSource};
 use vidm::model::ModelConfig;
 use vidm::pipeline::batch::{read_manifest, run_batch, ClipOutcome, Shard};
-use vidm::pipeline::bundled::bundled_file as bundled;
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpainter::{Inpainter, Sampling, TemporalInpainter, VidmInpainter};
 use vidm::pipeline::output::{dump_taps, grid, mask_image, save_png, save_safetensors, DumpTensor};
@@ -195,6 +194,15 @@ fn dump(path: &Path, rows: &[Inpainted], cfg: &ModelConfig) -> Result<(), Failur
     Ok(save_safetensors(path, &tensors)?)
 }
 
+/// Fails before any work if an output folder or file could not be written.
+fn check_outputs(dir: Option<&Path>, files: &[Option<&Path>]) -> Result<(), Failure> {
+    if let Some(dir) = dir {
+        vidm::pipeline::output::check_writable_dir(dir)?;
+    }
+    files.iter().flatten().try_for_each(|f| vidm::pipeline::output::check_writable(f))?;
+    Ok(())
+}
+
 #[allow(clippy::too_many_arguments)]
 fn inpaint(
     config: Option<PathBuf>,
@@ -214,17 +222,17 @@ fn inpaint(
     precision: Precision,
     adapter: Option<String>,
 ) -> Result<(), Failure> {
-    let example = weights.is_none();
-    let weights = weights.unwrap_or_else(|| bundled("model.safetensors"));
-    let config = config.or_else(|| example.then(|| bundled("config.yaml")));
-    let frames = frames.unwrap_or_else(|| bundled("inputs/raw"));
-    let masks = masks.unwrap_or_else(|| bundled("inputs/masks"));
-    if example {
+    vidm::limits::Flags { steps: Some(steps), eta: Some(eta), dilation: Some(dilation), ..Default::default() }.check()?;
+    check_outputs(Some(out), &[dump_to.as_deref(), dump_ops.as_deref()])?;
+    let vidm::pipeline::bundled::InpaintInputs { weights, config, frames, masks, example_weights } =
+        vidm::pipeline::bundled::inpaint_inputs(weights, config, frames, masks)?;
+    if example_weights {
         eprintln!("no --weights: running the bundled tiny example (random weights; the output is not a real inpainting)");
     }
     let cfg = config.map(|c| ModelConfig::from_file(&c)).transpose()?;
     let opts = EngineOptions { adapter: AdapterRequest::from_arg_or_env(adapter), tap_every_op: dump_ops.is_some(), precision };
     let mut engine = Engine::from_file(&weights, cfg, &opts)?;
+    engine.schedule(steps, eta)?;
     eprintln!("adapter: {}", engine.gpu.device.describe());
     eprintln!(
         "weights: {} ({} U-Net, {:.1} MB on the device)",
@@ -314,6 +322,7 @@ fn inpaint(
 }
 
 fn convert(input: &Path, output: &Path, config: Option<PathBuf>, half: bool) -> Result<(), Failure> {
+    check_outputs(None, &[Some(output)])?;
     let cfg = match config {
         Some(c) => ModelConfig::from_file(&c)?,
         None => match vidm::model::weights::open_weights(input)?.embedded_config() {
@@ -412,6 +421,20 @@ struct InpainterArgs {
     adapter: Option<String>,
 }
 
+impl InpainterArgs {
+    fn flags(&self) -> vidm::limits::Flags {
+        vidm::limits::Flags {
+            steps: Some(self.steps),
+            eta: Some(self.eta),
+            batch: Some(self.batch),
+            size: Some(self.size),
+            dilation: Some(self.dilation),
+            dot_radius: Some(self.dot_radius),
+            ..Default::default()
+        }
+    }
+}
+
 fn parse_colour(s: &str) -> Result<[u8; 3], String> {
     let parts: Vec<Result<u8, _>> = s.split(',').map(|p| p.trim().parse::<u8>()).collect();
     match parts[..] {
@@ -431,9 +454,7 @@ fn factorizer(args: &InpainterArgs, baseline_by_default: bool) -> Result<Factori
             return Err("give --weights W [--config C] to run VIDM, or --inpainter temporal for the weight-free baseline".into())
         }
     };
-    if args.size == 0 {
-        return Err("--size must be at least 1".into());
-    }
+    args.flags().check()?;
     let adapter = AdapterRequest::from_arg_or_env(args.adapter.clone());
     let inpainter: Box<dyn Inpainter> = match kind {
         InpainterKind::Temporal => {
@@ -451,6 +472,7 @@ fn factorizer(args: &InpainterArgs, baseline_by_default: bool) -> Result<Factori
                 .ok_or("--inpainter vidm needs --weights (the authors' checkpoint; tests/fixtures/vidm-tiny/ has a tiny random one)")?;
             let cfg = args.config.as_ref().map(|c| ModelConfig::from_file(c)).transpose()?;
             let engine = Engine::from_file(weights, cfg, &EngineOptions { adapter, tap_every_op: false, precision: args.precision })?;
+            engine.schedule(args.steps, args.eta)?;
             eprintln!("adapter: {}", engine.gpu.device.describe());
             let sampling = Sampling { steps: args.steps, eta: args.eta, seed: args.seed, batch: args.batch };
             Box::new(VidmInpainter::new(engine, sampling))
@@ -482,6 +504,8 @@ fn advance(bar: &ProgressBar) -> impl FnMut(usize, usize) + '_ {
 }
 
 fn factor(frames: &Path, masks: &Path, out: &Path, fps: f64, args: &InpainterArgs) -> Result<(), Failure> {
+    vidm::limits::fps(fps)?;
+    check_outputs(Some(out), &[])?;
     let mut factorizer = factorizer(args, false)?;
     let clip = factorizer.load_clip(frames, masks)?;
     let (n, per_sample) = (clip.frames.len(), factorizer.frames_per_sample());
@@ -512,6 +536,8 @@ fn factor(frames: &Path, masks: &Path, out: &Path, fps: f64, args: &InpainterArg
 }
 
 fn batch(manifest: &Path, shard: Shard, out: &Path, fps: f64, args: &InpainterArgs) -> Result<(), Failure> {
+    vidm::limits::fps(fps)?;
+    check_outputs(Some(out), &[])?;
     let entries = read_manifest(manifest)?;
     let mine = shard.select(&entries);
     eprintln!("shard {shard}: {} of the manifest's {} clips", mine.len(), entries.len());
@@ -548,6 +574,7 @@ fn batch(manifest: &Path, shard: Shard, out: &Path, fps: f64, args: &InpainterAr
 }
 
 fn eval(pred: &Path, gt: &Path, masks: &Path, json: Option<&Path>) -> Result<(), Failure> {
+    check_outputs(None, &[json])?;
     let report = vidm::pipeline::eval::evaluate_dirs(pred, gt, masks)?;
     print!("{report}");
     if let Some(path) = json {
@@ -558,8 +585,11 @@ fn eval(pred: &Path, gt: &Path, masks: &Path, json: Option<&Path>) -> Result<(),
 }
 
 fn demo(out: &Path, frames: usize, scene_seed: u64, args: &InpainterArgs) -> Result<(), Failure> {
+    vidm::limits::Flags { demo_frames: Some(frames), ..Default::default() }.check()?;
+    check_outputs(Some(out), &[])?;
     let mut factorizer = factorizer(args, true)?;
     let opts = SynthOptions { size: factorizer.inpainter().image_size().max(SynthOptions::default().size), frames, seed: scene_seed };
+    vidm::limits::clip(frames, opts.size)?;
     eprintln!("synthetic clip: {frames} frames of {0}x{0}, scene seed {scene_seed}", opts.size);
     let bar = progress_bar("work units");
     bar.set_message("factorizing");

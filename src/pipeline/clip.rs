@@ -9,6 +9,8 @@ pub enum ClipError {
     Folder { path: PathBuf, message: String },
     #[error(transparent)]
     Image(#[from] PreprocessError),
+    #[error(transparent)]
+    Limit(#[from] crate::limits::LimitError),
     #[error("{} and {} differ in size ({}x{} vs {}x{})", frame.display(), mask.display(), fw, fh, mw, mh)]
     SizeMismatch { frame: PathBuf, mask: PathBuf, fw: usize, fh: usize, mw: usize, mh: usize },
 }
@@ -53,6 +55,7 @@ impl Clip {
                 message: format!("{} masks for {} frames in {}", masks.len(), frames.len(), frames_dir.display()),
             });
         }
+        crate::limits::clip(frames.len(), size)?;
         let mut clip = Clip { names: Vec::new(), frames: Vec::new() };
         for (f, m) in frames.iter().zip(&masks) {
             if stem(f) != stem(m) {

@@ -20,6 +20,8 @@ pub enum EngineError {
     Gpu(#[from] GpuError),
     #[error(transparent)]
     Config(#[from] crate::model::config::ConfigError),
+    #[error(transparent)]
+    Limit(#[from] crate::limits::LimitError),
     #[error("{0}")]
     Input(String),
 }
@@ -220,6 +222,7 @@ impl Engine {
             None => linear_alphas_cumprod(cfg.linear_start, cfg.linear_end, cfg.timesteps),
         };
         let gpu = Gpu::new(&opts.adapter)?;
+        crate::limits::Capacity::of(&gpu).model(&cfg)?;
         if opts.precision == Precision::F16 && !gpu.device.features.contains(wgpu::Features::SHADER_F16) {
             return Err(EngineError::Input(format!(
                 "--precision f16 needs an adapter with SHADER_F16; {} has none (use f32)",

@@ -62,6 +62,8 @@ pub enum FactorError {
     Gpu(#[from] GpuError),
     #[error(transparent)]
     Write(#[from] WriteError),
+    #[error(transparent)]
+    Limit(#[from] crate::limits::LimitError),
     #[error("{0}")]
     Input(String),
 }

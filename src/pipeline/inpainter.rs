@@ -143,9 +143,13 @@ pub struct TemporalInpainter {
 }
 
 impl TemporalInpainter {
-    /// Takes `size` x `size` frames, 4 per sample (as VIDM).
-    pub fn new(adapter: &AdapterRequest, size: usize) -> Result<TemporalInpainter, GpuError> {
-        Ok(TemporalInpainter::on(Gpu::new(adapter)?, size))
+    /// Takes `size` x `size` frames, 4 per sample (as VIDM); `size` is checked against the adapter
+    /// and the memory (`limits::Capacity::temporal`), and the batch lowered to what fits.
+    pub fn new(adapter: &AdapterRequest, size: usize) -> Result<TemporalInpainter, FactorError> {
+        crate::limits::frame_side(size)?;
+        let mut baseline = TemporalInpainter::on(Gpu::new(adapter)?, size);
+        baseline.batch = crate::limits::Capacity::of(&baseline.gpu).temporal(size, baseline.batch)?;
+        Ok(baseline)
     }
 
     pub fn on(gpu: Arc<Gpu>, size: usize) -> TemporalInpainter {

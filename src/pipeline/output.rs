@@ -1,33 +1,151 @@
 //! Writing results: PNGs and safetensors, each to a temporary name first and renamed, so a crash
-//! never leaves a half-written file.
+//! never leaves a half-written file; and the check that an output can be written, made before any
+//! work so a bad `--out` fails at once instead of after hours of sampling.
 
 use super::preprocess::Rgb8;
-use std::path::Path;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 #[derive(Debug, thiserror::Error)]
-#[error("cannot write {path}: {message}")]
-pub struct WriteError {
-    pub path: String,
-    pub message: String,
+pub enum WriteError {
+    #[error("cannot write {path}: {message}")]
+    Io { path: String, message: String },
+    #[error("cannot write {path}: it is {kind}, not a regular file, and is left as it is")]
+    NotARegularFile { path: String, kind: &'static str },
+    #[error("cannot write {path}: it is a symlink to a missing file ({message})")]
+    DanglingSymlink { path: String, message: String },
 }
 
 fn write_error(path: &Path, e: impl std::fmt::Display) -> WriteError {
-    WriteError { path: path.display().to_string(), message: e.to_string() }
+    WriteError::Io { path: path.display().to_string(), message: e.to_string() }
 }
 
-/// Runs `write` on `path` + ".partial", then renames it into place.
-pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<(), String>) -> Result<(), WriteError> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| write_error(dir, e))?;
+/// What a non-regular file is, for errors.
+fn kind_of(meta: &fs::Metadata) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        if t.is_fifo() {
+            return "a FIFO";
+        }
+        if t.is_char_device() || t.is_block_device() {
+            return "a device node";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
     }
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = std::path::PathBuf::from(tmp);
+    if meta.is_dir() {
+        "a directory"
+    } else {
+        "not a regular file"
+    }
+}
+
+/// The file that writing `path` replaces: `path` itself when it is absent or a regular file; for a
+/// symlink, its final target (which must be a regular file), so the link stays a link. Anything
+/// else (directory, FIFO, device node, socket, a symlink to nothing) is refused.
+fn destination(path: &Path) -> Result<PathBuf, WriteError> {
+    let refuse = |meta: &fs::Metadata| WriteError::NotARegularFile { path: path.display().to_string(), kind: kind_of(meta) };
+    match fs::symlink_metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(path.to_path_buf()),
+        Err(e) => Err(write_error(path, e)),
+        Ok(meta) if meta.file_type().is_symlink() => {
+            let dangling = |e: std::io::Error| WriteError::DanglingSymlink { path: path.display().to_string(), message: e.to_string() };
+            let target = fs::canonicalize(path).map_err(dangling)?;
+            match fs::metadata(&target) {
+                Ok(meta) if meta.is_file() => Ok(target),
+                Ok(meta) => Err(refuse(&meta)),
+                Err(e) => Err(dangling(e)),
+            }
+        }
+        Ok(meta) if meta.is_file() => Ok(path.to_path_buf()),
+        Ok(meta) => Err(refuse(&meta)),
+    }
+}
+
+/// `dest` + `.<pid>-<n>.partial`: unique per process and per write, so concurrent writers of one
+/// path never share (or rename away) each other's temporary file.
+fn temporary_name(dest: &Path) -> PathBuf {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let mut tmp = dest.as_os_str().to_owned();
+    tmp.push(format!(".{}-{}.partial", std::process::id(), COUNTER.fetch_add(1, Ordering::Relaxed)));
+    PathBuf::from(tmp)
+}
+
+/// Removes temporary files of `dest` left by killed runs: `dest.partial` (the old fixed name) and
+/// `dest.<pid>-<n>.partial` of processes that no longer exist. Liveness is read from /proc; where
+/// there is none, only the old fixed name is removed (a live writer's file is never touched).
+fn remove_stale_temporaries(dest: &Path) {
+    let (Some(dir), Some(name)) = (dest.parent(), dest.file_name().and_then(|n| n.to_str())) else { return };
+    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    let Ok(entries) = fs::read_dir(dir) else { return };
+    let proc_fs = Path::new("/proc/self").exists();
+    for entry in entries.flatten() {
+        let file = entry.file_name();
+        let Some(rest) = file.to_str().and_then(|f| f.strip_prefix(name)).and_then(|r| r.strip_suffix(".partial")) else { continue };
+        let stale = match rest.strip_prefix('.').and_then(|r| r.split_once('-')) {
+            None => rest.is_empty(),
+            Some((pid, n)) => {
+                let ours = pid.parse::<u32>().is_ok_and(|p| p == std::process::id());
+                proc_fs && !ours && n.parse::<u64>().is_ok() && pid.parse::<u32>().is_ok() && !Path::new("/proc").join(pid).exists()
+            }
+        };
+        if stale {
+            let _ = fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// Runs `write` on a temporary file beside the destination (see [`temporary_name`]), then renames
+/// it into place, so PATH holds either its old contents or the complete new file.
+///
+/// PATH must be absent or a regular file: a directory, FIFO, device node or socket there is an
+/// error ([`WriteError::NotARegularFile`]) and stays untouched. A symlink is followed: its final
+/// target is replaced (the temporary is written beside the target, so the rename stays on one
+/// filesystem) and the link itself is kept; a symlink to nothing is an error.
+pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<(), String>) -> Result<(), WriteError> {
+    let dest = destination(path)?;
+    if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
+        fs::create_dir_all(dir).map_err(|e| write_error(dir, e))?;
+    }
+    remove_stale_temporaries(&dest);
+    let tmp = temporary_name(&dest);
     if let Err(e) = write(&tmp) {
-        let _ = std::fs::remove_file(&tmp);
+        let _ = fs::remove_file(&tmp);
         return Err(write_error(path, e));
     }
-    std::fs::rename(&tmp, path).map_err(|e| write_error(path, e))
+    fs::rename(&tmp, &dest).map_err(|e| {
+        let _ = fs::remove_file(&tmp);
+        write_error(path, e)
+    })
+}
+
+/// Fails now if [`write_atomically`] could not write `path` later: PATH is not a regular file (or a
+/// symlink to one), or its folder cannot be created or written. Creates the folder; leaves no file.
+pub fn check_writable(path: &Path) -> Result<(), WriteError> {
+    let dest = destination(path)?;
+    let dir = dest.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    probe_dir(dir).map_err(|e| write_error(path, e))
+}
+
+/// Fails now if files cannot be written into the folder `dir` (created when missing): it exists
+/// as something other than a folder, or is not writable. Leaves no file.
+pub fn check_writable_dir(dir: &Path) -> Result<(), WriteError> {
+    match fs::metadata(dir) {
+        Ok(meta) if !meta.is_dir() => Err(WriteError::Io { path: dir.display().to_string(), message: "it is not a folder".into() }),
+        _ => probe_dir(dir).map_err(|e| write_error(dir, e)),
+    }
+}
+
+/// Creates `dir` and a temporary file in it, then removes the file.
+fn probe_dir(dir: &Path) -> std::io::Result<()> {
+    fs::create_dir_all(dir)?;
+    let probe = temporary_name(&dir.join(".vidm-write-check"));
+    fs::File::create(&probe)?;
+    fs::remove_file(&probe)
 }
 
 pub fn save_png(path: &Path, img: &Rgb8) -> Result<(), WriteError> {

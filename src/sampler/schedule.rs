@@ -47,9 +47,8 @@ impl DdimSchedule {
     /// From the float32 ᾱ buffer (the checkpoint's `alphas_cumprod`, or `linear_alphas_cumprod`).
     pub fn new(alphas_cumprod: &[f32], steps: usize, eta: f64) -> Result<DdimSchedule, String> {
         let total = alphas_cumprod.len();
-        if steps == 0 || steps > total {
-            return Err(format!("DDIM steps must be in 1..={total}, got {steps}"));
-        }
+        crate::limits::steps_of_model(steps, total).map_err(|e| e.to_string())?;
+        crate::limits::eta(eta).map_err(|e| e.to_string())?;
         let stride = total / steps;
         let timesteps: Vec<u32> = (0..total).step_by(stride).map(|t| t as u32 + 1).filter(|&t| (t as usize) < total).collect();
         let alphas: Vec<f32> = timesteps.iter().map(|&t| alphas_cumprod[t as usize]).collect();

@@ -1,0 +1,222 @@
+//! The bounds every user-given number is checked against, before any work or large allocation:
+//! the numeric flags' ranges (each with the reason for it), and the sizes a run asks for against
+//! what the adapter (its largest storage binding) and the machine (its available memory) can take.
+//! Errors name the flag (or config value) and the limit.
+
+use crate::gpu::Gpu;
+use crate::model::ModelConfig;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LimitError {
+    #[error("{flag} {value}: must be {range} ({why})")]
+    OutOfRange { flag: &'static str, value: String, range: String, why: &'static str },
+    #[error("{flag} {value}: {what} needs {needed} bytes, more than {limit} allows ({allowed} bytes){hint}")]
+    TooLarge { flag: &'static str, value: usize, what: &'static str, needed: u64, limit: &'static str, allowed: u64, hint: String },
+}
+
+/// The largest frame side any flag or config may ask for: 16384² RGB frames are 805 MB each.
+pub const MAX_FRAME_SIDE: usize = 16384;
+/// `--batch`: the engine lowers it to what the adapter's bindings take; more rows than this never fit.
+pub const MAX_BATCH: usize = 1024;
+/// `--fps`: far above any camera; keeps the context gap round(0.72 s · fps) a small integer.
+pub const MAX_FPS: f64 = 10_000.0;
+/// `--frames` of the synthetic demo clip.
+pub const MAX_DEMO_FRAMES: usize = 10_000;
+/// Bytes of host memory per pixel of each frame a clip holds: the decoded RGB and mask, their
+/// pre-processed (cropped, resized, dilated) copies and the outputs written from them.
+pub const HOST_BYTES_PER_FRAME_PIXEL: u64 = 32;
+
+fn out_of_range(flag: &'static str, value: impl ToString, range: impl ToString, why: &'static str) -> LimitError {
+    LimitError::OutOfRange { flag, value: value.to_string(), range: range.to_string(), why }
+}
+
+/// `--eta`, DDIM's noise scale. σ = eta·sqrt((1 − ᾱ_prev)/(1 − ᾱ)·(1 − ᾱ/ᾱ_prev)) must keep
+/// 1 − ᾱ_prev − σ² ≥ 0 (the square root of the update's direction term), which holds at every step
+/// of every schedule exactly when eta ≤ 1 (1 is DDPM's posterior variance, 0 deterministic DDIM); a
+/// negative eta only flips the noise's sign, which means nothing.
+pub fn eta(value: f64) -> Result<f64, LimitError> {
+    if value.is_finite() && (0.0..=1.0).contains(&value) {
+        return Ok(value);
+    }
+    Err(out_of_range(
+        "--eta",
+        value,
+        "a finite number in 0..=1",
+        "DDIM's sigma must keep 1 - a_prev - sigma^2 >= 0 at every step, true for every schedule exactly when eta <= 1; 0 is deterministic, 1 the paper's",
+    ))
+}
+
+/// `--steps`: at least one DDIM step (the upper bound, the model's timesteps, is checked by the
+/// schedule once the model is known).
+pub fn steps(value: usize) -> Result<usize, LimitError> {
+    match value {
+        0 => Err(out_of_range("--steps", value, "at least 1", "DDIM needs at least one step")),
+        v => Ok(v),
+    }
+}
+
+/// `--steps` against a model with `timesteps` diffusion steps.
+pub fn steps_of_model(value: usize, timesteps: usize) -> Result<usize, LimitError> {
+    steps(value)?;
+    if value > timesteps {
+        return Err(out_of_range(
+            "--steps",
+            value,
+            format!("in 1..={timesteps}"),
+            "DDIM steps are a subset of the model's diffusion timesteps",
+        ));
+    }
+    Ok(value)
+}
+
+/// `--batch`: targets sampled together.
+pub fn batch(value: usize) -> Result<usize, LimitError> {
+    if (1..=MAX_BATCH).contains(&value) {
+        return Ok(value);
+    }
+    Err(out_of_range(
+        "--batch",
+        value,
+        format!("in 1..={MAX_BATCH}"),
+        "targets sampled together; the engine lowers it to what the adapter takes",
+    ))
+}
+
+/// `--fps`: the clip's frame rate.
+pub fn fps(value: f64) -> Result<f64, LimitError> {
+    if value.is_finite() && value > 0.0 && value <= MAX_FPS {
+        return Ok(value);
+    }
+    Err(out_of_range("--fps", value, format!("a finite number in (0, {MAX_FPS}]"), "context frames are round(0.72 s * fps) frames apart"))
+}
+
+/// `--size`: the side of the square frames (the temporal baseline's; VIDM's comes from its config).
+pub fn frame_side(value: usize) -> Result<usize, LimitError> {
+    if (1..=MAX_FRAME_SIDE).contains(&value) {
+        return Ok(value);
+    }
+    Err(out_of_range("--size", value, format!("in 1..={MAX_FRAME_SIDE}"), "the side of the square frames in pixels"))
+}
+
+/// `--dilation` and `--dot-radius`: pixel counts; beyond the largest frame side they change nothing.
+pub fn pixels(flag: &'static str, value: usize) -> Result<usize, LimitError> {
+    if value <= MAX_FRAME_SIDE {
+        return Ok(value);
+    }
+    Err(out_of_range(flag, value, format!("in 0..={MAX_FRAME_SIDE}"), "a length in pixels; a larger one covers every frame the same way"))
+}
+
+/// `--frames` of the synthetic demo clip: at least one sample of `per_sample` frames.
+pub fn demo_frames(value: usize, per_sample: usize) -> Result<usize, LimitError> {
+    if (per_sample..=MAX_DEMO_FRAMES).contains(&value) {
+        return Ok(value);
+    }
+    Err(out_of_range("--frames", value, format!("in {per_sample}..={MAX_DEMO_FRAMES}"), "the model takes samples of 4 frames"))
+}
+
+/// What a run may allocate: the adapter's largest storage binding (every tensor is bound whole) and
+/// the machine's available memory (None where it cannot be read).
+#[derive(Clone, Copy, Debug)]
+pub struct Capacity {
+    pub binding: u64,
+    pub memory: Option<u64>,
+}
+
+impl Capacity {
+    pub fn of(gpu: &Gpu) -> Capacity {
+        let l = &gpu.device.limits;
+        Capacity { binding: l.max_storage_buffer_binding_size.min(l.max_buffer_size), memory: available_memory() }
+    }
+
+    /// `value` of `flag` needs one device buffer of `device` bytes and `host` bytes of memory.
+    pub fn check(&self, flag: &'static str, value: usize, what: &'static str, device: u64, host: u64) -> Result<(), LimitError> {
+        let too_large = |needed, limit, allowed| LimitError::TooLarge { flag, value, what, needed, limit, allowed, hint: String::new() };
+        if device > self.binding {
+            return Err(too_large(device, "the adapter's largest storage binding", self.binding));
+        }
+        match self.memory {
+            Some(memory) if host > memory => Err(too_large(host, "the machine's available memory", memory)),
+            _ => Ok(()),
+        }
+    }
+
+    /// The temporal baseline at `side` (`--size`), `rows` targets per submit: its largest buffer
+    /// is the (rows, 4, 3, side, side) f32 frame batch. Returns how many rows fit (at most `rows`).
+    pub fn temporal(&self, side: usize, rows: usize) -> Result<usize, LimitError> {
+        frame_side(side)?;
+        let per_row = 4 * 3 * 4 * (side as u64).pow(2);
+        let fit = ((self.binding / per_row) as usize).min(rows).max(1);
+        let host = per_row * fit as u64 + frame_host_bytes(side) * 4;
+        self.check("--size", side, "one frame batch of the temporal baseline", per_row * fit as u64, host).map_err(|e| {
+            with_hint(e, format!("; the largest side that fits is {}", ((self.binding / (4 * 3 * 4)) as f64).sqrt().floor() as u64))
+        })?;
+        Ok(fit)
+    }
+
+    /// A model config's largest activation at batch 1 (the VQ autoencoder's full-resolution
+    /// feature map, or the U-Net's first level over all its frames), checked before its weights
+    /// are read.
+    pub fn model(&self, cfg: &ModelConfig) -> Result<(), LimitError> {
+        let (u, v) = (&cfg.unet, &cfg.vq);
+        let vq = (v.ch * v.ch_mult[0]) as u64 * (v.resolution as u64).pow(2) * 4;
+        let unet = (u.frames * u.model_channels * u.channel_mult[0]) as u64 * (u.image_size as u64).pow(2) * 4;
+        self.check("--config resolution", v.resolution, "the model's largest activation", vq.max(unet), frame_host_bytes(v.resolution) * 4)
+    }
+}
+
+/// A clip of `frames` frames pre-processed to `side`, checked against the available memory before
+/// any frame is decoded.
+pub fn clip(frames: usize, side: usize) -> Result<(), LimitError> {
+    let host = Capacity { binding: u64::MAX, memory: available_memory() };
+    host.check("--frames", frames, "the clip, pre-processed", 0, frame_host_bytes(side).saturating_mul(frames as u64))
+}
+
+fn with_hint(e: LimitError, text: String) -> LimitError {
+    match e {
+        LimitError::TooLarge { flag, value, what, needed, limit, allowed, .. } => {
+            LimitError::TooLarge { flag, value, what, needed, limit, allowed, hint: text }
+        }
+        other => other,
+    }
+}
+
+/// Host bytes one frame of side `side` holds through a run.
+pub fn frame_host_bytes(side: usize) -> u64 {
+    HOST_BYTES_PER_FRAME_PIXEL * (side as u64).pow(2)
+}
+
+/// `MemAvailable` of /proc/meminfo (Linux); None elsewhere.
+pub fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// A command's numeric flags (those it has), checked together before any work.
+#[derive(Clone, Debug, Default)]
+pub struct Flags {
+    pub steps: Option<usize>,
+    pub eta: Option<f64>,
+    pub batch: Option<usize>,
+    pub size: Option<usize>,
+    pub fps: Option<f64>,
+    pub dilation: Option<usize>,
+    pub dot_radius: Option<usize>,
+    /// The demo's synthetic clip length.
+    pub demo_frames: Option<usize>,
+}
+
+impl Flags {
+    pub fn check(&self) -> Result<(), LimitError> {
+        self.steps.map(steps).transpose()?;
+        self.eta.map(eta).transpose()?;
+        self.batch.map(batch).transpose()?;
+        self.size.map(frame_side).transpose()?;
+        self.fps.map(fps).transpose()?;
+        self.dilation.map(|v| pixels("--dilation", v)).transpose()?;
+        self.dot_radius.map(|v| pixels("--dot-radius", v)).transpose()?;
+        self.demo_frames.map(|v| demo_frames(v, 4)).transpose()?;
+        Ok(())
+    }
+}

@@ -1,0 +1,251 @@
+//! Hostile input and faults (issue 10): what sits at an output path, sizes and numbers far out of
+//! range, concurrent writers, half a clip, damaged checkpoints, and perfect predictions.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use vidm::pipeline::output::{write_atomically, WriteError};
+
+fn write_text(path: &Path, text: &str) -> Result<(), WriteError> {
+    write_atomically(path, |tmp| std::fs::write(tmp, text).map_err(|e| e.to_string()))
+}
+
+fn mkfifo(path: &Path) {
+    assert!(std::process::Command::new("mkfifo").arg(path).status().unwrap().success(), "mkfifo {}", path.display());
+}
+
+#[cfg(unix)]
+fn is_fifo(path: &Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    std::fs::symlink_metadata(path).unwrap().file_type().is_fifo()
+}
+
+/// Defect 1: only an absent path or a regular file is replaced; a FIFO, a directory or a device
+/// node is refused by name and left as it was.
+#[cfg(unix)]
+#[test]
+fn atomic_writes_replace_only_regular_files() {
+    use std::os::unix::fs::FileTypeExt;
+    let dir = temp_dir("not-regular");
+    let fifo = dir.join("fifo");
+    mkfifo(&fifo);
+    let err = write_text(&fifo, "x").unwrap_err();
+    assert!(matches!(err, WriteError::NotARegularFile { kind: "a FIFO", .. }), "{err}");
+    assert!(is_fifo(&fifo), "the FIFO was replaced");
+
+    let sub = dir.join("sub");
+    std::fs::create_dir(&sub).unwrap();
+    let err = write_text(&sub, "x").unwrap_err();
+    assert!(matches!(err, WriteError::NotARegularFile { kind: "a directory", .. }), "{err}");
+    assert!(sub.is_dir());
+
+    let err = write_text(Path::new("/dev/null"), "x").unwrap_err();
+    assert!(matches!(err, WriteError::NotARegularFile { kind: "a device node", .. }), "{err}");
+    assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+
+    // Through the CLI: eval --json at a FIFO fails at once, naming it.
+    let (ok, log) = vidm(&[
+        "eval",
+        "--pred",
+        fixture_arg("inputs/raw"),
+        "--gt",
+        fixture_arg("inputs/gt"),
+        "--masks",
+        fixture_arg("inputs/masks"),
+        "--json",
+        s(&fifo),
+    ]);
+    assert!(!ok && log.contains("fifo") && log.contains("not a regular file"), "{log}");
+    assert!(is_fifo(&fifo));
+    assert!(std::fs::read_dir(&dir).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().ends_with(".partial")));
+}
+
+/// Defect 1: a symlink is followed (its target replaced, the link kept); one to nothing is refused.
+#[cfg(unix)]
+#[test]
+fn atomic_writes_follow_symlinks_to_regular_files() {
+    let dir = temp_dir("symlink");
+    let target = dir.join("target.json");
+    std::fs::write(&target, "old").unwrap();
+    let link = dir.join("link.json");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    write_text(&link, "new").unwrap();
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink(), "the link was replaced by a file");
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
+
+    let dangling = dir.join("dangling.json");
+    std::os::unix::fs::symlink(dir.join("missing/nothing.json"), &dangling).unwrap();
+    let err = write_text(&dangling, "x").unwrap_err();
+    assert!(matches!(err, WriteError::DanglingSymlink { .. }), "{err}");
+    assert!(std::fs::symlink_metadata(&dangling).unwrap().file_type().is_symlink());
+}
+
+/// Defect 3: writers of one path at the same time each use their own temporary file, so none
+/// fails because another renamed it away; the result is one writer's complete file.
+#[test]
+fn concurrent_writers_of_one_path_all_succeed() {
+    let path = temp_dir("concurrent").join("same.txt");
+    let writers: Vec<_> = (0..4)
+        .map(|w| {
+            let path = path.clone();
+            std::thread::spawn(move || {
+                let text = format!("writer {w} ").repeat(10_000);
+                for _ in 0..25 {
+                    write_atomically(&path, |tmp| {
+                        std::fs::write(tmp, &text).map_err(|e| e.to_string())?;
+                        std::thread::sleep(std::time::Duration::from_millis(1));
+                        Ok(())
+                    })
+                    .unwrap_or_else(|e| panic!("writer {w}: {e}"));
+                }
+                text
+            })
+        })
+        .collect();
+    let texts: Vec<String> = writers.into_iter().map(|t| t.join().unwrap()).collect();
+    let result = std::fs::read_to_string(&path).unwrap();
+    assert!(texts.contains(&result), "the file is no writer's complete output");
+}
+
+/// Defect 3: temporary files of dead processes (and the old fixed `.partial` name) are removed by
+/// the next write; a live process's is kept.
+#[cfg(target_os = "linux")]
+#[test]
+fn stale_temporaries_are_cleaned() {
+    let dir = temp_dir("stale");
+    let path = dir.join("out.txt");
+    let old = dir.join("out.txt.partial");
+    let dead = dir.join("out.txt.4294967294-0.partial");
+    let live = dir.join("out.txt.1-0.partial");
+    for p in [&old, &dead, &live] {
+        std::fs::write(p, "stale").unwrap();
+    }
+    write_text(&path, "done").unwrap();
+    assert!(!old.exists() && !dead.exists(), "stale temporaries left");
+    assert!(live.exists(), "a live process's temporary file was removed");
+}
+
+/// Defect 2: a frame side no adapter can take is refused before any allocation, naming the flag
+/// and the limit (it used to abort allocating 30 GB).
+#[test]
+fn frame_sizes_are_bounded_before_allocating() {
+    let out = temp_dir("huge-size");
+    let clip = ["--frames", fixture_arg("inputs/raw"), "--masks", fixture_arg("inputs/masks")];
+    for (size, expect) in [("100000", "must be in 1..=16384"), ("16384", "the adapter's largest storage binding"), ("0", "must be in")] {
+        let mut args = vec!["factor", "--inpainter", "temporal", "--size", size, "--out", s(&out)];
+        args.extend(clip);
+        let (ok, log) = vidm(&args);
+        assert!(!ok && log.contains(&format!("--size {size}")) && log.contains(expect), "--size {size}: {log}");
+    }
+    let manifest = out.join("clips.txt");
+    std::fs::write(&manifest, format!("{} {} clip\n", fixture_arg("inputs/raw"), fixture_arg("inputs/masks"))).unwrap();
+    let (ok, log) = vidm(&["batch", "--manifest", s(&manifest), "--inpainter", "temporal", "--size", "20000", "--out", s(&out)]);
+    assert!(!ok && log.contains("--size 20000"), "{log}");
+}
+
+/// Defect 2: a config whose resolution no adapter can take is refused before its weights are read.
+#[test]
+fn config_sizes_are_bounded_before_loading() {
+    let dir = temp_dir("huge-config");
+    let yaml = std::fs::read_to_string(fixture("config.yaml")).unwrap();
+    // The tiny model's VQ halves twice: resolution 64 -> latent 16. 16384 -> 4096 keeps it consistent.
+    let yaml = yaml.replace("image_size: 16", "image_size: 4096").replace("resolution: 64", "resolution: 16384");
+    let config = dir.join("huge.yaml");
+    std::fs::write(&config, yaml).unwrap();
+    let (ok, log) = vidm(&[
+        "inpaint",
+        "--config",
+        s(&config),
+        "--weights",
+        fixture_arg("model.safetensors"),
+        "--out",
+        s(&dir.join("out")),
+        "--steps",
+        "1",
+    ]);
+    assert!(!ok && log.contains("--config resolution 16384") && log.contains("largest storage binding"), "{log}");
+}
+
+/// Defect 4: every numeric flag is checked up front against its documented range; the error blames
+/// the flag (never the weights).
+#[test]
+fn numeric_flags_are_checked_up_front() {
+    let out = temp_dir("flags");
+    let cases: &[(&[&str], &str)] = &[
+        (&["inpaint", "--eta", "1.5"], "--eta 1.5"),
+        (&["inpaint", "--eta", "5"], "--eta 5"),
+        (&["inpaint", "--eta", "inf"], "--eta inf"),
+        (&["inpaint", "--eta", "nan"], "--eta NaN"),
+        (&["inpaint", "--eta=-1"], "--eta -1"),
+        (&["inpaint", "--steps", "0"], "--steps 0"),
+        (&["inpaint", "--dilation", "99999999"], "--dilation 99999999"),
+        (&["demo", "--eta", "2"], "--eta 2"),
+        (&["demo", "--batch", "0"], "--batch 0"),
+        (&["demo", "--frames", "2"], "--frames 2"),
+        (&["demo", "--dot-radius", "99999999"], "--dot-radius 99999999"),
+        (&["factor", "--inpainter", "temporal", "--fps", "0"], "--fps 0"),
+        (&["factor", "--inpainter", "temporal", "--fps", "nan"], "--fps NaN"),
+    ];
+    for (args, expect) in cases {
+        let mut args = args.to_vec();
+        args.extend(["--out", s(&out)]);
+        if args[0] == "factor" {
+            args.extend(["--frames", fixture_arg("inputs/raw"), "--masks", fixture_arg("inputs/masks")]);
+        }
+        let (ok, log) = vidm(&args);
+        assert!(!ok && log.contains(expect) && log.contains("must be"), "{args:?}: {log}");
+        assert!(!log.contains("weights") && !log.contains("adapter:"), "{args:?} did work or blamed the weights: {log}");
+    }
+    // The upper bound of --steps is the model's: known once the model is, still before any sampling.
+    let (ok, log) = vidm(&["inpaint", "--steps", "5000", "--out", s(&out)]);
+    assert!(!ok && log.contains("--steps 5000") && log.contains("1..=1000") && !log.contains("U-Net step"), "{log}");
+}
+
+/// Also found: an output that cannot be written fails before any work.
+#[test]
+fn unwritable_outputs_fail_before_any_work() {
+    let dir = temp_dir("unwritable");
+    let blocker = dir.join("a-file");
+    std::fs::write(&blocker, "x").unwrap();
+    let under = blocker.join("out");
+    let clip = ["--frames", fixture_arg("inputs/raw"), "--masks", fixture_arg("inputs/masks")];
+    for args in [
+        vec!["inpaint", "--steps", "1", "--out", s(&under)],
+        vec!["inpaint", "--steps", "1", "--out", s(&dir), "--dump", s(&under)],
+        vec!["factor", "--inpainter", "temporal", "--out", s(&blocker), clip[0], clip[1], clip[2], clip[3]],
+        vec!["convert", fixture_arg("model.ckpt"), s(&under)],
+    ] {
+        let (ok, log) = vidm(&args);
+        assert!(!ok && log.contains("cannot write") && !log.contains("adapter:"), "{args:?}: {log}");
+    }
+}
+
+/// Defect 6: half a clip is an error naming both flags, not a run on the bundled example's other half.
+#[test]
+fn half_a_clip_is_an_error() {
+    let out = temp_dir("half-clip");
+    let (ok, log) = vidm(&["inpaint", "--frames", fixture_arg("inputs/raw"), "--out", s(&out)]);
+    assert!(!ok && log.contains("--frames was given without --masks"), "{log}");
+    let (ok, log) = vidm(&["inpaint", "--masks", fixture_arg("inputs/masks"), "--out", s(&out)]);
+    assert!(!ok && log.contains("--masks was given without --frames"), "{log}");
+}
+
+/// Defect 6: the bundled example runs from a copy of the binary elsewhere (it is embedded and
+/// unpacked into the cache folder), not through paths into the build tree.
+#[test]
+fn bundled_example_runs_from_an_installed_binary() {
+    let dir = temp_dir("installed");
+    let bin = dir.join("vidm");
+    std::fs::copy(env!("CARGO_BIN_EXE_vidm"), &bin).unwrap();
+    let out = std::process::Command::new(&bin)
+        .args(["inpaint", "--steps", "1", "--out", "result"])
+        .current_dir(&dir)
+        .env("XDG_CACHE_HOME", dir.join("cache"))
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{log}");
+    assert!(dir.join("result/grid.png").is_file() && dir.join("result/frame_0003.png").is_file(), "{log}");
+    let build_tree = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    assert!(log.contains(s(&dir.join("cache"))) && !log.contains(s(&build_tree)), "{log}");
+}
