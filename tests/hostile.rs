@@ -249,3 +249,87 @@ fn bundled_example_runs_from_an_installed_binary() {
     let build_tree = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     assert!(log.contains(s(&dir.join("cache"))) && !log.contains(s(&build_tree)), "{log}");
 }
+
+/// The fixture checkpoint with byte `at` of entry `entry_suffix`'s data flipped; returns the copy
+/// and the entry's full name.
+fn damaged_checkpoint(name: &str, entry_suffix: &str, at: usize) -> (PathBuf, String) {
+    let original = std::fs::read(fixture("model.ckpt")).unwrap();
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(&original)).unwrap();
+    let entry_name = zip.file_names().filter_map(Result::ok).find(|n| n.ends_with(entry_suffix)).unwrap().to_string();
+    let entry = zip.by_index_raw(zip.index_for_name(&entry_name).unwrap()).unwrap();
+    let offset = entry.data_start().unwrap() as usize + at.min(entry.compressed_size() as usize - 1);
+    drop(entry);
+    let mut bytes = original.clone();
+    bytes[offset] ^= 0x10;
+    let path = temp_dir(name).join("damaged.ckpt");
+    std::fs::write(&path, bytes).unwrap();
+    (path, entry_name)
+}
+
+/// Defect 7: a bit flipped in a storage is found by the entry's CRC-32 when its tensor is read
+/// (the error names the entry), not loaded as different weights; one in data.pkl at open.
+#[test]
+fn checkpoint_crcs_are_verified() {
+    use vidm::checkpoint::{Checkpoint, CheckpointError};
+    let (path, entry) = damaged_checkpoint("crc-storage", "/data/3", 100);
+    let ckpt = Checkpoint::open(&path).unwrap();
+    let failures: Vec<CheckpointError> = ckpt.names().iter().filter_map(|n| ckpt.read_f32(n).err()).collect();
+    assert!(!failures.is_empty(), "a damaged storage read without error");
+    for e in &failures {
+        assert!(matches!(e, CheckpointError::Crc { entry: named, .. } if *named == entry), "{e}");
+        assert!(e.to_string().contains(&entry) && e.to_string().contains("damaged"), "{e}");
+    }
+    let intact = Checkpoint::open(&fixture("model.ckpt")).unwrap();
+    assert!(intact.names().iter().all(|n| intact.read_f32(n).is_ok()));
+
+    let (path, entry) = damaged_checkpoint("crc-pickle", "data.pkl", 500);
+    let err = Checkpoint::open(&path).unwrap_err();
+    assert!(matches!(&err, CheckpointError::Crc { entry: named, .. } if *named == entry), "{err}");
+
+    // Through the CLI: convert names the entry and writes nothing.
+    let (path, entry) = damaged_checkpoint("crc-cli", "/data/3", 100);
+    let out = path.with_file_name("out.safetensors");
+    let (ok, log) = vidm(&["convert", s(&path), s(&out), "--config", fixture_arg("config.yaml")]);
+    assert!(!ok && log.contains(&entry) && log.contains("CRC-32"), "{log}");
+    assert!(!out.exists());
+}
+
+/// Defect 8: in `eval --json` an infinite PSNR (identical pixels) is `"inf"`, distinct from `null`
+/// (nothing to measure), and the mean PSNR is over the finite frames with the perfect ones counted.
+#[test]
+fn eval_json_tells_perfect_frames_from_empty_masks() {
+    use vidm::pipeline::output::save_png;
+    use vidm::pipeline::preprocess::Rgb8;
+    let dir = temp_dir("eval-inf");
+    let img = |v: &[u8]| Rgb8 { width: 2, height: 2, data: v.iter().flat_map(|&x| [x; 3]).collect() };
+    // f0: one pixel off by 10 inside the mask (PSNR 28.13 there, 34.15 whole); f1: identical, masked;
+    // f2: identical, empty mask.
+    for (name, pred, gt, mask) in [
+        ("f0", [50, 60, 70, 80], [50, 60, 80, 80], [0, 0, 255, 0]),
+        ("f1", [1, 2, 3, 4], [1, 2, 3, 4], [255, 0, 0, 0]),
+        ("f2", [9, 9, 9, 9], [9, 9, 9, 9], [0, 0, 0, 0]),
+    ] {
+        save_png(&dir.join("pred").join(format!("{name}.png")), &img(&pred)).unwrap();
+        save_png(&dir.join("gt").join(format!("{name}.png")), &img(&gt)).unwrap();
+        save_png(&dir.join("masks").join(format!("{name}.png")), &img(&mask)).unwrap();
+    }
+    let json = dir.join("metrics.json");
+    let (ok, log) =
+        vidm(&["eval", "--pred", s(&dir.join("pred")), "--gt", s(&dir.join("gt")), "--masks", s(&dir.join("masks")), "--json", s(&json)]);
+    assert!(ok, "{log}");
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let f = &m["frames"];
+    assert_eq!((&f[1]["psnr_masked"], &f[1]["psnr"]), (&serde_json::json!("inf"), &serde_json::json!("inf")));
+    assert_eq!((&f[2]["psnr_masked"], &f[2]["psnr"]), (&serde_json::Value::Null, &serde_json::json!("inf")));
+    assert!((m["mean"]["psnr_masked"].as_f64().unwrap() - 28.130803608679106).abs() < 1e-9, "{}", m["mean"]);
+    assert!((m["mean"]["psnr"].as_f64().unwrap() - 34.15140352195873).abs() < 1e-9, "{}", m["mean"]);
+    assert_eq!((m["mean"]["perfect_masked_frames"].as_u64(), m["mean"]["perfect_frames"].as_u64()), (Some(1), Some(2)));
+
+    // Every frame perfect: the means are "inf", not null.
+    let json = dir.join("perfect.json");
+    let (ok, log) =
+        vidm(&["eval", "--pred", s(&dir.join("gt")), "--gt", s(&dir.join("gt")), "--masks", s(&dir.join("masks")), "--json", s(&json)]);
+    assert!(ok, "{log}");
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!((&m["mean"]["psnr_masked"], &m["mean"]["psnr"]), (&serde_json::json!("inf"), &serde_json::json!("inf")));
+}

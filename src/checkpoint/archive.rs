@@ -1,5 +1,6 @@
 //! Locating entries of a torch.save zip inside the memory-mapped file.
-//! The `zip` crate parses the directory; entry bytes are never copied.
+//! The `zip` crate parses the directory; entry bytes are never copied. Each entry comes with the
+//! CRC-32 the directory records, which [`verify_crc`] checks when the entry's bytes are first read.
 
 use std::io::Cursor;
 use std::ops::Range;
@@ -8,6 +9,27 @@ use std::path::Path;
 use zip::{CompressionMethod, ZipArchive};
 
 use super::CheckpointError;
+
+/// A stored zip entry: its name, where its bytes lie in the file, and the CRC-32 the zip records.
+#[derive(Clone, Debug)]
+pub struct Entry {
+    pub name: String,
+    pub bytes: Range<usize>,
+    pub crc32: u32,
+}
+
+/// Fails unless `bytes` (the entry's data) have the CRC-32 the zip directory records for it.
+pub fn verify_crc(path: &Path, entry: &Entry, bytes: &[u8]) -> Result<(), CheckpointError> {
+    check_crc(path, entry, crc32fast::hash(bytes))
+}
+
+/// Fails unless `found`, the CRC-32 of the entry's data, is the one the zip directory records.
+pub fn check_crc(path: &Path, entry: &Entry, found: u32) -> Result<(), CheckpointError> {
+    if found == entry.crc32 {
+        return Ok(());
+    }
+    Err(CheckpointError::Crc { path: path.to_owned(), entry: entry.name.clone(), expected: entry.crc32, found })
+}
 
 pub struct Archive<'a> {
     path: &'a Path,
@@ -29,14 +51,16 @@ impl<'a> Archive<'a> {
         Ok(Archive { path, file, zip, prefix })
     }
 
+    /// The pickle's bytes, their CRC-32 checked.
     pub fn data_pkl(&mut self) -> Result<&'a [u8], CheckpointError> {
         let name = format!("{}data.pkl", self.prefix);
-        let range = self.entry(&name)?.ok_or_else(|| self.missing(&name))?;
-        Ok(&self.file[range])
+        let entry = self.entry(&name)?.ok_or_else(|| self.missing(&name))?;
+        verify_crc(self.path, &entry, &self.file[entry.bytes.clone()])?;
+        Ok(&self.file[entry.bytes])
     }
 
-    /// Byte range of storage `key` in the file.
-    pub fn storage(&mut self, key: &str) -> Result<Range<usize>, CheckpointError> {
+    /// Storage `key`'s entry (its bytes are checked when read, see `Checkpoint::read_f32`).
+    pub fn storage(&mut self, key: &str) -> Result<Entry, CheckpointError> {
         let name = format!("{}data/{key}", self.prefix);
         self.entry(&name)?.ok_or_else(|| self.missing(&name))
     }
@@ -44,17 +68,18 @@ impl<'a> Archive<'a> {
     /// Rejects files written on a big-endian machine; old files lack the entry.
     pub fn check_byte_order(&mut self) -> Result<(), CheckpointError> {
         let name = format!("{}byteorder", self.prefix);
-        let Some(range) = self.entry(&name)? else {
+        let Some(entry) = self.entry(&name)? else {
             return Ok(());
         };
-        match &self.file[range] {
+        verify_crc(self.path, &entry, &self.file[entry.bytes.clone()])?;
+        match &self.file[entry.bytes] {
             b"little" => Ok(()),
             order => Err(CheckpointError::ByteOrder { path: self.path.to_owned(), order: String::from_utf8_lossy(order).into_owned() }),
         }
     }
 
-    /// Byte range of a stored entry's data, checked to lie inside the file.
-    fn entry(&mut self, name: &str) -> Result<Option<Range<usize>>, CheckpointError> {
+    /// A stored entry's data, checked to lie inside the file.
+    fn entry(&mut self, name: &str) -> Result<Option<Entry>, CheckpointError> {
         let Some(index) = self.zip.index_for_name(name) else {
             return Ok(None);
         };
@@ -71,8 +96,9 @@ impl<'a> Archive<'a> {
         let start = entry.data_start().and_then(|start| usize::try_from(start).ok());
         let len = usize::try_from(entry.compressed_size()).ok();
         let end = start.zip(len).and_then(|(start, len)| start.checked_add(len));
+        let crc32 = entry.crc32();
         match start.zip(end) {
-            Some((start, end)) if end <= self.file.len() => Ok(Some(start..end)),
+            Some((start, end)) if end <= self.file.len() => Ok(Some(Entry { name: name.to_string(), bytes: start..end, crc32 })),
             _ => Err(CheckpointError::EntryOutOfBounds { path: path.to_owned(), entry: name.to_string() }),
         }
     }

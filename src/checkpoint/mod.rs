@@ -13,11 +13,12 @@ use std::collections::HashMap;
 use std::fs::File;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 use half::{bf16, f16};
 use memmap2::Mmap;
 
-use archive::Archive;
+use archive::{check_crc, Archive, Entry};
 pub use pickle::PickleProblem;
 use record::{RecordError, TensorRecord};
 
@@ -33,6 +34,8 @@ pub enum CheckpointError {
     MissingEntry { path: PathBuf, entry: String },
     #[error("{path}: entry {entry} is compressed ({method}); torch.save stores entries uncompressed")]
     CompressedEntry { path: PathBuf, entry: String, method: String },
+    #[error("{path}: entry {entry} is damaged: its bytes have CRC-32 {found:08x}, the zip records {expected:08x}")]
+    Crc { path: PathBuf, entry: String, expected: u32, found: u32 },
     #[error("{path}: entry {entry} extends past the end of the file (truncated?)")]
     EntryOutOfBounds { path: PathBuf, entry: String },
     #[error("{path}: storages were written with byte order {order:?}; only little-endian is supported")]
@@ -91,6 +94,8 @@ pub struct TensorInfo {
     pub storage_key: String,
     /// The storage's bytes within the file, checked to cover every element.
     storage_bytes: Range<usize>,
+    /// Index of the storage's entry in `Checkpoint::storages`.
+    storage: usize,
 }
 
 impl TensorInfo {
@@ -150,6 +155,15 @@ pub struct Checkpoint {
     file: Mmap,
     names: Vec<String>,
     tensors: HashMap<String, TensorInfo>,
+    storages: Vec<Storage>,
+}
+
+/// A storage entry and the CRC-32 of its bytes, computed on the first read of a tensor in it: each
+/// storage is hashed as it is first paged in, so a multi-GB file is never read in a separate pass.
+#[derive(Debug)]
+struct Storage {
+    entry: Entry,
+    crc32: OnceLock<u32>,
 }
 
 impl Checkpoint {
@@ -166,8 +180,10 @@ impl Checkpoint {
             offset: failure.offset,
             problem: failure.problem,
         })?;
-        let (names, tensors) = Loader { path, archive, storages: HashMap::new() }.state_dict(&pickle)?;
-        Ok(Checkpoint { path: path.to_owned(), file, names, tensors })
+        let mut loader = Loader { path, archive, storages: HashMap::new(), entries: Vec::new() };
+        let (names, tensors) = loader.state_dict(&pickle)?;
+        let storages = loader.entries.into_iter().map(|entry| Storage { entry, crc32: OnceLock::new() }).collect();
+        Ok(Checkpoint { path: path.to_owned(), file, names, tensors, storages })
     }
 
     /// State dict keys in file order.
@@ -201,8 +217,13 @@ impl Checkpoint {
         Ok(out)
     }
 
+    /// The tensor's info, once its storage's CRC-32 is verified.
     fn tensor(&self, name: &str) -> Result<&TensorInfo, CheckpointError> {
-        self.info(name).ok_or_else(|| CheckpointError::UnknownTensor { path: self.path.clone(), name: name.to_string() })
+        let info = self.info(name).ok_or_else(|| CheckpointError::UnknownTensor { path: self.path.clone(), name: name.to_string() })?;
+        let storage = &self.storages[info.storage];
+        let found = *storage.crc32.get_or_init(|| crc32fast::hash(&self.file[storage.entry.bytes.clone()]));
+        check_crc(&self.path, &storage.entry, found)?;
+        Ok(info)
     }
 
     /// Fails with an error instead of aborting when memory runs out.
@@ -233,14 +254,15 @@ fn decode<const N: usize>(bytes: &[u8], to_f32: fn([u8; N]) -> f32) -> impl Iter
 struct Loader<'a> {
     path: &'a Path,
     archive: Archive<'a>,
-    /// Storage key -> its bytes in the file; each storage is looked up once.
-    storages: HashMap<String, Range<usize>>,
+    /// Storage key -> its index in `entries`; each storage is looked up once.
+    storages: HashMap<String, usize>,
+    entries: Vec<Entry>,
 }
 
 type Tensors = (Vec<String>, HashMap<String, TensorInfo>);
 
 impl Loader<'_> {
-    fn state_dict(mut self, pickle: &pickle::Pickle) -> Result<Tensors, CheckpointError> {
+    fn state_dict(&mut self, pickle: &pickle::Pickle) -> Result<Tensors, CheckpointError> {
         let entries = record::state_dict(pickle).map_err(|problem| CheckpointError::NoStateDict { path: self.path.to_owned(), problem })?;
         let mut names = Vec::new();
         let mut tensors = HashMap::new();
@@ -274,7 +296,8 @@ impl Loader<'_> {
         let numel = checked_product(&record.shape).ok_or_else(too_large)?;
         numel.checked_mul(size).ok_or_else(too_large)?;
         let needed = elements_needed(&record).ok_or_else(too_large)?;
-        let storage_bytes = self.storage(&record.storage_key)?;
+        let storage = self.storage(&record.storage_key)?;
+        let storage_bytes = self.entries[storage].bytes.clone();
         let available = record.storage_numel.min(storage_bytes.len() / size);
         if needed > available {
             return Err(CheckpointError::StorageTooShort {
@@ -292,16 +315,17 @@ impl Loader<'_> {
             storage_offset: record.storage_offset,
             storage_key: record.storage_key,
             storage_bytes,
+            storage,
         })
     }
 
-    fn storage(&mut self, key: &str) -> Result<Range<usize>, CheckpointError> {
-        if let Some(range) = self.storages.get(key) {
-            return Ok(range.clone());
+    fn storage(&mut self, key: &str) -> Result<usize, CheckpointError> {
+        if let Some(&index) = self.storages.get(key) {
+            return Ok(index);
         }
-        let range = self.archive.storage(key)?;
-        self.storages.insert(key.to_string(), range.clone());
-        Ok(range)
+        self.entries.push(self.archive.storage(key)?);
+        self.storages.insert(key.to_string(), self.entries.len() - 1);
+        Ok(self.entries.len() - 1)
     }
 }
 

@@ -2,12 +2,16 @@
 //! protocol: metrics over the masked pixels) and over whole frames.
 //!
 //! * PSNR = 10 log10(255² / MSE), the MSE over the selected pixels and all 3 channels; identical
-//!   pixels give infinity (`null` in JSON).
+//!   pixels give infinity. In JSON a PSNR is a number, the string `"inf"` for identical pixels, and
+//!   `null` only when there is nothing to measure (no masked pixels, or no frames).
 //! * SSIM: the map of Wang et al. (2004): an 11x11 Gaussian window with sigma 1.5, C1 = (0.01·255)²,
 //!   C2 = (0.03·255)², per channel, averaged over the channels. The map covers the whole frame (the
 //!   window cut at the image edge and renormalised), and is averaged over the selected pixels, so
 //!   the masked SSIM sees the context around the mask as the whole-frame SSIM does.
 //! * Means are over frames; frames with an empty mask have no masked metrics and do not count there.
+//!   The mean PSNR is over the frames with a finite PSNR (an infinite one would make every mean
+//!   infinite); the frames left out are counted (`perfect_frames`, `perfect_masked_frames`), and when
+//!   every frame is perfect the mean is infinite (`"inf"`).
 
 use super::clip::{list_images, ClipError};
 use super::factor::Mask;
@@ -108,24 +112,49 @@ fn masked_mean(map: &[f64], mask: Option<&Mask>) -> Option<f64> {
     mean(map.iter().enumerate().filter(|(p, _)| mask.is_none_or(|m| m.data[*p])).map(|(_, &v)| v))
 }
 
+/// A PSNR in JSON: a number; `"inf"` for identical pixels (JSON has no infinity); `null` when there
+/// is nothing to measure.
+fn psnr_json<S: serde::Serializer>(v: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+    match v {
+        Some(v) if *v == f64::INFINITY => s.serialize_str("inf"),
+        Some(v) if v.is_finite() => s.serialize_f64(*v),
+        _ => s.serialize_none(),
+    }
+}
+
+fn psnr_json_f64<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    psnr_json(&Some(*v), s)
+}
+
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct FrameMetrics {
     pub name: String,
     pub masked_pixels: usize,
+    /// None when the mask is empty; infinite when the masked pixels are identical.
+    #[serde(serialize_with = "psnr_json")]
     pub psnr_masked: Option<f64>,
     pub ssim_masked: Option<f64>,
+    /// Infinite when the frames are identical.
+    #[serde(serialize_with = "psnr_json_f64")]
     pub psnr: f64,
     pub ssim: f64,
 }
 
-/// Means over frames (masked ones over the frames with a mask).
+/// Means over frames (masked ones over the frames with a mask); PSNR means over the frames with a
+/// finite PSNR, the perfect ones counted apart (see the module doc).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct MeanMetrics {
     pub frames: usize,
+    #[serde(serialize_with = "psnr_json")]
     pub psnr_masked: Option<f64>,
     pub ssim_masked: Option<f64>,
+    #[serde(serialize_with = "psnr_json_f64")]
     pub psnr: f64,
     pub ssim: f64,
+    /// Frames whose masked pixels are identical to the ground truth (left out of `psnr_masked`).
+    pub perfect_masked_frames: usize,
+    /// Frames identical to the ground truth (left out of `psnr`).
+    pub perfect_frames: usize,
 }
 
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -170,14 +199,27 @@ fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
+/// The mean PSNR over the finite values, and how many were infinite (perfect); infinite when all
+/// are; None when there are none.
+fn mean_psnr(values: impl Iterator<Item = f64>) -> (Option<f64>, usize) {
+    let v: Vec<f64> = values.collect();
+    let perfect = v.iter().filter(|p| p.is_infinite()).count();
+    let finite = mean(v.iter().copied().filter(|p| p.is_finite()));
+    (finite.or((perfect > 0).then_some(f64::INFINITY)), perfect)
+}
+
 impl EvalReport {
     pub fn new(frames: Vec<FrameMetrics>, inpainter: Option<String>) -> EvalReport {
+        let (psnr_masked, perfect_masked_frames) = mean_psnr(frames.iter().filter_map(|f| f.psnr_masked));
+        let (psnr, perfect_frames) = mean_psnr(frames.iter().map(|f| f.psnr));
         let mean = MeanMetrics {
             frames: frames.len(),
-            psnr_masked: mean(frames.iter().filter_map(|f| f.psnr_masked)),
+            psnr_masked,
             ssim_masked: mean(frames.iter().filter_map(|f| f.ssim_masked)),
-            psnr: mean(frames.iter().map(|f| f.psnr)).unwrap_or(f64::NAN),
+            psnr: psnr.unwrap_or(f64::NAN),
             ssim: mean(frames.iter().map(|f| f.ssim)).unwrap_or(f64::NAN),
+            perfect_masked_frames,
+            perfect_frames,
         };
         EvalReport { inpainter, protocol: PROTOCOL, frames, mean }
     }
@@ -218,7 +260,15 @@ impl fmt::Display for EvalReport {
             row(f, &m.name, m.masked_pixels.to_string(), m.psnr_masked, m.ssim_masked, m.psnr, m.ssim)?;
         }
         let m = &self.mean;
-        row(f, "mean", String::new(), m.psnr_masked, m.ssim_masked, m.psnr, m.ssim)
+        row(f, "mean", String::new(), m.psnr_masked, m.ssim_masked, m.psnr, m.ssim)?;
+        if m.perfect_frames + m.perfect_masked_frames > 0 {
+            writeln!(
+                f,
+                "(identical to the ground truth, infinite PSNR, left out of the PSNR means: {} frames, {} inside the masks)",
+                m.perfect_frames, m.perfect_masked_frames
+            )?;
+        }
+        Ok(())
     }
 }
 
