@@ -333,3 +333,34 @@ fn eval_json_tells_perfect_frames_from_empty_masks() {
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!((&m["mean"]["psnr_masked"], &m["mean"]["psnr"]), (&serde_json::json!("inf"), &serde_json::json!("inf")));
 }
+
+/// Also found: a random-bytes .ckpt is reported as a bad checkpoint (not "safetensors"), and a
+/// directory given as --weights as a directory.
+#[test]
+fn bad_weights_files_are_named_for_what_they_are() {
+    let dir = temp_dir("bad-weights");
+    let random = dir.join("model.ckpt");
+    std::fs::write(&random, (0..4096u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect::<Vec<u8>>()).unwrap();
+    let (ok, log) = vidm(&["inpaint", "--weights", s(&random), "--steps", "1", "--out", s(&dir.join("out"))]);
+    assert!(!ok && log.contains("model.ckpt") && log.contains("not a PyTorch checkpoint") && !log.contains("safetensors"), "{log}");
+    let (ok, log) = vidm(&["inpaint", "--weights", s(&dir), "--steps", "1", "--out", s(&dir.join("out"))]);
+    assert!(!ok && log.contains("is a directory") && !log.contains("No such device"), "{log}");
+}
+
+/// Also found: `vidm convert` writes the same bytes every run (the metadata's keys sorted).
+#[test]
+fn convert_output_is_byte_reproducible() {
+    use vidm::model::weights::{SafetensorsFile, TensorSource};
+    let dir = temp_dir("reproducible");
+    let outputs: Vec<Vec<u8>> = (0..8)
+        .map(|i| {
+            let out = dir.join(format!("run{i}.safetensors"));
+            let (ok, log) = vidm(&["convert", fixture_arg("model.ckpt"), s(&out), "--config", fixture_arg("config.yaml")]);
+            assert!(ok, "{log}");
+            std::fs::read(&out).unwrap()
+        })
+        .collect();
+    assert!(outputs.iter().all(|o| *o == outputs[0]), "conversions of one file differ");
+    let file = SafetensorsFile::open(&dir.join("run0.safetensors")).unwrap();
+    assert!(file.embedded_config().is_some_and(|c| c.contains("multi_concat")));
+}

@@ -11,6 +11,7 @@ use crate::ops::conv::pack_weight;
 use std::cell::RefCell;
 use std::collections::{HashMap, HashSet};
 use std::fmt;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::sync::Arc;
@@ -91,7 +92,7 @@ pub const CONFIG_METADATA_KEY: &str = "vidm_config_yaml";
 impl SafetensorsFile {
     pub fn open(path: &Path) -> Result<SafetensorsFile, WeightsError> {
         let err = |m: String| WeightsError::File { path: path.display().to_string(), message: m };
-        let file = std::fs::File::open(path).map_err(|e| err(format!("cannot open: {e}")))?;
+        let file = open_regular(path)?;
         // SAFETY: the mapping is read-only; a file truncated while mapped is the caller's race.
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| err(format!("cannot map: {e}")))?;
         let (header, meta) =
@@ -145,10 +146,43 @@ impl TensorSource for SafetensorsFile {
     }
 }
 
+/// Opens `path` for reading, refusing what is not a regular file (a directory given as `--weights`
+/// would otherwise fail later as "cannot map: No such device").
+fn open_regular(path: &Path) -> Result<std::fs::File, WeightsError> {
+    let err = |m: String| WeightsError::File { path: path.display().to_string(), message: m };
+    match std::fs::metadata(path) {
+        Ok(meta) if meta.is_dir() => {
+            return Err(err("is a directory; weights are one file (the authors' .ckpt or a safetensors file)".into()))
+        }
+        Ok(meta) if !meta.is_file() => return Err(err("is not a regular file".into())),
+        Ok(_) => {}
+        Err(e) => return Err(err(format!("cannot open: {e}"))),
+    }
+    std::fs::File::open(path).map_err(|e| err(format!("cannot open: {e}")))
+}
+
+/// Extensions under which PyTorch checkpoints are saved: such a file without the zip signature is
+/// reported as a bad checkpoint, not as a bad safetensors file.
+const CHECKPOINT_EXTENSIONS: &[&str] = &["ckpt", "pt", "pth", "bin"];
+
 /// Opens a weights file by its contents: a PyTorch zip checkpoint (`PK` magic) or safetensors.
 pub fn open_weights(path: &Path) -> Result<Arc<dyn TensorSource>, WeightsError> {
     let mut magic = [0u8; 2];
-    let is_zip = std::fs::File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic)).is_ok() && &magic == b"PK";
+    let is_zip = open_regular(path)?.read_exact(&mut magic).is_ok() && &magic == b"PK";
+    let named_checkpoint =
+        path.extension().and_then(|x| x.to_str()).is_some_and(|x| CHECKPOINT_EXTENSIONS.contains(&x.to_ascii_lowercase().as_str()));
+    if !is_zip && named_checkpoint {
+        // A safetensors file under a checkpoint's name still opens as what it is.
+        if let Ok(file) = SafetensorsFile::open(path) {
+            return Ok(Arc::new(file));
+        }
+        return Err(WeightsError::File {
+            path: path.display().to_string(),
+            message:
+                "not a PyTorch checkpoint: it does not start with the zip signature PK (torch.save writes a zip archive since torch 1.6)"
+                    .into(),
+        });
+    }
     if is_zip {
         let ckpt = Checkpoint::open(path).map_err(|e| WeightsError::File { path: path.display().to_string(), message: e.to_string() })?;
         return Ok(Arc::new(CheckpointFile { path: path.to_path_buf(), ckpt }));

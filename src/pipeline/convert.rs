@@ -83,10 +83,10 @@ pub fn convert(
     let written = write_atomically(output, |tmp| {
         let views = plan.iter().map(|p| (p.name.as_str(), Lazy { plan: p, stream: &stream }));
         safetensors::serialize_to_file(views, Some(metadata), tmp).map_err(|e| e.to_string())?;
-        match stream.failure.borrow().as_ref() {
-            Some(e) => Err(e.to_string()),
-            None => Ok(()),
+        if let Some(e) = stream.failure.borrow().as_ref() {
+            return Err(e.to_string());
         }
+        sort_header(tmp).map_err(|e| format!("sorting the header: {e}"))
     });
     if let Some(e) = stream.failure.take() {
         return Err(e.into());
@@ -103,6 +103,32 @@ pub fn convert(
         overflowed: stream.overflowed.get(),
         file_bytes: std::fs::metadata(output).map(|m| m.len()).unwrap_or(0),
     })
+}
+
+/// Rewrites the header of the safetensors file at `path` with its keys sorted, so the output is
+/// byte-reproducible: safetensors serialises the metadata from a `HashMap`, whose order changes from
+/// run to run. Same keys and values, so the same length: only the header's bytes are rewritten.
+fn sort_header(path: &Path) -> std::io::Result<()> {
+    use std::collections::BTreeMap;
+    use std::io::{Read, Seek, SeekFrom, Write};
+    let mut file = std::fs::OpenOptions::new().read(true).write(true).open(path)?;
+    let mut len = [0u8; 8];
+    file.read_exact(&mut len)?;
+    let mut header = vec![0u8; u64::from_le_bytes(len) as usize];
+    file.read_exact(&mut header)?;
+    let mut top: BTreeMap<String, serde_json::Value> = serde_json::from_slice(&header)?;
+    if let Some(meta) = top.get_mut("__metadata__") {
+        let sorted: BTreeMap<String, serde_json::Value> = serde_json::from_value(meta.take())?;
+        *meta = serde_json::to_value(sorted)?;
+    }
+    let mut sorted = serde_json::to_vec(&top)?;
+    if sorted.len() > header.len() {
+        return Err(std::io::Error::other("the sorted header is longer than the original"));
+    }
+    // The safetensors header is padded with spaces to its 8-byte aligned length.
+    sorted.resize(header.len(), b' ');
+    file.seek(SeekFrom::Start(8))?;
+    file.write_all(&sorted)
 }
 
 /// The output tensors, once the source fits `cfg` (every problem in one error).
