@@ -30,9 +30,21 @@ fn partial(path: &Path) -> PathBuf {
     PathBuf::from(format!("{}.partial", path.display()))
 }
 
+/// Temporary files of `path` (`PATH.partial`, `PATH.<pid>-<n>.partial`) in its folder.
+fn partials(path: &Path) -> Vec<PathBuf> {
+    let name = path.file_name().unwrap().to_string_lossy().into_owned();
+    let Ok(entries) = fs::read_dir(path.parent().unwrap()) else { return Vec::new() };
+    entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().strip_prefix(&name).is_some_and(|rest| rest.ends_with(".partial")))
+        .collect()
+}
+
 fn assert_no_output(path: &Path) {
     assert!(!path.exists(), "{} was left behind", path.display());
     assert!(!partial(path).exists(), "{} was left behind", partial(path).display());
+    assert!(partials(path).is_empty(), "{:?} were left behind", partials(path));
 }
 
 fn bits(v: &[f32]) -> Vec<u32> {
@@ -377,6 +389,7 @@ fn failure_while_writing_keeps_the_previous_output() {
     );
     assert_eq!(fs::read(&out).unwrap(), b"previous");
     assert!(!partial(&out).exists());
+    assert!(partials(&out).is_empty(), "{:?} were left behind", partials(&out));
 }
 
 // ---------------------------------------------------------------- (e) the full-size key list

@@ -364,3 +364,31 @@ fn convert_output_is_byte_reproducible() {
     let file = SafetensorsFile::open(&dir.join("run0.safetensors")).unwrap();
     assert!(file.embedded_config().is_some_and(|c| c.contains("multi_concat")));
 }
+
+/// Defect 3 as reported: two `vidm` processes writing one output at once both succeed, and the
+/// output is one complete conversion.
+#[test]
+fn concurrent_processes_writing_one_output_both_succeed() {
+    let dir = temp_dir("two-processes");
+    let out = dir.join("same.safetensors");
+    let reference = dir.join("reference.safetensors");
+    let (ok, log) = vidm(&["convert", fixture_arg("model.ckpt"), s(&reference), "--config", fixture_arg("config.yaml")]);
+    assert!(ok, "{log}");
+    for round in 0..4 {
+        let spawn = || {
+            std::process::Command::new(env!("CARGO_BIN_EXE_vidm"))
+                .args(["convert", fixture_arg("model.ckpt"), s(&out), "--config", fixture_arg("config.yaml")])
+                .output()
+                .unwrap()
+        };
+        let (a, b) = std::thread::scope(|scope| {
+            let a = scope.spawn(spawn);
+            let b = scope.spawn(spawn);
+            (a.join().unwrap(), b.join().unwrap())
+        });
+        for o in [a, b] {
+            assert!(o.status.success(), "round {round}: {}", String::from_utf8_lossy(&o.stderr));
+        }
+        assert!(std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap(), "round {round}: not one complete conversion");
+    }
+}

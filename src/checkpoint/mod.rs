@@ -3,7 +3,9 @@
 //! Only the `state_dict` is decoded. The pickle is interpreted without
 //! executing anything it names, and storages stay in the memory-mapped file
 //! until a tensor is read, so multi-GB checkpoints need no matching RAM and a
-//! storage shared by several tensors is paged in once.
+//! storage shared by several tensors is paged in once. Every zip entry's CRC-32 is verified as it is
+//! first read (data.pkl at open, a storage on the first read of a tensor in it), so a damaged file
+//! is an error naming the entry, never different weights, without a separate pass over the file.
 
 mod archive;
 mod pickle;

@@ -3,9 +3,11 @@
 //! work so a bad `--out` fails at once instead of after hours of sampling.
 
 use super::preprocess::Rgb8;
+use std::collections::HashSet;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
 
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
@@ -75,25 +77,32 @@ fn temporary_name(dest: &Path) -> PathBuf {
     PathBuf::from(tmp)
 }
 
-/// Removes temporary files of `dest` left by killed runs: `dest.partial` (the old fixed name) and
-/// `dest.<pid>-<n>.partial` of processes that no longer exist. Liveness is read from /proc; where
-/// there is none, only the old fixed name is removed (a live writer's file is never touched).
+/// Removes temporary files left by killed runs: `dest.partial` (the old fixed name), and, once per
+/// folder and process, every `*.<pid>-<n>.partial` of the folder whose process no longer exists
+/// (one listing per folder, however many files a run writes there). Liveness is read from /proc;
+/// where there is none only the old fixed name is removed, so a live writer's file is never touched.
 fn remove_stale_temporaries(dest: &Path) {
-    let (Some(dir), Some(name)) = (dest.parent(), dest.file_name().and_then(|n| n.to_str())) else { return };
-    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    static LISTED: Mutex<Option<HashSet<PathBuf>>> = Mutex::new(None);
+    let mut legacy = dest.as_os_str().to_owned();
+    legacy.push(".partial");
+    let _ = fs::remove_file(PathBuf::from(legacy));
+    let dir = match dest.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let first_visit = || LISTED.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert_default().insert(dir.to_path_buf());
+    if !Path::new("/proc/self").exists() || !first_visit() {
+        return;
+    }
     let Ok(entries) = fs::read_dir(dir) else { return };
-    let proc_fs = Path::new("/proc/self").exists();
     for entry in entries.flatten() {
-        let file = entry.file_name();
-        let Some(rest) = file.to_str().and_then(|f| f.strip_prefix(name)).and_then(|r| r.strip_suffix(".partial")) else { continue };
-        let stale = match rest.strip_prefix('.').and_then(|r| r.split_once('-')) {
-            None => rest.is_empty(),
-            Some((pid, n)) => {
-                let ours = pid.parse::<u32>().is_ok_and(|p| p == std::process::id());
-                proc_fs && !ours && n.parse::<u64>().is_ok() && pid.parse::<u32>().is_ok() && !Path::new("/proc").join(pid).exists()
-            }
-        };
-        if stale {
+        let name = entry.file_name();
+        let writer =
+            name.to_str().and_then(|n| n.strip_suffix(".partial")).and_then(|n| n.rsplit_once('.')).and_then(|(_, w)| w.split_once('-'));
+        let Some((pid, n)) = writer else { continue };
+        let dead =
+            pid.parse::<u32>().is_ok_and(|p| p != std::process::id()) && n.parse::<u64>().is_ok() && !Path::new("/proc").join(pid).exists();
+        if dead {
             let _ = fs::remove_file(entry.path());
         }
     }
