@@ -133,15 +133,15 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<(), Str
 }
 
 /// Fails now if [`write_atomically`] could not write `path` later: PATH is not a regular file (or a
-/// symlink to one), or its folder cannot be created or written. Creates the folder; leaves no file.
+/// symlink to one), or its folder cannot be created or written. Creates nothing, leaves no file.
 pub fn check_writable(path: &Path) -> Result<(), WriteError> {
     let dest = destination(path)?;
     let dir = dest.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     probe_dir(dir).map_err(|e| write_error(path, e))
 }
 
-/// Fails now if files cannot be written into the folder `dir` (created when missing): it exists
-/// as something other than a folder, or is not writable. Leaves no file.
+/// Fails now if files cannot be written into the folder `dir` (or created with it when missing): it
+/// or an ancestor exists as something other than a folder, or is not writable. Creates nothing.
 pub fn check_writable_dir(dir: &Path) -> Result<(), WriteError> {
     match fs::metadata(dir) {
         Ok(meta) if !meta.is_dir() => Err(WriteError::Io { path: dir.display().to_string(), message: "it is not a folder".into() }),
@@ -149,10 +149,21 @@ pub fn check_writable_dir(dir: &Path) -> Result<(), WriteError> {
     }
 }
 
-/// Creates `dir` and a temporary file in it, then removes the file.
+/// Creates and removes a file in the nearest existing folder of `dir` (itself or an ancestor): what
+/// writing there, or creating `dir` there, needs.
 fn probe_dir(dir: &Path) -> std::io::Result<()> {
-    fs::create_dir_all(dir)?;
-    let probe = temporary_name(&dir.join(".vidm-write-check"));
+    let mut existing = dir;
+    while let Err(e) = fs::metadata(existing) {
+        existing = match existing.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ if existing.is_relative() && existing != Path::new(".") => Path::new("."),
+            _ => return Err(e),
+        };
+    }
+    if !existing.is_dir() {
+        return Err(std::io::Error::other(format!("{} is not a folder", existing.display())));
+    }
+    let probe = temporary_name(&existing.join(".vidm-write-check"));
     fs::File::create(&probe)?;
     fs::remove_file(&probe)
 }
