@@ -1,0 +1,394 @@
+//! Hostile input and faults (issue 10): what sits at an output path, sizes and numbers far out of
+//! range, concurrent writers, half a clip, damaged checkpoints, and perfect predictions.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use vidm::pipeline::output::{write_atomically, WriteError};
+
+fn write_text(path: &Path, text: &str) -> Result<(), WriteError> {
+    write_atomically(path, |tmp| std::fs::write(tmp, text).map_err(|e| e.to_string()))
+}
+
+fn mkfifo(path: &Path) {
+    assert!(std::process::Command::new("mkfifo").arg(path).status().unwrap().success(), "mkfifo {}", path.display());
+}
+
+#[cfg(unix)]
+fn is_fifo(path: &Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    std::fs::symlink_metadata(path).unwrap().file_type().is_fifo()
+}
+
+/// Defect 1: only an absent path or a regular file is replaced; a FIFO, a directory or a device
+/// node is refused by name and left as it was.
+#[cfg(unix)]
+#[test]
+fn atomic_writes_replace_only_regular_files() {
+    use std::os::unix::fs::FileTypeExt;
+    let dir = temp_dir("not-regular");
+    let fifo = dir.join("fifo");
+    mkfifo(&fifo);
+    let err = write_text(&fifo, "x").unwrap_err();
+    assert!(matches!(err, WriteError::NotARegularFile { kind: "a FIFO", .. }), "{err}");
+    assert!(is_fifo(&fifo), "the FIFO was replaced");
+
+    let sub = dir.join("sub");
+    std::fs::create_dir(&sub).unwrap();
+    let err = write_text(&sub, "x").unwrap_err();
+    assert!(matches!(err, WriteError::NotARegularFile { kind: "a directory", .. }), "{err}");
+    assert!(sub.is_dir());
+
+    let err = write_text(Path::new("/dev/null"), "x").unwrap_err();
+    assert!(matches!(err, WriteError::NotARegularFile { kind: "a device node", .. }), "{err}");
+    assert!(std::fs::metadata("/dev/null").unwrap().file_type().is_char_device());
+
+    // Through the CLI: eval --json at a FIFO fails at once, naming it.
+    let (ok, log) = vidm(&[
+        "eval",
+        "--pred",
+        fixture_arg("inputs/raw"),
+        "--gt",
+        fixture_arg("inputs/gt"),
+        "--masks",
+        fixture_arg("inputs/masks"),
+        "--json",
+        s(&fifo),
+    ]);
+    assert!(!ok && log.contains("fifo") && log.contains("not a regular file"), "{log}");
+    assert!(is_fifo(&fifo));
+    assert!(std::fs::read_dir(&dir).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().ends_with(".partial")));
+}
+
+/// Defect 1: a symlink is followed (its target replaced, the link kept); one to nothing is refused.
+#[cfg(unix)]
+#[test]
+fn atomic_writes_follow_symlinks_to_regular_files() {
+    let dir = temp_dir("symlink");
+    let target = dir.join("target.json");
+    std::fs::write(&target, "old").unwrap();
+    let link = dir.join("link.json");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    write_text(&link, "new").unwrap();
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink(), "the link was replaced by a file");
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
+
+    let dangling = dir.join("dangling.json");
+    std::os::unix::fs::symlink(dir.join("missing/nothing.json"), &dangling).unwrap();
+    let err = write_text(&dangling, "x").unwrap_err();
+    assert!(matches!(err, WriteError::DanglingSymlink { .. }), "{err}");
+    assert!(std::fs::symlink_metadata(&dangling).unwrap().file_type().is_symlink());
+}
+
+/// Defect 3: writers of one path at the same time each use their own temporary file, so none
+/// fails because another renamed it away; the result is one writer's complete file.
+#[test]
+fn concurrent_writers_of_one_path_all_succeed() {
+    let path = temp_dir("concurrent").join("same.txt");
+    let writers: Vec<_> = (0..4)
+        .map(|w| {
+            let path = path.clone();
+            std::thread::spawn(move || {
+                let text = format!("writer {w} ").repeat(10_000);
+                for _ in 0..25 {
+                    write_atomically(&path, |tmp| {
+                        std::fs::write(tmp, &text).map_err(|e| e.to_string())?;
+                        std::thread::sleep(std::time::Duration::from_millis(1));
+                        Ok(())
+                    })
+                    .unwrap_or_else(|e| panic!("writer {w}: {e}"));
+                }
+                text
+            })
+        })
+        .collect();
+    let texts: Vec<String> = writers.into_iter().map(|t| t.join().unwrap()).collect();
+    let result = std::fs::read_to_string(&path).unwrap();
+    assert!(texts.contains(&result), "the file is no writer's complete output");
+}
+
+/// Defect 3: temporary files of dead processes (and the old fixed `.partial` name) are removed by
+/// the next write; a live process's is kept.
+#[cfg(target_os = "linux")]
+#[test]
+fn stale_temporaries_are_cleaned() {
+    let dir = temp_dir("stale");
+    let path = dir.join("out.txt");
+    let old = dir.join("out.txt.partial");
+    let dead = dir.join("out.txt.4294967294-0.partial");
+    let live = dir.join("out.txt.1-0.partial");
+    for p in [&old, &dead, &live] {
+        std::fs::write(p, "stale").unwrap();
+    }
+    write_text(&path, "done").unwrap();
+    assert!(!old.exists() && !dead.exists(), "stale temporaries left");
+    assert!(live.exists(), "a live process's temporary file was removed");
+}
+
+/// Defect 2: a frame side no adapter can take is refused before any allocation, naming the flag
+/// and the limit (it used to abort allocating 30 GB).
+#[test]
+fn frame_sizes_are_bounded_before_allocating() {
+    let out = temp_dir("huge-size");
+    let clip = ["--frames", fixture_arg("inputs/raw"), "--masks", fixture_arg("inputs/masks")];
+    for (size, expect) in [("100000", "must be in 1..=16384"), ("16384", "the adapter's largest storage binding"), ("0", "must be in")] {
+        let mut args = vec!["factor", "--inpainter", "temporal", "--size", size, "--out", s(&out)];
+        args.extend(clip);
+        let (ok, log) = vidm(&args);
+        assert!(!ok && log.contains(&format!("--size {size}")) && log.contains(expect), "--size {size}: {log}");
+    }
+    let manifest = out.join("clips.txt");
+    std::fs::write(&manifest, format!("{} {} clip\n", fixture_arg("inputs/raw"), fixture_arg("inputs/masks"))).unwrap();
+    let (ok, log) = vidm(&["batch", "--manifest", s(&manifest), "--inpainter", "temporal", "--size", "20000", "--out", s(&out)]);
+    assert!(!ok && log.contains("--size 20000"), "{log}");
+}
+
+/// Defect 2: a config whose resolution no adapter can take is refused before its weights are read.
+#[test]
+fn config_sizes_are_bounded_before_loading() {
+    let dir = temp_dir("huge-config");
+    let yaml = std::fs::read_to_string(fixture("config.yaml")).unwrap();
+    // The tiny model's VQ halves twice: resolution 64 -> latent 16. 16384 -> 4096 keeps it consistent.
+    let yaml = yaml.replace("image_size: 16", "image_size: 4096").replace("resolution: 64", "resolution: 16384");
+    let config = dir.join("huge.yaml");
+    std::fs::write(&config, yaml).unwrap();
+    let (ok, log) = vidm(&[
+        "inpaint",
+        "--config",
+        s(&config),
+        "--weights",
+        fixture_arg("model.safetensors"),
+        "--out",
+        s(&dir.join("out")),
+        "--steps",
+        "1",
+    ]);
+    assert!(!ok && log.contains("--config resolution 16384") && log.contains("largest storage binding"), "{log}");
+}
+
+/// Defect 4: every numeric flag is checked up front against its documented range; the error blames
+/// the flag (never the weights).
+#[test]
+fn numeric_flags_are_checked_up_front() {
+    let out = temp_dir("flags");
+    let cases: &[(&[&str], &str)] = &[
+        (&["inpaint", "--eta", "1.5"], "--eta 1.5"),
+        (&["inpaint", "--eta", "5"], "--eta 5"),
+        (&["inpaint", "--eta", "inf"], "--eta inf"),
+        (&["inpaint", "--eta", "nan"], "--eta NaN"),
+        (&["inpaint", "--eta=-1"], "--eta -1"),
+        (&["inpaint", "--steps", "0"], "--steps 0"),
+        (&["inpaint", "--dilation", "99999999"], "--dilation 99999999"),
+        (&["demo", "--eta", "2"], "--eta 2"),
+        (&["demo", "--batch", "0"], "--batch 0"),
+        (&["demo", "--frames", "2"], "--frames 2"),
+        (&["demo", "--dot-radius", "99999999"], "--dot-radius 99999999"),
+        (&["factor", "--inpainter", "temporal", "--fps", "0"], "--fps 0"),
+        (&["factor", "--inpainter", "temporal", "--fps", "nan"], "--fps NaN"),
+    ];
+    for (args, expect) in cases {
+        let mut args = args.to_vec();
+        args.extend(["--out", s(&out)]);
+        if args[0] == "factor" {
+            args.extend(["--frames", fixture_arg("inputs/raw"), "--masks", fixture_arg("inputs/masks")]);
+        }
+        let (ok, log) = vidm(&args);
+        assert!(!ok && log.contains(expect) && log.contains("must be"), "{args:?}: {log}");
+        assert!(!log.contains("weights") && !log.contains("adapter:"), "{args:?} did work or blamed the weights: {log}");
+    }
+    // The upper bound of --steps is the model's: known once the model is, still before any sampling.
+    let (ok, log) = vidm(&["inpaint", "--steps", "5000", "--out", s(&out)]);
+    assert!(!ok && log.contains("--steps 5000") && log.contains("1..=1000") && !log.contains("U-Net step"), "{log}");
+}
+
+/// Also found: an output that cannot be written fails before any work.
+#[test]
+fn unwritable_outputs_fail_before_any_work() {
+    let dir = temp_dir("unwritable");
+    let blocker = dir.join("a-file");
+    std::fs::write(&blocker, "x").unwrap();
+    let under = blocker.join("out");
+    let clip = ["--frames", fixture_arg("inputs/raw"), "--masks", fixture_arg("inputs/masks")];
+    for args in [
+        vec!["inpaint", "--steps", "1", "--out", s(&under)],
+        vec!["inpaint", "--steps", "1", "--out", s(&dir), "--dump", s(&under)],
+        vec!["factor", "--inpainter", "temporal", "--out", s(&blocker), clip[0], clip[1], clip[2], clip[3]],
+        vec!["convert", fixture_arg("model.ckpt"), s(&under)],
+    ] {
+        let (ok, log) = vidm(&args);
+        assert!(!ok && log.contains("cannot write") && !log.contains("adapter:"), "{args:?}: {log}");
+    }
+}
+
+/// Defect 6: half a clip is an error naming both flags, not a run on the bundled example's other half.
+#[test]
+fn half_a_clip_is_an_error() {
+    let out = temp_dir("half-clip");
+    let (ok, log) = vidm(&["inpaint", "--frames", fixture_arg("inputs/raw"), "--out", s(&out)]);
+    assert!(!ok && log.contains("--frames was given without --masks"), "{log}");
+    let (ok, log) = vidm(&["inpaint", "--masks", fixture_arg("inputs/masks"), "--out", s(&out)]);
+    assert!(!ok && log.contains("--masks was given without --frames"), "{log}");
+}
+
+/// Defect 6: the bundled example runs from a copy of the binary elsewhere (it is embedded and
+/// unpacked into the cache folder), not through paths into the build tree.
+#[test]
+fn bundled_example_runs_from_an_installed_binary() {
+    let dir = temp_dir("installed");
+    let bin = dir.join("vidm");
+    std::fs::copy(env!("CARGO_BIN_EXE_vidm"), &bin).unwrap();
+    let out = std::process::Command::new(&bin)
+        .args(["inpaint", "--steps", "1", "--out", "result"])
+        .current_dir(&dir)
+        .env("XDG_CACHE_HOME", dir.join("cache"))
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{log}");
+    assert!(dir.join("result/grid.png").is_file() && dir.join("result/frame_0003.png").is_file(), "{log}");
+    let build_tree = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    assert!(log.contains(s(&dir.join("cache"))) && !log.contains(s(&build_tree)), "{log}");
+}
+
+/// The fixture checkpoint with byte `at` of entry `entry_suffix`'s data flipped; returns the copy
+/// and the entry's full name.
+fn damaged_checkpoint(name: &str, entry_suffix: &str, at: usize) -> (PathBuf, String) {
+    let original = std::fs::read(fixture("model.ckpt")).unwrap();
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(&original)).unwrap();
+    let entry_name = zip.file_names().filter_map(Result::ok).find(|n| n.ends_with(entry_suffix)).unwrap().to_string();
+    let entry = zip.by_index_raw(zip.index_for_name(&entry_name).unwrap()).unwrap();
+    let offset = entry.data_start().unwrap() as usize + at.min(entry.compressed_size() as usize - 1);
+    drop(entry);
+    let mut bytes = original.clone();
+    bytes[offset] ^= 0x10;
+    let path = temp_dir(name).join("damaged.ckpt");
+    std::fs::write(&path, bytes).unwrap();
+    (path, entry_name)
+}
+
+/// Defect 7: a bit flipped in a storage is found by the entry's CRC-32 when its tensor is read
+/// (the error names the entry), not loaded as different weights; one in data.pkl at open.
+#[test]
+fn checkpoint_crcs_are_verified() {
+    use vidm::checkpoint::{Checkpoint, CheckpointError};
+    let (path, entry) = damaged_checkpoint("crc-storage", "/data/3", 100);
+    let ckpt = Checkpoint::open(&path).unwrap();
+    let failures: Vec<CheckpointError> = ckpt.names().iter().filter_map(|n| ckpt.read_f32(n).err()).collect();
+    assert!(!failures.is_empty(), "a damaged storage read without error");
+    for e in &failures {
+        assert!(matches!(e, CheckpointError::Crc { entry: named, .. } if *named == entry), "{e}");
+        assert!(e.to_string().contains(&entry) && e.to_string().contains("damaged"), "{e}");
+    }
+    let intact = Checkpoint::open(&fixture("model.ckpt")).unwrap();
+    assert!(intact.names().iter().all(|n| intact.read_f32(n).is_ok()));
+
+    let (path, entry) = damaged_checkpoint("crc-pickle", "data.pkl", 500);
+    let err = Checkpoint::open(&path).unwrap_err();
+    assert!(matches!(&err, CheckpointError::Crc { entry: named, .. } if *named == entry), "{err}");
+
+    // Through the CLI: convert names the entry and writes nothing.
+    let (path, entry) = damaged_checkpoint("crc-cli", "/data/3", 100);
+    let out = path.with_file_name("out.safetensors");
+    let (ok, log) = vidm(&["convert", s(&path), s(&out), "--config", fixture_arg("config.yaml")]);
+    assert!(!ok && log.contains(&entry) && log.contains("CRC-32"), "{log}");
+    assert!(!out.exists());
+}
+
+/// Defect 8: in `eval --json` an infinite PSNR (identical pixels) is `"inf"`, distinct from `null`
+/// (nothing to measure), and the mean PSNR is over the finite frames with the perfect ones counted.
+#[test]
+fn eval_json_tells_perfect_frames_from_empty_masks() {
+    use vidm::pipeline::output::save_png;
+    use vidm::pipeline::preprocess::Rgb8;
+    let dir = temp_dir("eval-inf");
+    let img = |v: &[u8]| Rgb8 { width: 2, height: 2, data: v.iter().flat_map(|&x| [x; 3]).collect() };
+    // f0: one pixel off by 10 inside the mask (PSNR 28.13 there, 34.15 whole); f1: identical, masked;
+    // f2: identical, empty mask.
+    for (name, pred, gt, mask) in [
+        ("f0", [50, 60, 70, 80], [50, 60, 80, 80], [0, 0, 255, 0]),
+        ("f1", [1, 2, 3, 4], [1, 2, 3, 4], [255, 0, 0, 0]),
+        ("f2", [9, 9, 9, 9], [9, 9, 9, 9], [0, 0, 0, 0]),
+    ] {
+        save_png(&dir.join("pred").join(format!("{name}.png")), &img(&pred)).unwrap();
+        save_png(&dir.join("gt").join(format!("{name}.png")), &img(&gt)).unwrap();
+        save_png(&dir.join("masks").join(format!("{name}.png")), &img(&mask)).unwrap();
+    }
+    let json = dir.join("metrics.json");
+    let (ok, log) =
+        vidm(&["eval", "--pred", s(&dir.join("pred")), "--gt", s(&dir.join("gt")), "--masks", s(&dir.join("masks")), "--json", s(&json)]);
+    assert!(ok, "{log}");
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let f = &m["frames"];
+    assert_eq!((&f[1]["psnr_masked"], &f[1]["psnr"]), (&serde_json::json!("inf"), &serde_json::json!("inf")));
+    assert_eq!((&f[2]["psnr_masked"], &f[2]["psnr"]), (&serde_json::Value::Null, &serde_json::json!("inf")));
+    assert!((m["mean"]["psnr_masked"].as_f64().unwrap() - 28.130803608679106).abs() < 1e-9, "{}", m["mean"]);
+    assert!((m["mean"]["psnr"].as_f64().unwrap() - 34.15140352195873).abs() < 1e-9, "{}", m["mean"]);
+    assert_eq!((m["mean"]["perfect_masked_frames"].as_u64(), m["mean"]["perfect_frames"].as_u64()), (Some(1), Some(2)));
+
+    // Every frame perfect: the means are "inf", not null.
+    let json = dir.join("perfect.json");
+    let (ok, log) =
+        vidm(&["eval", "--pred", s(&dir.join("gt")), "--gt", s(&dir.join("gt")), "--masks", s(&dir.join("masks")), "--json", s(&json)]);
+    assert!(ok, "{log}");
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!((&m["mean"]["psnr_masked"], &m["mean"]["psnr"]), (&serde_json::json!("inf"), &serde_json::json!("inf")));
+}
+
+/// Also found: a random-bytes .ckpt is reported as a bad checkpoint (not "safetensors"), and a
+/// directory given as --weights as a directory.
+#[test]
+fn bad_weights_files_are_named_for_what_they_are() {
+    let dir = temp_dir("bad-weights");
+    let random = dir.join("model.ckpt");
+    std::fs::write(&random, (0..4096u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect::<Vec<u8>>()).unwrap();
+    let (ok, log) = vidm(&["inpaint", "--weights", s(&random), "--steps", "1", "--out", s(&dir.join("out"))]);
+    assert!(!ok && log.contains("model.ckpt") && log.contains("not a PyTorch checkpoint") && !log.contains("safetensors"), "{log}");
+    let (ok, log) = vidm(&["inpaint", "--weights", s(&dir), "--steps", "1", "--out", s(&dir.join("out"))]);
+    assert!(!ok && log.contains("is a directory") && !log.contains("No such device"), "{log}");
+}
+
+/// Also found: `vidm convert` writes the same bytes every run (the metadata's keys sorted).
+#[test]
+fn convert_output_is_byte_reproducible() {
+    use vidm::model::weights::{SafetensorsFile, TensorSource};
+    let dir = temp_dir("reproducible");
+    let outputs: Vec<Vec<u8>> = (0..8)
+        .map(|i| {
+            let out = dir.join(format!("run{i}.safetensors"));
+            let (ok, log) = vidm(&["convert", fixture_arg("model.ckpt"), s(&out), "--config", fixture_arg("config.yaml")]);
+            assert!(ok, "{log}");
+            std::fs::read(&out).unwrap()
+        })
+        .collect();
+    assert!(outputs.iter().all(|o| *o == outputs[0]), "conversions of one file differ");
+    let file = SafetensorsFile::open(&dir.join("run0.safetensors")).unwrap();
+    assert!(file.embedded_config().is_some_and(|c| c.contains("multi_concat")));
+}
+
+/// Defect 3 as reported: two `vidm` processes writing one output at once both succeed, and the
+/// output is one complete conversion.
+#[test]
+fn concurrent_processes_writing_one_output_both_succeed() {
+    let dir = temp_dir("two-processes");
+    let out = dir.join("same.safetensors");
+    let reference = dir.join("reference.safetensors");
+    let (ok, log) = vidm(&["convert", fixture_arg("model.ckpt"), s(&reference), "--config", fixture_arg("config.yaml")]);
+    assert!(ok, "{log}");
+    for round in 0..4 {
+        let spawn = || {
+            std::process::Command::new(env!("CARGO_BIN_EXE_vidm"))
+                .args(["convert", fixture_arg("model.ckpt"), s(&out), "--config", fixture_arg("config.yaml")])
+                .output()
+                .unwrap()
+        };
+        let (a, b) = std::thread::scope(|scope| {
+            let a = scope.spawn(spawn);
+            let b = scope.spawn(spawn);
+            (a.join().unwrap(), b.join().unwrap())
+        });
+        for o in [a, b] {
+            assert!(o.status.success(), "round {round}: {}", String::from_utf8_lossy(&o.stderr));
+        }
+        assert!(std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap(), "round {round}: not one complete conversion");
+    }
+}
