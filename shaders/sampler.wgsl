@@ -1,5 +1,5 @@
 // The per-step kernels around the U-Net. `step` holds the scalars of the current DDIM step, written
-// by the host before each submit (layout: sampler::StepScalars).
+// by the host before each submit (ops::sampler::StepHeader; the timestep embedding follows it).
 // assemble_input: xc (B, 3 + 4, T, h, w) = [z_t repeated in every frame slot, cond[:, f]] (VIDM-SPEC §4).
 // ddim_step: x <- sqrt(a_prev) * x0 + sqrt(1 - a_prev - sigma^2) * eps + sigma * noise[step]  (§5.5).
 
@@ -11,19 +11,23 @@ struct Params {
     plane: u32,
 }
 
+struct Step {
+    t: f32,
+    sqrt_one_minus_a: f32,
+    sqrt_a: f32,
+    sqrt_a_prev: f32,
+    dir: f32,
+    sigma: f32,
+    index: u32,
+}
+
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> step: array<f32>;
+@group(0) @binding(1) var<storage, read> step: Step;
 @group(0) @binding(2) var<storage, read> a: array<A_T>;
 @group(0) @binding(3) var<storage, read> b: array<B_T>;
 @group(0) @binding(4) var<storage, read_write> y: array<Y_T>;
 
 const WG: u32 = 64u;
-const STEP_SQRT_ONE_MINUS_A: u32 = 1u;
-const STEP_SQRT_A: u32 = 2u;
-const STEP_SQRT_A_PREV: u32 = 3u;
-const STEP_DIR: u32 = 4u;
-const STEP_SIGMA: u32 = 5u;
-const STEP_INDEX: u32 = 6u;
 
 // a = x (B, latent, plane), b = cond (B, T, cond, plane), y = xc.
 @compute @workgroup_size(WG)
@@ -53,7 +57,7 @@ fn ddim_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
         return;
     }
     let eps = f32(a[i]);
-    let x0 = (f32(y[i]) - step[STEP_SQRT_ONE_MINUS_A] * eps) / step[STEP_SQRT_A];
-    let z = f32(b[u32(step[STEP_INDEX]) * n + i]);
-    y[i] = Y_T(step[STEP_SQRT_A_PREV] * x0 + step[STEP_DIR] * eps + step[STEP_SIGMA] * z);
+    let x0 = (f32(y[i]) - step.sqrt_one_minus_a * eps) / step.sqrt_a;
+    let z = f32(b[step.index * n + i]);
+    y[i] = Y_T(step.sqrt_a_prev * x0 + step.dir * eps + step.sigma * z);
 }

@@ -85,3 +85,66 @@ fn preprocessor_errors_are_named() {
     let e = Kernel::new("nope", "main").source().unwrap_err().to_string();
     assert!(e.contains("no shader family 'nope'"), "{e}");
 }
+
+/// The scalar type name of a struct member, as the Rust mirrors spell it.
+fn scalar_name(module: &naga::Module, ty: naga::Handle<naga::Type>) -> String {
+    match &module.types[ty].inner {
+        naga::TypeInner::Scalar(naga::Scalar { kind: naga::ScalarKind::Uint, width: 4 }) => "u32".into(),
+        naga::TypeInner::Scalar(naga::Scalar { kind: naga::ScalarKind::Float, width: 4 }) => "f32".into(),
+        other => format!("{other:?}"),
+    }
+}
+
+/// Reflects every kernel variant with naga: each Rust struct mirroring a WGSL struct has its size
+/// and every field's name, offset and type, in order; every binding the shader declares has the
+/// Rust name and index of its family's `binding` module, and every Rust binding is used somewhere.
+#[test]
+fn rust_params_and_bindings_match_the_wgsl() {
+    let mut seen_bindings = std::collections::HashSet::new();
+    for k in &kernels() {
+        let what = format!("{}::{} {:?}", k.family, k.entry, k.defines);
+        let layout = vidm::ops::LAYOUTS.iter().find(|l| l.family == k.family).unwrap_or_else(|| panic!("{what}: no Rust layout"));
+        let src = k.source().unwrap();
+        let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{what}: {}", e.emit_to_string(&src)));
+        for s in layout.structs {
+            let (members, span) = module
+                .types
+                .iter()
+                .find_map(|(_, t)| match &t.inner {
+                    naga::TypeInner::Struct { members, span } if t.name.as_deref() == Some(s.wgsl) => Some((members, *span)),
+                    _ => None,
+                })
+                .unwrap_or_else(|| panic!("{what}: no WGSL struct {}", s.wgsl));
+            let wgsl: Vec<(String, usize, String)> =
+                members.iter().map(|m| (m.name.clone().unwrap_or_default(), m.offset as usize, scalar_name(&module, m.ty))).collect();
+            let rust: Vec<(String, usize, String)> = s.fields.iter().map(|f| (f.name.to_string(), f.offset, f.wgsl.to_string())).collect();
+            assert_eq!(rust, wgsl, "{what}: struct {} fields (name, offset, type): Rust vs WGSL", s.wgsl);
+            assert_eq!(s.size, span as usize, "{what}: struct {} size", s.wgsl);
+        }
+        for (_, var) in module.global_variables.iter() {
+            let Some(b) = &var.binding else { continue };
+            let name = var.name.clone().unwrap_or_default();
+            assert_eq!(b.group, 0, "{what}: {name}");
+            if b.binding == 0 {
+                assert_eq!(var.space, naga::AddressSpace::Uniform, "{what}: binding 0 is the Params uniform");
+                assert_eq!(module.types[var.ty].name.as_deref(), Some("Params"), "{what}: binding 0 is the Params uniform");
+                continue;
+            }
+            assert!(
+                layout.bindings.iter().any(|&(n, i)| n == name && i == b.binding),
+                "{what}: WGSL binding {} `{name}` is not in the Rust bindings {:?}",
+                b.binding,
+                layout.bindings
+            );
+            seen_bindings.insert((k.family, b.binding));
+        }
+    }
+    for layout in vidm::ops::LAYOUTS {
+        for (name, index) in layout.bindings {
+            assert!(seen_bindings.contains(&(layout.family, *index)), "{}: Rust binding {name} = {index} is in no kernel", layout.family);
+        }
+    }
+    for (family, _) in SHADER_FAMILIES {
+        assert!(vidm::ops::LAYOUTS.iter().any(|l| l.family == *family), "family {family} has no Rust layout");
+    }
+}

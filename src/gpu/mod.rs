@@ -3,11 +3,13 @@
 
 mod device;
 mod kernel;
+mod params;
 mod program;
 mod tensor;
 
 pub use device::{AdapterRequest, Device};
 pub use kernel::{Define, Kernel, KernelCache, SHADER_FAMILIES};
+pub use params::{FamilyLayout, Field, KernelParams, StructLayout, WgslScalar};
 pub use program::{grid_1d, Dispatch, Program, Recorder};
 pub use tensor::{DType, Tensor};
 

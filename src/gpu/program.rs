@@ -5,7 +5,7 @@
 //! The recorder also owns the activation plan: buffers come from a pool while recording, are returned
 //! when the model code releases them, and are never allocated again during replay.
 
-use super::{DType, Gpu, GpuError, Kernel, Tensor};
+use super::{DType, Gpu, GpuError, Kernel, KernelParams, Tensor};
 use std::sync::Arc;
 use wgpu::util::DeviceExt;
 
@@ -25,16 +25,18 @@ pub fn grid_1d(threads: usize, wg: u32) -> [u32; 3] {
 }
 
 impl Dispatch {
-    /// Binds `params` (as a uniform at binding 0) and the tensors at their binding indices.
-    pub fn new(
+    /// Binds `params` (as a uniform at binding 0, padded to 16 bytes) and the tensors at their
+    /// binding indices.
+    pub fn new<P: KernelParams>(
         gpu: &Gpu,
         kernel: &Kernel,
         label: impl Into<String>,
-        params: &[u32],
+        params: &P,
         tensors: &[(u32, &Tensor)],
         groups: [u32; 3],
     ) -> Result<Dispatch, GpuError> {
         let label = label.into();
+        assert_eq!(P::FAMILY, kernel.family, "{label}: parameters of another kernel family");
         let max = gpu.device.limits.max_compute_workgroups_per_dimension;
         if let Some(&g) = groups.iter().find(|&&g| g > max) {
             return Err(GpuError::Limit { what: format!("{label}: workgroups per dimension"), needed: g as u64, allowed: max as u64 });
@@ -43,11 +45,11 @@ impl Dispatch {
             gpu.check_binding(&label, t.bytes())?;
         }
         let pipeline = gpu.pipeline(kernel)?;
-        let mut words = params.to_vec();
-        words.resize(params.len().div_ceil(4).max(1) * 4, 0);
+        let mut bytes = bytemuck::bytes_of(params).to_vec();
+        bytes.resize(bytes.len().div_ceil(16).max(1) * 16, 0);
         let uniform = gpu.wgpu().create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(&label),
-            contents: bytemuck::cast_slice(&words),
+            contents: &bytes,
             usage: wgpu::BufferUsages::UNIFORM,
         });
         let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() }];

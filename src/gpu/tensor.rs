@@ -107,14 +107,15 @@ impl Tensor {
     /// f32 host data stored as `dtype` (F32 or F16, rounded to nearest).
     pub fn from_f32_as(gpu: &Gpu, data: &[f32], shape: &[usize], dtype: DType, label: &str) -> Result<Tensor, GpuError> {
         assert_eq!(data.len(), shape.iter().product::<usize>(), "{label}: data does not match shape {shape:?}");
-        Tensor::from_words(gpu, &f32_bytes(data, dtype), shape, dtype, label)
+        Tensor::from_bytes(gpu, &f32_bytes(data, dtype), shape, dtype, label)
     }
 
     pub fn from_u32(gpu: &Gpu, data: &[u32], shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
-        Tensor::from_words(gpu, bytemuck::cast_slice(data), shape, DType::U32, label)
+        Tensor::from_bytes(gpu, bytemuck::cast_slice(data), shape, DType::U32, label)
     }
 
-    fn from_words(gpu: &Gpu, bytes: &[u8], shape: &[usize], dtype: DType, label: &str) -> Result<Tensor, GpuError> {
+    /// A tensor holding `bytes` as they are (`dtype` storage, padded to whole words).
+    pub fn from_bytes(gpu: &Gpu, bytes: &[u8], shape: &[usize], dtype: DType, label: &str) -> Result<Tensor, GpuError> {
         assert_eq!(bytes.len() as u64, dtype.padded_bytes(shape.iter().product()), "{label}: data does not match shape {shape:?}");
         gpu.check_binding(label, bytes.len() as u64)?;
         let contents: &[u8] = if bytes.is_empty() { &[0; 4] } else { bytes };
@@ -126,6 +127,12 @@ impl Tensor {
     pub fn write_f32(&self, gpu: &Gpu, data: &[f32]) {
         assert_eq!(data.len(), self.numel(), "write of {} values into {:?}", data.len(), self.shape);
         gpu.queue().write_buffer(&self.buffer, 0, &f32_bytes(data, self.dtype));
+    }
+
+    /// Overwrites the tensor's storage with `bytes` as they are (a host-written struct).
+    pub fn write_bytes(&self, gpu: &Gpu, bytes: &[u8]) {
+        assert_eq!(bytes.len() as u64, self.bytes(), "write of {} bytes into {:?} {:?}", bytes.len(), self.dtype, self.shape);
+        gpu.queue().write_buffer(&self.buffer, 0, bytes);
     }
 
     /// The values as f32 (f16 widened exactly).

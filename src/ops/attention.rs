@@ -1,7 +1,24 @@
 //! Joint multi-head attention over all frames' tokens (shaders/attention.wgsl), flash style.
 
-use super::u32s;
-use crate::gpu::{Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::u32_of;
+use crate::gpu::{Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/attention.wgsl `Params`.
+    pub struct AttentionParams mirrors "attention"::Params {
+        batch: u32,
+        heads: u32,
+        tokens: u32,
+        /// d^-1/4, applied to q and k each.
+        scale: f32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! { QKV = 1 => qkv, OUT = 2 => out }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "attention", structs: &[AttentionParams::LAYOUT], bindings: binding::ALL };
 
 /// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L).
 pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) -> Result<Tensor, GpuError> {
@@ -11,11 +28,10 @@ pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) ->
     let d = c / heads;
     assert_eq!(d % 4, 0, "{label}: head dim {d} is not a multiple of 4 (the config check rejects such models)");
     let y = rec.alloc(&[b, c, l], label)?;
-    let mut params = u32s(&[b, heads, l]);
-    params.push((1.0 / (d as f32).sqrt().sqrt()).to_bits());
+    let params = AttentionParams { batch: u32_of(b), heads: u32_of(heads), tokens: u32_of(l), scale: 1.0 / (d as f32).sqrt().sqrt() };
     let kernel = Kernel::new("attention", "attention").u32("HEAD_DIM", d as u32).ty("QKV_T", qkv.dtype).ty("OUT_T", y.dtype);
     let groups = [l.div_ceil(64) as u32, heads as u32, b as u32];
-    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(1, qkv), (2, &y)], groups)?);
+    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(binding::QKV, qkv), (binding::OUT, &y)], groups)?);
     Ok(y)
 }
 

@@ -1,7 +1,23 @@
 //! Channel concatenation `cat([h, skip], dim=1)` (shaders/concat.wgsl).
 
-use super::u32s;
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::u32_of;
+use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/concat.wgsl `Params`.
+    pub struct ConcatParams mirrors "concat"::Params {
+        batch: u32,
+        c1: u32,
+        c2: u32,
+        spatial: u32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! { A = 1 => a, B = 2 => b, Y = 3 => y }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "concat", structs: &[ConcatParams::LAYOUT], bindings: binding::ALL };
 
 pub fn concat_channels(rec: &mut Recorder, a: &Tensor, b: &Tensor, label: &str) -> Result<Tensor, GpuError> {
     assert_eq!(a.shape[0], b.shape[0], "{label}: batch");
@@ -10,13 +26,13 @@ pub fn concat_channels(rec: &mut Recorder, a: &Tensor, b: &Tensor, label: &str) 
     shape[1] += b.shape[1];
     let y = rec.alloc(&shape, label)?;
     let spatial: usize = a.shape[2..].iter().product();
-    let params = u32s(&[a.shape[0], a.shape[1], b.shape[1], spatial]);
+    let params = ConcatParams { batch: u32_of(a.shape[0]), c1: u32_of(a.shape[1]), c2: u32_of(b.shape[1]), spatial: u32_of(spatial) };
     rec.push(Dispatch::new(
         rec.gpu,
         &Kernel::new("concat", "concat_channels").ty("A_T", a.dtype).ty("B_T", b.dtype).ty("Y_T", y.dtype),
         label,
         &params,
-        &[(1, a), (2, b), (3, &y)],
+        &[(binding::A, a), (binding::B, b), (binding::Y, &y)],
         grid_1d(y.numel(), 64),
     )?);
     Ok(y)

@@ -2,8 +2,40 @@
 //! attention qkv / proj_out 1x1s, the time-join conv and every VQ conv.
 
 use super::group_norm::group_norm_apply;
-use super::{dims5, u32s};
-use crate::gpu::{grid_1d, DType, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::{dims5, u32_of};
+use crate::gpu::{grid_1d, DType, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/conv.wgsl `Params`.
+    pub struct ConvParams mirrors "conv"::Params {
+        batch: u32,
+        frames: u32,
+        cin: u32,
+        hin: u32,
+        win: u32,
+        cout: u32,
+        hout: u32,
+        wout: u32,
+        /// Zero padding on the top and left.
+        pad: u32,
+        /// cout rounded up to vec4s.
+        cout4: u32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! {
+        X = 1 => x,
+        W = 2 => w,
+        BIAS = 3 => bias,
+        Y = 4 => y,
+        EMB = 5 => emb,
+        RESIDUAL = 6 => residual,
+        NORM = 7 => norm,
+    }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "conv", structs: &[ConvParams::LAYOUT], bindings: binding::ALL };
 
 /// Kernel size, stride and zero padding before (top/left) and after (bottom/right).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -198,11 +230,22 @@ pub fn conv2d_scheduled(
         .ty("X_T", x.dtype)
         .ty("W_T", w.packed.dtype)
         .ty("Y_T", y.dtype);
-    let params = u32s(&[b, t, cin, h, wd, w.cout, ho, wo, geo.pad_before, w.cout.div_ceil(4)]);
-    let mut bindings = vec![(1, x), (2, &w.packed), (3, &w.bias), (4, &y)];
-    bindings.extend(fusion.emb.map(|e| (5, e)));
-    bindings.extend(fusion.residual.map(|r| (6, r)));
-    bindings.extend(fusion.norm.map(|n| (7, n.stats)));
+    let params = ConvParams {
+        batch: u32_of(b),
+        frames: u32_of(t),
+        cin: u32_of(cin),
+        hin: u32_of(h),
+        win: u32_of(wd),
+        cout: u32_of(w.cout),
+        hout: u32_of(ho),
+        wout: u32_of(wo),
+        pad: u32_of(geo.pad_before),
+        cout4: u32_of(w.cout.div_ceil(4)),
+    };
+    let mut bindings = vec![(binding::X, x), (binding::W, &w.packed), (binding::BIAS, &w.bias), (binding::Y, &y)];
+    bindings.extend(fusion.emb.map(|e| (binding::EMB, e)));
+    bindings.extend(fusion.residual.map(|r| (binding::RESIDUAL, r)));
+    bindings.extend(fusion.norm.map(|n| (binding::NORM, n.stats)));
     rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, groups)?);
     Ok(y)
 }

@@ -2,8 +2,35 @@
 //! optionally fused with SiLU. The statistics are an op of their own so that a conv consuming the
 //! normalized activation can normalize on load instead (`conv::InputNorm`).
 
-use super::u32s;
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::u32_of;
+use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/group_norm.wgsl `Params`.
+    pub struct GroupNormParams mirrors "group_norm"::Params {
+        groups: u32,
+        channels: u32,
+        /// Elements per channel of a row (T * H * W).
+        spatial: u32,
+        total: u32,
+        eps: f32,
+        /// First-stage chunks per group.
+        chunks: u32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! {
+        X = 1 => x,
+        PARTIALS = 2 => partials,
+        GAMMA = 3 => gamma,
+        BETA = 4 => beta,
+        NORM = 5 => norm,
+        Y = 6 => y,
+    }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "group_norm", structs: &[GroupNormParams::LAYOUT], bindings: binding::ALL };
 
 pub struct GroupNormWeights {
     pub groups: usize,
@@ -41,10 +68,10 @@ pub fn group_norm_stats(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, l
         &kernel("group_norm_partials"),
         format!("{label}.partials"),
         &params,
-        &[(1, x), (2, &partials)],
+        &[(binding::X, x), (binding::PARTIALS, &partials)],
         grid_1d(groups * chunks, 64),
     )?);
-    let combine = [(2, &partials), (3, &gn.gamma), (4, &gn.beta), (5, &stats)];
+    let combine = [(binding::PARTIALS, &partials), (binding::GAMMA, &gn.gamma), (binding::BETA, &gn.beta), (binding::NORM, &stats)];
     rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &combine, grid_1d(groups, 64))?);
     rec.release(partials);
     Ok(stats)
@@ -58,17 +85,27 @@ pub fn group_norm_apply(rec: &mut Recorder, x: &Tensor, stats: &Tensor, silu: bo
     let params = params(x, 1, 0.0, 1);
     let y = rec.alloc(&x.shape, label)?;
     let kernel = Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu).ty("X_T", x.dtype).ty("Y_T", y.dtype);
-    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(1, x), (5, stats), (6, &y)], grid_1d(x.numel(), 64))?);
+    rec.push(Dispatch::new(
+        rec.gpu,
+        &kernel,
+        label,
+        &params,
+        &[(binding::X, x), (binding::NORM, stats), (binding::Y, &y)],
+        grid_1d(x.numel(), 64),
+    )?);
     Ok(y)
 }
 
-/// shaders/group_norm.wgsl `Params`.
-fn params(x: &Tensor, groups: usize, eps: f32, chunks: usize) -> Vec<u32> {
+fn params(x: &Tensor, groups: usize, eps: f32, chunks: usize) -> GroupNormParams {
     let spatial: usize = x.shape[2..].iter().product();
-    let mut params = u32s(&[groups, x.shape[1], spatial, x.numel()]);
-    params.push(eps.to_bits());
-    params.extend(u32s(&[chunks]));
-    params
+    GroupNormParams {
+        groups: u32_of(groups),
+        channels: u32_of(x.shape[1]),
+        spatial: u32_of(spatial),
+        total: u32_of(x.numel()),
+        eps,
+        chunks: u32_of(chunks),
+    }
 }
 
 /// CPU reference, f64 statistics.

@@ -1,7 +1,24 @@
 //! Small dense layers (shaders/linear.wgsl): the timestep MLP and the ResBlock embedding projections.
 
-use super::u32s;
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::u32_of;
+use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/linear.wgsl `Params`.
+    pub struct LinearParams mirrors "linear"::Params {
+        rows: u32,
+        in_features: u32,
+        out_features: u32,
+        /// Element offset of row 0 in x.
+        x_offset: u32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! { X = 1 => x, W = 2 => w, BIAS = 3 => bias, Y = 4 => y }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "linear", structs: &[LinearParams::LAYOUT], bindings: binding::ALL };
 
 pub struct LinearWeights {
     pub in_features: usize,
@@ -25,8 +42,13 @@ pub fn linear(
     let y = rec.alloc(&[rows, lin.out_features], label)?;
     let kernel =
         Kernel::new("linear", "linear").flag("SILU_INPUT", silu_input).ty("X_T", x.dtype).ty("W_T", lin.weight.dtype).ty("Y_T", y.dtype);
-    let params = u32s(&[rows, lin.in_features, lin.out_features, x_offset]);
-    let bindings = [(1, x), (2, &lin.weight), (3, &lin.bias), (4, &y)];
+    let params = LinearParams {
+        rows: u32_of(rows),
+        in_features: u32_of(lin.in_features),
+        out_features: u32_of(lin.out_features),
+        x_offset: u32_of(x_offset),
+    };
+    let bindings = [(binding::X, x), (binding::W, &lin.weight), (binding::BIAS, &lin.bias), (binding::Y, &y)];
     rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, grid_1d(rows * lin.out_features, 64))?);
     Ok(y)
 }

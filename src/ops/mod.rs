@@ -17,12 +17,28 @@ pub mod temporal;
 #[cfg(test)]
 pub(crate) mod testing;
 
+use crate::gpu::FamilyLayout;
+
 /// `(B, C, T, H, W)` of a 5-D activation.
 pub(crate) fn dims5(shape: &[usize]) -> [usize; 5] {
     assert_eq!(shape.len(), 5, "expected a (B, C, T, H, W) tensor, got {shape:?}");
     [shape[0], shape[1], shape[2], shape[3], shape[4]]
 }
 
-pub(crate) fn u32s(values: &[usize]) -> Vec<u32> {
-    values.iter().map(|&v| u32::try_from(v).expect("size fits u32")).collect()
+/// A size as a kernel parameter.
+pub(crate) fn u32_of(v: usize) -> u32 {
+    u32::try_from(v).expect("size fits u32")
 }
+
+/// Every family's host-side contract (mirrored structs, named bindings), for the reflection test.
+pub const LAYOUTS: &[FamilyLayout] = &[
+    attention::LAYOUT,
+    concat::LAYOUT,
+    conv::LAYOUT,
+    group_norm::LAYOUT,
+    linear::LAYOUT,
+    quantize::LAYOUT,
+    resample::LAYOUT,
+    sampler::LAYOUT,
+    temporal::LAYOUT,
+];

@@ -1,7 +1,25 @@
 //! VQ nearest-codebook quantisation (shaders/quantize.wgsl).
 
-use super::u32s;
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::u32_of;
+use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/quantize.wgsl `Params`.
+    pub struct QuantizeParams mirrors "quantize"::Params {
+        positions: u32,
+        codes: u32,
+        channels: u32,
+        plane: u32,
+        /// 1.0, read at run time so that the compiler cannot fold z + (e - z) into e.
+        one: f32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! { Z = 1 => z, CODEBOOK = 2 => codebook, INDICES = 3 => indices, ZQ = 4 => zq }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "quantize", structs: &[QuantizeParams::LAYOUT], bindings: binding::ALL };
 
 /// Returns (indices [B*h*w] u32, z_q shaped like z) for z (B, C, h, w) and a [codes, C] codebook.
 pub fn quantize(rec: &mut Recorder, z: &Tensor, codebook: &Tensor, label: &str) -> Result<(Tensor, Tensor), GpuError> {
@@ -11,9 +29,14 @@ pub fn quantize(rec: &mut Recorder, z: &Tensor, codebook: &Tensor, label: &str) 
     assert!(c <= 8, "{label}: at most 8 latent channels");
     let indices = rec.alloc_u32(&[b * plane], &format!("{label}.indices"))?;
     let zq = rec.alloc(&z.shape, label)?;
-    let mut params = u32s(&[b * plane, codebook.shape[0], c, plane]);
-    params.push(1.0f32.to_bits());
-    let bindings = [(1, z), (2, codebook), (3, &indices), (4, &zq)];
+    let params = QuantizeParams {
+        positions: u32_of(b * plane),
+        codes: u32_of(codebook.shape[0]),
+        channels: u32_of(c),
+        plane: u32_of(plane),
+        one: 1.0,
+    };
+    let bindings = [(binding::Z, z), (binding::CODEBOOK, codebook), (binding::INDICES, &indices), (binding::ZQ, &zq)];
     rec.push(Dispatch::new(rec.gpu, &Kernel::new("quantize", "quantize"), label, &params, &bindings, grid_1d(b * plane, 64))?);
     Ok((indices, zq))
 }

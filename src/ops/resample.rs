@@ -1,7 +1,22 @@
 //! Per-frame 2x2 average pooling and nearest 2x upsampling (shaders/resample.wgsl).
 
-use super::{dims5, u32s};
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::{dims5, u32_of};
+use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/resample.wgsl `Params`: the input's plane count and size.
+    pub struct ResampleParams mirrors "resample"::Params {
+        planes: u32,
+        hin: u32,
+        win: u32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! { X = 1 => x, Y = 2 => y }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "resample", structs: &[ResampleParams::LAYOUT], bindings: binding::ALL };
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Resample {
@@ -26,13 +41,13 @@ pub fn resample(rec: &mut Recorder, x: &Tensor, mode: Resample, label: &str) -> 
         Resample::AvgPool2x2 => "avg_pool2x2",
         Resample::Nearest2x => "upsample_nearest2x",
     };
-    let params = u32s(&[b * c * t, h, w]);
+    let params = ResampleParams { planes: u32_of(b * c * t), hin: u32_of(h), win: u32_of(w) };
     rec.push(Dispatch::new(
         rec.gpu,
         &Kernel::new("resample", entry).ty("X_T", x.dtype).ty("Y_T", y.dtype),
         label,
         &params,
-        &[(1, x), (2, &y)],
+        &[(binding::X, x), (binding::Y, &y)],
         grid_1d(y.numel(), 64),
     )?);
     Ok(y)

@@ -1,8 +1,63 @@
 //! The per-step kernels around the U-Net (shaders/sampler.wgsl): input assembly and the DDIM update.
-//! `step` is the host-written scalar block (sampler::StepScalars).
+//! `step` is the host-written step buffer: a [`StepScalars`], then the timestep embedding.
 
-use super::u32s;
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::u32_of;
+use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/sampler.wgsl `Params`.
+    pub struct SamplerParams mirrors "sampler"::Params {
+        batch: u32,
+        frames: u32,
+        latent: u32,
+        cond: u32,
+        plane: u32,
+    }
+}
+
+crate::kernel_params! {
+    /// The scalars of one DDIM step as the reference's float32 `torch.full` tensors hold them, and
+    /// the head of the per-step buffer the GPU reads (shaders/sampler.wgsl `Step`); the timestep
+    /// embedding follows at word [`StepScalars::WORDS`]. `sampler::DdimSchedule::step` fills it.
+    pub struct StepScalars mirrors "sampler"::Step {
+        /// The DDPM timestep given to the U-Net.
+        t: f32,
+        sqrt_one_minus_a: f32,
+        sqrt_a: f32,
+        sqrt_a_prev: f32,
+        /// sqrt(1 - a_prev - sigma^2)
+        dir: f32,
+        sigma: f32,
+        /// Iteration number: which noise draw this step adds.
+        index: u32,
+    }
+}
+
+impl StepScalars {
+    /// Words before the timestep embedding in the step buffer.
+    pub const WORDS: usize = std::mem::size_of::<StepScalars>() / 4;
+
+    /// The step buffer's bytes: the header, then `temb`.
+    pub fn with_embedding(&self, temb: &[f32]) -> Vec<u8> {
+        let mut bytes = bytemuck::bytes_of(self).to_vec();
+        bytes.extend_from_slice(bytemuck::cast_slice(temb));
+        bytes
+    }
+
+    /// One element of the update, in the reference's f32 expression order (the CPU reference of
+    /// `ddim_step`).
+    pub fn update(&self, x: f32, eps: f32, z: f32) -> f32 {
+        let x0 = (x - self.sqrt_one_minus_a * eps) / self.sqrt_a;
+        self.sqrt_a_prev * x0 + self.dir * eps + self.sigma * z
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! { STEP = 1 => step, A = 2 => a, B = 3 => b, Y = 4 => y }
+}
+
+pub const LAYOUT: FamilyLayout =
+    FamilyLayout { family: "sampler", structs: &[SamplerParams::LAYOUT, StepScalars::LAYOUT], bindings: binding::ALL };
 
 /// xc (B, latent + cond_ch, T, h, w) from x (B, latent, h, w) and cond (B, T, cond_ch, h, w).
 pub fn assemble_input(rec: &mut Recorder, x: &Tensor, cond: &Tensor, label: &str) -> Result<Tensor, GpuError> {
@@ -10,8 +65,9 @@ pub fn assemble_input(rec: &mut Recorder, x: &Tensor, cond: &Tensor, label: &str
     let (frames, cond_ch) = (cond.shape[1], cond.shape[2]);
     assert_eq!(cond.shape, vec![b, frames, cond_ch, h, w], "{label}: cond");
     let y = rec.alloc(&[b, latent + cond_ch, frames, h, w], label)?;
-    let params = u32s(&[b, frames, latent, cond_ch, h * w]);
-    let bindings = [(2, x), (3, cond), (4, &y)];
+    let params =
+        SamplerParams { batch: u32_of(b), frames: u32_of(frames), latent: u32_of(latent), cond: u32_of(cond_ch), plane: u32_of(h * w) };
+    let bindings = [(binding::A, x), (binding::B, cond), (binding::Y, &y)];
     rec.push(Dispatch::new(
         rec.gpu,
         &Kernel::new("sampler", "assemble_input").ty("A_T", x.dtype).ty("B_T", cond.dtype).ty("Y_T", y.dtype),
@@ -28,8 +84,8 @@ pub fn ddim_step(rec: &mut Recorder, step: &Tensor, x: &Tensor, eps: &Tensor, no
     assert_eq!(x.shape, eps.shape, "{label}: eps");
     assert_eq!(noise.shape[1..], x.shape[..], "{label}: noise {:?} for x {:?}", noise.shape, x.shape);
     let (b, latent) = (x.shape[0], x.shape[1]);
-    let params = u32s(&[b, 1, latent, 0, x.numel() / (b * latent)]);
-    let bindings = [(1, step), (2, eps), (3, noise), (4, x)];
+    let params = SamplerParams { batch: u32_of(b), frames: 1, latent: u32_of(latent), cond: 0, plane: u32_of(x.numel() / (b * latent)) };
+    let bindings = [(binding::STEP, step), (binding::A, eps), (binding::B, noise), (binding::Y, x)];
     rec.push(Dispatch::new(
         rec.gpu,
         &Kernel::new("sampler", "ddim_step").ty("A_T", eps.dtype).ty("B_T", noise.dtype).ty("Y_T", x.dtype),
@@ -65,7 +121,6 @@ mod tests {
     use super::*;
     use crate::gpu::DType;
     use crate::ops::testing::{assert_close, dtypes, gpu, random, stored, upload};
-    use crate::sampler::StepScalars;
 
     /// x, cond and noise are f32 whatever the U-Net's activation type: xc is stored in it, eps read from it.
     #[test]
@@ -84,7 +139,7 @@ mod tests {
         let (et, eps) = upload(&gpu, &random(x.len(), 73), &[b, latent, h, w], dtype).unwrap();
         let noise = random(steps * x.len(), 74);
         let scalars = StepScalars { t: 501.0, sqrt_one_minus_a: 0.9, sqrt_a: 0.43, sqrt_a_prev: 0.45, dir: 0.8, sigma: 0.2, index: 2 };
-        let step = Tensor::from_f32(&gpu, &scalars.to_vec(&[]), &[StepScalars::HEADER], "step").unwrap();
+        let step = Tensor::from_bytes(&gpu, &scalars.with_embedding(&[]), &[StepScalars::WORDS], DType::F32, "step").unwrap();
         let xt = Tensor::from_f32(&gpu, &x, &[b, latent, h, w], "x").unwrap();
         let ct = Tensor::from_f32(&gpu, &cond, &[b, frames, cond_ch, h, w], "cond").unwrap();
         let nt = Tensor::from_f32(&gpu, &noise, &[steps, b, latent, h, w], "noise").unwrap();

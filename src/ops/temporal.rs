@@ -4,8 +4,35 @@
 //! each level from the coarsest up, start the unknown pixels from the coarser solution and relax
 //! them with red-black Gauss-Seidel sweeps).
 
-use super::{dims5, u32s};
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::{dims5, u32_of};
+use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/temporal.wgsl `Params`: one pyramid level (h x w) and the next coarser one (hc x wc).
+    pub struct TemporalParams mirrors "temporal"::Params {
+        rows: u32,
+        frames: u32,
+        h: u32,
+        w: u32,
+        hc: u32,
+        wc: u32,
+        /// The red-black half a relax sweep updates.
+        parity: u32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! {
+        FRAMES = 1 => frames,
+        MASKS = 2 => masks,
+        VALUE = 3 => value,
+        KNOWN = 4 => known,
+        COARSE_VALUE = 5 => coarse_value,
+        COARSE_KNOWN = 6 => coarse_known,
+    }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "temporal", structs: &[TemporalParams::LAYOUT], bindings: binding::ALL };
 
 /// What a pyramid level holds where no frame of the row shows anything.
 pub const UNSEEN: f32 = 127.5;
@@ -21,8 +48,16 @@ pub fn pyramid(h: usize, w: usize) -> Vec<(usize, usize)> {
     levels
 }
 
-fn params(rows: usize, frames: usize, (h, w): (usize, usize), (hc, wc): (usize, usize), parity: usize) -> Vec<u32> {
-    u32s(&[rows, frames, h, w, hc, wc, parity])
+fn params(rows: usize, frames: usize, (h, w): (usize, usize), (hc, wc): (usize, usize), parity: usize) -> TemporalParams {
+    TemporalParams {
+        rows: u32_of(rows),
+        frames: u32_of(frames),
+        h: u32_of(h),
+        w: u32_of(w),
+        hc: u32_of(hc),
+        wc: u32_of(wc),
+        parity: u32_of(parity),
+    }
 }
 
 /// Records the fill of each row's target: `frames` (rows, T, 3, H, W) in any value range and
@@ -42,11 +77,12 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
         knowns.push(rec.alloc(&[rows, lh, lw], &format!("{label}.known{l}"))?);
     }
     let p = params(rows, t, (h, w), (h, w), 0);
-    let bindings = [(1, frames), (2, masks), (3, &values[0]), (4, &knowns[0])];
+    use binding::{COARSE_KNOWN, COARSE_VALUE, FRAMES, KNOWN, MASKS, VALUE};
+    let bindings = [(FRAMES, frames), (MASKS, masks), (VALUE, &values[0]), (KNOWN, &knowns[0])];
     rec.push(Dispatch::new(rec.gpu, &kernel("copy_visible"), format!("{label}.copy"), &p, &bindings, grid_1d(rows * h * w, 64))?);
     for l in 0..levels.len() - 1 {
         let (fine, coarse) = (levels[l], levels[l + 1]);
-        let bindings = [(3, &values[l]), (4, &knowns[l]), (5, &values[l + 1]), (6, &knowns[l + 1])];
+        let bindings = [(VALUE, &values[l]), (KNOWN, &knowns[l]), (COARSE_VALUE, &values[l + 1]), (COARSE_KNOWN, &knowns[l + 1])];
         let p = params(rows, t, fine, coarse, 0);
         rec.push(Dispatch::new(
             rec.gpu,
@@ -61,7 +97,7 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
         let size = levels[l];
         let threads = grid_1d(rows * size.0 * size.1, 64);
         if l + 1 < levels.len() {
-            let bindings = [(3, &values[l]), (4, &knowns[l]), (5, &values[l + 1])];
+            let bindings = [(VALUE, &values[l]), (KNOWN, &knowns[l]), (COARSE_VALUE, &values[l + 1])];
             let p = params(rows, t, size, levels[l + 1], 0);
             rec.push(Dispatch::new(rec.gpu, &kernel("push"), format!("{label}.push{l}"), &p, &bindings, threads)?);
         }
@@ -72,7 +108,7 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
                 &kernel("relax"),
                 format!("{label}.relax{l}"),
                 &p,
-                &[(3, &values[l]), (4, &knowns[l])],
+                &[(VALUE, &values[l]), (KNOWN, &knowns[l])],
                 threads,
             )?);
         }

@@ -22,6 +22,10 @@ pub enum EngineError {
     Config(#[from] crate::model::config::ConfigError),
     #[error("{0}")]
     Input(String),
+    #[error(transparent)]
+    Schedule(#[from] crate::sampler::ScheduleError),
+    #[error(transparent)]
+    Sampler(#[from] crate::sampler::SamplerError),
 }
 
 /// Key prefixes of the LatentDiffusion state dict (VIDM-SPEC §7.2).
@@ -336,7 +340,7 @@ impl Engine {
     }
 
     pub fn schedule(&self, steps: usize, eta: f64) -> Result<DdimSchedule, EngineError> {
-        DdimSchedule::new(&self.alphas_cumprod, steps, eta).map_err(EngineError::Input)
+        Ok(DdimSchedule::new(&self.alphas_cumprod, steps, eta)?)
     }
 
     /// cond (T, embed + 1, h, w) of one row: [enc_f, mask_f[::4, ::4]] per frame in `order`.
@@ -407,7 +411,7 @@ impl Engine {
             let sampler = self.sampler(batch, schedule.len())?;
             let part =
                 NoiseInput::Given { x_t: rows_of(&x_t, 1, rows, first, batch)?, noise: rows_of(&z, schedule.len(), rows, first, batch)? };
-            sampler.prepare(&conds[first..first + batch].concat(), part).map_err(EngineError::Input)?;
+            sampler.prepare(&conds[first..first + batch].concat(), part)?;
             let done = first / chunk * schedule.len();
             latents.extend(sampler.run(&schedule, &mut |i| progress(done + i))?);
         }

@@ -8,6 +8,15 @@ use crate::model::weights::DeviceWeights;
 use crate::ops::sampler::{assemble_input, ddim_step};
 use std::sync::Arc;
 
+/// What `DdimSampler::prepare` rejects: inputs of another batch, size or step count.
+#[derive(Debug, thiserror::Error)]
+pub enum SamplerError {
+    #[error("cond has {got} values, the sampler expects {shape:?} ({want} values)")]
+    Cond { got: usize, want: usize, shape: Vec<usize> },
+    #[error("noise needs x_T of {x_shape:?} and noise of {noise_shape:?} ({want_x} and {want_noise} values), got {got_x} and {got_noise}")]
+    Noise { x_shape: Vec<usize>, noise_shape: Vec<usize>, want_x: usize, want_noise: usize, got_x: usize, got_noise: usize },
+}
+
 /// Where x_T and the per-step noise come from.
 pub enum NoiseInput {
     /// Drawn from `rng::Normal`: x_T first, then one (B, C, h, w) draw per step.
@@ -66,12 +75,12 @@ impl DdimSampler {
         if tap_every_op {
             rec = rec.tapping_every_op();
         }
-        let step = Tensor::zeros(gpu, &[StepScalars::HEADER + temb_dim], "step")?;
+        let step = Tensor::zeros(gpu, &[StepScalars::WORDS + temb_dim], "step")?;
         let x = Tensor::zeros(gpu, &[batch, c, h, h], "x")?;
         let cond = Tensor::zeros(gpu, &[batch, cfg.frames, cond_ch, h, h], "cond")?;
         let noise = Tensor::zeros(gpu, &[steps, batch, c, h, h], "noise")?;
         let xc = assemble_input(&mut rec, &x, &cond, "xc")?;
-        let eps = unet.forward(&mut rec, weights, &step, StepScalars::HEADER, &xc)?;
+        let eps = unet.forward(&mut rec, weights, &step, StepScalars::WORDS, &xc)?;
         rec.release(xc);
         ddim_step(&mut rec, &step, &x, &eps, &noise, "ddim_step")?;
         let activation_bytes = rec.allocated_bytes() + [&step, &x, &cond, &noise].iter().map(|t| t.bytes()).sum::<u64>();
@@ -106,22 +115,21 @@ impl DdimSampler {
     }
 
     /// Sets the conditioning (B, T, cond_ch, h, w) and x; draws or checks the noise.
-    pub fn prepare(&self, cond: &[f32], noise: NoiseInput) -> Result<(), String> {
+    pub fn prepare(&self, cond: &[f32], noise: NoiseInput) -> Result<(), SamplerError> {
         if cond.len() != self.cond.numel() {
-            return Err(format!("cond has {} values, the sampler expects {:?}", cond.len(), self.cond.shape));
+            return Err(SamplerError::Cond { got: cond.len(), want: self.cond.numel(), shape: self.cond.shape.clone() });
         }
         let n = self.batch * self.row_len();
         let (x_t, z) = noise.draws(n, self.steps);
         if x_t.len() != n || z.len() != self.steps * n {
-            return Err(format!(
-                "noise needs x_T of {:?} and noise of {:?} ({} and {} values), got {} and {}",
-                self.x.shape,
-                self.noise.shape,
-                n,
-                self.steps * n,
-                x_t.len(),
-                z.len()
-            ));
+            return Err(SamplerError::Noise {
+                x_shape: self.x.shape.clone(),
+                noise_shape: self.noise.shape.clone(),
+                want_x: n,
+                want_noise: self.steps * n,
+                got_x: x_t.len(),
+                got_noise: z.len(),
+            });
         }
         self.cond.write_f32(&self.gpu, cond);
         self.x.write_f32(&self.gpu, &x_t);
@@ -131,7 +139,7 @@ impl DdimSampler {
 
     /// Runs one recorded step with the given scalars (one submit).
     pub fn step(&self, scalars: &StepScalars) {
-        self.step.write_f32(&self.gpu, &scalars.to_vec(&timestep_embedding(scalars.t, self.temb_dim)));
+        self.step.write_bytes(&self.gpu, &scalars.with_embedding(&timestep_embedding(scalars.t, self.temb_dim)));
         Program::submit(&self.gpu, &[&self.program]);
     }
 

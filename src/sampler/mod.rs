@@ -3,5 +3,5 @@
 pub mod ddim;
 pub mod schedule;
 
-pub use ddim::{DdimSampler, NoiseInput};
-pub use schedule::{linear_alphas_cumprod, DdimSchedule, StepScalars};
+pub use ddim::{DdimSampler, NoiseInput, SamplerError};
+pub use schedule::{linear_alphas_cumprod, DdimSchedule, ScheduleError, StepScalars};

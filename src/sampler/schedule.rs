@@ -1,37 +1,12 @@
 //! The DDIM schedule as the demo runs it (VIDM-SPEC §5.3-5.4, LDM `make_ddim_*`).
 
-/// The scalars of one DDIM step, as the reference's float32 `torch.full` tensors hold them, and as
-/// the GPU reads them from the step buffer (shaders/sampler.wgsl `STEP_*`), followed by the
-/// timestep embedding of `t`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct StepScalars {
-    /// The DDPM timestep given to the U-Net.
-    pub t: f32,
-    pub sqrt_one_minus_a: f32,
-    pub sqrt_a: f32,
-    pub sqrt_a_prev: f32,
-    /// sqrt(1 - a_prev - sigma^2)
-    pub dir: f32,
-    pub sigma: f32,
-    /// Iteration number: which noise draw this step adds.
-    pub index: u32,
-}
+/// A step's scalars: one definition, the GPU layout of the step buffer (`ops::sampler`).
+pub use crate::ops::sampler::StepScalars;
 
-impl StepScalars {
-    /// Words before the timestep embedding in the step buffer.
-    pub const HEADER: usize = 8;
-
-    pub fn to_vec(&self, temb: &[f32]) -> Vec<f32> {
-        let mut v = vec![self.t, self.sqrt_one_minus_a, self.sqrt_a, self.sqrt_a_prev, self.dir, self.sigma, self.index as f32, 0.0];
-        v.extend_from_slice(temb);
-        v
-    }
-
-    /// One element of the update, in the reference's f32 expression order.
-    pub fn update(&self, x: f32, eps: f32, z: f32) -> f32 {
-        let x0 = (x - self.sqrt_one_minus_a * eps) / self.sqrt_a;
-        self.sqrt_a_prev * x0 + self.dir * eps + self.sigma * z
-    }
+#[derive(Debug, thiserror::Error)]
+pub enum ScheduleError {
+    #[error("DDIM steps must be in 1..={total} (the model's timesteps), got {steps}")]
+    Steps { steps: usize, total: usize },
 }
 
 #[derive(Clone, Debug)]
@@ -45,10 +20,10 @@ pub struct DdimSchedule {
 
 impl DdimSchedule {
     /// From the float32 ᾱ buffer (the checkpoint's `alphas_cumprod`, or `linear_alphas_cumprod`).
-    pub fn new(alphas_cumprod: &[f32], steps: usize, eta: f64) -> Result<DdimSchedule, String> {
+    pub fn new(alphas_cumprod: &[f32], steps: usize, eta: f64) -> Result<DdimSchedule, ScheduleError> {
         let total = alphas_cumprod.len();
         if steps == 0 || steps > total {
-            return Err(format!("DDIM steps must be in 1..={total}, got {steps}"));
+            return Err(ScheduleError::Steps { steps, total });
         }
         let stride = total / steps;
         let timesteps: Vec<u32> = (0..total).step_by(stride).map(|t| t as u32 + 1).filter(|&t| (t as usize) < total).collect();
