@@ -444,7 +444,7 @@ impl Kernel {
                 concat_channels(&mut rec, &at, &bt, "concat")?;
             }
         }
-        Ok(rec.finish().0)
+        Ok(rec.finish()?.0)
     }
 }
 

@@ -108,10 +108,22 @@ enum Command {
     /// Time the kernels at the model's shapes and whole U-Net evaluations (FLOPs, bytes, the
     /// adapter's best GEMM rate); see BENCHMARKS.md.
     Bench(vidm::bench::BenchOptions),
-    /// Print the adapter the engine would use, its features and limits.
+    /// Print the adapter the engine would use, its features and limits; with --plan, the
+    /// activation memory plan of each model part (recorded without weights).
     Info {
         #[arg(long)]
         adapter: Option<String>,
+        /// Print the memory plan of the encoder, the decoder and one DDIM step.
+        #[arg(long)]
+        plan: bool,
+        /// With --plan: a preset (tiny, medium, full) or a config YAML.
+        #[arg(long, default_value = "full")]
+        config: String,
+        /// With --plan: rows per DDIM step.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
+        #[arg(long, value_enum, default_value = "f32")]
+        precision: Precision,
     },
     /// Inpaint the masked agent out of a clip's target frame(s).
     ///
@@ -590,9 +602,17 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
         Command::Bench(opts) => Ok(vidm::bench::main(&opts)?),
-        Command::Info { adapter } => {
+        Command::Info { adapter, plan: false, .. } => {
             let device = Device::new(&AdapterRequest::from_arg_or_env(adapter))?;
             print!("{}", device.report());
+            Ok(())
+        }
+        Command::Info { adapter, plan: true, config, batch, precision } => {
+            let cfg =
+                if Path::new(&config).is_file() { ModelConfig::from_file(Path::new(&config))? } else { ModelConfig::preset(&config)? };
+            let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
+            println!("{config} on {}", gpu.device.describe());
+            print!("{}", vidm::pipeline::plan::PartPlans::record(&gpu, &cfg, batch, precision)?.report());
             Ok(())
         }
         Command::Inpaint {

@@ -169,3 +169,16 @@ fn no_adapter_says_how_to_install_one() {
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && log.contains("mesa-vulkan-drivers"), "{log}");
 }
+
+#[test]
+fn info_prints_each_parts_memory_plan_on_one_screen() {
+    let (ok, out) = vidm(&["info", "--plan", "--config", "tiny"]);
+    assert!(ok, "{out}");
+    for part in ["encoder", "decoder", "DDIM step"] {
+        let line = out.lines().find(|l| l.trim_start().starts_with(part)).unwrap_or_else(|| panic!("no {part} line: {out}"));
+        assert!(line.contains("dispatches") && line.contains("MB planned") && line.contains("MB peak live"), "{line}");
+    }
+    assert!(out.lines().count() <= 24, "one screen: {out}");
+    let (ok, out) = vidm(&["info", "--plan", "--config", "nope"]);
+    assert!(!ok && out.contains("unknown preset 'nope'"), "{out}");
+}

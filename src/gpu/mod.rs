@@ -4,13 +4,15 @@
 mod device;
 mod kernel;
 mod params;
+mod plan;
 mod program;
 mod tensor;
 
 pub use device::{AdapterRequest, Device};
 pub use kernel::{Define, Kernel, KernelCache, SHADER_FAMILIES};
 pub use params::{FamilyLayout, Field, KernelParams, StructLayout, WgslScalar};
-pub use program::{grid_1d, Dispatch, Program, Recorder};
+pub use plan::{Lifetime, MemoryPlan};
+pub use program::{grid_1d, Op, Program, Recorder, Recording};
 pub use tensor::{DType, Tensor};
 
 use std::sync::Arc;
@@ -27,6 +29,11 @@ pub enum GpuError {
     Limit { what: String, needed: u64, allowed: u64 },
     #[error("reading back a buffer failed: {0}")]
     Readback(String),
+    /// The memory planner's invariant failed (a planner bug, caught before any buffer exists).
+    #[error("memory plan: {first} and {second} share pool buffer {buffer} while both are live")]
+    Aliased { first: String, second: String, buffer: usize },
+    #[error("memory plan: {tensor} ({bytes} B) is in pool buffer {buffer} of {size} B")]
+    Undersized { tensor: String, bytes: u64, buffer: usize, size: u64 },
 }
 
 /// The device plus the per-device caches every op draws on.

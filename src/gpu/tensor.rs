@@ -3,14 +3,49 @@
 
 use super::{Gpu, GpuError};
 use std::borrow::Cow;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use wgpu::util::DeviceExt;
 
+/// A tensor: storage plus shape. Clones and reshapes share the storage.
 #[derive(Clone)]
 pub struct Tensor {
-    pub(crate) buffer: Arc<wgpu::Buffer>,
+    pub(crate) storage: Arc<Storage>,
     pub shape: Vec<usize>,
     pub dtype: DType,
+}
+
+/// Where a tensor's bytes live: a buffer of its own from creation on, or (an activation) the pool
+/// buffer the recorder's plan assigns when the recording finishes, or never (a placeholder, for
+/// planning a recording without allocating it).
+#[derive(Default)]
+pub(crate) struct Storage {
+    buffer: OnceLock<Arc<wgpu::Buffer>>,
+}
+
+impl Storage {
+    fn of(buffer: Arc<wgpu::Buffer>) -> Arc<Storage> {
+        Arc::new(Storage { buffer: OnceLock::from(buffer) })
+    }
+
+    pub(crate) fn get(&self) -> &Arc<wgpu::Buffer> {
+        self.buffer.get().expect("tensor without storage: an activation used before its recorder finished, or a placeholder")
+    }
+
+    /// Gives an activation its planned buffer (once).
+    pub(crate) fn assign(&self, buffer: Arc<wgpu::Buffer>) {
+        assert!(self.buffer.set(buffer).is_ok(), "an activation is planned twice");
+    }
+}
+
+/// A storage buffer of `bytes` (at least 4).
+pub(crate) fn storage_buffer(gpu: &Gpu, bytes: u64, label: &str) -> Result<Arc<wgpu::Buffer>, GpuError> {
+    gpu.check_binding(label, bytes)?;
+    Ok(Arc::new(gpu.wgpu().create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes.max(4),
+        usage: STORAGE,
+        mapped_at_creation: false,
+    })))
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -73,31 +108,39 @@ impl Tensor {
     /// Same storage, new shape of the same element count.
     pub fn reshape(&self, shape: &[usize]) -> Tensor {
         assert_eq!(shape.iter().product::<usize>(), self.numel(), "reshape {:?} -> {shape:?}", self.shape);
-        Tensor { buffer: self.buffer.clone(), shape: shape.to_vec(), dtype: self.dtype }
+        Tensor { storage: self.storage.clone(), shape: shape.to_vec(), dtype: self.dtype }
+    }
+
+    pub(crate) fn buffer(&self) -> &wgpu::Buffer {
+        self.storage.get()
+    }
+
+    /// A tensor whose storage is assigned later (a recorder's activation).
+    pub(crate) fn unplanned(shape: &[usize], dtype: DType) -> Tensor {
+        Tensor { storage: Arc::default(), shape: shape.to_vec(), dtype }
+    }
+
+    /// A tensor that never gets storage: binds in a recording that is only planned
+    /// (`Recorder::finish_plan`), e.g. weights and inputs of a memory plan made without uploading them.
+    pub fn placeholder(shape: &[usize], dtype: DType) -> Tensor {
+        Tensor::unplanned(shape, dtype)
+    }
+
+    pub(crate) fn wrapping(buffer: Arc<wgpu::Buffer>, shape: &[usize], dtype: DType) -> Tensor {
+        Tensor { storage: Storage::of(buffer), shape: shape.to_vec(), dtype }
     }
 
     pub(crate) fn binding(&self) -> wgpu::BindingResource<'_> {
         wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-            buffer: &self.buffer,
+            buffer: self.buffer(),
             offset: 0,
             size: wgpu::BufferSize::new(self.bytes().max(4)),
         })
     }
 
-    /// A zeroed tensor of `shape` in a buffer of at least `bytes`.
-    pub(crate) fn with_capacity(gpu: &Gpu, shape: &[usize], dtype: DType, bytes: u64, label: &str) -> Result<Tensor, GpuError> {
-        gpu.check_binding(label, bytes)?;
-        let buffer = gpu.wgpu().create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
-            size: bytes.max(4),
-            usage: STORAGE,
-            mapped_at_creation: false,
-        });
-        Ok(Tensor { buffer: Arc::new(buffer), shape: shape.to_vec(), dtype })
-    }
-
     pub fn zeros(gpu: &Gpu, shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
-        Tensor::with_capacity(gpu, shape, DType::F32, DType::F32.padded_bytes(shape.iter().product()), label)
+        let buffer = storage_buffer(gpu, DType::F32.padded_bytes(shape.iter().product()), label)?;
+        Ok(Tensor::wrapping(buffer, shape, DType::F32))
     }
 
     pub fn from_f32(gpu: &Gpu, data: &[f32], shape: &[usize], label: &str) -> Result<Tensor, GpuError> {
@@ -120,19 +163,19 @@ impl Tensor {
         gpu.check_binding(label, bytes.len() as u64)?;
         let contents: &[u8] = if bytes.is_empty() { &[0; 4] } else { bytes };
         let buffer = gpu.wgpu().create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents, usage: STORAGE });
-        Ok(Tensor { buffer: Arc::new(buffer), shape: shape.to_vec(), dtype })
+        Ok(Tensor::wrapping(Arc::new(buffer), shape, dtype))
     }
 
     /// Overwrites the tensor's contents (queued; takes effect at the next submit).
     pub fn write_f32(&self, gpu: &Gpu, data: &[f32]) {
         assert_eq!(data.len(), self.numel(), "write of {} values into {:?}", data.len(), self.shape);
-        gpu.queue().write_buffer(&self.buffer, 0, &f32_bytes(data, self.dtype));
+        gpu.queue().write_buffer(self.buffer(), 0, &f32_bytes(data, self.dtype));
     }
 
     /// Overwrites the tensor's storage with `bytes` as they are (a host-written struct).
     pub fn write_bytes(&self, gpu: &Gpu, bytes: &[u8]) {
         assert_eq!(bytes.len() as u64, self.bytes(), "write of {} bytes into {:?} {:?}", bytes.len(), self.dtype, self.shape);
-        gpu.queue().write_buffer(&self.buffer, 0, bytes);
+        gpu.queue().write_buffer(self.buffer(), 0, bytes);
     }
 
     /// The values as f32 (f16 widened exactly).
@@ -158,7 +201,7 @@ impl Tensor {
             mapped_at_creation: false,
         });
         let mut encoder = gpu.wgpu().create_command_encoder(&Default::default());
-        encoder.copy_buffer_to_buffer(&self.buffer, 0, &staging, 0, size);
+        encoder.copy_buffer_to_buffer(self.buffer(), 0, &staging, 0, size);
         gpu.queue().submit([encoder.finish()]);
         let slice = staging.slice(..size);
         let (tx, rx) = std::sync::mpsc::channel();

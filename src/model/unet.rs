@@ -51,30 +51,21 @@ impl ResBlock {
                     ConvFusion { emb: Some(&e), ..ConvFusion::with_norm(&stats, true, &in_norm) },
                     &in_conv,
                 )?;
-                rec.release(stats);
                 (h, x)
             }
             Some(mode) => {
                 // Resample after GN+SiLU on the main path, and the raw input on the skip path.
                 let n = self.in_norm.forward(rec, w, &x, true, &in_norm)?;
                 let nr = resample(rec, &n, mode, &format!("{label}.h_resample"))?;
-                rec.release(n);
                 let xr = resample(rec, &x, mode, &format!("{label}.x_resample"))?;
-                rec.release(x);
                 let h = self.in_conv.forward_fused(rec, w, &nr, ConvFusion { emb: Some(&e), ..ConvFusion::default() }, &in_conv)?;
-                rec.release(nr);
                 (h, xr)
             }
         };
-        rec.release(e);
         let out_norm = format!("{label}.out_layers.1");
         let stats = self.out_norm.stats(rec, w, &h, &out_norm)?;
         let skip = match &self.skip {
-            Some(conv) => {
-                let s = conv.forward(rec, w, &x, &format!("{label}.skip_connection"))?;
-                rec.release(x);
-                s
-            }
+            Some(conv) => conv.forward(rec, w, &x, &format!("{label}.skip_connection"))?,
             None => x,
         };
         let out = self.out_conv.forward_fused(
@@ -84,9 +75,6 @@ impl ResBlock {
             ConvFusion { residual: Some(&skip), ..ConvFusion::with_norm(&stats, true, &out_norm) },
             label,
         )?;
-        rec.release(h);
-        rec.release(stats);
-        rec.release(skip);
         Ok(out)
     }
 }
@@ -118,9 +106,7 @@ impl AttentionBlock {
         let norm = format!("{label}.norm");
         let stats = self.norm.stats(rec, w, &tokens, &norm)?;
         let qkv = self.qkv.forward_fused(rec, w, &tokens, ConvFusion::with_norm(&stats, false, &norm), &format!("{label}.qkv"))?;
-        rec.release(stats);
         let a = attention(rec, &qkv.reshape(&[b, 3 * c, l]), self.heads, &format!("{label}.attention"))?;
-        rec.release(qkv);
         let out = self.proj_out.forward_fused(
             rec,
             w,
@@ -128,8 +114,6 @@ impl AttentionBlock {
             ConvFusion { residual: Some(&tokens), ..ConvFusion::default() },
             label,
         )?;
-        rec.release(a);
-        rec.release(x);
         Ok(out.reshape(&shape))
     }
 }
@@ -271,7 +255,6 @@ impl UNet {
     ) -> Result<Tensor, GpuError> {
         let t1 = self.time_embed[0].forward(rec, w, temb, temb_offset, false, "time_embed.0")?;
         let emb = self.time_embed[1].forward(rec, w, &t1, 0, true, "time_embed")?;
-        rec.release(t1);
         rec.tap("time_embed", &emb);
 
         let h0 = self.input_conv.forward(rec, w, xc, "input_blocks.0")?;
@@ -286,21 +269,15 @@ impl UNet {
         for (k, block) in self.output_blocks.iter().enumerate() {
             let skip = skips.pop().expect("skip stack matches the blocks");
             let cat = concat_channels(rec, &h, &skip, &format!("output_blocks.{k}.cat"))?;
-            rec.release(h);
-            rec.release(skip);
             h = self.run_block(rec, w, block, cat, &emb, &format!("output_blocks.{k}"))?;
         }
-        rec.release(emb);
 
         let [b, c, t, hh, ww] = crate::ops::dims5(&h.shape);
         let n = self.out_norm.forward(rec, w, &h, true, "out.1")?;
-        rec.release(h);
         rec.tap("out.1", &n);
         let joined = self.out_join.forward(rec, w, &n.reshape(&[b, c * t, 1, hh, ww]), "out.2")?;
-        rec.release(n);
         rec.tap("out.2", &joined);
         let eps = self.out_conv.forward(rec, w, &joined, "out.4")?;
-        rec.release(joined);
         rec.tap("out.4", &eps);
         Ok(eps.reshape(&[b, self.cfg.out_channels, hh, ww]))
     }

@@ -36,15 +36,10 @@ impl ResnetBlock {
         let norm1 = format!("{label}.norm1");
         let stats = self.norm1.stats(rec, w, &x, &norm1)?;
         let h = self.conv1.forward_fused(rec, w, &x, ConvFusion::with_norm(&stats, true, &norm1), &format!("{label}.conv1"))?;
-        rec.release(stats);
         let norm2 = format!("{label}.norm2");
         let stats = self.norm2.stats(rec, w, &h, &norm2)?;
         let skip = match &self.nin_shortcut {
-            Some(c) => {
-                let s = c.forward(rec, w, &x, &format!("{label}.nin_shortcut"))?;
-                rec.release(x);
-                s
-            }
+            Some(c) => c.forward(rec, w, &x, &format!("{label}.nin_shortcut"))?,
             None => x,
         };
         let out = self.conv2.forward_fused(
@@ -54,9 +49,6 @@ impl ResnetBlock {
             ConvFusion { residual: Some(&skip), ..ConvFusion::with_norm(&stats, true, &norm2) },
             label,
         )?;
-        rec.release(h);
-        rec.release(stats);
-        rec.release(skip);
         rec.tap(label, &out);
         Ok(out)
     }
@@ -117,7 +109,6 @@ impl Encoder {
             if let Some(conv) = downsample {
                 let label = format!("encoder.down.{i}.downsample");
                 let d = conv.forward(rec, w, &h, &label)?;
-                rec.release(h);
                 rec.tap(&label, &d);
                 h = d;
             }
@@ -126,11 +117,8 @@ impl Encoder {
         h = self.mid[1].forward(rec, w, h, "encoder.mid.block_2")?;
         let stats = self.norm_out.stats(rec, w, &h, "encoder.norm_out")?;
         let z = self.conv_out.forward_fused(rec, w, &h, ConvFusion::with_norm(&stats, true, "encoder.norm_out"), "encoder")?;
-        rec.release(h);
-        rec.release(stats);
         rec.tap("encoder", &z);
         let q = self.quant_conv.forward(rec, w, &z, "quant_conv")?;
-        rec.release(z);
         rec.tap("quant_conv", &q);
         Ok(q)
     }
@@ -190,7 +178,6 @@ impl Decoder {
         let p = self.post_quant_conv.forward(rec, w, &zq, "post_quant_conv")?;
         rec.tap("post_quant_conv", &p);
         let mut h = self.conv_in.forward(rec, w, &p, "decoder.conv_in")?;
-        rec.release(p);
         rec.tap("decoder.conv_in", &h);
         h = self.mid[0].forward(rec, w, h, "decoder.mid.block_1")?;
         h = self.mid[1].forward(rec, w, h, "decoder.mid.block_2")?;
@@ -201,17 +188,13 @@ impl Decoder {
             if let Some(conv) = upsample {
                 let label = format!("decoder.up.{i}.upsample");
                 let u = resample(rec, &h, Resample::Nearest2x, &format!("{label}.nearest"))?;
-                rec.release(h);
                 let c = conv.forward(rec, w, &u, &label)?;
-                rec.release(u);
                 rec.tap(&label, &c);
                 h = c;
             }
         }
         let stats = self.norm_out.stats(rec, w, &h, "decoder.norm_out")?;
         let img = self.conv_out.forward_fused(rec, w, &h, ConvFusion::with_norm(&stats, true, "decoder.norm_out"), "decoder")?;
-        rec.release(h);
-        rec.release(stats);
         rec.tap("decoder", &img);
         Ok((indices, img))
     }

@@ -200,6 +200,16 @@ pub struct Param {
     pub layout: Layout,
 }
 
+impl Param {
+    /// The shape the device stores: conv weights repacked [cin * k * k, cout rounded up to 4].
+    pub fn device_shape(&self) -> Vec<usize> {
+        match self.layout {
+            Layout::Plain => self.shape.clone(),
+            Layout::Conv { cout, cin, k } => vec![cin * k * k, cout.div_ceil(4) * 4],
+        }
+    }
+}
+
 #[derive(Clone)]
 enum Naming {
     Plain,
@@ -332,14 +342,19 @@ impl DeviceWeights {
             let tensor = match p.layout {
                 Layout::Plain => Tensor::from_f32_as(rec.gpu, &data, &p.shape, dtype_of(p), &p.key)?,
                 Layout::Conv { cout, cin, k } => {
-                    let packed = pack_weight(&data, cout, cin, k);
-                    Tensor::from_f32_as(rec.gpu, &packed, &[cin * k * k, cout.div_ceil(4) * 4], dtype_of(p), &p.key)?
+                    Tensor::from_f32_as(rec.gpu, &pack_weight(&data, cout, cin, k), &p.device_shape(), dtype_of(p), &p.key)?
                 }
             };
             tensors.insert(p.key.clone(), tensor);
             progress(i + 1, params.len());
         }
         Ok(DeviceWeights { tensors })
+    }
+
+    /// Every param as a storage-less placeholder: for memory plans and costs of a model whose
+    /// weights are not uploaded (`Recorder::finish_plan`).
+    pub fn placeholders(params: &[Param], dtype_of: &dyn Fn(&Param) -> DType) -> DeviceWeights {
+        DeviceWeights { tensors: params.iter().map(|p| (p.key.clone(), Tensor::placeholder(&p.device_shape(), dtype_of(p)))).collect() }
     }
 
     pub fn get(&self, p: &Param) -> &Tensor {

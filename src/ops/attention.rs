@@ -1,7 +1,7 @@
 //! Joint multi-head attention over all frames' tokens (shaders/attention.wgsl), flash style.
 
 use super::u32_of;
-use crate::gpu::{Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/attention.wgsl `Params`.
@@ -31,7 +31,7 @@ pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) ->
     let params = AttentionParams { batch: u32_of(b), heads: u32_of(heads), tokens: u32_of(l), scale: 1.0 / (d as f32).sqrt().sqrt() };
     let kernel = Kernel::new("attention", "attention").u32("HEAD_DIM", d as u32).ty("QKV_T", qkv.dtype).ty("OUT_T", y.dtype);
     let groups = [l.div_ceil(64) as u32, heads as u32, b as u32];
-    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(binding::QKV, qkv), (binding::OUT, &y)], groups)?);
+    rec.dispatch(&kernel, label, &params, &[(binding::QKV, qkv), (binding::OUT, &y)], groups)?;
     Ok(y)
 }
 
@@ -75,7 +75,7 @@ mod tests {
                 let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
                 let (t, qkv) = upload(&gpu, &qkv, &[b, 3 * c, l], dtype).unwrap();
                 let y = attention(&mut rec, &t, heads, "attn").unwrap();
-                rec.finish().0.run(&gpu).unwrap();
+                rec.finish().unwrap().0.run(&gpu).unwrap();
                 let want = attention_ref(&qkv, b, heads, l);
                 let (atol, rtol) = tolerance(dtype, (2e-5, 1e-4));
                 assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("attention {dtype:?} b{b} h{heads} d{d} l{l}"));

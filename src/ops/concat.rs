@@ -1,7 +1,7 @@
 //! Channel concatenation `cat([h, skip], dim=1)` (shaders/concat.wgsl).
 
 use super::u32_of;
-use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/concat.wgsl `Params`.
@@ -27,14 +27,13 @@ pub fn concat_channels(rec: &mut Recorder, a: &Tensor, b: &Tensor, label: &str) 
     let y = rec.alloc(&shape, label)?;
     let spatial: usize = a.shape[2..].iter().product();
     let params = ConcatParams { batch: u32_of(a.shape[0]), c1: u32_of(a.shape[1]), c2: u32_of(b.shape[1]), spatial: u32_of(spatial) };
-    rec.push(Dispatch::new(
-        rec.gpu,
+    rec.dispatch(
         &Kernel::new("concat", "concat_channels").ty("A_T", a.dtype).ty("B_T", b.dtype).ty("Y_T", y.dtype),
         label,
         &params,
         &[(binding::A, a), (binding::B, b), (binding::Y, &y)],
         grid_1d(y.numel(), 64),
-    )?);
+    )?;
     Ok(y)
 }
 
@@ -57,7 +56,7 @@ mod tests {
             let (at, a) = upload(&gpu, &random(sa.iter().product(), 41), &sa, dtype).unwrap();
             let (bt, b) = upload(&gpu, &random(sb.iter().product(), 42), &sb, dtype).unwrap();
             let y = concat_channels(&mut rec, &at, &bt, "cat").unwrap();
-            rec.finish().0.run(&gpu).unwrap();
+            rec.finish().unwrap().0.run(&gpu).unwrap();
             assert_eq!(y.shape, vec![3, 9, 2, 3, 7]);
             assert_close(&y.read_f32(&gpu).unwrap(), &concat_ref(&a, &b, 3), 0.0, 0.0, &format!("concat {dtype:?}"));
         }

@@ -3,7 +3,7 @@
 
 use super::group_norm::group_norm_apply;
 use super::{dims5, u32_of};
-use crate::gpu::{grid_1d, DType, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, DType, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/conv.wgsl `Params`.
@@ -180,9 +180,7 @@ pub fn conv2d(
     match fusion.norm {
         Some(norm) if rec.taps_every_op() || !schedule.normalizes_on_load() => {
             let normed = group_norm_apply(rec, x, norm.stats, norm.silu, norm.label)?;
-            let y = conv2d_scheduled(rec, &normed, w, geo, ConvFusion { norm: None, ..fusion }, schedule, label)?;
-            rec.release(normed);
-            Ok(y)
+            conv2d_scheduled(rec, &normed, w, geo, ConvFusion { norm: None, ..fusion }, schedule, label)
         }
         _ => conv2d_scheduled(rec, x, w, geo, fusion, schedule, label),
     }
@@ -246,7 +244,7 @@ pub fn conv2d_scheduled(
     bindings.extend(fusion.emb.map(|e| (binding::EMB, e)));
     bindings.extend(fusion.residual.map(|r| (binding::RESIDUAL, r)));
     bindings.extend(fusion.norm.map(|n| (binding::NORM, n.stats)));
-    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, groups)?);
+    rec.dispatch(&kernel, label, &params, &bindings, groups)?;
     Ok(y)
 }
 
@@ -352,7 +350,7 @@ mod tests {
             residual: fused.residual.then_some(&rt),
         };
         let y = conv2d_scheduled(&mut rec, &xt, &wt, geo, fusion, schedule, "conv").unwrap();
-        let (program, _) = rec.finish();
+        let (program, _) = rec.finish().unwrap();
         program.run(&gpu).unwrap();
         assert_eq!(y.shape, out_shape);
         let what = format!("{schedule:?} {dtype:?} conv {shape:?}->{cout} {geo:?} norm {:?} silu {}", fused.norm, fused.silu);
@@ -418,7 +416,7 @@ mod tests {
         let stats = group_norm_stats(&mut rec, &xt, &gn, "gn").unwrap();
         let fusion = ConvFusion { norm: Some(InputNorm { stats: &stats, silu: true, label: "gn" }), ..ConvFusion::default() };
         let y = conv2d(&mut rec, &xt, &wt, ConvGeometry::SAME3, fusion, "conv").unwrap();
-        let (program, taps) = rec.finish();
+        let (program, taps) = rec.finish().unwrap();
         program.run(&gpu).unwrap();
         let normed = group_norm_ref(&x, b, c, groups, &gamma, &beta, EPS, true);
         let tap = &taps.iter().find(|(name, _)| name == "gn").expect("the normalized input is tapped").1;

@@ -3,7 +3,7 @@
 //! normalized activation can normalize on load instead (`conv::InputNorm`).
 
 use super::u32_of;
-use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/group_norm.wgsl `Params`.
@@ -45,9 +45,7 @@ const CHUNK: usize = 256;
 /// y = GN(x) (then SiLU when `silu`), x of shape (B, C, ...): statistics, then the apply.
 pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: bool, label: &str) -> Result<Tensor, GpuError> {
     let stats = group_norm_stats(rec, x, gn, label)?;
-    let y = group_norm_apply(rec, x, &stats, silu, label)?;
-    rec.release(stats);
-    Ok(y)
+    group_norm_apply(rec, x, &stats, silu, label)
 }
 
 /// GN(x)'s per-channel parameters, shape [B * C, 4]: for channel c of batch row b, the (mean, rstd)
@@ -63,17 +61,15 @@ pub fn group_norm_stats(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, l
     let partials = rec.alloc_f32(&[groups * chunks, 2], &format!("{label}.partials"))?;
     let stats = rec.alloc_f32(&[b * c, 4], &format!("{label}.stats"))?;
     let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", false).ty("X_T", x.dtype);
-    rec.push(Dispatch::new(
-        rec.gpu,
+    rec.dispatch(
         &kernel("group_norm_partials"),
         format!("{label}.partials"),
         &params,
         &[(binding::X, x), (binding::PARTIALS, &partials)],
         grid_1d(groups * chunks, 64),
-    )?);
+    )?;
     let combine = [(binding::PARTIALS, &partials), (binding::GAMMA, &gn.gamma), (binding::BETA, &gn.beta), (binding::NORM, &stats)];
-    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &combine, grid_1d(groups, 64))?);
-    rec.release(partials);
+    rec.dispatch(&kernel("group_norm_combine"), format!("{label}.stats"), &params, &combine, grid_1d(groups, 64))?;
     Ok(stats)
 }
 
@@ -85,14 +81,7 @@ pub fn group_norm_apply(rec: &mut Recorder, x: &Tensor, stats: &Tensor, silu: bo
     let params = params(x, 1, 0.0, 1);
     let y = rec.alloc(&x.shape, label)?;
     let kernel = Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu).ty("X_T", x.dtype).ty("Y_T", y.dtype);
-    rec.push(Dispatch::new(
-        rec.gpu,
-        &kernel,
-        label,
-        &params,
-        &[(binding::X, x), (binding::NORM, stats), (binding::Y, &y)],
-        grid_1d(x.numel(), 64),
-    )?);
+    rec.dispatch(&kernel, label, &params, &[(binding::X, x), (binding::NORM, stats), (binding::Y, &y)], grid_1d(x.numel(), 64))?;
     Ok(y)
 }
 
@@ -163,7 +152,7 @@ mod tests {
             beta: Tensor::from_f32(&gpu, &beta, &[c], "b").unwrap(),
         };
         let y = group_norm(&mut rec, &xt, &gn, silu, "gn").unwrap();
-        rec.finish().0.run(&gpu).unwrap();
+        rec.finish().unwrap().0.run(&gpu).unwrap();
         let want = group_norm_ref(&x, b, c, groups, &gamma, &beta, eps, silu);
         let (atol, rtol) = tolerance(dtype, (2e-5, 2e-5));
         assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("gn {dtype:?} {shape:?}/{groups}"));

@@ -1,7 +1,7 @@
 //! Small dense layers (shaders/linear.wgsl): the timestep MLP and the ResBlock embedding projections.
 
 use super::u32_of;
-use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/linear.wgsl `Params`.
@@ -49,7 +49,7 @@ pub fn linear(
         x_offset: u32_of(x_offset),
     };
     let bindings = [(binding::X, x), (binding::W, &lin.weight), (binding::BIAS, &lin.bias), (binding::Y, &y)];
-    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &bindings, grid_1d(rows * lin.out_features, 64))?);
+    rec.dispatch(&kernel, label, &params, &bindings, grid_1d(rows * lin.out_features, 64))?;
     Ok(y)
 }
 
@@ -84,7 +84,7 @@ mod tests {
                     bias: Tensor::from_f32(&gpu, &b, &[outf], "b").unwrap(),
                 };
                 let y = linear(&mut rec, &xt, off, rows, &lin, silu, "lin").unwrap();
-                rec.finish().0.run(&gpu).unwrap();
+                rec.finish().unwrap().0.run(&gpu).unwrap();
                 let want = linear_ref(&x[off..], &w, &b, inf, silu);
                 let (atol, rtol) = tolerance(dtype, (1e-5, 1e-5));
                 assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("linear {dtype:?}"));

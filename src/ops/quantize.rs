@@ -1,7 +1,7 @@
 //! VQ nearest-codebook quantisation (shaders/quantize.wgsl).
 
 use super::u32_of;
-use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/quantize.wgsl `Params`.
@@ -37,7 +37,7 @@ pub fn quantize(rec: &mut Recorder, z: &Tensor, codebook: &Tensor, label: &str) 
         one: 1.0,
     };
     let bindings = [(binding::Z, z), (binding::CODEBOOK, codebook), (binding::INDICES, &indices), (binding::ZQ, &zq)];
-    rec.push(Dispatch::new(rec.gpu, &Kernel::new("quantize", "quantize"), label, &params, &bindings, grid_1d(b * plane, 64))?);
+    rec.dispatch(&Kernel::new("quantize", "quantize"), label, &params, &bindings, grid_1d(b * plane, 64))?;
     Ok((indices, zq))
 }
 
@@ -81,7 +81,7 @@ mod tests {
         let zt = Tensor::from_f32(&gpu, &z, &[b, c, h, w], "z").unwrap();
         let cb = Tensor::from_f32(&gpu, &codebook, &[codes, c], "cb").unwrap();
         let (idx, zq) = quantize(&mut rec, &zt, &cb, "q").unwrap();
-        rec.finish().0.run(&gpu).unwrap();
+        rec.finish().unwrap().0.run(&gpu).unwrap();
         let got = idx.read_u32(&gpu).unwrap();
         assert_eq!(got, quantize_ref(&z, b, c, &codebook));
         assert_eq!(got[0], 7);

@@ -1,7 +1,7 @@
 //! Per-frame 2x2 average pooling and nearest 2x upsampling (shaders/resample.wgsl).
 
 use super::{dims5, u32_of};
-use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/resample.wgsl `Params`: the input's plane count and size.
@@ -42,14 +42,13 @@ pub fn resample(rec: &mut Recorder, x: &Tensor, mode: Resample, label: &str) -> 
         Resample::Nearest2x => "upsample_nearest2x",
     };
     let params = ResampleParams { planes: u32_of(b * c * t), hin: u32_of(h), win: u32_of(w) };
-    rec.push(Dispatch::new(
-        rec.gpu,
+    rec.dispatch(
         &Kernel::new("resample", entry).ty("X_T", x.dtype).ty("Y_T", y.dtype),
         label,
         &params,
         &[(binding::X, x), (binding::Y, &y)],
         grid_1d(y.numel(), 64),
-    )?);
+    )?;
     Ok(y)
 }
 
@@ -86,7 +85,7 @@ mod tests {
                 let mut rec = Recorder::new(&gpu).with_activations(dtype);
                 let (xt, x) = upload(&gpu, &random(shape.iter().product(), 31), &shape, dtype).unwrap();
                 let y = resample(&mut rec, &xt, mode, "r").unwrap();
-                rec.finish().0.run(&gpu).unwrap();
+                rec.finish().unwrap().0.run(&gpu).unwrap();
                 // Exact: the f32 result rounded once to the storage type.
                 let want = stored(&resample_ref(&x, shape[0] * shape[1] * shape[2], shape[3], shape[4], mode), dtype);
                 assert_close(&y.read_f32(&gpu).unwrap(), &want, 0.0, 0.0, &format!("{mode:?} {dtype:?}"));

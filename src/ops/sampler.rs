@@ -2,7 +2,7 @@
 //! `step` is the host-written step buffer: a [`StepScalars`], then the timestep embedding.
 
 use super::u32_of;
-use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/sampler.wgsl `Params`.
@@ -68,14 +68,13 @@ pub fn assemble_input(rec: &mut Recorder, x: &Tensor, cond: &Tensor, label: &str
     let params =
         SamplerParams { batch: u32_of(b), frames: u32_of(frames), latent: u32_of(latent), cond: u32_of(cond_ch), plane: u32_of(h * w) };
     let bindings = [(binding::A, x), (binding::B, cond), (binding::Y, &y)];
-    rec.push(Dispatch::new(
-        rec.gpu,
+    rec.dispatch(
         &Kernel::new("sampler", "assemble_input").ty("A_T", x.dtype).ty("B_T", cond.dtype).ty("Y_T", y.dtype),
         label,
         &params,
         &bindings,
         grid_1d(y.numel(), 64),
-    )?);
+    )?;
     Ok(y)
 }
 
@@ -86,14 +85,13 @@ pub fn ddim_step(rec: &mut Recorder, step: &Tensor, x: &Tensor, eps: &Tensor, no
     let (b, latent) = (x.shape[0], x.shape[1]);
     let params = SamplerParams { batch: u32_of(b), frames: 1, latent: u32_of(latent), cond: 0, plane: u32_of(x.numel() / (b * latent)) };
     let bindings = [(binding::STEP, step), (binding::A, eps), (binding::B, noise), (binding::Y, x)];
-    rec.push(Dispatch::new(
-        rec.gpu,
+    rec.dispatch(
         &Kernel::new("sampler", "ddim_step").ty("A_T", eps.dtype).ty("B_T", noise.dtype).ty("Y_T", x.dtype),
         label,
         &params,
         &bindings,
         grid_1d(x.numel(), 64),
-    )?);
+    )?;
     Ok(())
 }
 
@@ -145,7 +143,7 @@ mod tests {
         let nt = Tensor::from_f32(&gpu, &noise, &[steps, b, latent, h, w], "noise").unwrap();
         let xc = assemble_input(&mut rec, &xt, &ct, "xc").unwrap();
         ddim_step(&mut rec, &step, &xt, &et, &nt, "ddim").unwrap();
-        rec.finish().0.run(&gpu).unwrap();
+        rec.finish().unwrap().0.run(&gpu).unwrap();
         assert_close(
             &xc.read_f32(&gpu).unwrap(),
             &stored(&assemble_input_ref(&x, &cond, b, latent, frames, cond_ch), dtype),

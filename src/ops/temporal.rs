@@ -5,7 +5,7 @@
 //! them with red-black Gauss-Seidel sweeps).
 
 use super::{dims5, u32_of};
-use crate::gpu::{grid_1d, Dispatch, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/temporal.wgsl `Params`: one pyramid level (h x w) and the next coarser one (hc x wc).
@@ -79,19 +79,12 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
     let p = params(rows, t, (h, w), (h, w), 0);
     use binding::{COARSE_KNOWN, COARSE_VALUE, FRAMES, KNOWN, MASKS, VALUE};
     let bindings = [(FRAMES, frames), (MASKS, masks), (VALUE, &values[0]), (KNOWN, &knowns[0])];
-    rec.push(Dispatch::new(rec.gpu, &kernel("copy_visible"), format!("{label}.copy"), &p, &bindings, grid_1d(rows * h * w, 64))?);
+    rec.dispatch(&kernel("copy_visible"), format!("{label}.copy"), &p, &bindings, grid_1d(rows * h * w, 64))?;
     for l in 0..levels.len() - 1 {
         let (fine, coarse) = (levels[l], levels[l + 1]);
         let bindings = [(VALUE, &values[l]), (KNOWN, &knowns[l]), (COARSE_VALUE, &values[l + 1]), (COARSE_KNOWN, &knowns[l + 1])];
         let p = params(rows, t, fine, coarse, 0);
-        rec.push(Dispatch::new(
-            rec.gpu,
-            &kernel("pull"),
-            format!("{label}.pull{l}"),
-            &p,
-            &bindings,
-            grid_1d(rows * coarse.0 * coarse.1, 64),
-        )?);
+        rec.dispatch(&kernel("pull"), format!("{label}.pull{l}"), &p, &bindings, grid_1d(rows * coarse.0 * coarse.1, 64))?;
     }
     for l in (0..levels.len()).rev() {
         let size = levels[l];
@@ -99,25 +92,14 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
         if l + 1 < levels.len() {
             let bindings = [(VALUE, &values[l]), (KNOWN, &knowns[l]), (COARSE_VALUE, &values[l + 1])];
             let p = params(rows, t, size, levels[l + 1], 0);
-            rec.push(Dispatch::new(rec.gpu, &kernel("push"), format!("{label}.push{l}"), &p, &bindings, threads)?);
+            rec.dispatch(&kernel("push"), format!("{label}.push{l}"), &p, &bindings, threads)?;
         }
         for sweep in 0..2 * sweeps {
             let p = params(rows, t, size, size, sweep % 2);
-            rec.push(Dispatch::new(
-                rec.gpu,
-                &kernel("relax"),
-                format!("{label}.relax{l}"),
-                &p,
-                &[(VALUE, &values[l]), (KNOWN, &knowns[l])],
-                threads,
-            )?);
+            rec.dispatch(&kernel("relax"), format!("{label}.relax{l}"), &p, &[(VALUE, &values[l]), (KNOWN, &knowns[l])], threads)?;
         }
     }
-    let out = values.swap_remove(0);
-    for t in values.into_iter().chain(knowns) {
-        rec.release(t);
-    }
-    Ok(out)
+    Ok(values.swap_remove(0))
 }
 
 /// One pyramid level of one row: 3 value planes and the known plane.
@@ -263,7 +245,7 @@ mod tests {
             let ft = Tensor::from_f32(&gpu, &frames, &[rows, t, 3, h, w], "frames").unwrap();
             let mt = Tensor::from_f32(&gpu, &masks, &[rows, t, h, w], "masks").unwrap();
             let y = temporal_fill(&mut rec, &ft, &mt, 3, "fill").unwrap();
-            rec.finish().0.run(&gpu).unwrap();
+            rec.finish().unwrap().0.run(&gpu).unwrap();
             let want = temporal_fill_ref(&frames, &masks, [rows, t, h, w], 3);
             assert_close(&y.read_f32(&gpu).unwrap(), &want, 1e-3, 1e-5, &format!("temporal fill {rows}x{t}x{h}x{w}"));
         }

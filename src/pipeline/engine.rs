@@ -108,7 +108,7 @@ impl Precision {
 
     /// The device type of a param: f16 applies to the U-Net's matrices (conv and linear weights);
     /// biases and norm affines stay f32.
-    fn param_dtype(self, p: &Param) -> DType {
+    pub(crate) fn param_dtype(self, p: &Param) -> DType {
         let unet = p.key.starts_with(UNET_RAW) || p.key.starts_with(UNET_EMA);
         if unet && p.shape.len() >= 2 {
             self.activations()
@@ -263,7 +263,7 @@ impl Engine {
         let mut rec = Engine::recorder(gpu, tap);
         let enc = parts.encoder.forward(&mut rec, w, &input)?;
         rec.tap("encoded", &enc);
-        let (program, taps) = rec.finish();
+        let (program, taps) = rec.finish()?;
         Ok(Recorded { program, input, taps })
     }
 
@@ -274,7 +274,7 @@ impl Engine {
         let (codes, image) = parts.decoder.forward(&mut rec, w, &input)?;
         rec.tap("codes", &codes);
         rec.tap("image", &image);
-        let (program, taps) = rec.finish();
+        let (program, taps) = rec.finish()?;
         Ok(Recorded { program, input, taps })
     }
 

@@ -163,7 +163,7 @@ impl TemporalInpainter {
             let masks = Tensor::zeros(&self.gpu, &[rows, t, s, s], "temporal.masks")?;
             let mut rec = Recorder::new(&self.gpu);
             let out = temporal_fill(&mut rec, &frames, &masks, self.sweeps, "temporal")?;
-            let program = rec.finish().0;
+            let program = rec.finish()?.0;
             self.programs.insert(rows, FillProgram { program, frames, masks, out });
         }
         Ok(&self.programs[&rows])

@@ -12,6 +12,7 @@ pub mod factor;
 pub mod inpainter;
 pub mod label;
 pub mod output;
+pub mod plan;
 pub mod preprocess;
 pub mod stream;
 pub mod synth;

@@ -2,7 +2,7 @@
 //! once per batch size; each iteration writes the step scalars and submits the same program.
 
 use super::{DdimSchedule, StepScalars};
-use crate::gpu::{DType, Gpu, GpuError, Program, Recorder, Tensor};
+use crate::gpu::{DType, Gpu, GpuError, Program, Recorder, Recording, Tensor};
 use crate::model::unet::{timestep_embedding, UNet};
 use crate::model::weights::DeviceWeights;
 use crate::ops::sampler::{assemble_input, ddim_step};
@@ -38,6 +38,39 @@ impl NoiseInput {
     }
 }
 
+/// Records one whole step: input assembly, the U-Net (reading the timestep embedding from `step`
+/// after its header), the update of `x` in place.
+fn record_step(
+    rec: &mut Recorder,
+    unet: &UNet,
+    weights: &DeviceWeights,
+    step: &Tensor,
+    x: &Tensor,
+    cond: &Tensor,
+    noise: &Tensor,
+) -> Result<(), GpuError> {
+    let xc = assemble_input(rec, x, cond, "xc")?;
+    let eps = unet.forward(rec, weights, step, StepScalars::WORDS, &xc)?;
+    ddim_step(rec, step, x, &eps, noise, "ddim_step")
+}
+
+/// The step's inputs for `batch` rows and `steps` iterations: (step buffer, x, cond, noise), made by `make`.
+fn step_inputs<E>(
+    unet: &UNet,
+    batch: usize,
+    steps: usize,
+    mut make: impl FnMut(&[usize], &str) -> Result<Tensor, E>,
+) -> Result<[Tensor; 4], E> {
+    let cfg = &unet.cfg;
+    let (c, h) = (cfg.out_channels, cfg.image_size);
+    Ok([
+        make(&[StepScalars::WORDS + cfg.model_channels], "step")?,
+        make(&[batch, c, h, h], "x")?,
+        make(&[batch, cfg.frames, cfg.in_channels - c, h, h], "cond")?,
+        make(&[steps, batch, c, h, h], "noise")?,
+    ])
+}
+
 pub struct DdimSampler {
     gpu: Arc<Gpu>,
     pub batch: usize,
@@ -69,22 +102,15 @@ impl DdimSampler {
     ) -> Result<DdimSampler, GpuError> {
         let cfg = &unet.cfg;
         let (c, h) = (cfg.out_channels, cfg.image_size);
-        let cond_ch = cfg.in_channels - c;
         let temb_dim = cfg.model_channels;
         let mut rec = Recorder::new(gpu).with_activations(activations);
         if tap_every_op {
             rec = rec.tapping_every_op();
         }
-        let step = Tensor::zeros(gpu, &[StepScalars::WORDS + temb_dim], "step")?;
-        let x = Tensor::zeros(gpu, &[batch, c, h, h], "x")?;
-        let cond = Tensor::zeros(gpu, &[batch, cfg.frames, cond_ch, h, h], "cond")?;
-        let noise = Tensor::zeros(gpu, &[steps, batch, c, h, h], "noise")?;
-        let xc = assemble_input(&mut rec, &x, &cond, "xc")?;
-        let eps = unet.forward(&mut rec, weights, &step, StepScalars::WORDS, &xc)?;
-        rec.release(xc);
-        ddim_step(&mut rec, &step, &x, &eps, &noise, "ddim_step")?;
-        let activation_bytes = rec.allocated_bytes() + [&step, &x, &cond, &noise].iter().map(|t| t.bytes()).sum::<u64>();
-        let (program, taps) = rec.finish();
+        let [step, x, cond, noise] = step_inputs(unet, batch, steps, |shape, label| Tensor::zeros(gpu, shape, label))?;
+        record_step(&mut rec, unet, weights, &step, &x, &cond, &noise)?;
+        let (program, taps) = rec.finish()?;
+        let activation_bytes = program.plan().bytes() + [&step, &x, &cond, &noise].iter().map(|t| t.bytes()).sum::<u64>();
         Ok(DdimSampler {
             gpu: gpu.clone(),
             batch,
@@ -99,6 +125,15 @@ impl DdimSampler {
             temb_dim,
             activation_bytes,
         })
+    }
+
+    /// One step's recording for `batch` rows (its ops with their costs, and its memory plan) with
+    /// nothing allocated: `weights` and the inputs may be placeholders (`Tensor::placeholder`).
+    pub fn plan(gpu: &Gpu, unet: &UNet, weights: &DeviceWeights, batch: usize, activations: DType) -> Result<Recording, GpuError> {
+        let mut rec = Recorder::new(gpu).with_activations(activations);
+        let [step, x, cond, noise] = step_inputs(unet, batch, 1, |shape, _| Ok::<_, GpuError>(Tensor::placeholder(shape, DType::F32)))?;
+        record_step(&mut rec, unet, weights, &step, &x, &cond, &noise)?;
+        rec.finish_plan()
     }
 
     pub fn dispatches(&self) -> usize {
