@@ -107,7 +107,7 @@ enum Command {
     },
     /// Time the kernels at the model's shapes and whole U-Net evaluations (FLOPs, bytes, the
     /// adapter's best GEMM rate); see BENCHMARKS.md.
-    Bench(vidm::bench::BenchOptions),
+    Bench(BenchArgs),
     /// Print the adapter the engine would use, its features and limits; with --plan, the
     /// activation memory plan of each model part (recorded without weights).
     Info {
@@ -174,6 +174,53 @@ enum Command {
         #[arg(long)]
         adapter: Option<String>,
     },
+}
+
+/// `vidm bench` flags (`vidm::bench::BenchOptions` documents them).
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// CI-sized: kernel rows at the medium config's shapes, tiny and medium U-Nets, one run each.
+    #[arg(long)]
+    short: bool,
+    /// Only the per-kernel rows.
+    #[arg(long)]
+    kernels: bool,
+    /// Only the whole-U-Net rows (plus the GEMM and streaming probes they are compared with).
+    #[arg(long)]
+    unet: bool,
+    /// U-Net presets to evaluate, comma-separated [default: tiny,medium,full; short: tiny,medium].
+    #[arg(long, value_delimiter = ',')]
+    config: Vec<String>,
+    /// Preset whose layer shapes the kernel rows use [default: full; short: medium].
+    #[arg(long)]
+    shapes: Option<String>,
+    /// Timed runs per row after the warm-up [default: 5; short: 1].
+    #[arg(long)]
+    runs: Option<usize>,
+    /// A row stops taking runs once they have used this many seconds.
+    #[arg(long, default_value_t = 10.0)]
+    budget_s: f64,
+    /// Also write the report as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Print the planned rows (cases, FLOPs, bytes) as JSON without running anything.
+    #[arg(long)]
+    list: bool,
+    #[arg(long)]
+    adapter: Option<String>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Storage of the kernel rows' tensors and the U-Nets' weights and activations; bytes are
+    /// counted at that width.
+    #[arg(long, value_enum, default_value = "f32")]
+    precision: Precision,
+}
+
+impl From<BenchArgs> for vidm::bench::BenchOptions {
+    fn from(a: BenchArgs) -> Self {
+        let BenchArgs { short, kernels, unet, config, shapes, runs, budget_s, json, list, adapter, seed, precision } = a;
+        vidm::bench::BenchOptions { short, kernels, unet, config, shapes, runs, budget_s, json, list, adapter, seed, precision }
+    }
 }
 
 type Failure = Box<dyn std::error::Error>;
@@ -601,7 +648,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Batch { manifest, shard, out, video, inpainter } => batch(&manifest, shard, &out, video.fps, &inpainter),
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
-        Command::Bench(opts) => Ok(vidm::bench::main(&opts)?),
+        Command::Bench(args) => Ok(vidm::bench::main(&args.into())?),
         Command::Info { adapter, plan: false, .. } => {
             let device = Device::new(&AdapterRequest::from_arg_or_env(adapter))?;
             print!("{}", device.report());

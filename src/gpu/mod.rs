@@ -12,7 +12,7 @@ pub use device::{AdapterRequest, Device};
 pub use kernel::{Define, Kernel, KernelCache, SHADER_FAMILIES};
 pub use params::{FamilyLayout, Field, KernelParams, StructLayout, WgslScalar};
 pub use plan::{Lifetime, MemoryPlan};
-pub use program::{grid_1d, Op, Program, Recorder, Recording};
+pub use program::{grid_1d, Cost, Op, Program, Recorder, Recording};
 pub use tensor::{DType, Tensor};
 
 use std::sync::Arc;

@@ -23,11 +23,36 @@ pub fn grid_1d(threads: usize, wg: u32) -> [u32; 3] {
     [x as u32, groups.div_ceil(x) as u32, 1]
 }
 
+/// What a dispatch does, as the op recording it counts it: FLOPs count multiply-adds as 2 and
+/// nothing else (bias, normalization, softmax and other elementwise work are excluded, as in
+/// VIDM-SPEC §8); bytes are every input, weight and output read or written once, at its storage
+/// width. `pixels`: output pixels per image (H·W of one frame; the token count for ops on token rows).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Cost {
+    pub flops: f64,
+    pub bytes_read: f64,
+    pub bytes_written: f64,
+    pub pixels: usize,
+}
+
+impl Cost {
+    /// `flops` over `pixels`, reading `reads` and writing `writes` whole.
+    pub fn of(flops: f64, pixels: usize, reads: &[&Tensor], writes: &[&Tensor]) -> Cost {
+        let bytes = |ts: &[&Tensor]| ts.iter().map(|t| t.bytes() as f64).sum();
+        Cost { flops, bytes_read: bytes(reads), bytes_written: bytes(writes), pixels }
+    }
+
+    pub fn bytes(&self) -> f64 {
+        self.bytes_read + self.bytes_written
+    }
+}
+
 /// A recorded dispatch, before any device object exists for it.
 pub struct Op {
     pub label: String,
     pub kernel: Kernel,
     pub groups: [u32; 3],
+    pub cost: Cost,
     uniform: Vec<u8>,
     bindings: Vec<(u32, Bound)>,
 }
@@ -235,7 +260,8 @@ impl<'g> Recorder<'g> {
     }
 
     /// Records a dispatch of `kernel`: `params` as the uniform at binding 0 (padded to 16 bytes),
-    /// the tensors at their binding indices, `groups` workgroups.
+    /// the tensors at their binding indices, `groups` workgroups; `cost` is what it computes.
+    #[allow(clippy::too_many_arguments)]
     pub fn dispatch<P: KernelParams>(
         &mut self,
         kernel: &Kernel,
@@ -243,6 +269,7 @@ impl<'g> Recorder<'g> {
         params: &P,
         tensors: &[(u32, &Tensor)],
         groups: [u32; 3],
+        cost: Cost,
     ) -> Result<(), GpuError> {
         let label = label.into();
         assert_eq!(P::FAMILY, kernel.family, "{label}: parameters of another kernel family");
@@ -267,7 +294,7 @@ impl<'g> Recorder<'g> {
         }
         let mut uniform = bytemuck::bytes_of(params).to_vec();
         uniform.resize(uniform.len().div_ceil(16).max(1) * 16, 0);
-        self.ops.push(Op { label, kernel: kernel.clone(), groups, uniform, bindings });
+        self.ops.push(Op { label, kernel: kernel.clone(), groups, cost, uniform, bindings });
         Ok(())
     }
 

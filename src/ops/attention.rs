@@ -1,7 +1,7 @@
 //! Joint multi-head attention over all frames' tokens (shaders/attention.wgsl), flash style.
 
 use super::u32_of;
-use crate::gpu::{FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/attention.wgsl `Params`.
@@ -31,7 +31,9 @@ pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) ->
     let params = AttentionParams { batch: u32_of(b), heads: u32_of(heads), tokens: u32_of(l), scale: 1.0 / (d as f32).sqrt().sqrt() };
     let kernel = Kernel::new("attention", "attention").u32("HEAD_DIM", d as u32).ty("QKV_T", qkv.dtype).ty("OUT_T", y.dtype);
     let groups = [l.div_ceil(64) as u32, heads as u32, b as u32];
-    rec.dispatch(&kernel, label, &params, &[(binding::QKV, qkv), (binding::OUT, &y)], groups)?;
+    // Scores q.k and the weighted sum of values: 2 * L² * C multiply-adds each per row.
+    let cost = Cost::of(4.0 * (b * l * l * c) as f64, l, &[qkv], &[&y]);
+    rec.dispatch(&kernel, label, &params, &[(binding::QKV, qkv), (binding::OUT, &y)], groups, cost)?;
     Ok(y)
 }
 

@@ -1,7 +1,7 @@
 //! Channel concatenation `cat([h, skip], dim=1)` (shaders/concat.wgsl).
 
 use super::u32_of;
-use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/concat.wgsl `Params`.
@@ -33,6 +33,7 @@ pub fn concat_channels(rec: &mut Recorder, a: &Tensor, b: &Tensor, label: &str) 
         &params,
         &[(binding::A, a), (binding::B, b), (binding::Y, &y)],
         grid_1d(y.numel(), 64),
+        Cost::of(0.0, spatial, &[a, b], &[&y]),
     )?;
     Ok(y)
 }

@@ -3,7 +3,7 @@
 
 use super::group_norm::group_norm_apply;
 use super::{dims5, u32_of};
-use crate::gpu::{grid_1d, DType, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, DType, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/conv.wgsl `Params`.
@@ -244,7 +244,9 @@ pub fn conv2d_scheduled(
     bindings.extend(fusion.emb.map(|e| (binding::EMB, e)));
     bindings.extend(fusion.residual.map(|r| (binding::RESIDUAL, r)));
     bindings.extend(fusion.norm.map(|n| (binding::NORM, n.stats)));
-    rec.dispatch(&kernel, label, &params, &bindings, groups)?;
+    let reads: Vec<&Tensor> = bindings.iter().filter(|(i, _)| *i != binding::Y).map(|(_, t)| *t).collect();
+    let flops = 2.0 * (b * t * ho * wo * cin * w.cout * geo.k * geo.k) as f64;
+    rec.dispatch(&kernel, label, &params, &bindings, groups, Cost::of(flops, ho * wo, &reads, &[&y]))?;
     Ok(y)
 }
 

@@ -3,7 +3,7 @@
 //! normalized activation can normalize on load instead (`conv::InputNorm`).
 
 use super::u32_of;
-use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/group_norm.wgsl `Params`.
@@ -67,9 +67,17 @@ pub fn group_norm_stats(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, l
         &params,
         &[(binding::X, x), (binding::PARTIALS, &partials)],
         grid_1d(groups * chunks, 64),
+        Cost::of(0.0, 0, &[x], &[&partials]),
     )?;
     let combine = [(binding::PARTIALS, &partials), (binding::GAMMA, &gn.gamma), (binding::BETA, &gn.beta), (binding::NORM, &stats)];
-    rec.dispatch(&kernel("group_norm_combine"), format!("{label}.stats"), &params, &combine, grid_1d(groups, 64))?;
+    rec.dispatch(
+        &kernel("group_norm_combine"),
+        format!("{label}.stats"),
+        &params,
+        &combine,
+        grid_1d(groups, 64),
+        Cost::of(0.0, 0, &[&partials, &gn.gamma, &gn.beta], &[&stats]),
+    )?;
     Ok(stats)
 }
 
@@ -81,7 +89,14 @@ pub fn group_norm_apply(rec: &mut Recorder, x: &Tensor, stats: &Tensor, silu: bo
     let params = params(x, 1, 0.0, 1);
     let y = rec.alloc(&x.shape, label)?;
     let kernel = Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu).ty("X_T", x.dtype).ty("Y_T", y.dtype);
-    rec.dispatch(&kernel, label, &params, &[(binding::X, x), (binding::NORM, stats), (binding::Y, &y)], grid_1d(x.numel(), 64))?;
+    rec.dispatch(
+        &kernel,
+        label,
+        &params,
+        &[(binding::X, x), (binding::NORM, stats), (binding::Y, &y)],
+        grid_1d(x.numel(), 64),
+        Cost::of(0.0, 0, &[x, stats], &[&y]),
+    )?;
     Ok(y)
 }
 

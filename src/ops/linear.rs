@@ -1,7 +1,7 @@
 //! Small dense layers (shaders/linear.wgsl): the timestep MLP and the ResBlock embedding projections.
 
 use super::u32_of;
-use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/linear.wgsl `Params`.
@@ -49,7 +49,11 @@ pub fn linear(
         x_offset: u32_of(x_offset),
     };
     let bindings = [(binding::X, x), (binding::W, &lin.weight), (binding::BIAS, &lin.bias), (binding::Y, &y)];
-    rec.dispatch(&kernel, label, &params, &bindings, grid_1d(rows * lin.out_features, 64))?;
+    // x is read only where its rows are (the step buffer holds more than the embedding).
+    let x_bytes = (rows * lin.in_features * x.dtype.size()) as f64;
+    let mut cost = Cost::of(2.0 * (rows * lin.in_features * lin.out_features) as f64, 0, &[&lin.weight, &lin.bias], &[&y]);
+    cost.bytes_read += x_bytes;
+    rec.dispatch(&kernel, label, &params, &bindings, grid_1d(rows * lin.out_features, 64), cost)?;
     Ok(y)
 }
 

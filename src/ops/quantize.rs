@@ -1,7 +1,7 @@
 //! VQ nearest-codebook quantisation (shaders/quantize.wgsl).
 
 use super::u32_of;
-use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/quantize.wgsl `Params`.
@@ -37,7 +37,8 @@ pub fn quantize(rec: &mut Recorder, z: &Tensor, codebook: &Tensor, label: &str) 
         one: 1.0,
     };
     let bindings = [(binding::Z, z), (binding::CODEBOOK, codebook), (binding::INDICES, &indices), (binding::ZQ, &zq)];
-    rec.dispatch(&Kernel::new("quantize", "quantize"), label, &params, &bindings, grid_1d(b * plane, 64))?;
+    let cost = Cost::of(2.0 * (b * plane * codebook.shape[0] * c) as f64, plane, &[z, codebook], &[&indices, &zq]);
+    rec.dispatch(&Kernel::new("quantize", "quantize"), label, &params, &bindings, grid_1d(b * plane, 64), cost)?;
     Ok((indices, zq))
 }
 

@@ -1,7 +1,7 @@
 //! Per-frame 2x2 average pooling and nearest 2x upsampling (shaders/resample.wgsl).
 
 use super::{dims5, u32_of};
-use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/resample.wgsl `Params`: the input's plane count and size.
@@ -48,6 +48,7 @@ pub fn resample(rec: &mut Recorder, x: &Tensor, mode: Resample, label: &str) -> 
         &params,
         &[(binding::X, x), (binding::Y, &y)],
         grid_1d(y.numel(), 64),
+        Cost::of(0.0, shape[3] * shape[4], &[x], &[&y]),
     )?;
     Ok(y)
 }

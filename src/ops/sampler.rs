@@ -2,7 +2,7 @@
 //! `step` is the host-written step buffer: a [`StepScalars`], then the timestep embedding.
 
 use super::u32_of;
-use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/sampler.wgsl `Params`.
@@ -74,6 +74,7 @@ pub fn assemble_input(rec: &mut Recorder, x: &Tensor, cond: &Tensor, label: &str
         &params,
         &bindings,
         grid_1d(y.numel(), 64),
+        Cost::of(0.0, h * w, &[x, cond], &[&y]),
     )?;
     Ok(y)
 }
@@ -85,12 +86,16 @@ pub fn ddim_step(rec: &mut Recorder, step: &Tensor, x: &Tensor, eps: &Tensor, no
     let (b, latent) = (x.shape[0], x.shape[1]);
     let params = SamplerParams { batch: u32_of(b), frames: 1, latent: u32_of(latent), cond: 0, plane: u32_of(x.numel() / (b * latent)) };
     let bindings = [(binding::STEP, step), (binding::A, eps), (binding::B, noise), (binding::Y, x)];
+    // One noise draw of the steps' and the header of the step buffer are read.
+    let mut cost = Cost::of(0.0, x.numel() / (b * latent), &[eps, x], &[x]);
+    cost.bytes_read += (x.numel() * noise.dtype.size() + std::mem::size_of::<StepScalars>()) as f64;
     rec.dispatch(
         &Kernel::new("sampler", "ddim_step").ty("A_T", eps.dtype).ty("B_T", noise.dtype).ty("Y_T", x.dtype),
         label,
         &params,
         &bindings,
         grid_1d(x.numel(), 64),
+        cost,
     )?;
     Ok(())
 }

@@ -5,7 +5,7 @@
 //! them with red-black Gauss-Seidel sweeps).
 
 use super::{dims5, u32_of};
-use crate::gpu::{grid_1d, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/temporal.wgsl `Params`: one pyramid level (h x w) and the next coarser one (hc x wc).
@@ -79,12 +79,26 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
     let p = params(rows, t, (h, w), (h, w), 0);
     use binding::{COARSE_KNOWN, COARSE_VALUE, FRAMES, KNOWN, MASKS, VALUE};
     let bindings = [(FRAMES, frames), (MASKS, masks), (VALUE, &values[0]), (KNOWN, &knowns[0])];
-    rec.dispatch(&kernel("copy_visible"), format!("{label}.copy"), &p, &bindings, grid_1d(rows * h * w, 64))?;
+    rec.dispatch(
+        &kernel("copy_visible"),
+        format!("{label}.copy"),
+        &p,
+        &bindings,
+        grid_1d(rows * h * w, 64),
+        Cost::of(0.0, h * w, &[frames, masks], &[&values[0], &knowns[0]]),
+    )?;
     for l in 0..levels.len() - 1 {
         let (fine, coarse) = (levels[l], levels[l + 1]);
         let bindings = [(VALUE, &values[l]), (KNOWN, &knowns[l]), (COARSE_VALUE, &values[l + 1]), (COARSE_KNOWN, &knowns[l + 1])];
         let p = params(rows, t, fine, coarse, 0);
-        rec.dispatch(&kernel("pull"), format!("{label}.pull{l}"), &p, &bindings, grid_1d(rows * coarse.0 * coarse.1, 64))?;
+        rec.dispatch(
+            &kernel("pull"),
+            format!("{label}.pull{l}"),
+            &p,
+            &bindings,
+            grid_1d(rows * coarse.0 * coarse.1, 64),
+            Cost::of(0.0, coarse.0 * coarse.1, &[&values[l], &knowns[l]], &[&values[l + 1], &knowns[l + 1]]),
+        )?;
     }
     for l in (0..levels.len()).rev() {
         let size = levels[l];
@@ -92,11 +106,25 @@ pub fn temporal_fill(rec: &mut Recorder, frames: &Tensor, masks: &Tensor, sweeps
         if l + 1 < levels.len() {
             let bindings = [(VALUE, &values[l]), (KNOWN, &knowns[l]), (COARSE_VALUE, &values[l + 1])];
             let p = params(rows, t, size, levels[l + 1], 0);
-            rec.dispatch(&kernel("push"), format!("{label}.push{l}"), &p, &bindings, threads)?;
+            rec.dispatch(
+                &kernel("push"),
+                format!("{label}.push{l}"),
+                &p,
+                &bindings,
+                threads,
+                Cost::of(0.0, size.0 * size.1, &[&values[l + 1], &knowns[l]], &[&values[l]]),
+            )?;
         }
         for sweep in 0..2 * sweeps {
             let p = params(rows, t, size, size, sweep % 2);
-            rec.dispatch(&kernel("relax"), format!("{label}.relax{l}"), &p, &[(VALUE, &values[l]), (KNOWN, &knowns[l])], threads)?;
+            rec.dispatch(
+                &kernel("relax"),
+                format!("{label}.relax{l}"),
+                &p,
+                &[(VALUE, &values[l]), (KNOWN, &knowns[l])],
+                threads,
+                Cost::of(0.0, size.0 * size.1, &[&values[l], &knowns[l]], &[&values[l]]),
+            )?;
         }
     }
     Ok(values.swap_remove(0))

@@ -1,0 +1,242 @@
+//! Timing the rows: warm-up and timed runs within a budget, GPU timestamps where the adapter has
+//! them, the best GEMM and streaming rates the rows are compared with.
+
+use super::report::{num, utc, Report, Row};
+use super::{plan, BenchError, BenchOptions, Case, Planned, UnetCase};
+use crate::gpu::{AdapterRequest, Gpu, Program};
+use crate::model::ModelConfig;
+use crate::pipeline::{Engine, EngineError, EngineOptions};
+use crate::sampler::NoiseInput;
+use std::time::{Duration, Instant};
+
+#[derive(Default)]
+struct Samples {
+    wall: Vec<f64>,
+    gpu: Vec<f64>,
+    host: Vec<f64>,
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+fn median(v: &[f64]) -> Option<f64> {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    (n > 0).then(|| if n % 2 == 1 { s[n / 2] } else { (s[n / 2 - 1] + s[n / 2]) / 2.0 })
+}
+
+/// `warmup` untimed calls, then timed ones until `runs` or until the next would pass `budget`
+/// (at least one). `once` adds its samples.
+fn sample(
+    warmup: usize,
+    runs: usize,
+    budget: Duration,
+    mut once: impl FnMut(&mut Samples) -> Result<(), BenchError>,
+) -> Result<Samples, BenchError> {
+    let mut scratch = Samples::default();
+    for _ in 0..warmup {
+        once(&mut scratch)?;
+    }
+    let mut s = Samples::default();
+    let start = Instant::now();
+    let mut count = 0;
+    while count < runs {
+        let t0 = Instant::now();
+        once(&mut s)?;
+        count += 1;
+        if start.elapsed() + t0.elapsed() > budget {
+            break;
+        }
+    }
+    Ok(s)
+}
+
+fn has_timestamps(gpu: &Gpu) -> bool {
+    gpu.device.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+}
+
+/// Wall time of one profiled (or plain) run and, with timestamps, its summed dispatch GPU time.
+fn time_program(gpu: &Gpu, program: &Program, s: &mut Samples) -> Result<(), BenchError> {
+    let t0 = Instant::now();
+    let profile = program.profile(gpu)?;
+    if profile.is_none() {
+        program.run(gpu)?;
+    }
+    s.wall.push(ms(t0.elapsed()));
+    s.gpu.extend(profile.map(|p| p.iter().map(|d| d.1).sum::<f64>()));
+    Ok(())
+}
+
+fn row(planned: Planned, warmup: usize, s: &Samples, dispatches: usize) -> Row {
+    let wall = median(&s.wall).unwrap_or(f64::NAN);
+    let time_ms = median(&s.gpu).unwrap_or(wall);
+    let secs = time_ms / 1e3;
+    Row {
+        warmup,
+        runs: s.wall.len(),
+        time_ms,
+        wall_ms: wall,
+        gflops: planned.gflop / secs,
+        gbps: planned.gbytes / secs,
+        of_best_gemm: f64::NAN,
+        bound: String::new(),
+        of_floor: f64::NAN,
+        dispatches,
+        host_submit_ms: median(&s.host),
+        planned,
+    }
+}
+
+/// The row of `kinds` with the highest `rate`.
+fn best<'a>(rows: &'a [Row], kinds: &[&str], rate: impl Fn(&Row) -> f64) -> Option<&'a Row> {
+    rows.iter().filter(|r| kinds.contains(&r.planned.kind.as_str()) && rate(r).is_finite()).max_by(|a, b| rate(a).total_cmp(&rate(b)))
+}
+
+/// Convs are GEMMs (M = pixels, N = cout, K = cin * k²): the best of them is the GEMM yardstick.
+const GEMM_KINDS: &[&str] = &["conv1x1", "conv3x3"];
+
+/// Fills the ratios once the best rates are known.
+fn finish_rows(rows: &mut [Row]) -> (f64, String, f64, String) {
+    let pick = |r: Option<&Row>, rate: fn(&Row) -> f64| r.map_or((f64::NAN, String::new()), |r| (rate(r), r.planned.name.clone()));
+    let (gemm, gemm_row) = pick(best(rows, GEMM_KINDS, |r| r.gflops), |r| r.gflops);
+    let (stream, stream_row) = pick(best(rows, &["concat"], |r| r.gbps), |r| r.gbps);
+    for r in rows.iter_mut() {
+        let (flop_floor, byte_floor) = (r.planned.gflop / gemm, r.planned.gbytes / stream);
+        r.of_best_gemm = r.gflops / gemm;
+        r.bound = if flop_floor >= byte_floor { "flops" } else { "bytes" }.into();
+        r.of_floor = flop_floor.max(byte_floor) * 1e3 / r.time_ms;
+    }
+    (gemm, gemm_row, stream, stream_row)
+}
+
+fn measure_unet(
+    planned: Planned,
+    case: &UnetCase,
+    opts: &BenchOptions,
+    best_gemm: f64,
+    log: &mut dyn FnMut(&str),
+) -> Result<Row, BenchError> {
+    let cfg = ModelConfig::preset(&case.config)?;
+    let u = &cfg.unet;
+    let cond_len = case.batch * u.frames * (u.in_channels - u.out_channels) * u.image_size * u.image_size;
+    let started = Instant::now();
+    let engine_opts =
+        EngineOptions { adapter: AdapterRequest::from_arg_or_env(opts.adapter.clone()), tap_every_op: false, precision: opts.precision };
+    let mut engine = Engine::random(cfg, opts.seed, &engine_opts)?;
+    let gpu = engine.gpu.clone();
+    let scalars = engine.schedule(1, 1.0)?.step(0);
+    let sampler = engine.sampler(case.batch, 1)?;
+    sampler.prepare(&vec![0.0; cond_len], NoiseInput::Seed(opts.seed)).map_err(EngineError::from)?;
+    log(&format!(
+        "{}: random-weight engine built in {:.1} s, {} dispatches per step",
+        planned.name,
+        started.elapsed().as_secs_f64(),
+        sampler.dispatches()
+    ));
+    // A warm-up run (first-dispatch compiles) only where an evaluation is expected to fit the budget.
+    let warmup = usize::from(planned.gflop / best_gemm <= opts.budget_s || best_gemm.is_nan());
+    let s = sample(warmup, opts.runs(), Duration::from_secs_f64(opts.budget_s), |s| {
+        let t0 = Instant::now();
+        sampler.step(&scalars);
+        s.host.push(ms(t0.elapsed()));
+        gpu.wait()?;
+        s.wall.push(ms(t0.elapsed()));
+        s.gpu.extend(sampler.profile(&gpu)?.map(|p| p.iter().map(|d| d.1).sum::<f64>()));
+        Ok(())
+    })?;
+    Ok(row(planned, warmup, &s, sampler.dispatches()))
+}
+
+/// Runs the rows `opts` selects; `log` gets a line per finished row.
+pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, BenchError> {
+    let date = utc(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()));
+    let load_before = load_average();
+    let gpu = opts.gpu()?;
+    let planned = plan(opts, &gpu)?;
+    let budget = Duration::from_secs_f64(opts.budget_s);
+    let mut rows: Vec<Row> = Vec::with_capacity(planned.len());
+    for (i, p) in planned.into_iter().enumerate() {
+        let r = match p.case.clone() {
+            Case::Kernel(k) => {
+                let program = k.program(&gpu, opts.seed + i as u64, opts.precision.activations())?;
+                let s = sample(1, opts.runs(), budget, |s| time_program(&gpu, &program, s))?;
+                row(p, 1, &s, program.len())
+            }
+            Case::Unet(u) => {
+                let best_gemm = best(&rows, GEMM_KINDS, |r| r.gflops).map_or(f64::NAN, |r| r.gflops);
+                measure_unet(p, &u, opts, best_gemm, log)?
+            }
+        };
+        log(&format!(
+            "{:<46} {:>11} ms {:>8} GFLOP/s {:>8} GB/s  ({} runs)",
+            r.planned.name,
+            num(r.time_ms),
+            num(r.gflops),
+            num(r.gbps),
+            r.runs
+        ));
+        rows.push(r);
+    }
+    let (best_gemm_gflops, best_gemm_row, best_stream_gbps, best_stream_row) = finish_rows(&mut rows);
+    let info = &gpu.device.info;
+    let timing = if has_timestamps(&gpu) {
+        "GPU timestamps (sum of per-dispatch times, Program::profile)"
+    } else {
+        "wall clock (submit to completion)"
+    };
+    Ok(Report {
+        tool: format!("vidm {}", env!("CARGO_PKG_VERSION")),
+        adapter: info.name.clone(),
+        backend: format!("{:?}", info.backend),
+        device_type: format!("{:?}", info.device_type),
+        driver: format!("{} {}", info.driver, info.driver_info),
+        timing: format!("{timing}; median of up to {} runs after 1 warm-up, {} s per row", opts.runs(), opts.budget_s),
+        date,
+        short: opts.short,
+        shapes: opts.shapes(),
+        precision: format!("{:?}", opts.precision).to_lowercase(),
+        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        load_before,
+        load_after: load_average(),
+        best_gemm_gflops,
+        best_gemm_row,
+        best_stream_gbps,
+        best_stream_row,
+        rows,
+    })
+}
+
+fn load_average() -> Option<String> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    Some(text.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_bench_rows_are_well_formed() {
+        let opts = BenchOptions { short: true, shapes: Some("tiny".into()), config: vec!["tiny".into()], ..BenchOptions::default() };
+        let report = run(&opts, &mut |_| {}).unwrap();
+        assert!(report.best_gemm_gflops > 0.0 && report.best_stream_gbps > 0.0);
+        let kinds: std::collections::HashSet<&str> = report.rows.iter().map(|r| r.planned.kind.as_str()).collect();
+        for k in ["conv3x3", "conv1x1", "group_norm", "attention", "quantize", "concat", "unet"] {
+            assert!(kinds.contains(k), "no {k} row");
+        }
+        for r in &report.rows {
+            let what = &r.planned.name;
+            assert!(r.runs == 1 && r.warmup <= 1 && r.dispatches >= 1, "{what}");
+            assert!(r.time_ms > 0.0 && r.wall_ms > 0.0 && r.gflops >= 0.0 && r.gbps > 0.0, "{what}: {r:?}");
+            assert!(r.of_best_gemm.is_finite() && r.of_floor > 0.0 && ["flops", "bytes"].contains(&r.bound.as_str()), "{what}: {r:?}");
+            assert_eq!(r.host_submit_ms.is_some(), r.planned.kind == "unet", "{what}");
+        }
+        let json = serde_json::to_value(&report).unwrap();
+        assert_eq!(json["rows"].as_array().unwrap().len(), report.rows.len());
+        assert!(json["rows"][0]["case"]["op"].is_string() && json["adapter"].is_string() && json["timing"].is_string());
+        let table = report.table();
+        assert!(report.rows.iter().all(|r| table.contains(&r.planned.name)));
+    }
+}

@@ -1,0 +1,130 @@
+//! `vidm bench`: per-kernel rows at the layer shapes of a model config, and whole U-Net evaluations
+//! (one recorded DDIM step), each with its FLOPs and bytes and its distance from two rates measured
+//! in the same run: the best GEMM rate (every conv is a GEMM: M = pixels, N = cout, K = cin * k²,
+//! and large 1x1s are plain ones) and the best streaming rate (channel concat, a copy).
+//! `tools/torch_baseline.py` reads the rows' cases from the JSON and times the same rows in PyTorch.
+//!
+//! The counts are the recorded ops' own (`gpu::Cost`, summed by `cost`); `cases` plans the rows,
+//! `measure` times them, `report` renders the table.
+
+pub mod cases;
+pub mod cost;
+pub mod measure;
+pub mod report;
+
+pub use cases::{plan, Case, Kernel, Planned, UnetCase};
+pub use cost::{step_costs, OpCost, OpKind};
+pub use measure::run;
+pub use report::{Report, Row};
+
+use crate::gpu::{AdapterRequest, Gpu, GpuError};
+use crate::model::config::ConfigError;
+use crate::pipeline::{EngineError, Precision};
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+}
+
+/// What `vidm bench` runs (the CLI maps its flags onto this).
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// CI-sized: kernel rows at the medium config's shapes, tiny and medium U-Nets, one run each.
+    pub short: bool,
+    /// Only the per-kernel rows.
+    pub kernels: bool,
+    /// Only the whole-U-Net rows (plus the GEMM and streaming probes they are compared with).
+    pub unet: bool,
+    /// U-Net presets to evaluate [empty: tiny, medium, full; short: tiny, medium].
+    pub config: Vec<String>,
+    /// Preset whose layer shapes the kernel rows use [None: full; short: medium].
+    pub shapes: Option<String>,
+    /// Timed runs per row after the warm-up [None: 5; short: 1].
+    pub runs: Option<usize>,
+    /// A row stops taking runs once they have used this many seconds.
+    pub budget_s: f64,
+    /// Also write the report as JSON.
+    pub json: Option<PathBuf>,
+    /// Print the planned rows (cases, FLOPs, bytes) as JSON without running anything.
+    pub list: bool,
+    pub adapter: Option<String>,
+    pub seed: u64,
+    /// Storage of the kernel rows' tensors and the U-Nets' weights and activations (quantisation
+    /// stays f32, as in the engine); bytes are counted at that width.
+    pub precision: Precision,
+}
+
+impl Default for BenchOptions {
+    fn default() -> BenchOptions {
+        BenchOptions {
+            short: false,
+            kernels: false,
+            unet: false,
+            config: Vec::new(),
+            shapes: None,
+            runs: None,
+            budget_s: 10.0,
+            json: None,
+            list: false,
+            adapter: None,
+            seed: 1,
+            precision: Precision::F32,
+        }
+    }
+}
+
+impl BenchOptions {
+    fn configs(&self) -> Vec<String> {
+        match (self.config.is_empty(), self.short) {
+            (false, _) => self.config.clone(),
+            (true, true) => vec!["tiny".into(), "medium".into()],
+            (true, false) => vec!["tiny".into(), "medium".into(), "full".into()],
+        }
+    }
+
+    fn shapes(&self) -> String {
+        self.shapes.clone().unwrap_or_else(|| if self.short { "medium" } else { "full" }.into())
+    }
+
+    fn runs(&self) -> usize {
+        self.runs.unwrap_or(if self.short { 1 } else { 5 }).max(1)
+    }
+
+    /// Neither flag means both.
+    fn wants(&self) -> (bool, bool) {
+        (self.kernels || !self.unet, self.unet || !self.kernels)
+    }
+
+    fn gpu(&self) -> Result<std::sync::Arc<Gpu>, GpuError> {
+        Gpu::new(&AdapterRequest::from_arg_or_env(self.adapter.clone()))
+    }
+}
+
+/// `vidm bench`: the table on stdout, progress on stderr, JSON when asked.
+pub fn main(opts: &BenchOptions) -> Result<(), BenchError> {
+    let text = if opts.list {
+        let gpu = opts.gpu()?;
+        let cases = plan(opts, &gpu)?;
+        serde_json::to_string_pretty(&serde_json::json!({ "cases": cases }))?
+    } else {
+        let report = run(opts, &mut |line| eprintln!("{line}"))?;
+        print!("{}", report.table());
+        serde_json::to_string_pretty(&report)?
+    };
+    match &opts.json {
+        Some(path) => std::fs::write(path, text + "\n")?,
+        None if opts.list => println!("{text}"),
+        None => {}
+    }
+    Ok(())
+}

@@ -1,0 +1,170 @@
+//! The report: rows with their rates against the best GEMM and streaming rows, as a table and JSON.
+
+use super::Planned;
+use serde::Serialize;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    #[serde(flatten)]
+    pub planned: Planned,
+    pub warmup: usize,
+    pub runs: usize,
+    /// Median GPU time from timestamps (sum over the dispatches), else median wall time.
+    pub time_ms: f64,
+    /// Median wall time of a timed run: submit to completion (with timestamps, of the profiled run).
+    pub wall_ms: f64,
+    pub gflops: f64,
+    pub gbps: f64,
+    /// GFLOP/s over the run's best GEMM GFLOP/s.
+    pub of_best_gemm: f64,
+    /// Which floor is higher: "flops" (gflop / best GEMM rate) or "bytes" (gbytes / best streaming rate).
+    pub bound: String,
+    /// The higher floor over time_ms: 1 = at the floor.
+    pub of_floor: f64,
+    pub dispatches: usize,
+    /// U-Net rows: median host time for one evaluation's encode + submit (the step call's return).
+    pub host_submit_ms: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    pub tool: String,
+    pub adapter: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub timing: String,
+    pub date: String,
+    pub short: bool,
+    pub shapes: String,
+    pub precision: String,
+    pub cpus: usize,
+    /// /proc/loadavg before and after: other work on the machine skews CPU-adapter timings.
+    pub load_before: Option<String>,
+    pub load_after: Option<String>,
+    pub best_gemm_gflops: f64,
+    pub best_gemm_row: String,
+    pub best_stream_gbps: f64,
+    pub best_stream_row: String,
+    pub rows: Vec<Row>,
+}
+/// ISO 8601 UTC of a Unix time, to the second.
+pub fn utc(secs: u64) -> String {
+    humantime::format_rfc3339_seconds(std::time::UNIX_EPOCH + std::time::Duration::from_secs(secs)).to_string()
+}
+
+pub(super) fn num(v: f64) -> String {
+    match v.abs() {
+        a if !a.is_finite() => "-".into(),
+        a if a >= 100.0 => format!("{v:.0}"),
+        a if a >= 10.0 => format!("{v:.1}"),
+        a if a >= 1.0 => format!("{v:.2}"),
+        _ => format!("{v:.3}"),
+    }
+}
+
+fn pct(v: f64) -> String {
+    if !v.is_finite() {
+        "-".into()
+    } else if v < 0.1 {
+        format!("{:.1}%", v * 100.0)
+    } else {
+        format!("{:.0}%", v * 100.0)
+    }
+}
+
+/// A Markdown table (pastes into BENCHMARKS.md); the first two columns left-aligned, the rest
+/// right-aligned.
+fn render(header: &[&str], cells: &[Vec<String>]) -> String {
+    let mut table = comfy_table::Table::new();
+    table.load_preset(comfy_table::presets::ASCII_MARKDOWN).set_header(header.iter().copied());
+    table.add_rows(cells.iter().cloned());
+    for c in 2..header.len() {
+        if let Some(column) = table.column_mut(c) {
+            column.set_cell_alignment(comfy_table::CellAlignment::Right);
+        }
+    }
+    table.to_string() + "\n"
+}
+
+impl Report {
+    pub fn table(&self) -> String {
+        let mut out = format!("vidm bench: {} ({}, {}), driver {}\n", self.adapter, self.backend, self.device_type, self.driver);
+        out += &format!("timing: {}\n", self.timing);
+        let load = |l: &Option<String>| l.clone().unwrap_or_else(|| "?".into());
+        out += &format!(
+            "{} ({} mode, kernel shapes of '{}', {} storage); {} CPUs, load {} -> {}\n",
+            self.date,
+            if self.short { "short" } else { "full" },
+            self.shapes,
+            self.precision,
+            self.cpus,
+            load(&self.load_before),
+            load(&self.load_after)
+        );
+        out += &format!(
+            "best GEMM {} GFLOP/s ({}); best streaming {} GB/s ({})\n\n",
+            num(self.best_gemm_gflops),
+            self.best_gemm_row,
+            num(self.best_stream_gbps),
+            self.best_stream_row
+        );
+        let cells: Vec<Vec<String>> = self
+            .rows
+            .iter()
+            .map(|r| {
+                let p = &r.planned;
+                vec![
+                    p.name.clone(),
+                    p.shape.clone(),
+                    r.runs.to_string(),
+                    num(r.time_ms),
+                    num(r.gflops),
+                    num(r.gbps),
+                    pct(r.of_best_gemm),
+                    r.bound.clone(),
+                    pct(r.of_floor),
+                ]
+            })
+            .collect();
+        out += &render(&["row", "shape", "runs", "ms", "GFLOP/s", "GB/s", "of GEMM", "bound", "of floor"], &cells);
+        let unets: Vec<Vec<String>> = self
+            .rows
+            .iter()
+            .filter(|r| r.planned.kind == "unet")
+            .map(|r| {
+                let host = r.host_submit_ms.map_or("-".into(), num);
+                vec![
+                    r.planned.name.clone(),
+                    num(r.planned.gflop),
+                    num(r.planned.gbytes),
+                    r.dispatches.to_string(),
+                    num(r.time_ms),
+                    num(r.wall_ms),
+                    host,
+                    num(200.0 * r.wall_ms / 1e3),
+                ]
+            })
+            .collect();
+        if !unets.is_empty() {
+            out += "\n";
+            out += &render(
+                &["U-Net step", "GFLOP", "GB moved", "dispatches", "ms", "wall ms", "host submit ms", "s/frame at 200 steps (wall)"],
+                &unets,
+            );
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_dates() {
+        assert_eq!(utc(0), "1970-01-01T00:00:00Z");
+        assert_eq!(utc(1_700_000_000), "2023-11-14T22:13:20Z");
+        assert_eq!(utc(951_782_400), "2000-02-29T00:00:00Z");
+    }
+}
