@@ -58,3 +58,26 @@ impl PartPlans {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::{Engine, EngineOptions};
+    use crate::sampler::StepScalars;
+
+    /// The plan recorded without weights is the one the engine allocates (same recording).
+    #[test]
+    fn the_planned_step_is_the_engines() {
+        let cfg = ModelConfig::preset("tiny").unwrap();
+        let mut engine = Engine::random(cfg.clone(), 1, &EngineOptions::default()).unwrap();
+        let plans = PartPlans::record(&engine.gpu, &cfg, 2, Precision::F32).unwrap();
+        assert_eq!(engine.encoder().program.plan().buffer_bytes, plans.encoder.plan.buffer_bytes);
+        assert_eq!(engine.decoder().program.plan().buffer_bytes, plans.decoder.plan.buffer_bytes);
+        let sampler = engine.sampler(2, 1).unwrap();
+        assert_eq!(sampler.dispatches(), plans.step.ops.len());
+        // The step buffer, x, cond and the one step's noise: (B, 3, 16, 16) latents, 4 cond channels per frame.
+        let (latent, cond) = (2 * 3 * 16 * 16, 2 * cfg.unet.frames * 4 * 16 * 16);
+        let inputs = (StepScalars::WORDS + cfg.unet.model_channels + 2 * latent + cond) as u64 * 4;
+        assert_eq!(sampler.activation_bytes, plans.step.plan.bytes() + inputs);
+    }
+}
