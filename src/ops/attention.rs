@@ -1,7 +1,24 @@
 //! Joint multi-head attention over all frames' tokens (shaders/attention.wgsl), flash style.
 
-use super::u32s;
-use crate::gpu::{Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::u32_of;
+use crate::gpu::{Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/attention.wgsl `Params`.
+    pub struct AttentionParams mirrors "attention"::Params {
+        batch: u32,
+        heads: u32,
+        tokens: u32,
+        /// d^-1/4, applied to q and k each.
+        scale: f32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! { QKV = 1 => qkv, OUT = 2 => out }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "attention", structs: &[AttentionParams::LAYOUT], bindings: binding::ALL };
 
 /// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L).
 pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) -> Result<Tensor, GpuError> {
@@ -11,11 +28,12 @@ pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) ->
     let d = c / heads;
     assert_eq!(d % 4, 0, "{label}: head dim {d} is not a multiple of 4 (the config check rejects such models)");
     let y = rec.alloc(&[b, c, l], label)?;
-    let mut params = u32s(&[b, heads, l]);
-    params.push((1.0 / (d as f32).sqrt().sqrt()).to_bits());
+    let params = AttentionParams { batch: u32_of(b), heads: u32_of(heads), tokens: u32_of(l), scale: 1.0 / (d as f32).sqrt().sqrt() };
     let kernel = Kernel::new("attention", "attention").u32("HEAD_DIM", d as u32).ty("QKV_T", qkv.dtype).ty("OUT_T", y.dtype);
     let groups = [l.div_ceil(64) as u32, heads as u32, b as u32];
-    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(1, qkv), (2, &y)], groups)?);
+    // Scores q.k and the weighted sum of values: 2 * L² * C multiply-adds each per row.
+    let cost = Cost::of(4.0 * (b * l * l * c) as f64, l, &[qkv], &[&y]);
+    rec.dispatch(&kernel, label, &params, &[(binding::QKV, qkv), (binding::OUT, &y)], groups, cost)?;
     Ok(y)
 }
 
@@ -59,7 +77,7 @@ mod tests {
                 let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
                 let (t, qkv) = upload(&gpu, &qkv, &[b, 3 * c, l], dtype).unwrap();
                 let y = attention(&mut rec, &t, heads, "attn").unwrap();
-                rec.finish().0.run(&gpu).unwrap();
+                rec.finish().unwrap().0.run(&gpu).unwrap();
                 let want = attention_ref(&qkv, b, heads, l);
                 let (atol, rtol) = tolerance(dtype, (2e-5, 1e-4));
                 assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("attention {dtype:?} b{b} h{heads} d{d} l{l}"));

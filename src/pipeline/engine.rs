@@ -24,6 +24,10 @@ pub enum EngineError {
     Limit(#[from] crate::limits::LimitError),
     #[error("{0}")]
     Input(String),
+    #[error(transparent)]
+    Schedule(#[from] crate::sampler::ScheduleError),
+    #[error(transparent)]
+    Sampler(#[from] crate::sampler::SamplerError),
 }
 
 /// Key prefixes of the LatentDiffusion state dict (VIDM-SPEC §7.2).
@@ -106,7 +110,7 @@ impl Precision {
 
     /// The device type of a param: f16 applies to the U-Net's matrices (conv and linear weights);
     /// biases and norm affines stay f32.
-    fn param_dtype(self, p: &Param) -> DType {
+    pub(crate) fn param_dtype(self, p: &Param) -> DType {
         let unet = p.key.starts_with(UNET_RAW) || p.key.starts_with(UNET_EMA);
         if unet && p.shape.len() >= 2 {
             self.activations()
@@ -262,7 +266,7 @@ impl Engine {
         let mut rec = Engine::recorder(gpu, tap);
         let enc = parts.encoder.forward(&mut rec, w, &input)?;
         rec.tap("encoded", &enc);
-        let (program, taps) = rec.finish();
+        let (program, taps) = rec.finish()?;
         Ok(Recorded { program, input, taps })
     }
 
@@ -273,7 +277,7 @@ impl Engine {
         let (codes, image) = parts.decoder.forward(&mut rec, w, &input)?;
         rec.tap("codes", &codes);
         rec.tap("image", &image);
-        let (program, taps) = rec.finish();
+        let (program, taps) = rec.finish()?;
         Ok(Recorded { program, input, taps })
     }
 
@@ -339,7 +343,7 @@ impl Engine {
     }
 
     pub fn schedule(&self, steps: usize, eta: f64) -> Result<DdimSchedule, EngineError> {
-        DdimSchedule::new(&self.alphas_cumprod, steps, eta).map_err(EngineError::Input)
+        Ok(DdimSchedule::new(&self.alphas_cumprod, steps, eta)?)
     }
 
     /// cond (T, embed + 1, h, w) of one row: [enc_f, mask_f[::4, ::4]] per frame in `order`.
@@ -410,7 +414,7 @@ impl Engine {
             let sampler = self.sampler(batch, schedule.len())?;
             let part =
                 NoiseInput::Given { x_t: rows_of(&x_t, 1, rows, first, batch)?, noise: rows_of(&z, schedule.len(), rows, first, batch)? };
-            sampler.prepare(&conds[first..first + batch].concat(), part).map_err(EngineError::Input)?;
+            sampler.prepare(&conds[first..first + batch].concat(), part)?;
             let done = first / chunk * schedule.len();
             latents.extend(sampler.run(&schedule, &mut |i| progress(done + i))?);
         }

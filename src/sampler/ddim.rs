@@ -2,11 +2,20 @@
 //! once per batch size; each iteration writes the step scalars and submits the same program.
 
 use super::{DdimSchedule, StepScalars};
-use crate::gpu::{DType, Gpu, GpuError, Program, Recorder, Tensor};
+use crate::gpu::{DType, Gpu, GpuError, Program, Recorder, Recording, Tensor};
 use crate::model::unet::{timestep_embedding, UNet};
 use crate::model::weights::DeviceWeights;
 use crate::ops::sampler::{assemble_input, ddim_step};
 use std::sync::Arc;
+
+/// What `DdimSampler::prepare` rejects: inputs of another batch, size or step count.
+#[derive(Debug, thiserror::Error)]
+pub enum SamplerError {
+    #[error("cond has {got} values, the sampler expects {shape:?} ({want} values)")]
+    Cond { got: usize, want: usize, shape: Vec<usize> },
+    #[error("noise needs x_T of {x_shape:?} and noise of {noise_shape:?} ({want_x} and {want_noise} values), got {got_x} and {got_noise}")]
+    Noise { x_shape: Vec<usize>, noise_shape: Vec<usize>, want_x: usize, want_noise: usize, got_x: usize, got_noise: usize },
+}
 
 /// Where x_T and the per-step noise come from.
 pub enum NoiseInput {
@@ -27,6 +36,39 @@ impl NoiseInput {
             NoiseInput::Given { x_t, noise } => (x_t, noise),
         }
     }
+}
+
+/// Records one whole step: input assembly, the U-Net (reading the timestep embedding from `step`
+/// after its header), the update of `x` in place.
+fn record_step(
+    rec: &mut Recorder,
+    unet: &UNet,
+    weights: &DeviceWeights,
+    step: &Tensor,
+    x: &Tensor,
+    cond: &Tensor,
+    noise: &Tensor,
+) -> Result<(), GpuError> {
+    let xc = assemble_input(rec, x, cond, "xc")?;
+    let eps = unet.forward(rec, weights, step, StepScalars::WORDS, &xc)?;
+    ddim_step(rec, step, x, &eps, noise, "ddim_step")
+}
+
+/// The step's inputs for `batch` rows and `steps` iterations: (step buffer, x, cond, noise), made by `make`.
+fn step_inputs<E>(
+    unet: &UNet,
+    batch: usize,
+    steps: usize,
+    mut make: impl FnMut(&[usize], &str) -> Result<Tensor, E>,
+) -> Result<[Tensor; 4], E> {
+    let cfg = &unet.cfg;
+    let (c, h) = (cfg.out_channels, cfg.image_size);
+    Ok([
+        make(&[StepScalars::WORDS + cfg.model_channels], "step")?,
+        make(&[batch, c, h, h], "x")?,
+        make(&[batch, cfg.frames, cfg.in_channels - c, h, h], "cond")?,
+        make(&[steps, batch, c, h, h], "noise")?,
+    ])
 }
 
 pub struct DdimSampler {
@@ -60,22 +102,15 @@ impl DdimSampler {
     ) -> Result<DdimSampler, GpuError> {
         let cfg = &unet.cfg;
         let (c, h) = (cfg.out_channels, cfg.image_size);
-        let cond_ch = cfg.in_channels - c;
         let temb_dim = cfg.model_channels;
         let mut rec = Recorder::new(gpu).with_activations(activations);
         if tap_every_op {
             rec = rec.tapping_every_op();
         }
-        let step = Tensor::zeros(gpu, &[StepScalars::HEADER + temb_dim], "step")?;
-        let x = Tensor::zeros(gpu, &[batch, c, h, h], "x")?;
-        let cond = Tensor::zeros(gpu, &[batch, cfg.frames, cond_ch, h, h], "cond")?;
-        let noise = Tensor::zeros(gpu, &[steps, batch, c, h, h], "noise")?;
-        let xc = assemble_input(&mut rec, &x, &cond, "xc")?;
-        let eps = unet.forward(&mut rec, weights, &step, StepScalars::HEADER, &xc)?;
-        rec.release(xc);
-        ddim_step(&mut rec, &step, &x, &eps, &noise, "ddim_step")?;
-        let activation_bytes = rec.allocated_bytes() + [&step, &x, &cond, &noise].iter().map(|t| t.bytes()).sum::<u64>();
-        let (program, taps) = rec.finish();
+        let [step, x, cond, noise] = step_inputs(unet, batch, steps, |shape, label| Tensor::zeros(gpu, shape, label))?;
+        record_step(&mut rec, unet, weights, &step, &x, &cond, &noise)?;
+        let (program, taps) = rec.finish()?;
+        let activation_bytes = program.plan().bytes() + [&step, &x, &cond, &noise].iter().map(|t| t.bytes()).sum::<u64>();
         Ok(DdimSampler {
             gpu: gpu.clone(),
             batch,
@@ -92,6 +127,15 @@ impl DdimSampler {
         })
     }
 
+    /// One step's recording for `batch` rows (its ops with their costs, and its memory plan) with
+    /// nothing allocated: `weights` and the inputs may be placeholders (`Tensor::placeholder`).
+    pub fn plan(gpu: &Gpu, unet: &UNet, weights: &DeviceWeights, batch: usize, activations: DType) -> Result<Recording, GpuError> {
+        let mut rec = Recorder::new(gpu).with_activations(activations);
+        let [step, x, cond, noise] = step_inputs(unet, batch, 1, |shape, _| Ok::<_, GpuError>(Tensor::placeholder(shape, DType::F32)))?;
+        record_step(&mut rec, unet, weights, &step, &x, &cond, &noise)?;
+        rec.finish_plan()
+    }
+
     pub fn dispatches(&self) -> usize {
         self.program.len()
     }
@@ -106,22 +150,21 @@ impl DdimSampler {
     }
 
     /// Sets the conditioning (B, T, cond_ch, h, w) and x; draws or checks the noise.
-    pub fn prepare(&self, cond: &[f32], noise: NoiseInput) -> Result<(), String> {
+    pub fn prepare(&self, cond: &[f32], noise: NoiseInput) -> Result<(), SamplerError> {
         if cond.len() != self.cond.numel() {
-            return Err(format!("cond has {} values, the sampler expects {:?}", cond.len(), self.cond.shape));
+            return Err(SamplerError::Cond { got: cond.len(), want: self.cond.numel(), shape: self.cond.shape.clone() });
         }
         let n = self.batch * self.row_len();
         let (x_t, z) = noise.draws(n, self.steps);
         if x_t.len() != n || z.len() != self.steps * n {
-            return Err(format!(
-                "noise needs x_T of {:?} and noise of {:?} ({} and {} values), got {} and {}",
-                self.x.shape,
-                self.noise.shape,
-                n,
-                self.steps * n,
-                x_t.len(),
-                z.len()
-            ));
+            return Err(SamplerError::Noise {
+                x_shape: self.x.shape.clone(),
+                noise_shape: self.noise.shape.clone(),
+                want_x: n,
+                want_noise: self.steps * n,
+                got_x: x_t.len(),
+                got_noise: z.len(),
+            });
         }
         self.cond.write_f32(&self.gpu, cond);
         self.x.write_f32(&self.gpu, &x_t);
@@ -131,7 +174,7 @@ impl DdimSampler {
 
     /// Runs one recorded step with the given scalars (one submit).
     pub fn step(&self, scalars: &StepScalars) {
-        self.step.write_f32(&self.gpu, &scalars.to_vec(&timestep_embedding(scalars.t, self.temb_dim)));
+        self.step.write_bytes(&self.gpu, &scalars.with_embedding(&timestep_embedding(scalars.t, self.temb_dim)));
         Program::submit(&self.gpu, &[&self.program]);
     }
 
