@@ -44,6 +44,12 @@
 //! # }
 //! ```
 
+pub mod batch;
+pub mod export;
+pub mod inpainter;
+pub mod label;
+pub mod stream;
+
 use super::clip::{list_images, FRAME_EXTENSIONS};
 use super::inpainter::Inpainter;
 use super::output::WriteError;

@@ -20,8 +20,8 @@
 //! # }
 //! ```
 
-use super::factor::{context_gap, video_order, FactorError, Factored, Factorizer};
-use super::preprocess::{PreparedFrame, Rgb8};
+use crate::pipeline::factor::{context_gap, video_order, FactorError, Factored, Factorizer};
+use crate::pipeline::preprocess::{PreparedFrame, Rgb8};
 use std::collections::VecDeque;
 
 pub struct Stream<'f> {

@@ -8,9 +8,9 @@
 //! defaults to the frames path with its separators as `_`. Shard `I/N` takes the clips whose index
 //! (0-based, counting clip lines only) is I modulo N.
 
-use super::export::{is_finished, write_factored};
-use super::factor::{FactorError, Factorizer};
-use super::output::{write_atomically, WriteError};
+use crate::pipeline::export::{is_finished, write_factored};
+use crate::pipeline::factor::{FactorError, Factorizer};
+use crate::pipeline::output::{write_atomically, WriteError};
 use serde::Serialize;
 use std::path::{Component, Path, PathBuf};
 use std::str::FromStr;

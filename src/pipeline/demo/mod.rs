@@ -1,5 +1,7 @@
 //! `vidm demo`: factorize a synthetic clip with known ground truth and score it.
 
+pub mod synth;
+
 use super::eval::{evaluate_frame, EvalReport};
 use super::export::{factor_grid, save_labelled_rgb, write_factored};
 use super::factor::{FactorError, Factorizer};

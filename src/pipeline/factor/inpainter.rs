@@ -1,10 +1,10 @@
 //! What fills the agent's pixels: VIDM (the engine), or the weight-free temporal baseline.
 
-use super::factor::{FactorError, Mask};
-use super::preprocess::{PreparedFrame, Rgb8, CHANNELS};
-use super::Engine;
 use crate::gpu::{AdapterRequest, Gpu, GpuError, Program, Recorder, Tensor};
 use crate::ops::temporal::temporal_fill;
+use crate::pipeline::factor::{FactorError, Mask};
+use crate::pipeline::preprocess::{PreparedFrame, Rgb8, CHANNELS};
+use crate::pipeline::Engine;
 use crate::rng::Normal;
 use crate::sampler::NoiseInput;
 use std::collections::HashMap;

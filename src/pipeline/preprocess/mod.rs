@@ -1,0 +1,5 @@
+//! Pre-processing of frames and masks.
+
+mod load;
+
+pub use load::*;
