@@ -15,8 +15,8 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 use vidm::model::weights::{open_weights, SafetensorsFile, TensorSource, WeightsError};
 use vidm::model::ModelConfig;
+use vidm::model::{ModelParts, SCHEDULE_BUFFERS};
 use vidm::pipeline::convert::{convert, ConvertError, ConvertReport};
-use vidm::pipeline::engine::{ModelParts, SCHEDULE_BUFFERS};
 use vidm::pipeline::{Engine, EngineOptions};
 use vidm::sampler::{NoiseInput, StepScalars};
 

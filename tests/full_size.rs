@@ -4,7 +4,7 @@
 //! building is the test. Running an evaluation takes minutes on lavapipe: see `vidm bench`.
 
 use vidm::model::ModelConfig;
-use vidm::pipeline::engine::ModelParts;
+use vidm::model::ModelParts;
 use vidm::pipeline::{Engine, EngineOptions};
 
 #[test]

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use vidm::checkpoint::Checkpoint;
 use vidm::model::weights::{SafetensorsFile, TensorSource};
 use vidm::model::ModelConfig;
-use vidm::pipeline::engine::ModelParts;
+use vidm::model::ModelParts;
 
 /// The readers take paths: `data` in a file of its own, removed on drop.
 struct TempFile(PathBuf);

@@ -2,8 +2,10 @@
 
 pub mod config;
 pub mod layers;
+pub mod parts;
 pub mod unet;
 pub mod vq;
 pub mod weights;
 
 pub use config::ModelConfig;
+pub use parts::{ModelParts, SCHEDULE_BUFFERS};

@@ -79,10 +79,3 @@ impl Clip {
         Ok(clip)
     }
 }
-
-impl PreparedFrame {
-    /// Whether the dilated mask marks any pixel.
-    pub fn has_mask(&self) -> bool {
-        self.mask.data.iter().any(|&v| v != 0)
-    }
-}

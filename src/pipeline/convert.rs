@@ -8,10 +8,9 @@
 //! for the full model). The input's pages that were read stay mapped: they count in the RSS but
 //! are page cache, not heap.
 
-use super::engine::{ModelParts, SCHEDULE_BUFFERS};
 use super::output::{write_atomically, WriteError};
 use crate::model::weights::{open_weights, Mismatch, TensorSource, WeightsError, CONFIG_METADATA_KEY};
-use crate::model::ModelConfig;
+use crate::model::{ModelConfig, ModelParts, SCHEDULE_BUFFERS};
 use safetensors::{Dtype, View};
 use std::borrow::Cow;
 use std::cell::{Cell, RefCell};

@@ -7,6 +7,7 @@ pub mod demo;
 pub mod engine;
 pub mod eval;
 pub mod factor;
+pub mod image;
 pub mod output;
 pub mod preprocess;
 

@@ -1,7 +1,7 @@
 //! Writing results: PNGs and safetensors, each to a temporary name first and renamed, so a crash
 //! never leaves a half-written file.
 
-use super::preprocess::Rgb8;
+use super::image::Rgb8;
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
@@ -59,11 +59,6 @@ pub fn grid(rows: &[Vec<&Rgb8>]) -> Rgb8 {
         }
     }
     out
-}
-
-/// The mask as a white-on-black image (the demo's `mask * 255` column).
-pub fn mask_image(mask: &Rgb8) -> Rgb8 {
-    Rgb8 { width: mask.width, height: mask.height, data: mask.data.iter().map(|&v| if v != 0 { 255 } else { 0 }).collect() }
 }
 
 /// A named tensor for `save_safetensors`.

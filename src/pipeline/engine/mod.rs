@@ -3,10 +3,9 @@
 
 use super::preprocess::{paste_back, to_pixels, PreparedFrame, Rgb8};
 use crate::gpu::{AdapterRequest, DType, Gpu, GpuError, Program, Recorder, Tensor};
-use crate::model::unet::UNet;
-use crate::model::vq::{Decoder, Encoder};
-use crate::model::weights::{open_weights, DeviceWeights, Param, RandomWeights, TensorSource, VarBuilder, WeightsError};
-use crate::model::ModelConfig;
+use crate::model::parts::{UNET_EMA, UNET_RAW};
+use crate::model::weights::{open_weights, DeviceWeights, Param, RandomWeights, TensorSource, WeightsError};
+use crate::model::{ModelConfig, ModelParts};
 use crate::sampler::{linear_alphas_cumprod, DdimSampler, DdimSchedule, NoiseInput};
 use std::collections::HashMap;
 use std::path::Path;
@@ -22,66 +21,6 @@ pub enum EngineError {
     Config(#[from] crate::model::config::ConfigError),
     #[error("{0}")]
     Input(String),
-}
-
-/// Key prefixes of the LatentDiffusion state dict (VIDM-SPEC §7.2).
-const UNET_RAW: &str = "model.diffusion_model";
-const UNET_EMA: &str = "model_ema.";
-const VQ: &str = "first_stage_model";
-
-/// The file's tensors that inference does not use: the raw U-Net when the EMA copy is present, the
-/// conditioning stage's alias of the VQ model, EMA bookkeeping and the derived schedule buffers.
-fn ignored_key(key: &str, uses_ema: bool) -> bool {
-    (uses_ema && key.starts_with(UNET_RAW))
-        || key.starts_with("cond_stage_model.first_stage_model.")
-        || key == "model_ema.decay"
-        || key == "model_ema.num_updates"
-        || SCHEDULE_BUFFERS.contains(&key)
-}
-
-pub const SCHEDULE_BUFFERS: &[&str] = &[
-    "betas",
-    "alphas_cumprod",
-    "alphas_cumprod_prev",
-    "sqrt_alphas_cumprod",
-    "sqrt_one_minus_alphas_cumprod",
-    "log_one_minus_alphas_cumprod",
-    "sqrt_recip_alphas_cumprod",
-    "sqrt_recipm1_alphas_cumprod",
-    "posterior_variance",
-    "posterior_log_variance_clipped",
-    "posterior_mean_coef1",
-    "posterior_mean_coef2",
-];
-
-/// The model's networks, described against a source's key names.
-pub struct ModelParts {
-    pub unet: UNet,
-    pub encoder: Encoder,
-    pub decoder: Decoder,
-    pub params: Vec<Param>,
-    pub uses_ema: bool,
-}
-
-impl ModelParts {
-    /// Builds the description and checks it against `source` (all problems in one error); with no
-    /// source, describes the config's plain key list.
-    pub fn describe(cfg: &ModelConfig, source: Option<Arc<dyn TensorSource>>) -> Result<ModelParts, WeightsError> {
-        let root = match &source {
-            Some(s) => VarBuilder::new(s.clone()),
-            None => VarBuilder::collecting(),
-        };
-        let uses_ema = source
-            .as_ref()
-            .is_some_and(|s| s.names().iter().any(|k| k.starts_with(UNET_EMA) && k != "model_ema.decay" && k != "model_ema.num_updates"));
-        let unet_vb = if uses_ema { root.pp(UNET_RAW).ema(UNET_EMA, "model") } else { root.pp(UNET_RAW) };
-        let vq = root.pp(VQ);
-        let unet = UNet::new(&unet_vb, &cfg.unet);
-        let encoder = Encoder::new(&vq, &cfg.vq);
-        let decoder = Decoder::new(&vq, &cfg.vq);
-        let params = root.finish(&|k| ignored_key(k, uses_ema))?;
-        Ok(ModelParts { unet, encoder, decoder, params, uses_ema })
-    }
 }
 
 /// How the U-Net stores its weights and activations. Kernels accumulate in f32 either way; the VQ

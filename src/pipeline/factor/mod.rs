@@ -45,16 +45,24 @@
 //! ```
 
 pub mod batch;
+pub mod context;
+pub mod draw;
 pub mod export;
 pub mod inpainter;
 pub mod label;
 pub mod stream;
+pub mod temporal;
+pub mod vidm;
+
+pub use crate::pipeline::image::{Mask, Point};
+pub use context::{clip_order, context_gap, video_order, CONTEXT_SPACING_S};
+pub use draw::{draw_dot, AgentLayer, DotStyle};
 
 use super::clip::{list_images, FRAME_EXTENSIONS};
 use super::inpainter::Inpainter;
 use super::output::WriteError;
 use super::preprocess::{prepare_frame, PreparedFrame, Rgb8, DEFAULT_DILATION};
-use super::{frame_order, Clip, ClipError, EngineError};
+use super::{Clip, ClipError, EngineError};
 use crate::gpu::GpuError;
 use std::path::Path;
 
@@ -70,128 +78,6 @@ pub enum FactorError {
     Write(#[from] WriteError),
     #[error("{0}")]
     Input(String),
-}
-
-/// Seconds between context frames: the model was trained on frames 36 apart at EPIC-KITCHENS' 50 fps.
-pub const CONTEXT_SPACING_S: f64 = 0.72;
-
-/// Frames between context frames of a video at `fps`: round(0.72 s * fps), at least 1.
-pub fn context_gap(fps: f64) -> usize {
-    ((CONTEXT_SPACING_S * fps).round() as usize).max(1)
-}
-
-/// The sample of frame `target` of a video: `per_sample - 1` context frames `gap` apart going
-/// back from the target, oldest first, then the target. Near the start of the video, where a
-/// context frame would fall before frame 0, frame 0 (the oldest there is) takes its place, so the
-/// very first frame is its own context.
-pub fn video_order(target: usize, gap: usize, per_sample: usize) -> Vec<usize> {
-    (0..per_sample).rev().map(|k| target.saturating_sub(k * gap)).collect()
-}
-
-/// The sample of frame `target` of a clip of `len` frames. A clip of exactly `per_sample` frames is
-/// one sample, as in the authors' demo: the other frames ascending, then the target. A longer clip is
-/// a video at `fps`, sampled as [`video_order`] (and [`super::stream::Stream`]) does.
-pub fn clip_order(len: usize, target: usize, fps: f64, per_sample: usize) -> Vec<usize> {
-    if len == per_sample {
-        frame_order(len, target)
-    } else {
-        video_order(target, context_gap(fps), per_sample)
-    }
-}
-
-/// A binary per-pixel mask, row-major; true = agent.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Mask {
-    pub width: usize,
-    pub height: usize,
-    pub data: Vec<bool>,
-}
-
-/// A pixel position: column `x`, row `y`, from the top-left corner.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Point {
-    pub x: usize,
-    pub y: usize,
-}
-
-impl Mask {
-    /// The pixels where any channel of `img` is non-zero (a prepared 0/1 mask, or a binarised one).
-    pub fn from_image(img: &Rgb8) -> Mask {
-        Mask { width: img.width, height: img.height, data: img.data.chunks_exact(3).map(|p| p.iter().any(|&v| v != 0)).collect() }
-    }
-
-    pub fn count(&self) -> usize {
-        self.data.iter().filter(|&&m| m).count()
-    }
-
-    pub fn is_full(&self) -> bool {
-        self.data.iter().all(|&m| m)
-    }
-
-    /// The top-most mask pixel: the first row holding one, at the median of that row's mask columns
-    /// (the lower median of an even count), so a flat fingertip gives its middle, not its left edge.
-    pub fn top_point(&self) -> Option<Point> {
-        let y = self.data.chunks_exact(self.width.max(1)).position(|row| row.contains(&true))?;
-        let row = &self.data[y * self.width..(y + 1) * self.width];
-        let columns: Vec<usize> = (0..self.width).filter(|&x| row[x]).collect();
-        Some(Point { x: columns[(columns.len() - 1) / 2], y })
-    }
-
-    /// White on black, as the demo's `mask * 255` column.
-    pub fn to_image(&self) -> Rgb8 {
-        Rgb8 { width: self.width, height: self.height, data: self.data.iter().flat_map(|&m| [if m { 255 } else { 0 }; 3]).collect() }
-    }
-}
-
-/// How the abstraction's dot is drawn: a filled disc.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct DotStyle {
-    pub radius: usize,
-    pub colour: [u8; 3],
-}
-
-impl Default for DotStyle {
-    /// The paper's green dot.
-    fn default() -> Self {
-        DotStyle { radius: 5, colour: [0, 255, 0] }
-    }
-}
-
-/// `img` with a disc of `style` centred on `p`, clipped to the image.
-pub fn draw_dot(img: &Rgb8, p: Point, style: DotStyle) -> Rgb8 {
-    let mut out = img.clone();
-    // A disc larger than the image covers it; clamping keeps the arithmetic in range.
-    let r = style.radius.min(img.width + img.height);
-    for y in p.y.saturating_sub(r)..(p.y + r + 1).min(img.height) {
-        for x in p.x.saturating_sub(r)..(p.x + r + 1).min(img.width) {
-            if x.abs_diff(p.x).pow(2) + y.abs_diff(p.y).pow(2) <= r * r {
-                out.data[(y * img.width + x) * 3..][..3].copy_from_slice(&style.colour);
-            }
-        }
-    }
-    out
-}
-
-/// I_agent: the agent's pixels on black, and its alpha (255 on the agent, 0 elsewhere).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct AgentLayer {
-    pub rgb: Rgb8,
-    pub alpha: Vec<u8>,
-}
-
-impl AgentLayer {
-    pub fn new(raw: &Rgb8, mask: &Mask) -> AgentLayer {
-        let rgb = raw.data.chunks_exact(3).zip(&mask.data).flat_map(|(p, &m)| if m { [p[0], p[1], p[2]] } else { [0; 3] }).collect();
-        AgentLayer {
-            rgb: Rgb8 { width: raw.width, height: raw.height, data: rgb },
-            alpha: mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect(),
-        }
-    }
-
-    /// Interleaved RGBA bytes.
-    pub fn to_rgba(&self) -> Vec<u8> {
-        self.rgb.data.chunks_exact(3).zip(&self.alpha).flat_map(|(p, &a)| [p[0], p[1], p[2], a]).collect()
-    }
 }
 
 /// One frame's factorization.
@@ -369,48 +255,5 @@ impl Factorizer {
             out.push(Factored { order: order.clone(), agent: AgentLayer::new(&raw, &mask), raw, env, mask, point, abstraction });
         }
         Ok(out)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn mask(width: usize, rows: &[&str]) -> Mask {
-        Mask { width, height: rows.len(), data: rows.iter().flat_map(|r| r.chars().map(|c| c == '#')).collect() }
-    }
-
-    #[test]
-    fn top_point_is_the_median_of_the_first_masked_row() {
-        assert_eq!(mask(5, &[".....", ".###.", "#####"]).top_point(), Some(Point { x: 2, y: 1 }));
-        assert_eq!(mask(4, &["....", "#..#"]).top_point(), Some(Point { x: 0, y: 1 }), "lower median of an even count");
-        assert_eq!(mask(3, &["...", "..."]).top_point(), None);
-    }
-
-    #[test]
-    fn context_goes_back_in_gaps_and_repeats_frame_0_at_the_start() {
-        assert_eq!(context_gap(50.0), 36);
-        assert_eq!(context_gap(30.0), 22);
-        assert_eq!(context_gap(0.1), 1);
-        assert_eq!(video_order(100, 22, 4), vec![34, 56, 78, 100]);
-        assert_eq!(video_order(30, 22, 4), vec![0, 0, 8, 30]);
-        assert_eq!(video_order(0, 22, 4), vec![0, 0, 0, 0]);
-        assert_eq!(clip_order(4, 1, 30.0, 4), vec![0, 2, 3, 1], "one sample: the demo's rotation");
-        assert_eq!(clip_order(5, 4, 2.8, 4), vec![0, 0, 2, 4], "a video: gap round(0.72 * 2.8) = 2");
-    }
-
-    #[test]
-    fn dot_is_a_clipped_disc() {
-        let img = Rgb8 { width: 5, height: 4, data: vec![9; 60] };
-        let out = draw_dot(&img, Point { x: 0, y: 0 }, DotStyle { radius: 1, colour: [0, 255, 0] });
-        let green: Vec<usize> = (0..20).filter(|&p| out.data[p * 3..p * 3 + 3] == [0, 255, 0]).collect();
-        assert_eq!(green, vec![0, 1, 5]);
-    }
-
-    #[test]
-    fn agent_layer_keeps_only_the_agent() {
-        let raw = Rgb8 { width: 2, height: 1, data: vec![1, 2, 3, 4, 5, 6] };
-        let layer = AgentLayer::new(&raw, &mask(2, &[".#"]));
-        assert_eq!(layer.to_rgba(), vec![0, 0, 0, 0, 4, 5, 6, 255]);
     }
 }

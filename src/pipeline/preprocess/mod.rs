@@ -1,5 +1,18 @@
-//! Pre-processing of frames and masks.
+//! CPU pre-processing of frames and masks (spec §1) and post-processing of decoded images
+//! (spec §6.2), bit-exact with the authors' Python path: loading (`load`), the OpenCV-exact crop
+//! and `INTER_AREA` resize (`resize`), `cv2.dilate` and the `> 10` threshold (`mask`), and the
+//! demo's float32 tensor arithmetic (`frame`).
 
+mod frame;
 mod load;
+mod mask;
+mod resize;
 
-pub use load::*;
+#[cfg(test)]
+mod fixture;
+
+pub use crate::pipeline::image::{Rgb8, CHANNELS};
+pub use frame::{paste_back, prepare_frame, to_pixels, PreparedFrame};
+pub use load::{load_frame, load_mask, PreprocessError};
+pub use mask::{binarise, dilate, DEFAULT_DILATION, MASK_THRESHOLD};
+pub use resize::{maximal_crop_to_shape, resize_inter_area};
