@@ -765,7 +765,7 @@ fn measure_unet(
     let gpu = engine.gpu.clone();
     let scalars = engine.schedule(1, 1.0)?.step(0);
     let sampler = engine.sampler(case.batch, 1)?;
-    sampler.prepare(&vec![0.0; cond_len], NoiseInput::Seed(opts.seed)).map_err(EngineError::Input)?;
+    sampler.prepare(&vec![0.0; cond_len], NoiseInput::Seed(opts.seed)).map_err(EngineError::Sampler)?;
     log(&format!(
         "{}: random-weight engine built in {:.1} s, {} dispatches per step",
         planned.name,

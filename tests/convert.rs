@@ -17,7 +17,7 @@ use vidm::model::weights::{open_weights, SafetensorsFile, TensorSource, WeightsE
 use vidm::model::ModelConfig;
 use vidm::model::{ModelParts, SCHEDULE_BUFFERS};
 use vidm::pipeline::convert::{convert, ConvertError, ConvertReport};
-use vidm::pipeline::{Engine, EngineOptions};
+use vidm::pipeline::{Engine, EngineOptions, Noise};
 use vidm::sampler::{NoiseInput, StepScalars};
 
 fn temp(name: &str) -> PathBuf {
@@ -118,7 +118,7 @@ fn run(e: &mut Engine) -> Outputs {
     let frames = frames(e.cfg.image_size());
     let encoded = e.encode(&frames[3].hand_image()).unwrap();
     let eps = one_unet_evaluation(e);
-    let out = e.inpaint(&frames, &[3], 2, 1.0, NoiseInput::Seed(7), &mut |_| {}).unwrap_or_else(|e| panic!("{e}")).remove(0);
+    let out = inpaint(e, &frames, &[3], 2, Noise::Seed(7)).unwrap_or_else(|e| panic!("{e}")).remove(0);
     Outputs { encoded, eps, latent: out.latent, result: out.result.data }
 }
 

@@ -6,12 +6,15 @@ use common::{fixture, tiny_config};
 use std::sync::{Mutex, MutexGuard, OnceLock};
 use vidm::gpu::AdapterRequest;
 use vidm::ops::temporal::temporal_fill_ref;
+use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
 use vidm::pipeline::eval::{evaluate_frame, psnr, ssim};
-use vidm::pipeline::factor::{FactorError, Factored, Factorizer, Mask};
-use vidm::pipeline::inpainter::{Inpainter, Sampling, TemporalInpainter, VidmInpainter};
-use vidm::pipeline::preprocess::{PreparedFrame, Rgb8};
-use vidm::pipeline::stream::Stream;
-use vidm::pipeline::synth::{SynthClip, SynthOptions};
+use vidm::pipeline::factor::inpainter::{InpaintError, Inpainter};
+use vidm::pipeline::factor::stream::Stream;
+use vidm::pipeline::factor::temporal::TemporalInpainter;
+use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
+use vidm::pipeline::factor::{Factored, Factorizer};
+use vidm::pipeline::image::{Mask, Rgb8};
+use vidm::pipeline::preprocess::PreparedFrame;
 use vidm::pipeline::{Clip, Engine, EngineOptions};
 
 /// One VIDM factorizer for the binary (loading and recording is the slow part).
@@ -117,7 +120,7 @@ impl Inpainter for Recording {
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         _: &mut dyn FnMut(usize, usize),
-    ) -> Result<Vec<Rgb8>, FactorError> {
+    ) -> Result<Vec<Rgb8>, InpaintError> {
         self.calls.lock().unwrap().extend(orders.iter().cloned());
         Ok(orders.iter().map(|o| Rgb8 { width: 8, height: 8, data: frames[o[3]].rgb.data.iter().map(|_| 128).collect() }).collect())
     }
@@ -163,6 +166,9 @@ fn short_clips_and_mismatched_inputs_are_errors_naming_the_files() {
     assert!(e.contains("at least 4") && e.contains("frame_0.png") && e.contains("frame_2.png"), "{e}");
     let e = f.clip_from_images(vec!["a".into()], &[flat(8, 0)], &[flat(9, 0)]).err().unwrap().to_string();
     assert!(e.contains("a: the frame is 8x8 and its mask 9x9"), "{e}");
+    let torn = Rgb8 { width: 8, height: 8, data: vec![0; 10] };
+    let e = f.clip_from_images(vec!["b".into()], &[torn], &[flat(8, 0)]).err().expect("a torn image is an error, not a panic").to_string();
+    assert!(e.contains("b: the frame: a 8x8 image holds 10 bytes"), "{e}");
 }
 
 #[test]
@@ -269,5 +275,5 @@ fn metrics_match_hand_computed_values() {
     let right = Mask { width: 2, height: 1, data: vec![false, true] };
     assert!((ssim(&p, &g, Some(&right)).unwrap() - 0.6339414388798531).abs() < 1e-9, "averaged over the masked pixels only");
     assert!((ssim(&p, &p, None).unwrap() - 1.0).abs() < 1e-12);
-    assert!(evaluate_frame("y", &p, &a, &right).unwrap_err().contains("differ in size"));
+    assert!(evaluate_frame("y", &p, &a, &right).unwrap_err().to_string().contains("differ in size"));
 }

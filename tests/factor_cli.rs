@@ -4,9 +4,9 @@
 mod common;
 use common::*;
 use std::path::{Path, PathBuf};
+use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
+use vidm::pipeline::image::Rgb8;
 use vidm::pipeline::output::save_png;
-use vidm::pipeline::preprocess::Rgb8;
-use vidm::pipeline::synth::{SynthClip, SynthOptions};
 
 /// The tiny fixture model (build.rs unpacks it) with 2 DDIM steps.
 fn tiny() -> [&'static str; 6] {

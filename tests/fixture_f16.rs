@@ -14,7 +14,7 @@ mod common;
 use common::*;
 use std::sync::Arc;
 use vidm::model::weights::{SafetensorsFile, TensorSource, WeightsError};
-use vidm::pipeline::{Engine, EngineOptions, Precision};
+use vidm::pipeline::{Engine, EngineOptions, Noise, Precision};
 use vidm::sampler::{NoiseInput, StepScalars};
 
 /// An f16 engine on the fixture, or None (with a note) when the adapter has no SHADER_F16.
@@ -57,8 +57,8 @@ fn share_differing(got: &[u32], want: &[u32]) -> f64 {
 fn f16_ddim_20_steps_within_tolerance() {
     let Some(mut e) = f16_engine() else { return };
     let frames = frames(64);
-    let noise = NoiseInput::Given { x_t: r("ddim.x_T"), noise: r("ddim.noise") };
-    let out = e.inpaint(&frames, &[3], 20, 1.0, noise, &mut |_| {}).unwrap().remove(0);
+    let noise = Noise::Given { x_t: r("ddim.x_T"), noise: r("ddim.noise") };
+    let out = inpaint(&mut e, &frames, &[3], 20, noise).unwrap().remove(0);
     assert_rel(&out.cond, &r("cond"), 5e-5, "f16 cond (VQ stays f32)");
     assert_rel(&out.latent, &r("ddim.samples"), 5e-3, "f16 samples");
     let want_codes: Vec<u32> = r("decode.indices").iter().map(|&v| v as u32).collect();
@@ -108,7 +108,7 @@ fn f16_overflow_is_a_named_error() {
         let source = Arc::new(Overflowing(SafetensorsFile::open(&fixture("model.safetensors")).unwrap()));
         let opts = EngineOptions { precision, ..Default::default() };
         let mut e = Engine::new(source, tiny_config(), &opts, &mut |_, _| {})?;
-        e.inpaint(&frames(64), &[3], 2, 1.0, NoiseInput::Seed(1), &mut |_| {}).map(|_| ())
+        inpaint(&mut e, &frames(64), &[3], 2, Noise::Seed(1)).map(|_| ())
     };
     if let Err(e) = run(Precision::F16) {
         if e.to_string().contains("SHADER_F16") {

@@ -14,6 +14,7 @@
 mod common;
 use common::*;
 use vidm::pipeline::frame_order;
+use vidm::pipeline::{EngineError, InpaintRequest, Noise};
 use vidm::sampler::{NoiseInput, StepScalars};
 
 const S: usize = 64;
@@ -92,8 +93,8 @@ fn assert_pixels(got: &[u8], want: &[u8], what: &str) {
 fn replay(prefix: &str, targets: &[usize]) {
     let mut e = engine();
     let frames = frames(S);
-    let noise = NoiseInput::Given { x_t: r(&format!("{prefix}.x_T")), noise: r(&format!("{prefix}.noise")) };
-    let out = e.inpaint(&frames, targets, 20, 1.0, noise, &mut |_| {}).unwrap();
+    let noise = Noise::Given { x_t: r(&format!("{prefix}.x_T")), noise: r(&format!("{prefix}.noise")) };
+    let out = inpaint(&mut e, &frames, targets, 20, noise).unwrap();
     let rows = |key: &str| -> Vec<f32> {
         out.iter()
             .flat_map(|o| match key {
@@ -147,8 +148,51 @@ fn schedule_scalars_match_the_reference() {
 #[ignore]
 fn ddim_200_steps() {
     let mut e = engine();
-    let noise = NoiseInput::Given { x_t: r("ddim200.x_T"), noise: r("ddim200.noise") };
-    let out = e.inpaint(&frames(S), &[3], 200, 1.0, noise, &mut |_| {}).unwrap();
+    let noise = Noise::Given { x_t: r("ddim200.x_T"), noise: r("ddim200.noise") };
+    let out = inpaint(&mut e, &frames(S), &[3], 200, noise).unwrap();
     assert_rel(&out[0].latent, &r("ddim200.samples"), 1e-4, "ddim200 samples");
     assert_pixels(&out[0].result.data, &pixels("ddim200.out.rgb_paste"), "ddim200 rgb_paste");
+}
+
+/// The device-side cond assembly (buffer copies from the encoded-frame store) equals the host
+/// reference bit for bit, and without intermediates the results are the same while one buffer
+/// comes back per batch.
+#[test]
+fn device_chain_matches_the_host_assembly() {
+    let mut e = engine();
+    let frames = frames(S);
+    let encoded: Vec<Vec<f32>> = frames.iter().map(|f| e.encode(&f.hand_image()).unwrap()).collect();
+    let kept = InpaintRequest { steps: 2, keep_intermediates: true, ..InpaintRequest::targets(&frames, &[0, 3]) };
+    let (rows, _) = e.run(&kept, &mut |_, _| {}).unwrap();
+    for row in &rows {
+        assert_eq!(row.kept.as_ref().unwrap().cond, e.conditioning(&encoded, &frames, &row.order), "cond of {:?}", row.order);
+    }
+    let plain = InpaintRequest { keep_intermediates: false, ..kept.clone() };
+    let (plain_rows, report) = e.run(&plain, &mut |_, _| {}).unwrap();
+    for (a, b) in rows.iter().zip(&plain_rows) {
+        assert!(b.kept.is_none());
+        assert_eq!(a.result, b.result, "keeping intermediates does not change the result");
+    }
+    println!("{report}");
+    assert_eq!(report.transfers.readbacks, report.batches.len(), "one readback per batch");
+    assert_eq!(report.transfers.uploads, 1 + report.encoded_frames + 2 * report.batches.len(), "masks, frames, x_T + noise per batch");
+}
+
+/// Requests that do not fit the model are named errors, not panics.
+#[test]
+fn misfit_requests_are_named_errors() {
+    let mut e = engine();
+    let frames = frames(S);
+    let small = vidm::pipeline::preprocess::prepare_frame(&frames[0].rgb, &frames[0].mask, 32, 7);
+    let mixed = [frames[0].clone(), frames[1].clone(), frames[2].clone(), small];
+    let err = e.run(&InpaintRequest::targets(&mixed, &[3]), &mut |_, _| {}).unwrap_err();
+    assert!(matches!(err, EngineError::FrameSize { frame: 3, .. }), "{err}");
+    let err = e.run(&InpaintRequest::new(&frames, vec![vec![0, 1, 9, 3]]), &mut |_, _| {}).unwrap_err();
+    assert!(matches!(err, EngineError::Order { row: 0, .. }), "{err}");
+    let short =
+        InpaintRequest { steps: 2, noise: Noise::Given { x_t: vec![0.0; 5], noise: vec![] }, ..InpaintRequest::targets(&frames, &[3]) };
+    let err = e.run(&short, &mut |_, _| {}).unwrap_err();
+    assert!(matches!(err, EngineError::NoiseShape { x_t: 5, .. }), "{err}");
+    let zero = InpaintRequest { steps: 2, max_batch: Some(0), ..InpaintRequest::targets(&frames, &[3]) };
+    assert!(matches!(e.run(&zero, &mut |_, _| {}).unwrap_err(), EngineError::ZeroBatch));
 }

@@ -128,6 +128,17 @@ impl Tensor {
         gpu.queue().write_buffer(&self.buffer, 0, &f32_bytes(data, self.dtype));
     }
 
+    /// Encodes a device-side copy of `count` elements, from element `from` of `self` to element `to`
+    /// of `dst` (same dtype, word-aligned): chains stages without a trip through the host.
+    pub fn copy_to(&self, encoder: &mut wgpu::CommandEncoder, from: usize, dst: &Tensor, to: usize, count: usize) {
+        assert_eq!(self.dtype, dst.dtype, "copy between dtypes");
+        assert!(from + count <= self.numel() && to + count <= dst.numel(), "copy of {count} from {from} into {to} out of range");
+        let size = self.dtype.size() as u64;
+        let (from, to, bytes) = (from as u64 * size, to as u64 * size, count as u64 * size);
+        assert!(from % 4 == 0 && to % 4 == 0 && bytes % 4 == 0, "copies move whole words");
+        encoder.copy_buffer_to_buffer(&self.buffer, from, &dst.buffer, to, bytes);
+    }
+
     /// The values as f32 (f16 widened exactly).
     pub fn read_f32(&self, gpu: &Gpu) -> Result<Vec<f32>, GpuError> {
         let bytes = self.read_bytes(gpu)?;

@@ -10,9 +10,10 @@
 //! * Means are over frames; frames with an empty mask have no masked metrics and do not count there.
 
 use super::clip::{list_images, ClipError};
-use super::factor::Mask;
+use super::image::Mask;
+use super::image::Rgb8;
 use super::output::{write_atomically, WriteError};
-use super::preprocess::{binarise, load_frame, load_mask, PreprocessError, Rgb8};
+use super::preprocess::{binarise, load_frame, load_mask, PreprocessError};
 use serde::Serialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -25,8 +26,15 @@ pub enum EvalError {
     Image(#[from] PreprocessError),
     #[error(transparent)]
     Write(#[from] WriteError),
-    #[error("{0}")]
-    Input(String),
+    #[error("{name}: prediction {}x{}, ground truth {}x{} and mask {}x{} differ in size", pred.0, pred.1, gt.0, gt.1, mask.0, mask.1)]
+    SizeMismatch { name: String, pred: (usize, usize), gt: (usize, usize), mask: (usize, usize) },
+    #[error("{name}: the images are empty")]
+    Empty { name: String },
+    #[error("{}: no {what} for {name} (files pair by name)", dir.display())]
+    Unpaired { dir: PathBuf, what: &'static str, name: String },
+    /// A frame's problem, with the three files it came from.
+    #[error("{source} ({}, {}, {})", pred.display(), gt.display(), mask.display())]
+    Files { pred: PathBuf, gt: PathBuf, mask: PathBuf, source: Box<EvalError> },
 }
 
 const WINDOW: usize = 11;
@@ -141,18 +149,17 @@ pub struct EvalReport {
 pub const PROTOCOL: &str = "PSNR (peak 255) and SSIM (11x11 Gaussian window, sigma 1.5, map on the whole frame) averaged over the masked pixels, and over whole frames";
 
 /// Metrics of one frame; the three images must share a size.
-pub fn evaluate_frame(name: &str, pred: &Rgb8, gt: &Rgb8, mask: &Mask) -> Result<FrameMetrics, String> {
-    let size = |w: usize, h: usize| format!("{w}x{h}");
+pub fn evaluate_frame(name: &str, pred: &Rgb8, gt: &Rgb8, mask: &Mask) -> Result<FrameMetrics, EvalError> {
     if (pred.width, pred.height) != (gt.width, gt.height) || (pred.width, pred.height) != (mask.width, mask.height) {
-        return Err(format!(
-            "{name}: prediction {}, ground truth {} and mask {} differ in size",
-            size(pred.width, pred.height),
-            size(gt.width, gt.height),
-            size(mask.width, mask.height)
-        ));
+        return Err(EvalError::SizeMismatch {
+            name: name.to_string(),
+            pred: (pred.width, pred.height),
+            gt: (gt.width, gt.height),
+            mask: (mask.width, mask.height),
+        });
     }
     if pred.data.is_empty() {
-        return Err(format!("{name}: the images are empty"));
+        return Err(EvalError::Empty { name: name.to_string() });
     }
     let map = ssim_map(pred, gt);
     Ok(FrameMetrics {
@@ -227,12 +234,12 @@ fn stem(p: &Path) -> String {
 }
 
 /// `dir`'s file with the stem `name` (any image extension).
-fn paired(files: &[PathBuf], name: &str, dir: &Path, what: &str) -> Result<PathBuf, EvalError> {
-    files
-        .iter()
-        .find(|p| stem(p) == name)
-        .cloned()
-        .ok_or_else(|| EvalError::Input(format!("{}: no {what} for {name} (files pair by name)", dir.display())))
+fn paired(files: &[PathBuf], name: &str, dir: &Path, what: &'static str) -> Result<PathBuf, EvalError> {
+    files.iter().find(|p| stem(p) == name).cloned().ok_or_else(|| EvalError::Unpaired {
+        dir: dir.to_path_buf(),
+        what,
+        name: name.to_string(),
+    })
 }
 
 /// Evaluates every prediction in `pred` against the same-named ground truth in `gt`, inside the
@@ -247,8 +254,12 @@ pub fn evaluate_dirs(pred: &Path, gt: &Path, masks: &Path) -> Result<EvalReport,
         let g = paired(&gt_files, &name, gt, "ground truth")?;
         let m = paired(&mask_files, &name, masks, "mask")?;
         let mask = Mask::from_image(&binarise(&load_mask(&m)?));
-        let metrics = evaluate_frame(&name, &load_frame(p)?, &load_frame(&g)?, &mask)
-            .map_err(|e| EvalError::Input(format!("{e} ({}, {}, {})", p.display(), g.display(), m.display())))?;
+        let metrics = evaluate_frame(&name, &load_frame(p)?, &load_frame(&g)?, &mask).map_err(|e| EvalError::Files {
+            pred: p.clone(),
+            gt: g.clone(),
+            mask: m.clone(),
+            source: Box::new(e),
+        })?;
         frames.push(metrics);
     }
     Ok(EvalReport::new(frames, None))

@@ -15,7 +15,25 @@ pub struct Rgb8 {
     pub data: Vec<u8>,
 }
 
+/// An [`Rgb8`] whose data does not hold its width x height x 3 bytes.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("a {width}x{height} image holds {len} bytes, not {width}x{height}x3")]
+pub struct ImageShapeError {
+    pub width: usize,
+    pub height: usize,
+    pub len: usize,
+}
+
 impl Rgb8 {
+    /// Whether the data holds exactly width x height x 3 bytes (for images from outside the crate).
+    pub fn check(&self) -> Result<(), ImageShapeError> {
+        if self.width.checked_mul(self.height).and_then(|n| n.checked_mul(CHANNELS)) == Some(self.data.len()) {
+            Ok(())
+        } else {
+            Err(ImageShapeError { width: self.width, height: self.height, len: self.data.len() })
+        }
+    }
+
     pub(crate) fn zeroed(width: usize, height: usize) -> Self {
         Rgb8 { width, height, data: vec![0; width * height * CHANNELS] }
     }

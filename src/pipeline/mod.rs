@@ -1,4 +1,8 @@
-//! Pre-processing, the inpainting engine and its outputs.
+//! Everything between files and the model, one job per module, imports running one way:
+//! `image` (the shared types) <- `preprocess` (load, resize, mask, frame) <- `clip` <- `engine`
+//! (request, device chain, report) <- `inpaint` (the `vidm inpaint` job) and `factor` (the
+//! factorization front end: inpainters, context, drawing, export, streams, datasets) <- `demo`.
+//! `output`, `eval`, `convert` and `bundled` stand beside them.
 
 pub mod bundled;
 pub mod clip;
@@ -8,10 +12,9 @@ pub mod engine;
 pub mod eval;
 pub mod factor;
 pub mod image;
+pub mod inpaint;
 pub mod output;
 pub mod preprocess;
 
 pub use clip::{Clip, ClipError};
-pub use demo::synth;
-pub use engine::{frame_order, Engine, EngineError, EngineOptions, Inpainted, Precision};
-pub use factor::{batch, export, inpainter, label, stream};
+pub use engine::{frame_order, Engine, EngineError, EngineOptions, InpaintRequest, Inpainted, Noise, Precision, RunReport};

@@ -87,13 +87,18 @@ pub fn save_safetensors(path: &Path, tensors: &[(String, DumpTensor)]) -> Result
     write_atomically(path, |tmp| safetensors::serialize_to_file(views, None, tmp).map_err(|e| e.to_string()))
 }
 
+/// Why tapped tensors could not be dumped.
+#[derive(Debug, thiserror::Error)]
+pub enum DumpError {
+    #[error("reading the tapped tensors back: {0}")]
+    Gpu(#[from] crate::gpu::GpuError),
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
 /// Reads tapped device tensors (the bisect mode's op outputs) into a safetensors file, each named
 /// `<group>/<tap>` with its shape and dtype.
-pub fn dump_taps(
-    gpu: &crate::gpu::Gpu,
-    path: &Path,
-    groups: &[(&str, &[(String, crate::gpu::Tensor)])],
-) -> Result<(), Box<dyn std::error::Error>> {
+pub fn dump_taps(gpu: &crate::gpu::Gpu, path: &Path, groups: &[(&str, &[(String, crate::gpu::Tensor)])]) -> Result<(), DumpError> {
     use crate::gpu::DType;
     let mut tensors = Vec::new();
     for (group, taps) in groups {

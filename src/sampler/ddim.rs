@@ -110,6 +110,13 @@ impl DdimSampler {
         if cond.len() != self.cond.numel() {
             return Err(format!("cond has {} values, the sampler expects {:?}", cond.len(), self.cond.shape));
         }
+        self.set_noise(noise)?;
+        self.cond.write_f32(&self.gpu, cond);
+        Ok(())
+    }
+
+    /// Sets x (to x_T) and the per-step noise; draws or checks them. The conditioning is left as it is.
+    pub fn set_noise(&self, noise: NoiseInput) -> Result<(), String> {
         let n = self.batch * self.row_len();
         let (x_t, z) = noise.draws(n, self.steps);
         if x_t.len() != n || z.len() != self.steps * n {
@@ -123,10 +130,19 @@ impl DdimSampler {
                 z.len()
             ));
         }
-        self.cond.write_f32(&self.gpu, cond);
         self.x.write_f32(&self.gpu, &x_t);
         self.noise.write_f32(&self.gpu, &z);
         Ok(())
+    }
+
+    /// The conditioning input (B, T, cond_ch, h, w), for filling on the device.
+    pub fn cond(&self) -> &Tensor {
+        &self.cond
+    }
+
+    /// The latent x (B, C, h, w): x_T before the loop, the sample after it.
+    pub fn x(&self) -> &Tensor {
+        &self.x
     }
 
     /// Runs one recorded step with the given scalars (one submit).
@@ -137,13 +153,19 @@ impl DdimSampler {
 
     /// All iterations of `schedule`; `progress(i)` after each submit. Returns the final x.
     pub fn run(&self, schedule: &DdimSchedule, progress: &mut dyn FnMut(usize)) -> Result<Vec<f32>, GpuError> {
+        self.iterate(schedule, progress)?;
+        self.x.read_f32(&self.gpu)
+    }
+
+    /// [`Self::run`] leaving the final x on the device ([`Self::x`]).
+    pub fn iterate(&self, schedule: &DdimSchedule, progress: &mut dyn FnMut(usize)) -> Result<(), GpuError> {
         assert_eq!(schedule.len(), self.steps, "sampler recorded for {} steps", self.steps);
         for i in 0..self.steps {
             self.step(&schedule.step(i));
             self.gpu.wait()?;
             progress(i + 1);
         }
-        self.x.read_f32(&self.gpu)
+        Ok(())
     }
 
     /// A tapped tensor by name (block outputs; every op in the bisect mode).

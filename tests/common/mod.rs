@@ -6,8 +6,9 @@ use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 use vidm::model::weights::{SafetensorsFile, TensorSource};
 use vidm::model::ModelConfig;
+use vidm::pipeline::image::Rgb8;
 use vidm::pipeline::preprocess::{load_frame, load_mask, prepare_frame, PreparedFrame};
-use vidm::pipeline::{Engine, EngineOptions};
+use vidm::pipeline::{Engine, EngineError, EngineOptions, InpaintRequest, Noise};
 
 /// A file of the tiny fixture (the large ones unpacked from their .gz by build.rs).
 pub fn fixture(name: &str) -> PathBuf {
@@ -85,4 +86,28 @@ pub fn assert_rel(got: &[f32], want: &[f32], rel: f32, what: &str) {
     let (d, m) = max_err(got, want);
     println!("{what}: max abs err {d:.3e}, max |ref| {m:.3e}, relative {:.3e}", d / m.max(1e-30));
     assert!(d <= rel * m, "{what}: max abs err {d:e} exceeds {rel:e} * {m:e}");
+}
+
+/// One inpainted row with its intermediates.
+pub struct Row {
+    pub cond: Vec<f32>,
+    pub latent: Vec<f32>,
+    pub codes: Vec<u32>,
+    pub decoded: Vec<f32>,
+    pub generated: Rgb8,
+    pub result: Rgb8,
+}
+
+/// `targets` of `frames` (the demo's rotations) through the engine with eta 1, keeping the
+/// intermediates.
+pub fn inpaint(e: &mut Engine, frames: &[PreparedFrame], targets: &[usize], steps: usize, noise: Noise) -> Result<Vec<Row>, EngineError> {
+    let request = InpaintRequest { steps, eta: 1.0, noise, keep_intermediates: true, ..InpaintRequest::targets(frames, targets) };
+    let (rows, _) = e.run(&request, &mut |_, _| {})?;
+    Ok(rows
+        .into_iter()
+        .map(|r| {
+            let k = r.kept.expect("kept");
+            Row { cond: k.cond, latent: k.latent, codes: k.codes, decoded: k.decoded, generated: r.generated, result: r.result }
+        })
+        .collect())
 }

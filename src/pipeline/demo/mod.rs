@@ -3,13 +3,13 @@
 pub mod synth;
 
 use super::eval::{evaluate_frame, EvalReport};
-use super::export::{factor_grid, save_labelled_rgb, write_factored};
+use super::factor::export::{factor_grid, save_labelled_rgb, write_factored};
 use super::factor::{FactorError, Factorizer};
 use super::output::{grid, save_png};
 use super::preprocess::maximal_crop_to_shape;
-use super::synth::{SynthClip, SynthOptions};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use synth::{SynthClip, SynthOptions};
 
 pub struct DemoReport {
     /// env against the ground truth, inside M_agent and over whole frames.
@@ -48,7 +48,7 @@ pub fn run_demo(
         .iter()
         .map(|f| {
             let frame = &synth.names[f.target()];
-            evaluate_frame(frame, &f.env, &maximal_crop_to_shape(&synth.gt[f.target()], size), &f.mask).map_err(FactorError::Input)
+            evaluate_frame(frame, &f.env, &maximal_crop_to_shape(&synth.gt[f.target()], size), &f.mask)
         })
         .collect::<Result<Vec<_>, _>>()?;
     let eval = EvalReport::new(frames, Some(description.clone()));

@@ -3,7 +3,7 @@
 //! camera, and a hand with its forearm moving across the view. `gt` is the scene without the hand,
 //! `raw` with it, `masks` the hand's silhouette (255 = hand).
 
-use crate::pipeline::preprocess::Rgb8;
+use crate::pipeline::image::Rgb8;
 
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SynthOptions {

@@ -1,27 +1,23 @@
 //! The inpainting engine: weights uploaded once, the VQ encoder / decoder and the DDIM step
-//! recorded once, then frames in, inpainted targets out (VIDM-SPEC §0).
+//! recorded once, then frames in, inpainted targets out (VIDM-SPEC §0). A call is an
+//! [`InpaintRequest`] (`request.rs`) run through the device by [`Engine::run`] (`run.rs`).
 
-use super::preprocess::{paste_back, to_pixels, PreparedFrame, Rgb8};
+mod error;
+mod request;
+mod run;
+
+pub use error::EngineError;
+pub use request::{frame_order, InpaintRequest, Inpainted, Intermediates, Noise, RunReport, StageTimes, Transfers};
+
+use super::preprocess::PreparedFrame;
 use crate::gpu::{AdapterRequest, DType, Gpu, GpuError, Program, Recorder, Tensor};
 use crate::model::parts::{UNET_EMA, UNET_RAW};
-use crate::model::weights::{open_weights, DeviceWeights, Param, RandomWeights, TensorSource, WeightsError};
+use crate::model::weights::{open_weights, DeviceWeights, Param, RandomWeights, TensorSource};
 use crate::model::{ModelConfig, ModelParts};
-use crate::sampler::{linear_alphas_cumprod, DdimSampler, DdimSchedule, NoiseInput};
+use crate::sampler::{linear_alphas_cumprod, DdimSampler, DdimSchedule};
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
-
-#[derive(Debug, thiserror::Error)]
-pub enum EngineError {
-    #[error(transparent)]
-    Weights(#[from] WeightsError),
-    #[error(transparent)]
-    Gpu(#[from] GpuError),
-    #[error(transparent)]
-    Config(#[from] crate::model::config::ConfigError),
-    #[error("{0}")]
-    Input(String),
-}
 
 /// How the U-Net stores its weights and activations. Kernels accumulate in f32 either way; the VQ
 /// autoencoder, the latent and the DDIM update stay f32.
@@ -88,37 +84,6 @@ impl Recorded {
     }
 }
 
-/// What one target frame's inpainting produced.
-pub struct Inpainted {
-    /// The frame order of the row (target last), as file indices.
-    pub order: Vec<usize>,
-    /// (T, cond_ch, h, w)
-    pub cond: Vec<f32>,
-    /// The final DDIM latent (C, h, w).
-    pub latent: Vec<f32>,
-    pub codes: Vec<u32>,
-    /// The decoder's output (3, S, S), nominally in [-1, 1].
-    pub decoded: Vec<f32>,
-    /// floor(clip((decoded + 1) * 128)) before paste-back.
-    pub generated: Rgb8,
-    /// The final frame: original pixels outside the dilated target mask.
-    pub result: Rgb8,
-}
-
-/// Rows `first..first + count` of each of `blocks` consecutive (rows, ...) blocks of `data`.
-fn rows_of(data: &[f32], blocks: usize, rows: usize, first: usize, count: usize) -> Result<Vec<f32>, EngineError> {
-    if data.is_empty() || !data.len().is_multiple_of(blocks * rows) {
-        return Err(EngineError::Input(format!("{} noise values do not split into {blocks} x {rows} rows", data.len())));
-    }
-    let row = data.len() / (blocks * rows);
-    Ok(data.chunks(rows * row).flat_map(|block| block[first * row..(first + count) * row].iter().copied()).collect())
-}
-
-/// Row order of the demo: the other frames ascending, then the target (VIDM-SPEC §1.5).
-pub fn frame_order(frames: usize, target: usize) -> Vec<usize> {
-    (0..frames).filter(|&f| f != target).chain(std::iter::once(target)).collect()
-}
-
 impl Engine {
     /// Loads a weights file (config from the file's metadata when `cfg` is None, else the built-in).
     pub fn from_file(weights: &Path, cfg: Option<ModelConfig>, opts: &EngineOptions) -> Result<Engine, EngineError> {
@@ -149,21 +114,12 @@ impl Engine {
         let parts = ModelParts::describe(&cfg, Some(source.clone()))?;
         let alphas_cumprod = match source.shape("alphas_cumprod") {
             Some(s) if s == [cfg.timesteps] => source.read_f32("alphas_cumprod")?,
-            Some(s) => {
-                return Err(EngineError::Input(format!(
-                    "{}: alphas_cumprod has shape {s:?}, the config has {} timesteps",
-                    source.origin(),
-                    cfg.timesteps
-                )))
-            }
+            Some(s) => return Err(EngineError::ScheduleBuffer { origin: source.origin(), shape: s, timesteps: cfg.timesteps }),
             None => linear_alphas_cumprod(cfg.linear_start, cfg.linear_end, cfg.timesteps),
         };
         let gpu = Gpu::new(&opts.adapter)?;
         if opts.precision == Precision::F16 && !gpu.device.features.contains(wgpu::Features::SHADER_F16) {
-            return Err(EngineError::Input(format!(
-                "--precision f16 needs an adapter with SHADER_F16; {} has none (use f32)",
-                gpu.device.describe()
-            )));
+            return Err(EngineError::NoShaderF16 { adapter: gpu.device.describe() });
         }
         let rec = Recorder::new(&gpu);
         let weights = DeviceWeights::upload(&rec, source.as_ref(), &parts.params, &|p| opts.precision.param_dtype(p), progress)?;
@@ -275,98 +231,13 @@ impl Engine {
     }
 
     pub fn schedule(&self, steps: usize, eta: f64) -> Result<DdimSchedule, EngineError> {
-        DdimSchedule::new(&self.alphas_cumprod, steps, eta).map_err(EngineError::Input)
+        DdimSchedule::new(&self.alphas_cumprod, steps, eta).map_err(|reason| EngineError::Schedule { steps, eta, reason })
     }
 
-    /// cond (T, embed + 1, h, w) of one row: [enc_f, mask_f[::4, ::4]] per frame in `order`.
+    /// cond (T, embed + 1, h, w) of one row: [enc_f, mask_f[::4, ::4]] per frame in `order`, on
+    /// the host: the reference that [`Engine::run`]'s device-side assembly is tested against.
     pub fn conditioning(&self, encoded: &[Vec<f32>], frames: &[PreparedFrame], order: &[usize]) -> Vec<f32> {
         let factor = self.cfg.image_size() / self.cfg.latent_size();
         order.iter().flat_map(|&f| encoded[f].iter().copied().chain(frames[f].mask_down(factor))).collect()
-    }
-
-    /// Inpaints each of `targets` (file indices into `frames`), encoding every frame once and
-    /// sampling the targets in as few batches as the adapter's limits allow. The noise, seeded or
-    /// given, is laid out for all targets as one batch, as the reference draws it.
-    pub fn inpaint(
-        &mut self,
-        frames: &[PreparedFrame],
-        targets: &[usize],
-        steps: usize,
-        eta: f64,
-        noise: NoiseInput,
-        progress: &mut dyn FnMut(usize),
-    ) -> Result<Vec<Inpainted>, EngineError> {
-        let t = self.cfg.unet.frames;
-        let s = self.cfg.image_size();
-        if frames.len() != t {
-            return Err(EngineError::Input(format!("the model takes {t} frames per clip, got {}", frames.len())));
-        }
-        if let Some(f) = frames.iter().position(|f| f.size() != s) {
-            return Err(EngineError::Input(format!("frame {f} is {}x{0}, the model takes {s}x{s}", frames[f].size())));
-        }
-        if let Some(&bad) = targets.iter().find(|&&k| k >= t) {
-            return Err(EngineError::Input(format!("target frame {bad} is not one of the {t} frames")));
-        }
-        let encoded = frames.iter().map(|f| self.encode(&f.hand_image())).collect::<Result<Vec<_>, _>>()?;
-        let orders: Vec<Vec<usize>> = targets.iter().map(|&k| frame_order(t, k)).collect();
-        self.inpaint_orders(frames, &encoded, orders, steps, eta, noise, progress)
-    }
-
-    /// Inpaints the last frame of each order (T indices into `frames`, context first, target last) in
-    /// as few batches as fit (`batch_that_fits`), from `encoded` (`encode` of each indexed frame's
-    /// `hand_image`; others may be empty). `progress` counts steps across all batches.
-    #[allow(clippy::too_many_arguments)]
-    pub fn inpaint_orders(
-        &mut self,
-        frames: &[PreparedFrame],
-        encoded: &[Vec<f32>],
-        orders: Vec<Vec<usize>>,
-        steps: usize,
-        eta: f64,
-        noise: NoiseInput,
-        progress: &mut dyn FnMut(usize),
-    ) -> Result<Vec<Inpainted>, EngineError> {
-        let (t, s) = (self.cfg.unet.frames, self.cfg.image_size());
-        if let Some(o) =
-            orders.iter().find(|o| o.len() != t || o.iter().any(|&f| f >= frames.len() || f >= encoded.len() || encoded[f].is_empty()))
-        {
-            return Err(EngineError::Input(format!("frame order {o:?}: the model takes {t} of the {} frames, each encoded", frames.len())));
-        }
-        if orders.is_empty() {
-            return Ok(Vec::new());
-        }
-        let conds: Vec<Vec<f32>> = orders.iter().map(|o| self.conditioning(encoded, frames, o)).collect();
-        let schedule = self.schedule(steps, eta)?;
-        let rows = orders.len();
-        let (x_t, z) = noise.draws(rows * self.cfg.vq.embed_dim * self.cfg.latent_size().pow(2), schedule.len());
-        let chunk = self.batch_that_fits(rows, schedule.len())?;
-        let mut latents = Vec::with_capacity(x_t.len());
-        for first in (0..rows).step_by(chunk) {
-            let batch = chunk.min(rows - first);
-            let sampler = self.sampler(batch, schedule.len())?;
-            let part =
-                NoiseInput::Given { x_t: rows_of(&x_t, 1, rows, first, batch)?, noise: rows_of(&z, schedule.len(), rows, first, batch)? };
-            sampler.prepare(&conds[first..first + batch].concat(), part).map_err(EngineError::Input)?;
-            let done = first / chunk * schedule.len();
-            latents.extend(sampler.run(&schedule, &mut |i| progress(done + i))?);
-        }
-        if latents.iter().any(|v| !v.is_finite()) {
-            let hint = match self.precision {
-                Precision::F16 => "an f16 activation overflowed (|x| > 65504); run with --precision f32",
-                Precision::F32 => "check the weights file",
-            };
-            return Err(EngineError::Input(format!("the sampled latent has non-finite values: {hint}")));
-        }
-        let row = latents.len() / rows;
-        let mut out = Vec::with_capacity(rows);
-        for (r, (order, cond)) in orders.into_iter().zip(conds).enumerate() {
-            let latent = latents[r * row..(r + 1) * row].to_vec();
-            let (codes, decoded) = self.decode(&latent)?;
-            let target = &frames[*order.last().expect("non-empty order")];
-            let generated = to_pixels(&decoded, s, s);
-            let result = paste_back(&target.rgb, &generated, &target.mask);
-            out.push(Inpainted { order, cond, latent, codes, decoded, generated, result });
-        }
-        Ok(out)
     }
 }

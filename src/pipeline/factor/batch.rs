@@ -8,7 +8,7 @@
 //! defaults to the frames path with its separators as `_`. Shard `I/N` takes the clips whose index
 //! (0-based, counting clip lines only) is I modulo N.
 
-use crate::pipeline::export::{is_finished, write_factored};
+use crate::pipeline::factor::export::{is_finished, write_factored};
 use crate::pipeline::factor::{FactorError, Factorizer};
 use crate::pipeline::output::{write_atomically, WriteError};
 use serde::Serialize;
@@ -38,13 +38,27 @@ fn folder_name(path: &str) -> String {
     parts.join("_")
 }
 
-pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>, FactorError> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| FactorError::Input(format!("{}: cannot read the manifest: {e}", path.display())))?;
+/// Why a manifest could not be read; every message names the file (and the line).
+#[derive(Debug, thiserror::Error)]
+pub enum ManifestError {
+    #[error("{}: cannot read the manifest: {source}", path.display())]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{}:{line}: expected `FRAMES_DIR MASKS_DIR [NAME]`, got {fields} fields", path.display())]
+    Fields { path: PathBuf, line: usize, fields: usize },
+    #[error("{}:{line}: clip name {name:?} is not a plain folder name", path.display())]
+    Name { path: PathBuf, line: usize, name: String },
+    #[error("{}:{line}: clip name {name:?} is already used on line {first}", path.display())]
+    Duplicate { path: PathBuf, line: usize, name: String, first: usize },
+    #[error("{}: no clips in the manifest", path.display())]
+    Empty { path: PathBuf },
+}
+
+pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>, ManifestError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ManifestError::Read { path: path.to_path_buf(), source })?;
     let base = path.parent().unwrap_or(Path::new(""));
     let mut entries: Vec<ManifestEntry> = Vec::new();
     for (i, line) in text.lines().enumerate() {
-        let at = |message: String| FactorError::Input(format!("{}:{}: {message}", path.display(), i + 1));
+        let (path, line_no) = (path.to_path_buf(), i + 1);
         let trimmed = line.trim();
         if trimmed.is_empty() || trimmed.starts_with('#') {
             continue;
@@ -57,18 +71,18 @@ pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>, FactorError> {
         let (frames, masks, name) = match fields[..] {
             [f, m] => (f, m, folder_name(f)),
             [f, m, n] => (f, m, n.to_string()),
-            _ => return Err(at(format!("expected `FRAMES_DIR MASKS_DIR [NAME]`, got {} fields", fields.len()))),
+            _ => return Err(ManifestError::Fields { path, line: line_no, fields: fields.len() }),
         };
         if name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']) {
-            return Err(at(format!("clip name {name:?} is not a plain folder name")));
+            return Err(ManifestError::Name { path, line: line_no, name });
         }
         if let Some(other) = entries.iter().find(|e| e.name == name) {
-            return Err(at(format!("clip name {name:?} is already used on line {}", other.line)));
+            return Err(ManifestError::Duplicate { path, line: line_no, name, first: other.line });
         }
-        entries.push(ManifestEntry { line: i + 1, frames: base.join(frames), masks: base.join(masks), name });
+        entries.push(ManifestEntry { line: line_no, frames: base.join(frames), masks: base.join(masks), name });
     }
     if entries.is_empty() {
-        return Err(FactorError::Input(format!("{}: no clips in the manifest", path.display())));
+        return Err(ManifestError::Empty { path: path.to_path_buf() });
     }
     Ok(entries)
 }
@@ -80,12 +94,17 @@ pub struct Shard {
     pub count: usize,
 }
 
+/// A `--shard` that is not `I/N` with 0 <= I < N.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("shard {0:?}: expected I/N with 0 <= I < N, e.g. 0/4")]
+pub struct ShardError(pub String);
+
 impl FromStr for Shard {
-    type Err = String;
+    type Err = ShardError;
 
     /// `I/N` with 0 <= I < N.
-    fn from_str(s: &str) -> Result<Shard, String> {
-        let bad = || format!("shard {s:?}: expected I/N with 0 <= I < N, e.g. 0/4");
+    fn from_str(s: &str) -> Result<Shard, ShardError> {
+        let bad = || ShardError(s.to_string());
         let (i, n) = s.split_once('/').ok_or_else(bad)?;
         let (index, count) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
         if index >= count {

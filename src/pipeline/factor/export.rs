@@ -11,10 +11,10 @@
 //! Every PNG names its inpainter in its `Description` text chunk. `points.csv` is written last, so
 //! its presence marks a finished clip (`vidm batch` resumes by it).
 
+use super::label::{banner, stack};
 use crate::pipeline::factor::Factored;
-use crate::pipeline::label::{banner, stack};
+use crate::pipeline::image::Rgb8;
 use crate::pipeline::output::{grid, write_atomically, WriteError};
-use crate::pipeline::preprocess::Rgb8;
 use std::path::{Path, PathBuf};
 
 pub const ENV_DIR: &str = "env";

@@ -1,8 +1,19 @@
 //! What fills the agent's pixels: the trait that VIDM (`vidm.rs`) and the weight-free temporal
 //! baseline (`temporal.rs`) implement.
 
-use crate::pipeline::factor::FactorError;
-use crate::pipeline::preprocess::{PreparedFrame, Rgb8};
+use crate::gpu::GpuError;
+use crate::pipeline::engine::{EngineError, RunReport};
+use crate::pipeline::image::Rgb8;
+use crate::pipeline::preprocess::PreparedFrame;
+
+/// Why an inpainter failed.
+#[derive(Debug, thiserror::Error)]
+pub enum InpaintError {
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+}
 
 /// Inpaints target frames from their context frames. `Send`, so a factorizer can move to a worker thread.
 pub trait Inpainter: Send {
@@ -21,7 +32,11 @@ pub trait Inpainter: Send {
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
-    ) -> Result<Vec<Rgb8>, FactorError>;
+    ) -> Result<Vec<Rgb8>, InpaintError>;
+    /// How the calls since the last `take_report` ran, for inpainters that run the engine.
+    fn take_report(&mut self) -> Option<RunReport> {
+        None
+    }
 }
 
 pub use super::temporal::TemporalInpainter;

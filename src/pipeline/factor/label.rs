@@ -1,6 +1,6 @@
 //! Text banners on output images (which inpainter made them, which frame), in a built-in 5x7 font.
 
-use crate::pipeline::preprocess::Rgb8;
+use crate::pipeline::image::Rgb8;
 
 const GLYPH_W: usize = 5;
 const GLYPH_H: usize = 7;

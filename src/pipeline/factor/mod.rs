@@ -9,8 +9,8 @@
 //! ```
 //! use vidm::gpu::AdapterRequest;
 //! use vidm::pipeline::factor::Factorizer;
-//! use vidm::pipeline::inpainter::TemporalInpainter;
-//! use vidm::pipeline::synth::{SynthClip, SynthOptions};
+//! use vidm::pipeline::factor::temporal::TemporalInpainter;
+//! use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let baseline = TemporalInpainter::new(&AdapterRequest::from_arg_or_env(None), 64)?;
@@ -31,7 +31,7 @@
 //!
 //! ```no_run
 //! use vidm::pipeline::factor::Factorizer;
-//! use vidm::pipeline::inpainter::{Sampling, VidmInpainter};
+//! use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
 //! use vidm::pipeline::{Engine, EngineOptions};
 //! use std::path::Path;
 //!
@@ -59,11 +59,13 @@ pub use context::{clip_order, context_gap, video_order, CONTEXT_SPACING_S};
 pub use draw::{draw_dot, AgentLayer, DotStyle};
 
 use super::clip::{list_images, FRAME_EXTENSIONS};
-use super::inpainter::Inpainter;
+use super::eval::EvalError;
+use super::image::{ImageShapeError, Rgb8};
 use super::output::WriteError;
-use super::preprocess::{prepare_frame, PreparedFrame, Rgb8, DEFAULT_DILATION};
-use super::{Clip, ClipError, EngineError};
-use crate::gpu::GpuError;
+use super::preprocess::{prepare_frame, PreparedFrame, DEFAULT_DILATION};
+use super::{Clip, ClipError};
+use batch::ManifestError;
+use inpainter::{InpaintError, Inpainter};
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
@@ -71,13 +73,37 @@ pub enum FactorError {
     #[error(transparent)]
     Clip(#[from] ClipError),
     #[error(transparent)]
-    Engine(#[from] EngineError),
-    #[error(transparent)]
-    Gpu(#[from] GpuError),
+    Inpaint(#[from] InpaintError),
     #[error(transparent)]
     Write(#[from] WriteError),
-    #[error("{0}")]
-    Input(String),
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+    #[error(transparent)]
+    Manifest(#[from] ManifestError),
+    #[error("the {what}: {source}")]
+    Image { what: &'static str, source: ImageShapeError },
+    #[error("the frame is {frame_width}x{frame_height} and its mask {mask_width}x{mask_height}: they must share a non-empty size")]
+    SizeMismatch { frame_width: usize, frame_height: usize, mask_width: usize, mask_height: usize },
+    #[error("{names} names, {frames} frames and {masks} masks: they must pair up")]
+    Pairing { names: usize, frames: usize, masks: usize },
+    /// A frame's problem, named by its frame.
+    #[error("{name}: {source}")]
+    Frame { name: String, source: Box<FactorError> },
+    #[error("stream frame {index}: {source}")]
+    StreamFrame { index: usize, source: Box<FactorError> },
+    /// `place` is the frames folder, or "the clip" for frames from memory.
+    #[error("{place}: {count} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)", need - 1)]
+    TooFewFrames { place: String, count: usize, frames: String, need: usize },
+    #[error("target frame {target}: the clip has {frames} frames")]
+    Target { target: usize, frames: usize },
+    #[error("fps must be a positive number, got {0}")]
+    Fps(f64),
+    #[error("frame {frame} is {width}x{height}, the inpainter takes {size}x{size}")]
+    FrameSize { frame: usize, width: usize, height: usize, size: usize },
+    #[error("frame order {order:?}: needs {per_sample} indices into the {frames} frames")]
+    Order { order: Vec<usize>, per_sample: usize, frames: usize },
+    #[error("the {0} inpainter returned too few frames")]
+    TooFewResults(&'static str),
 }
 
 /// One frame's factorization.
@@ -134,6 +160,11 @@ impl Factorizer {
         self.inpainter.as_ref()
     }
 
+    /// The engine's report of the work since the last call (see [`Inpainter::take_report`]).
+    pub fn take_report(&mut self) -> Option<crate::pipeline::RunReport> {
+        self.inpainter.take_report()
+    }
+
     /// Frames per sample: the context frames plus the target.
     pub fn frames_per_sample(&self) -> usize {
         self.inpainter.frames_per_sample()
@@ -141,11 +172,15 @@ impl Factorizer {
 
     /// Crops, resizes and dilates a frame and its mask for the inpainter; they must share a size.
     pub fn prepare(&self, rgb: &Rgb8, mask: &Rgb8) -> Result<PreparedFrame, FactorError> {
+        rgb.check().map_err(|source| FactorError::Image { what: "frame", source })?;
+        mask.check().map_err(|source| FactorError::Image { what: "mask", source })?;
         if (rgb.width, rgb.height) != (mask.width, mask.height) || rgb.width == 0 || rgb.height == 0 {
-            return Err(FactorError::Input(format!(
-                "the frame is {}x{} and its mask {}x{}: they must share a non-empty size",
-                rgb.width, rgb.height, mask.width, mask.height
-            )));
+            return Err(FactorError::SizeMismatch {
+                frame_width: rgb.width,
+                frame_height: rgb.height,
+                mask_width: mask.width,
+                mask_height: mask.height,
+            });
         }
         Ok(prepare_frame(rgb, mask, self.inpainter.image_size(), self.dilation))
     }
@@ -160,18 +195,13 @@ impl Factorizer {
     /// A clip from images in memory, as [`Self::load_clip`] from files.
     pub fn clip_from_images(&self, names: Vec<String>, frames: &[Rgb8], masks: &[Rgb8]) -> Result<Clip, FactorError> {
         if names.len() != frames.len() || frames.len() != masks.len() {
-            return Err(FactorError::Input(format!(
-                "{} names, {} frames and {} masks: they must pair up",
-                names.len(),
-                frames.len(),
-                masks.len()
-            )));
+            return Err(FactorError::Pairing { names: names.len(), frames: frames.len(), masks: masks.len() });
         }
         let prepared = frames
             .iter()
             .zip(masks)
             .zip(&names)
-            .map(|((f, m), n)| self.prepare(f, m).map_err(|e| FactorError::Input(format!("{n}: {e}"))))
+            .map(|((f, m), n)| self.prepare(f, m).map_err(|e| FactorError::Frame { name: n.clone(), source: Box::new(e) }))
             .collect::<Result<_, _>>()?;
         let clip = Clip { names, frames: prepared };
         self.check_length(&clip, None)?;
@@ -184,22 +214,18 @@ impl Factorizer {
         if clip.frames.len() >= need {
             return Ok(());
         }
-        let (source, frames) = match folder.map(|f| (f, list_images(f, FRAME_EXTENSIONS))) {
+        let (place, frames) = match folder.map(|f| (f, list_images(f, FRAME_EXTENSIONS))) {
             Some((f, Ok(files))) => (f.display().to_string(), files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
             _ => ("the clip".to_string(), clip.names.join(", ")),
         };
-        Err(FactorError::Input(format!(
-            "{source}: {} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)",
-            clip.frames.len(),
-            need - 1
-        )))
+        Err(FactorError::TooFewFrames { place, count: clip.frames.len(), frames, need })
     }
 
     /// Frame `target` of `clip`, its context chosen by [`clip_order`] (`fps` is the video's frame
     /// rate; a clip of exactly one sample's frames ignores it).
     pub fn factorize(&mut self, clip: &Clip, target: usize, fps: f64) -> Result<Factored, FactorError> {
         if target >= clip.frames.len() {
-            return Err(FactorError::Input(format!("target frame {target}: the clip has {} frames", clip.frames.len())));
+            return Err(FactorError::Target { target, frames: clip.frames.len() });
         }
         let order = clip_order(clip.frames.len(), target, fps, self.frames_per_sample());
         Ok(self.factorize_orders(&clip.frames, &[order], &mut |_, _| {})?.remove(0))
@@ -209,7 +235,7 @@ impl Factorizer {
     /// calls as its batching allows (each frame is encoded once). `progress(done, total)`.
     pub fn factorize_clip(&mut self, clip: &Clip, fps: f64, progress: &mut dyn FnMut(usize, usize)) -> Result<Vec<Factored>, FactorError> {
         if !(fps.is_finite() && fps > 0.0) {
-            return Err(FactorError::Input(format!("fps must be a positive number, got {fps}")));
+            return Err(FactorError::Fps(fps));
         }
         let n = clip.frames.len();
         let orders: Vec<Vec<usize>> = (0..n).map(|t| clip_order(n, t, fps, self.frames_per_sample())).collect();
@@ -226,13 +252,10 @@ impl Factorizer {
     ) -> Result<Vec<Factored>, FactorError> {
         let (size, per_sample) = (self.inpainter.image_size(), self.frames_per_sample());
         if let Some(f) = frames.iter().position(|f| f.size() != size || f.rgb.height != size) {
-            return Err(FactorError::Input(format!(
-                "frame {f} is {}x{}, the inpainter takes {size}x{size}",
-                frames[f].rgb.width, frames[f].rgb.height
-            )));
+            return Err(FactorError::FrameSize { frame: f, width: frames[f].rgb.width, height: frames[f].rgb.height, size });
         }
         if let Some(o) = orders.iter().find(|o| o.len() != per_sample || o.iter().any(|&i| i >= frames.len())) {
-            return Err(FactorError::Input(format!("frame order {o:?}: needs {per_sample} indices into the {} frames", frames.len())));
+            return Err(FactorError::Order { order: o.clone(), per_sample, frames: frames.len() });
         }
         let masks: Vec<Mask> = orders.iter().map(|o| Mask::from_image(&frames[*o.last().expect("checked length")].mask)).collect();
         let to_inpaint: Vec<Vec<usize>> = orders.iter().zip(&masks).filter(|(_, m)| m.count() > 0).map(|(o, _)| o.clone()).collect();
@@ -241,9 +264,7 @@ impl Factorizer {
         for (order, mask) in orders.iter().zip(masks) {
             let raw = frames[*order.last().expect("checked length")].rgb.clone();
             let env = if mask.count() > 0 {
-                inpainted
-                    .next()
-                    .ok_or_else(|| FactorError::Input(format!("the {} inpainter returned too few frames", self.inpainter.name())))?
+                inpainted.next().ok_or_else(|| FactorError::TooFewResults(self.inpainter.name()))?
             } else {
                 raw.clone()
             };

@@ -8,7 +8,7 @@
 //! context, so the inpainter sees no other view of what the agent hides there.
 //!
 //! ```no_run
-//! # use vidm::pipeline::{factor::Factorizer, stream::Stream, preprocess::Rgb8};
+//! # use vidm::pipeline::{factor::{Factorizer, stream::Stream}, image::Rgb8};
 //! # fn camera() -> impl Iterator<Item = (Rgb8, Rgb8)> { std::iter::empty() }
 //! # fn run(factorizer: &mut Factorizer) -> Result<(), vidm::pipeline::factor::FactorError> {
 //! let mut stream = Stream::new(factorizer, 30.0)?;
@@ -21,7 +21,8 @@
 //! ```
 
 use crate::pipeline::factor::{context_gap, video_order, FactorError, Factored, Factorizer};
-use crate::pipeline::preprocess::{PreparedFrame, Rgb8};
+use crate::pipeline::image::Rgb8;
+use crate::pipeline::preprocess::PreparedFrame;
 use std::collections::VecDeque;
 
 pub struct Stream<'f> {
@@ -36,7 +37,7 @@ impl<'f> Stream<'f> {
     /// A stream of a video at `fps` frames per second.
     pub fn new(factorizer: &'f mut Factorizer, fps: f64) -> Result<Stream<'f>, FactorError> {
         if !(fps.is_finite() && fps > 0.0) {
-            return Err(FactorError::Input(format!("fps must be a positive number, got {fps}")));
+            return Err(FactorError::Fps(fps));
         }
         let gap = context_gap(fps);
         let capacity = (factorizer.frames_per_sample() - 1) * gap + 1;
@@ -65,7 +66,8 @@ impl<'f> Stream<'f> {
 
     /// Adds the next frame and its mask (any size, the same for both) and factorizes it.
     pub fn push(&mut self, frame: &Rgb8, mask: &Rgb8) -> Result<Factored, FactorError> {
-        let prepared = self.factorizer.prepare(frame, mask).map_err(|e| FactorError::Input(format!("stream frame {}: {e}", self.next)))?;
+        let prepared =
+            self.factorizer.prepare(frame, mask).map_err(|e| FactorError::StreamFrame { index: self.next, source: Box::new(e) })?;
         self.push_prepared(prepared)
     }
 
@@ -73,10 +75,8 @@ impl<'f> Stream<'f> {
     pub fn push_prepared(&mut self, frame: PreparedFrame) -> Result<Factored, FactorError> {
         let size = self.factorizer.inpainter().image_size();
         if (frame.rgb.width, frame.rgb.height) != (size, size) {
-            return Err(FactorError::Input(format!(
-                "stream frame {}: prepared at {}x{}, the inpainter takes {size}x{size}",
-                self.next, frame.rgb.width, frame.rgb.height
-            )));
+            let source = FactorError::FrameSize { frame: self.next, width: frame.rgb.width, height: frame.rgb.height, size };
+            return Err(FactorError::StreamFrame { index: self.next, source: Box::new(source) });
         }
         if self.ring.len() == self.capacity() {
             self.ring.pop_front();

@@ -2,9 +2,9 @@
 
 use crate::gpu::{AdapterRequest, Gpu, GpuError, Program, Recorder, Tensor};
 use crate::ops::temporal::temporal_fill;
-use crate::pipeline::factor::inpainter::Inpainter;
-use crate::pipeline::factor::{FactorError, Mask};
-use crate::pipeline::preprocess::{PreparedFrame, Rgb8, CHANNELS};
+use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
+use crate::pipeline::image::{Mask, Rgb8, CHANNELS};
+use crate::pipeline::preprocess::PreparedFrame;
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -80,7 +80,7 @@ impl Inpainter for TemporalInpainter {
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
-    ) -> Result<Vec<Rgb8>, FactorError> {
+    ) -> Result<Vec<Rgb8>, InpaintError> {
         let plane = self.size * self.size;
         let chunks: Vec<&[Vec<usize>]> = orders.chunks(self.batch.max(1)).collect();
         let total = chunks.len();

@@ -11,7 +11,6 @@ mod resize;
 #[cfg(test)]
 mod fixture;
 
-pub use crate::pipeline::image::{Rgb8, CHANNELS};
 pub use frame::{paste_back, prepare_frame, to_pixels, PreparedFrame};
 pub use load::{load_frame, load_mask, PreprocessError};
 pub use mask::{binarise, dilate, DEFAULT_DILATION, MASK_THRESHOLD};

@@ -1,0 +1,208 @@
+//! The argument groups the subcommands share, and what they build.
+
+use clap::ValueEnum;
+use std::path::PathBuf;
+use vidm::gpu::AdapterRequest;
+use vidm::model::ModelConfig;
+use vidm::pipeline::bundled::bundled_file as bundled;
+use vidm::pipeline::factor::inpainter::Inpainter;
+use vidm::pipeline::factor::temporal::TemporalInpainter;
+use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
+use vidm::pipeline::factor::{DotStyle, Factorizer};
+use vidm::pipeline::inpaint::{InpaintJob, Targets};
+use vidm::pipeline::preprocess::DEFAULT_DILATION;
+use vidm::pipeline::{Engine, EngineOptions, Precision};
+
+pub type Failure = Box<dyn std::error::Error>;
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum Target {
+    /// The last frame, with the others as context.
+    Last,
+    /// Every frame in turn (the demo's rotations), one batch.
+    All,
+}
+
+#[derive(clap::Args)]
+pub struct InpaintArgs {
+    /// Model config (the authors' YAML); default: embedded in the weights file, else the built-in
+    /// configs/inpaint_4frame.yaml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Weights: the authors' .ckpt or a safetensors state dict.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Folder of frames (PNG/JPEG), sorted by name.
+    #[arg(long)]
+    frames: Option<PathBuf>,
+    /// Folder of masks (PNG, > 10 = agent), paired with the frames by name.
+    #[arg(long)]
+    masks: Option<PathBuf>,
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+    #[arg(long, default_value_t = 200)]
+    steps: usize,
+    #[arg(long, default_value_t = 1.0)]
+    eta: f64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, value_enum, default_value = "last")]
+    target: Target,
+    /// Replay given noise: a safetensors file with `x_T` [B,3,h,w] and `noise` [steps,B,3,h,w]
+    /// (or `<prefix>.x_T` / `<prefix>.noise`, see --noise-prefix).
+    #[arg(long)]
+    noise: Option<PathBuf>,
+    /// Tensor-name prefix in the --noise file (default: none, then `ddim`).
+    #[arg(long)]
+    noise_prefix: Option<String>,
+    /// Write the intermediates (cond, final latent, VQ codes, decoded image) as safetensors.
+    #[arg(long)]
+    dump: Option<PathBuf>,
+    /// Bisect mode: write every op's output (VQ encoder of the last frame, the U-Net's last step,
+    /// the decoder of the last target) as safetensors, named by op.
+    #[arg(long)]
+    dump_ops: Option<PathBuf>,
+    #[arg(long, default_value_t = DEFAULT_DILATION)]
+    dilation: usize,
+    /// U-Net weights and activations: f32, or f16 (f32 accumulation; needs SHADER_F16).
+    #[arg(long, value_enum, default_value = "f32")]
+    precision: Precision,
+    #[arg(long)]
+    adapter: Option<String>,
+}
+
+impl InpaintArgs {
+    /// The job; with no --weights, the bundled tiny example.
+    pub fn job(self) -> InpaintJob {
+        let example = self.weights.is_none();
+        InpaintJob {
+            weights: self.weights.unwrap_or_else(|| bundled("model.safetensors")),
+            config: self.config.or_else(|| example.then(|| bundled("config.yaml"))),
+            frames: self.frames.unwrap_or_else(|| bundled("inputs/raw")),
+            masks: self.masks.unwrap_or_else(|| bundled("inputs/masks")),
+            out: self.out,
+            steps: self.steps,
+            eta: self.eta,
+            seed: self.seed,
+            targets: match self.target {
+                Target::Last => Targets::Last,
+                Target::All => Targets::All,
+            },
+            noise: self.noise.map(|p| (p, self.noise_prefix)),
+            dump: self.dump,
+            engine: EngineOptions {
+                adapter: AdapterRequest::from_arg_or_env(self.adapter),
+                tap_every_op: self.dump_ops.is_some(),
+                precision: self.precision,
+            },
+            dump_ops: self.dump_ops,
+            dilation: self.dilation,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum InpainterKind {
+    /// The VIDM diffusion model (needs --weights).
+    Vidm,
+    /// The weight-free temporal baseline: context pixels copied, the rest filled smoothly.
+    Temporal,
+}
+
+#[derive(clap::Args)]
+pub struct VideoArgs {
+    /// The clip's frame rate: context frames are round(0.72 s * fps) frames apart (a clip of exactly
+    /// 4 frames is one sample, each frame with the other three as context, and ignores it).
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+}
+
+#[derive(clap::Args)]
+pub struct InpainterArgs {
+    /// What inpaints [default: vidm when --weights is given].
+    #[arg(long, value_enum)]
+    inpainter: Option<InpainterKind>,
+    /// VIDM weights: the authors' .ckpt or a safetensors state dict.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// VIDM model config (the authors' YAML); default: embedded in the weights, else the built-in.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long, default_value_t = Sampling::default().steps)]
+    steps: usize,
+    #[arg(long, default_value_t = Sampling::default().eta)]
+    eta: f64,
+    #[arg(long, default_value_t = Sampling::default().seed)]
+    seed: u64,
+    /// VIDM targets sampled together.
+    #[arg(long, default_value_t = Sampling::default().batch)]
+    batch: usize,
+    /// Frame side of the temporal baseline (VIDM takes its model's).
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    #[arg(long, default_value_t = DEFAULT_DILATION)]
+    dilation: usize,
+    /// VIDM U-Net weights and activations: f32, or f16 (f32 accumulation; needs SHADER_F16).
+    #[arg(long, value_enum, default_value = "f32")]
+    precision: Precision,
+    /// Radius in pixels of the dot at the agent's top-most point.
+    #[arg(long, default_value_t = DotStyle::default().radius)]
+    dot_radius: usize,
+    /// Colour of the dot as R,G,B.
+    #[arg(long, default_value = "0,255,0", value_parser = parse_colour)]
+    dot_colour: [u8; 3],
+    #[arg(long)]
+    adapter: Option<String>,
+}
+
+fn parse_colour(s: &str) -> Result<[u8; 3], String> {
+    let parts: Vec<Result<u8, _>> = s.split(',').map(|p| p.trim().parse::<u8>()).collect();
+    match parts[..] {
+        [Ok(r), Ok(g), Ok(b)] => Ok([r, g, b]),
+        _ => Err(format!("{s:?}: expected R,G,B with each 0..=255, e.g. 0,255,0")),
+    }
+}
+
+impl InpainterArgs {
+    /// The factorizer the arguments ask for, and its adapter; with neither --inpainter nor
+    /// --weights, the temporal baseline when `baseline_by_default`, else an error.
+    pub fn factorizer(&self, baseline_by_default: bool) -> Result<(Factorizer, String), Failure> {
+        let kind = match (self.inpainter, &self.weights) {
+            (Some(kind), _) => kind,
+            (None, Some(_)) => InpainterKind::Vidm,
+            (None, None) if baseline_by_default => InpainterKind::Temporal,
+            (None, None) => {
+                return Err("give --weights W [--config C] to run VIDM, or --inpainter temporal for the weight-free baseline".into())
+            }
+        };
+        if self.size == 0 {
+            return Err("--size must be at least 1".into());
+        }
+        let adapter = AdapterRequest::from_arg_or_env(self.adapter.clone());
+        let (inpainter, adapter): (Box<dyn Inpainter>, String) = match kind {
+            InpainterKind::Temporal => {
+                if self.weights.is_some() {
+                    return Err("--weights is for VIDM; --inpainter temporal uses no weights".into());
+                }
+                let baseline = TemporalInpainter::new(&adapter, self.size)?;
+                let name = baseline.gpu().device.describe();
+                (Box::new(baseline), name)
+            }
+            InpainterKind::Vidm => {
+                let weights = self
+                    .weights
+                    .as_ref()
+                    .ok_or("--inpainter vidm needs --weights (the authors' checkpoint; tests/fixtures/vidm-tiny/ has a tiny random one)")?;
+                let cfg = self.config.as_ref().map(|c| ModelConfig::from_file(c)).transpose()?;
+                let engine = Engine::from_file(weights, cfg, &EngineOptions { adapter, tap_every_op: false, precision: self.precision })?;
+                let name = engine.gpu.device.describe();
+                let sampling = Sampling { steps: self.steps, eta: self.eta, seed: self.seed, batch: self.batch };
+                (Box::new(VidmInpainter::new(engine, sampling)), name)
+            }
+        };
+        let mut factorizer = Factorizer::new(inpainter);
+        factorizer.dot = DotStyle { radius: self.dot_radius, colour: self.dot_colour };
+        factorizer.dilation = self.dilation;
+        Ok((factorizer, adapter))
+    }
+}

@@ -1,0 +1,36 @@
+//! Why the engine could not be built or could not run a request.
+
+use crate::gpu::GpuError;
+use crate::model::config::ConfigError;
+use crate::model::weights::WeightsError;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("{origin}: alphas_cumprod has shape {shape:?}, the config has {timesteps} timesteps")]
+    ScheduleBuffer { origin: String, shape: Vec<usize>, timesteps: usize },
+    #[error("--precision f16 needs an adapter with SHADER_F16; {adapter} has none (use f32)")]
+    NoShaderF16 { adapter: String },
+    #[error("--steps {steps} / --eta {eta}: {reason}")]
+    Schedule { steps: usize, eta: f64, reason: String },
+    #[error("frame {frame} is {width}x{height}, the model takes {size}x{size}")]
+    FrameSize { frame: usize, width: usize, height: usize, size: usize },
+    #[error(
+        "row {row}: frame order {order:?} must be {per_sample} indices into the {frames} frames (the model takes {per_sample} frames)"
+    )]
+    Order { row: usize, order: Vec<usize>, per_sample: usize, frames: usize },
+    #[error("max_batch 0: at least one row must be sampled at a time")]
+    ZeroBatch,
+    #[error("the given noise has {x_t} x_T and {noise} noise values; {rows} row(s) of {steps} steps need {want_x_t} and {want_noise}")]
+    NoiseShape { x_t: usize, noise: usize, rows: usize, steps: usize, want_x_t: usize, want_noise: usize },
+    /// The sampler's own check of its inputs (a message of `DdimSampler`).
+    #[error("DDIM sampler: {0}")]
+    Sampler(String),
+    #[error("the sampled latent has non-finite values: {hint}")]
+    NonFinite { hint: &'static str },
+}
