@@ -38,6 +38,3 @@ pub trait Inpainter: Send {
         None
     }
 }
-
-pub use super::temporal::TemporalInpainter;
-pub use super::vidm::{Sampling, VidmInpainter};

@@ -64,7 +64,6 @@ use super::image::{ImageShapeError, Rgb8};
 use super::output::WriteError;
 use super::preprocess::{prepare_frame, PreparedFrame, DEFAULT_DILATION};
 use super::{Clip, ClipError};
-use batch::ManifestError;
 use inpainter::{InpaintError, Inpainter};
 use std::path::Path;
 
@@ -78,8 +77,6 @@ pub enum FactorError {
     Write(#[from] WriteError),
     #[error(transparent)]
     Eval(#[from] EvalError),
-    #[error(transparent)]
-    Manifest(#[from] ManifestError),
     #[error("the {what}: {source}")]
     Image { what: &'static str, source: ImageShapeError },
     #[error("the frame is {frame_width}x{frame_height} and its mask {mask_width}x{mask_height}: they must share a non-empty size")]
