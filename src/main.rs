@@ -174,7 +174,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
         Command::Bench(opts) => Ok(vidm::bench::main(&opts)?),
-        Command::Info { adapter } => Ok(print!("{}", Device::new(&AdapterRequest::from_arg_or_env(adapter))?.report())),
+        Command::Info { adapter } => {
+            print!("{}", Device::new(&AdapterRequest::from_arg_or_env(adapter))?.report());
+            Ok(())
+        }
         Command::Inpaint(args) => inpaint(args),
     }
 }
