@@ -5,8 +5,14 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClipError {
-    #[error("{}: {message}", path.display())]
-    Folder { path: PathBuf, message: String },
+    #[error("{}: cannot read folder: {source}", path.display())]
+    ReadFolder { path: PathBuf, source: std::io::Error },
+    #[error("{}: no {} files", path.display(), extensions.join("/"))]
+    NoImages { path: PathBuf, extensions: Vec<&'static str> },
+    #[error("{}: {masks} masks for {frames} frames in {}", masks_dir.display(), frames_dir.display())]
+    Count { frames_dir: PathBuf, masks_dir: PathBuf, frames: usize, masks: usize },
+    #[error("{}: does not pair with frame {} (names differ)", mask.display(), frame.display())]
+    Unpaired { frame: PathBuf, mask: PathBuf },
     #[error(transparent)]
     Image(#[from] PreprocessError),
     #[error("{} and {} differ in size ({}x{} vs {}x{})", frame.display(), mask.display(), fw, fh, mw, mh)]
@@ -22,9 +28,8 @@ pub struct Clip {
 pub const FRAME_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
 
 /// Sorted image files of `dir` with one of `extensions`.
-pub fn list_images(dir: &Path, extensions: &[&str]) -> Result<Vec<PathBuf>, ClipError> {
-    let err = |message: String| ClipError::Folder { path: dir.to_path_buf(), message };
-    let entries = std::fs::read_dir(dir).map_err(|e| err(format!("cannot read folder: {e}")))?;
+pub fn list_images(dir: &Path, extensions: &[&'static str]) -> Result<Vec<PathBuf>, ClipError> {
+    let entries = std::fs::read_dir(dir).map_err(|source| ClipError::ReadFolder { path: dir.to_path_buf(), source })?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
@@ -33,7 +38,7 @@ pub fn list_images(dir: &Path, extensions: &[&str]) -> Result<Vec<PathBuf>, Clip
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(err(format!("no {} files", extensions.join("/"))));
+        return Err(ClipError::NoImages { path: dir.to_path_buf(), extensions: extensions.to_vec() });
     }
     Ok(files)
 }
@@ -48,18 +53,17 @@ impl Clip {
         let frames = list_images(frames_dir, FRAME_EXTENSIONS)?;
         let masks = list_images(masks_dir, &["png"])?;
         if frames.len() != masks.len() {
-            return Err(ClipError::Folder {
-                path: masks_dir.to_path_buf(),
-                message: format!("{} masks for {} frames in {}", masks.len(), frames.len(), frames_dir.display()),
+            return Err(ClipError::Count {
+                frames_dir: frames_dir.to_path_buf(),
+                masks_dir: masks_dir.to_path_buf(),
+                frames: frames.len(),
+                masks: masks.len(),
             });
         }
         let mut clip = Clip { names: Vec::new(), frames: Vec::new() };
         for (f, m) in frames.iter().zip(&masks) {
             if stem(f) != stem(m) {
-                return Err(ClipError::Folder {
-                    path: m.clone(),
-                    message: format!("does not pair with frame {} (names differ)", f.display()),
-                });
+                return Err(ClipError::Unpaired { frame: f.clone(), mask: m.clone() });
             }
             let rgb = load_frame(f)?;
             let mask = load_mask(m)?;

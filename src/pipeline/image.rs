@@ -93,9 +93,10 @@ impl Mask {
         Some(Point { x: columns[(columns.len() - 1) / 2], y })
     }
 
-    /// White on black, as the demo's `mask * 255` column.
+    /// White on black, as the demo's `mask * 255` column ([`mask_image`] of the 0/1 pixels).
     pub fn to_image(&self) -> Rgb8 {
-        Rgb8 { width: self.width, height: self.height, data: self.data.iter().flat_map(|&m| [if m { 255 } else { 0 }; 3]).collect() }
+        let ones = self.data.iter().flat_map(|&m| [u8::from(m); CHANNELS]).collect();
+        mask_image(&Rgb8 { width: self.width, height: self.height, data: ones })
     }
 }
 
