@@ -298,8 +298,8 @@ fn checkpoint_crcs_are_verified() {
 /// (nothing to measure), and the mean PSNR is over the finite frames with the perfect ones counted.
 #[test]
 fn eval_json_tells_perfect_frames_from_empty_masks() {
+    use vidm::pipeline::image::Rgb8;
     use vidm::pipeline::output::save_png;
-    use vidm::pipeline::preprocess::Rgb8;
     let dir = temp_dir("eval-inf");
     let img = |v: &[u8]| Rgb8 { width: 2, height: 2, data: v.iter().flat_map(|&x| [x; 3]).collect() };
     // f0: one pixel off by 10 inside the mask (PSNR 28.13 there, 34.15 whole); f1: identical, masked;

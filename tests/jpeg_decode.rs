@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use image::DynamicImage;
 use turbojpeg::Colorspace;
-use vidm::pipeline::decode::{decode_image, DecodeError};
+use vidm::pipeline::preprocess::decode::{decode_image, DecodeError};
 use vidm::pipeline::preprocess::{load_frame, load_mask, PreprocessError};
 
 fn fixtures() -> PathBuf {
@@ -13,7 +13,7 @@ fn fixtures() -> PathBuf {
 }
 
 /// Loads `bytes` as a frame from a file `name` of this test process's own: (the file's path, the result).
-fn load_bytes(name: &str, bytes: &[u8]) -> (PathBuf, Result<vidm::pipeline::preprocess::Rgb8, PreprocessError>) {
+fn load_bytes(name: &str, bytes: &[u8]) -> (PathBuf, Result<vidm::pipeline::image::Rgb8, PreprocessError>) {
     let path = std::env::temp_dir().join(format!("vidm-jpeg-{}-{name}", std::process::id()));
     std::fs::write(&path, bytes).unwrap();
     let got = load_frame(&path);

@@ -1,22 +1,21 @@
-//! Pre-processing, the inpainting engine and its outputs.
+//! Everything between files and the model, one job per module, imports running one way:
+//! `image` (the shared types) <- `preprocess` (load, resize, mask, frame) <- `clip` <- `engine`
+//! (request, device chain, report) <- `inpaint` (the `vidm inpaint` job) and `factor` (the
+//! factorization front end: inpainters, context, drawing, export, streams, datasets) <- `demo`.
+//! `output`, `eval`, `convert` and `bundled` stand beside them.
 
-pub mod batch;
 pub mod bundled;
 pub mod clip;
 pub mod convert;
-pub mod decode;
 pub mod demo;
 pub mod engine;
 pub mod eval;
-pub mod export;
 pub mod factor;
-pub mod inpainter;
-pub mod label;
+pub mod image;
+pub mod inpaint;
 pub mod output;
 pub mod plan;
 pub mod preprocess;
-pub mod stream;
-pub mod synth;
 
 pub use clip::{Clip, ClipError};
-pub use engine::{frame_order, Engine, EngineError, EngineOptions, Inpainted, Precision};
+pub use engine::{frame_order, Engine, EngineError, EngineOptions, InpaintRequest, Inpainted, Noise, Precision, RunReport};

@@ -2,7 +2,7 @@
 //! never leaves a half-written file; and the check that an output can be written, made before any
 //! work so a bad `--out` fails at once instead of after hours of sampling.
 
-use super::preprocess::Rgb8;
+use super::image::Rgb8;
 use std::collections::HashSet;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -199,11 +199,6 @@ pub fn grid(rows: &[Vec<&Rgb8>]) -> Rgb8 {
     out
 }
 
-/// The mask as a white-on-black image (the demo's `mask * 255` column).
-pub fn mask_image(mask: &Rgb8) -> Rgb8 {
-    Rgb8 { width: mask.width, height: mask.height, data: mask.data.iter().map(|&v| if v != 0 { 255 } else { 0 }).collect() }
-}
-
 /// A named tensor for `save_safetensors`.
 pub enum DumpTensor {
     F32(Vec<f32>, Vec<usize>),
@@ -230,13 +225,18 @@ pub fn save_safetensors(path: &Path, tensors: &[(String, DumpTensor)]) -> Result
     write_atomically(path, |tmp| safetensors::serialize_to_file(views, None, tmp).map_err(|e| e.to_string()))
 }
 
+/// Why tapped tensors could not be dumped.
+#[derive(Debug, thiserror::Error)]
+pub enum DumpError {
+    #[error("reading the tapped tensors back: {0}")]
+    Gpu(#[from] crate::gpu::GpuError),
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
 /// Reads tapped device tensors (the bisect mode's op outputs) into a safetensors file, each named
 /// `<group>/<tap>` with its shape and dtype.
-pub fn dump_taps(
-    gpu: &crate::gpu::Gpu,
-    path: &Path,
-    groups: &[(&str, &[(String, crate::gpu::Tensor)])],
-) -> Result<(), Box<dyn std::error::Error>> {
+pub fn dump_taps(gpu: &crate::gpu::Gpu, path: &Path, groups: &[(&str, &[(String, crate::gpu::Tensor)])]) -> Result<(), DumpError> {
     use crate::gpu::DType;
     let mut tensors = Vec::new();
     for (group, taps) in groups {

@@ -2,10 +2,11 @@
 //! uploading anything: placeholder weights and inputs, `Recorder::finish_plan`. What `vidm info
 //! --plan` prints and what `vidm bench` counts FLOPs and bytes from.
 
-use super::engine::{EngineError, ModelParts, Precision};
+use super::engine::{EngineError, Precision};
 use crate::gpu::{DType, Gpu, Recorder, Recording, Tensor};
 use crate::model::weights::DeviceWeights;
 use crate::model::ModelConfig;
+use crate::model::ModelParts;
 use crate::sampler::DdimSampler;
 use std::fmt::Write;
 

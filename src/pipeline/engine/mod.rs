@@ -1,0 +1,244 @@
+//! The inpainting engine: weights uploaded once, the VQ encoder / decoder and the DDIM step
+//! recorded once, then frames in, inpainted targets out (VIDM-SPEC §0). A call is an
+//! [`InpaintRequest`] (`request.rs`) run through the device by [`Engine::run`] (`run.rs`).
+
+mod error;
+mod request;
+mod run;
+
+pub use error::EngineError;
+pub use request::{frame_order, InpaintRequest, Inpainted, Intermediates, Noise, RunReport, StageTimes, Transfers};
+
+use super::preprocess::PreparedFrame;
+use crate::gpu::{AdapterRequest, DType, Gpu, GpuError, Program, Recorder, Tensor};
+use crate::model::parts::{UNET_EMA, UNET_RAW};
+use crate::model::weights::{open_weights, DeviceWeights, Param, RandomWeights, TensorSource};
+use crate::model::{ModelConfig, ModelParts};
+use crate::sampler::{linear_alphas_cumprod, DdimSampler, DdimSchedule};
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Arc;
+
+/// How the U-Net stores its weights and activations. Kernels accumulate in f32 either way; the VQ
+/// autoencoder, the latent and the DDIM update stay f32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    #[default]
+    F32,
+    /// Conv and linear weights and all activations in f16 (needs SHADER_F16).
+    F16,
+}
+
+impl Precision {
+    pub fn activations(self) -> DType {
+        match self {
+            Precision::F32 => DType::F32,
+            Precision::F16 => DType::F16,
+        }
+    }
+
+    /// The device type of a param: f16 applies to the U-Net's matrices (conv and linear weights);
+    /// biases and norm affines stay f32.
+    pub(crate) fn param_dtype(self, p: &Param) -> DType {
+        let unet = p.key.starts_with(UNET_RAW) || p.key.starts_with(UNET_EMA);
+        if unet && p.shape.len() >= 2 {
+            self.activations()
+        } else {
+            DType::F32
+        }
+    }
+}
+
+/// Options fixed when the engine is built.
+#[derive(Clone, Debug, Default)]
+pub struct EngineOptions {
+    pub adapter: AdapterRequest,
+    /// Keep every op's output readable (bisect mode); costs memory.
+    pub tap_every_op: bool,
+    pub precision: Precision,
+}
+
+pub struct Engine {
+    pub gpu: Arc<Gpu>,
+    pub cfg: ModelConfig,
+    parts: ModelParts,
+    weights: DeviceWeights,
+    pub alphas_cumprod: Vec<f32>,
+    encoder: Recorded,
+    decoder: Recorded,
+    samplers: HashMap<(usize, usize), DdimSampler>,
+    tap_every_op: bool,
+    pub precision: Precision,
+}
+
+/// A recorded program with its input and tapped outputs.
+pub struct Recorded {
+    pub program: Program,
+    pub input: Tensor,
+    pub taps: Vec<(String, Tensor)>,
+}
+
+impl Recorded {
+    pub fn tap(&self, name: &str) -> Option<&Tensor> {
+        self.taps.iter().find(|(n, _)| n == name).map(|(_, t)| t)
+    }
+}
+
+impl Engine {
+    /// Loads a weights file (config from the file's metadata when `cfg` is None, else the built-in).
+    pub fn from_file(weights: &Path, cfg: Option<ModelConfig>, opts: &EngineOptions) -> Result<Engine, EngineError> {
+        let source = open_weights(weights)?;
+        let cfg = match cfg {
+            Some(c) => c,
+            None => match source.embedded_config() {
+                Some(yaml) => ModelConfig::from_yaml(&yaml, &format!("{} (embedded config)", weights.display()))?,
+                None => ModelConfig::default_full(),
+            },
+        };
+        Engine::new(source, cfg, opts, &mut |_, _| {})
+    }
+
+    /// The config's model with seeded random weights (no file needed).
+    pub fn random(cfg: ModelConfig, seed: u64, opts: &EngineOptions) -> Result<Engine, EngineError> {
+        let plain = ModelParts::describe(&cfg, None)?;
+        let source = Arc::new(RandomWeights::new(&plain.params, &[], seed));
+        Engine::new(source, cfg, opts, &mut |_, _| {})
+    }
+
+    pub fn new(
+        source: Arc<dyn TensorSource>,
+        cfg: ModelConfig,
+        opts: &EngineOptions,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Engine, EngineError> {
+        let parts = ModelParts::describe(&cfg, Some(source.clone()))?;
+        let alphas_cumprod = match source.shape("alphas_cumprod") {
+            Some(s) if s == [cfg.timesteps] => source.read_f32("alphas_cumprod")?,
+            Some(s) => return Err(EngineError::ScheduleBuffer { origin: source.origin(), shape: s, timesteps: cfg.timesteps }),
+            None => linear_alphas_cumprod(cfg.linear_start, cfg.linear_end, cfg.timesteps),
+        };
+        let gpu = Gpu::new(&opts.adapter)?;
+        crate::limits::Capacity::of(&gpu).model(&cfg)?;
+        if opts.precision == Precision::F16 && !gpu.device.features.contains(wgpu::Features::SHADER_F16) {
+            return Err(EngineError::NoShaderF16 { adapter: gpu.device.describe() });
+        }
+        let rec = Recorder::new(&gpu);
+        let weights = DeviceWeights::upload(&rec, source.as_ref(), &parts.params, &|p| opts.precision.param_dtype(p), progress)?;
+        let encoder = Engine::record_encoder(&gpu, &cfg, &parts, &weights, opts.tap_every_op)?;
+        let decoder = Engine::record_decoder(&gpu, &cfg, &parts, &weights, opts.tap_every_op)?;
+        Ok(Engine {
+            gpu,
+            cfg,
+            parts,
+            weights,
+            alphas_cumprod,
+            encoder,
+            decoder,
+            samplers: HashMap::new(),
+            tap_every_op: opts.tap_every_op,
+            precision: opts.precision,
+        })
+    }
+
+    fn recorder<'g>(gpu: &'g Gpu, tap_every_op: bool) -> Recorder<'g> {
+        let rec = Recorder::new(gpu);
+        if tap_every_op {
+            rec.tapping_every_op()
+        } else {
+            rec
+        }
+    }
+
+    fn record_encoder(gpu: &Arc<Gpu>, cfg: &ModelConfig, parts: &ModelParts, w: &DeviceWeights, tap: bool) -> Result<Recorded, GpuError> {
+        let s = cfg.image_size();
+        let input = Tensor::zeros(gpu, &[1, cfg.vq.in_channels, 1, s, s], "frame")?;
+        let mut rec = Engine::recorder(gpu, tap);
+        let enc = parts.encoder.forward(&mut rec, w, &input)?;
+        rec.tap("encoded", &enc);
+        let (program, taps) = rec.finish()?;
+        Ok(Recorded { program, input, taps })
+    }
+
+    fn record_decoder(gpu: &Arc<Gpu>, cfg: &ModelConfig, parts: &ModelParts, w: &DeviceWeights, tap: bool) -> Result<Recorded, GpuError> {
+        let h = cfg.latent_size();
+        let input = Tensor::zeros(gpu, &[1, cfg.vq.embed_dim, 1, h, h], "latent")?;
+        let mut rec = Engine::recorder(gpu, tap);
+        let (codes, image) = parts.decoder.forward(&mut rec, w, &input)?;
+        rec.tap("codes", &codes);
+        rec.tap("image", &image);
+        let (program, taps) = rec.finish()?;
+        Ok(Recorded { program, input, taps })
+    }
+
+    pub fn encoder(&self) -> &Recorded {
+        &self.encoder
+    }
+
+    pub fn decoder(&self) -> &Recorded {
+        &self.decoder
+    }
+
+    pub fn uses_ema(&self) -> bool {
+        self.parts.uses_ema
+    }
+
+    pub fn weight_bytes(&self) -> u64 {
+        self.weights.total_bytes()
+    }
+
+    /// encode() of one masked frame (3, S, S) in [-1, 1] -> (embed, h, w).
+    pub fn encode(&self, hand_image: &[f32]) -> Result<Vec<f32>, GpuError> {
+        self.encoder.input.write_f32(&self.gpu, hand_image);
+        self.encoder.program.run(&self.gpu)?;
+        self.encoder.tap("encoded").expect("recorded").read_f32(&self.gpu)
+    }
+
+    /// decode() of one latent (embed, h, w): (codes, image (3, S, S)).
+    pub fn decode(&self, latent: &[f32]) -> Result<(Vec<u32>, Vec<f32>), GpuError> {
+        self.decoder.input.write_f32(&self.gpu, latent);
+        self.decoder.program.run(&self.gpu)?;
+        let codes = self.decoder.tap("codes").expect("recorded").read_u32(&self.gpu)?;
+        Ok((codes, self.decoder.tap("image").expect("recorded").read_f32(&self.gpu)?))
+    }
+
+    /// The largest batch up to `want` whose step fits the adapter's binding limits (the full model
+    /// at B = 4 exceeds lavapipe's 128 MiB bindings, B = 1 does not), recording it.
+    pub fn batch_that_fits(&mut self, want: usize, steps: usize) -> Result<usize, GpuError> {
+        let mut batch = want;
+        loop {
+            match self.sampler(batch, steps) {
+                Ok(_) => return Ok(batch),
+                Err(GpuError::Limit { .. }) if batch > 1 => batch = batch.div_ceil(2),
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    /// The sampler recorded for (batch, steps), recorded on first use.
+    pub fn sampler(&mut self, batch: usize, steps: usize) -> Result<&DdimSampler, GpuError> {
+        if !self.samplers.contains_key(&(batch, steps)) {
+            let s = DdimSampler::new(
+                &self.gpu,
+                &self.parts.unet,
+                &self.weights,
+                batch,
+                steps,
+                self.tap_every_op,
+                self.precision.activations(),
+            )?;
+            self.samplers.insert((batch, steps), s);
+        }
+        Ok(&self.samplers[&(batch, steps)])
+    }
+
+    pub fn schedule(&self, steps: usize, eta: f64) -> Result<DdimSchedule, EngineError> {
+        Ok(DdimSchedule::new(&self.alphas_cumprod, steps, eta)?)
+    }
+
+    /// cond (T, embed + 1, h, w) of one row: [enc_f, mask_f[::4, ::4]] per frame in `order`, on
+    /// the host: the reference that [`Engine::run`]'s device-side assembly is tested against.
+    pub fn conditioning(&self, encoded: &[Vec<f32>], frames: &[PreparedFrame], order: &[usize]) -> Vec<f32> {
+        let factor = self.cfg.image_size() / self.cfg.latent_size();
+        order.iter().flat_map(|&f| encoded[f].iter().copied().chain(frames[f].mask_down(factor))).collect()
+    }
+}

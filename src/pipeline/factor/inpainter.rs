@@ -1,0 +1,42 @@
+//! What fills the agent's pixels: the trait that VIDM (`vidm.rs`) and the weight-free temporal
+//! baseline (`temporal.rs`) implement.
+
+use crate::gpu::GpuError;
+use crate::pipeline::engine::{EngineError, RunReport};
+use crate::pipeline::image::Rgb8;
+use crate::pipeline::preprocess::PreparedFrame;
+
+/// Why an inpainter failed.
+#[derive(Debug, thiserror::Error)]
+pub enum InpaintError {
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    Limit(#[from] crate::limits::LimitError),
+}
+
+/// Inpaints target frames from their context frames. `Send`, so a factorizer can move to a worker thread.
+pub trait Inpainter: Send {
+    /// Short id for files and logs: `vidm`, `temporal-baseline`.
+    fn name(&self) -> &'static str;
+    /// One line for people: what it is and how it runs.
+    fn describe(&self) -> String;
+    /// Side of the square frames it takes.
+    fn image_size(&self) -> usize;
+    /// Frames per sample: context frames, then the target.
+    fn frames_per_sample(&self) -> usize;
+    /// The last frame of each order (`frames_per_sample` indices into `frames`, context oldest
+    /// first) with its dilated mask filled in and its own pixels elsewhere. `progress(done, total)`.
+    fn inpaint(
+        &mut self,
+        frames: &[PreparedFrame],
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<Rgb8>, InpaintError>;
+    /// How the calls since the last `take_report` ran, for inpainters that run the engine.
+    fn take_report(&mut self) -> Option<RunReport> {
+        None
+    }
+}
