@@ -265,8 +265,8 @@ fn files(dir: &Path) -> Vec<PathBuf> {
 
 #[test]
 fn factor_with_a_segmenter_equals_factor_with_its_masks() {
+    use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
     use vidm::pipeline::output::save_png;
-    use vidm::pipeline::synth::{SynthClip, SynthOptions};
     let dir = temp_dir("factor");
     let synth = SynthClip::generate(&SynthOptions { size: 48, frames: 5, seed: 3 });
     for (name, raw) in synth.names.iter().zip(&synth.raw) {

@@ -2,8 +2,35 @@
 //! optionally fused with SiLU. The statistics are an op of their own so that a conv consuming the
 //! normalized activation can normalize on load instead (`conv::InputNorm`).
 
-use super::u32s;
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::u32_of;
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/group_norm.wgsl `Params`.
+    pub struct GroupNormParams mirrors "group_norm"::Params {
+        groups: u32,
+        channels: u32,
+        /// Elements per channel of a row (T * H * W).
+        spatial: u32,
+        total: u32,
+        eps: f32,
+        /// First-stage chunks per group.
+        chunks: u32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! {
+        X = 1 => x,
+        PARTIALS = 2 => partials,
+        GAMMA = 3 => gamma,
+        BETA = 4 => beta,
+        NORM = 5 => norm,
+        Y = 6 => y,
+    }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "group_norm", structs: &[GroupNormParams::LAYOUT], bindings: binding::ALL };
 
 pub struct GroupNormWeights {
     pub groups: usize,
@@ -18,9 +45,7 @@ const CHUNK: usize = 256;
 /// y = GN(x) (then SiLU when `silu`), x of shape (B, C, ...): statistics, then the apply.
 pub fn group_norm(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, silu: bool, label: &str) -> Result<Tensor, GpuError> {
     let stats = group_norm_stats(rec, x, gn, label)?;
-    let y = group_norm_apply(rec, x, &stats, silu, label)?;
-    rec.release(stats);
-    Ok(y)
+    group_norm_apply(rec, x, &stats, silu, label)
 }
 
 /// GN(x)'s per-channel parameters, shape [B * C, 4]: for channel c of batch row b, the (mean, rstd)
@@ -36,17 +61,23 @@ pub fn group_norm_stats(rec: &mut Recorder, x: &Tensor, gn: &GroupNormWeights, l
     let partials = rec.alloc_f32(&[groups * chunks, 2], &format!("{label}.partials"))?;
     let stats = rec.alloc_f32(&[b * c, 4], &format!("{label}.stats"))?;
     let kernel = |entry| Kernel::new("group_norm", entry).flag("APPLY", false).ty("X_T", x.dtype);
-    rec.push(Dispatch::new(
-        rec.gpu,
+    rec.dispatch(
         &kernel("group_norm_partials"),
         format!("{label}.partials"),
         &params,
-        &[(1, x), (2, &partials)],
+        &[(binding::X, x), (binding::PARTIALS, &partials)],
         grid_1d(groups * chunks, 64),
-    )?);
-    let combine = [(2, &partials), (3, &gn.gamma), (4, &gn.beta), (5, &stats)];
-    rec.push(Dispatch::new(rec.gpu, &kernel("group_norm_combine"), format!("{label}.stats"), &params, &combine, grid_1d(groups, 64))?);
-    rec.release(partials);
+        Cost::of(0.0, 0, &[x], &[&partials]),
+    )?;
+    let combine = [(binding::PARTIALS, &partials), (binding::GAMMA, &gn.gamma), (binding::BETA, &gn.beta), (binding::NORM, &stats)];
+    rec.dispatch(
+        &kernel("group_norm_combine"),
+        format!("{label}.stats"),
+        &params,
+        &combine,
+        grid_1d(groups, 64),
+        Cost::of(0.0, 0, &[&partials, &gn.gamma, &gn.beta], &[&stats]),
+    )?;
     Ok(stats)
 }
 
@@ -58,17 +89,27 @@ pub fn group_norm_apply(rec: &mut Recorder, x: &Tensor, stats: &Tensor, silu: bo
     let params = params(x, 1, 0.0, 1);
     let y = rec.alloc(&x.shape, label)?;
     let kernel = Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", silu).ty("X_T", x.dtype).ty("Y_T", y.dtype);
-    rec.push(Dispatch::new(rec.gpu, &kernel, label, &params, &[(1, x), (5, stats), (6, &y)], grid_1d(x.numel(), 64))?);
+    rec.dispatch(
+        &kernel,
+        label,
+        &params,
+        &[(binding::X, x), (binding::NORM, stats), (binding::Y, &y)],
+        grid_1d(x.numel(), 64),
+        Cost::of(0.0, 0, &[x, stats], &[&y]),
+    )?;
     Ok(y)
 }
 
-/// shaders/group_norm.wgsl `Params`.
-fn params(x: &Tensor, groups: usize, eps: f32, chunks: usize) -> Vec<u32> {
+fn params(x: &Tensor, groups: usize, eps: f32, chunks: usize) -> GroupNormParams {
     let spatial: usize = x.shape[2..].iter().product();
-    let mut params = u32s(&[groups, x.shape[1], spatial, x.numel()]);
-    params.push(eps.to_bits());
-    params.extend(u32s(&[chunks]));
-    params
+    GroupNormParams {
+        groups: u32_of(groups),
+        channels: u32_of(x.shape[1]),
+        spatial: u32_of(spatial),
+        total: u32_of(x.numel()),
+        eps,
+        chunks: u32_of(chunks),
+    }
 }
 
 /// CPU reference, f64 statistics.
@@ -126,7 +167,7 @@ mod tests {
             beta: Tensor::from_f32(&gpu, &beta, &[c], "b").unwrap(),
         };
         let y = group_norm(&mut rec, &xt, &gn, silu, "gn").unwrap();
-        rec.finish().0.run(&gpu).unwrap();
+        rec.finish().unwrap().0.run(&gpu).unwrap();
         let want = group_norm_ref(&x, b, c, groups, &gamma, &beta, eps, silu);
         let (atol, rtol) = tolerance(dtype, (2e-5, 2e-5));
         assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("gn {dtype:?} {shape:?}/{groups}"));

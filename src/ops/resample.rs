@@ -2,8 +2,25 @@
 //! (VIDM), 3x3/2 max pooling, global average pooling and bilinear resizing (DeepLabV3). The last two
 //! axes of a tensor are its planes' height and width.
 
-use super::{dims5, u32s};
-use crate::gpu::{grid_1d, Dispatch, GpuError, Kernel, Recorder, Tensor};
+use super::{dims5, u32_of};
+use crate::gpu::{grid_1d, Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+
+crate::kernel_params! {
+    /// shaders/resample.wgsl `Params`: the plane count, the input's and the output's plane size.
+    pub struct ResampleParams mirrors "resample"::Params {
+        planes: u32,
+        hin: u32,
+        win: u32,
+        hout: u32,
+        wout: u32,
+    }
+}
+
+pub mod binding {
+    crate::kernel_bindings! { X = 1 => x, Y = 2 => y }
+}
+
+pub const LAYOUT: FamilyLayout = FamilyLayout { family: "resample", structs: &[ResampleParams::LAYOUT], bindings: binding::ALL };
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Resample {
@@ -62,16 +79,16 @@ fn per_plane(rec: &mut Recorder, x: &Tensor, entry: &'static str, ho: usize, wo:
     let n = shape.len();
     (shape[n - 2], shape[n - 1]) = (ho, wo);
     let y = rec.alloc(&shape, label)?;
-    let params = u32s(&[planes, h, w, ho, wo]);
+    let params = ResampleParams { planes: u32_of(planes), hin: u32_of(h), win: u32_of(w), hout: u32_of(ho), wout: u32_of(wo) };
     let threads = if entry == "global_avg_pool" { planes } else { y.numel() };
-    rec.push(Dispatch::new(
-        rec.gpu,
+    rec.dispatch(
         &Kernel::new("resample", entry).ty("X_T", x.dtype).ty("Y_T", y.dtype),
         label,
         &params,
-        &[(1, x), (2, &y)],
+        &[(binding::X, x), (binding::Y, &y)],
         grid_1d(threads, 64),
-    )?);
+        Cost::of(0.0, ho * wo, &[x], &[&y]),
+    )?;
     Ok(y)
 }
 
@@ -165,7 +182,7 @@ mod tests {
                 let mut rec = Recorder::new(&gpu).with_activations(dtype);
                 let (xt, x) = upload(&gpu, &random(shape.iter().product(), 31), &shape, dtype).unwrap();
                 let y = resample(&mut rec, &xt, mode, "r").unwrap();
-                rec.finish().0.run(&gpu).unwrap();
+                rec.finish().unwrap().0.run(&gpu).unwrap();
                 // Exact: the f32 result rounded once to the storage type.
                 let want = stored(&resample_ref(&x, shape[0] * shape[1] * shape[2], shape[3], shape[4], mode), dtype);
                 assert_close(&y.read_f32(&gpu).unwrap(), &want, 0.0, 0.0, &format!("{mode:?} {dtype:?}"));
@@ -181,7 +198,7 @@ mod tests {
                 let mut rec = Recorder::new(&gpu).with_activations(dtype);
                 let (xt, x) = upload(&gpu, &random(shape.iter().product(), 32), &shape, dtype).unwrap();
                 let y = max_pool3x3s2(&mut rec, &xt, "pool").unwrap();
-                rec.finish().0.run(&gpu).unwrap();
+                rec.finish().unwrap().0.run(&gpu).unwrap();
                 let (h, w) = (shape[3], shape[4]);
                 assert_eq!(y.shape[3..], [max_pool_output(h), max_pool_output(w)]);
                 // Exact: a max of stored values.
@@ -199,7 +216,7 @@ mod tests {
             let mut rec = Recorder::new(&gpu).with_activations(dtype);
             let (xt, x) = upload(&gpu, &random(shape.iter().product(), 33), &shape, dtype).unwrap();
             let y = global_avg_pool(&mut rec, &xt, "gap").unwrap();
-            rec.finish().0.run(&gpu).unwrap();
+            rec.finish().unwrap().0.run(&gpu).unwrap();
             assert_eq!(y.shape, [2, 5, 1, 1, 1]);
             let want = stored(&global_avg_pool_ref(&x, 10), dtype);
             let (atol, rtol) = tolerance(dtype, (1e-6, 1e-5));
@@ -216,7 +233,7 @@ mod tests {
                 let mut rec = Recorder::new(&gpu).with_activations(dtype);
                 let (xt, x) = upload(&gpu, &random(shape.iter().product(), 34), &shape, dtype).unwrap();
                 let y = resize_bilinear(&mut rec, &xt, ho, wo, "resize").unwrap();
-                rec.finish().0.run(&gpu).unwrap();
+                rec.finish().unwrap().0.run(&gpu).unwrap();
                 assert_eq!(y.shape[3..], [ho, wo]);
                 let want = stored(&resize_bilinear_ref(&x, shape[0] * shape[1], shape[3], shape[4], ho, wo), dtype);
                 let (atol, rtol) = tolerance(dtype, (1e-6, 1e-6));

@@ -4,8 +4,9 @@
 
 use super::clip::{list_images, Clip, ClipError, FRAME_EXTENSIONS};
 use super::factor::{FactorError, Factorizer};
+use super::image::Rgb8;
 use super::output::{grid, save_png, save_safetensors, DumpTensor, WriteError};
-use super::preprocess::{load_frame, PreprocessError, Rgb8};
+use super::preprocess::{load_frame, PreprocessError};
 use crate::gpu::{Gpu, GpuError};
 use crate::model::deeplab::gpu::DeviceDeepLab;
 use crate::model::deeplab::preset::preprocess;

@@ -1,4 +1,4 @@
-//! The networks on the GPU: [`Recording`] implements [`Ops`] by recording the kernels of
+//! The networks on the GPU: [`GpuOps`] implements [`Ops`] by recording the kernels of
 //! `ops` (conv, resample, concat, argmax), so the same block structure that the CPU reference
 //! runs is recorded once per input size and replayed for every frame.
 
@@ -13,21 +13,21 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 /// Records `Ops` as dispatches; maps are (frames, C, 1, H, W) f32 tensors.
-struct Recording<'r, 'g> {
+struct GpuOps<'r, 'g> {
     rec: &'r mut Recorder<'g>,
     /// Uploaded conv weights by `Conv::id`, kept across recordings.
     weights: &'r mut HashMap<usize, ConvWeights>,
     ops: usize,
 }
 
-impl Recording<'_, '_> {
+impl GpuOps<'_, '_> {
     fn label(&mut self, what: &str) -> String {
         self.ops += 1;
         format!("deeplab.{}.{what}", self.ops)
     }
 }
 
-impl Ops for Recording<'_, '_> {
+impl Ops for GpuOps<'_, '_> {
     type Map = Tensor;
     type Error = GpuError;
 
@@ -114,7 +114,7 @@ impl DeviceDeepLab {
             self.recorded = None;
             let mut rec = Recorder::new(&self.gpu);
             let x = Tensor::zeros(&self.gpu, &[1, 3, 1, height, width], "deeplab.input")?;
-            let mut ops = Recording { rec: &mut rec, weights: &mut self.weights, ops: 0 };
+            let mut ops = GpuOps { rec: &mut rec, weights: &mut self.weights, ops: 0 };
             let logits = model.forward(&mut ops, &x)?;
             let classes = if at == (height, width) {
                 argmax_channels(&mut rec, &logits, "deeplab.argmax")?
@@ -124,7 +124,7 @@ impl DeviceDeepLab {
             };
             rec.tap("logits", &logits);
             rec.tap("classes", &classes);
-            let (program, _) = rec.finish();
+            let (program, _) = rec.finish()?;
             self.recorded = Some(Recorded { dims, input: x, program, logits, classes });
         }
         let r = self.recorded.as_ref().expect("recorded above");

@@ -9,8 +9,8 @@
 //! ```
 //! use vidm::gpu::AdapterRequest;
 //! use vidm::pipeline::factor::Factorizer;
-//! use vidm::pipeline::inpainter::TemporalInpainter;
-//! use vidm::pipeline::synth::{SynthClip, SynthOptions};
+//! use vidm::pipeline::factor::temporal::TemporalInpainter;
+//! use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let baseline = TemporalInpainter::new(&AdapterRequest::from_arg_or_env(None), 64)?;
@@ -31,7 +31,7 @@
 //!
 //! ```no_run
 //! use vidm::pipeline::factor::Factorizer;
-//! use vidm::pipeline::inpainter::{Sampling, VidmInpainter};
+//! use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
 //! use vidm::pipeline::{Engine, EngineOptions};
 //! use std::path::Path;
 //!
@@ -44,12 +44,27 @@
 //! # }
 //! ```
 
+pub mod batch;
+pub mod context;
+pub mod draw;
+pub mod export;
+pub mod inpainter;
+pub mod label;
+pub mod stream;
+pub mod temporal;
+pub mod vidm;
+
+pub use crate::pipeline::image::{Mask, Point};
+pub use context::{clip_order, context_gap, video_order, CONTEXT_SPACING_S};
+pub use draw::{draw_dot, AgentLayer, DotStyle};
+
 use super::clip::{list_images, FRAME_EXTENSIONS};
-use super::inpainter::Inpainter;
+use super::eval::EvalError;
+use super::image::{ImageShapeError, Rgb8};
 use super::output::WriteError;
-use super::preprocess::{prepare_frame, PreparedFrame, Rgb8, DEFAULT_DILATION};
-use super::{frame_order, Clip, ClipError, EngineError};
-use crate::gpu::GpuError;
+use super::preprocess::{prepare_frame, PreparedFrame, DEFAULT_DILATION};
+use super::{Clip, ClipError};
+use inpainter::{InpaintError, Inpainter};
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
@@ -57,137 +72,40 @@ pub enum FactorError {
     #[error(transparent)]
     Clip(#[from] ClipError),
     #[error(transparent)]
-    Engine(#[from] EngineError),
-    #[error(transparent)]
-    Gpu(#[from] GpuError),
+    Inpaint(#[from] InpaintError),
     #[error(transparent)]
     Write(#[from] WriteError),
-    #[error("{0}")]
-    Input(String),
     #[error(transparent)]
-    Segment(#[from] Box<super::segment::SegmentError>),
-}
-
-/// Seconds between context frames: the model was trained on frames 36 apart at EPIC-KITCHENS' 50 fps.
-pub const CONTEXT_SPACING_S: f64 = 0.72;
-
-/// Frames between context frames of a video at `fps`: round(0.72 s * fps), at least 1.
-pub fn context_gap(fps: f64) -> usize {
-    ((CONTEXT_SPACING_S * fps).round() as usize).max(1)
-}
-
-/// The sample of frame `target` of a video: `per_sample - 1` context frames `gap` apart going
-/// back from the target, oldest first, then the target. Near the start of the video, where a
-/// context frame would fall before frame 0, frame 0 (the oldest there is) takes its place, so the
-/// very first frame is its own context.
-pub fn video_order(target: usize, gap: usize, per_sample: usize) -> Vec<usize> {
-    (0..per_sample).rev().map(|k| target.saturating_sub(k * gap)).collect()
-}
-
-/// The sample of frame `target` of a clip of `len` frames. A clip of exactly `per_sample` frames is
-/// one sample, as in the authors' demo: the other frames ascending, then the target. A longer clip is
-/// a video at `fps`, sampled as [`video_order`] (and [`super::stream::Stream`]) does.
-pub fn clip_order(len: usize, target: usize, fps: f64, per_sample: usize) -> Vec<usize> {
-    if len == per_sample {
-        frame_order(len, target)
-    } else {
-        video_order(target, context_gap(fps), per_sample)
-    }
-}
-
-/// A binary per-pixel mask, row-major; true = agent.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Mask {
-    pub width: usize,
-    pub height: usize,
-    pub data: Vec<bool>,
-}
-
-/// A pixel position: column `x`, row `y`, from the top-left corner.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Point {
-    pub x: usize,
-    pub y: usize,
-}
-
-impl Mask {
-    /// The pixels where any channel of `img` is non-zero (a prepared 0/1 mask, or a binarised one).
-    pub fn from_image(img: &Rgb8) -> Mask {
-        Mask { width: img.width, height: img.height, data: img.data.chunks_exact(3).map(|p| p.iter().any(|&v| v != 0)).collect() }
-    }
-
-    pub fn count(&self) -> usize {
-        self.data.iter().filter(|&&m| m).count()
-    }
-
-    pub fn is_full(&self) -> bool {
-        self.data.iter().all(|&m| m)
-    }
-
-    /// The top-most mask pixel: the first row holding one, at the median of that row's mask columns
-    /// (the lower median of an even count), so a flat fingertip gives its middle, not its left edge.
-    pub fn top_point(&self) -> Option<Point> {
-        let y = self.data.chunks_exact(self.width.max(1)).position(|row| row.contains(&true))?;
-        let row = &self.data[y * self.width..(y + 1) * self.width];
-        let columns: Vec<usize> = (0..self.width).filter(|&x| row[x]).collect();
-        Some(Point { x: columns[(columns.len() - 1) / 2], y })
-    }
-
-    /// White on black, as the demo's `mask * 255` column.
-    pub fn to_image(&self) -> Rgb8 {
-        Rgb8 { width: self.width, height: self.height, data: self.data.iter().flat_map(|&m| [if m { 255 } else { 0 }; 3]).collect() }
-    }
-}
-
-/// How the abstraction's dot is drawn: a filled disc.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct DotStyle {
-    pub radius: usize,
-    pub colour: [u8; 3],
-}
-
-impl Default for DotStyle {
-    /// The paper's green dot.
-    fn default() -> Self {
-        DotStyle { radius: 5, colour: [0, 255, 0] }
-    }
-}
-
-/// `img` with a disc of `style` centred on `p`, clipped to the image.
-pub fn draw_dot(img: &Rgb8, p: Point, style: DotStyle) -> Rgb8 {
-    let mut out = img.clone();
-    // A disc larger than the image covers it; clamping keeps the arithmetic in range.
-    let r = style.radius.min(img.width + img.height);
-    for y in p.y.saturating_sub(r)..(p.y + r + 1).min(img.height) {
-        for x in p.x.saturating_sub(r)..(p.x + r + 1).min(img.width) {
-            if x.abs_diff(p.x).pow(2) + y.abs_diff(p.y).pow(2) <= r * r {
-                out.data[(y * img.width + x) * 3..][..3].copy_from_slice(&style.colour);
-            }
-        }
-    }
-    out
-}
-
-/// I_agent: the agent's pixels on black, and its alpha (255 on the agent, 0 elsewhere).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct AgentLayer {
-    pub rgb: Rgb8,
-    pub alpha: Vec<u8>,
-}
-
-impl AgentLayer {
-    pub fn new(raw: &Rgb8, mask: &Mask) -> AgentLayer {
-        let rgb = raw.data.chunks_exact(3).zip(&mask.data).flat_map(|(p, &m)| if m { [p[0], p[1], p[2]] } else { [0; 3] }).collect();
-        AgentLayer {
-            rgb: Rgb8 { width: raw.width, height: raw.height, data: rgb },
-            alpha: mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect(),
-        }
-    }
-
-    /// Interleaved RGBA bytes.
-    pub fn to_rgba(&self) -> Vec<u8> {
-        self.rgb.data.chunks_exact(3).zip(&self.alpha).flat_map(|(p, &a)| [p[0], p[1], p[2], a]).collect()
-    }
+    Limit(#[from] crate::limits::LimitError),
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+    #[error("the {what}: {source}")]
+    Image { what: &'static str, source: ImageShapeError },
+    #[error("the frame is {frame_width}x{frame_height} and its mask {mask_width}x{mask_height}: they must share a non-empty size")]
+    SizeMismatch { frame_width: usize, frame_height: usize, mask_width: usize, mask_height: usize },
+    #[error("{names} names, {frames} frames and {masks} masks: they must pair up")]
+    Pairing { names: usize, frames: usize, masks: usize },
+    /// The segmenter could not make a frame's mask.
+    #[error(transparent)]
+    Segment(#[from] Box<crate::pipeline::segment::SegmentError>),
+    /// A frame's problem, named by its frame.
+    #[error("{name}: {source}")]
+    Frame { name: String, source: Box<FactorError> },
+    #[error("stream frame {index}: {source}")]
+    StreamFrame { index: usize, source: Box<FactorError> },
+    /// `place` is the frames folder, or "the clip" for frames from memory.
+    #[error("{place}: {count} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)", need - 1)]
+    TooFewFrames { place: String, count: usize, frames: String, need: usize },
+    #[error("target frame {target}: the clip has {frames} frames")]
+    Target { target: usize, frames: usize },
+    #[error("fps must be a positive number, got {0}")]
+    Fps(f64),
+    #[error("frame {frame} is {width}x{height}, the inpainter takes {size}x{size}")]
+    FrameSize { frame: usize, width: usize, height: usize, size: usize },
+    #[error("frame order {order:?}: needs {per_sample} indices into the {frames} frames")]
+    Order { order: Vec<usize>, per_sample: usize, frames: usize },
+    #[error("the {0} inpainter returned too few frames")]
+    TooFewResults(&'static str),
 }
 
 /// One frame's factorization.
@@ -244,6 +162,11 @@ impl Factorizer {
         self.inpainter.as_ref()
     }
 
+    /// The engine's report of the work since the last call (see [`Inpainter::take_report`]).
+    pub fn take_report(&mut self) -> Option<crate::pipeline::RunReport> {
+        self.inpainter.take_report()
+    }
+
     /// Frames per sample: the context frames plus the target.
     pub fn frames_per_sample(&self) -> usize {
         self.inpainter.frames_per_sample()
@@ -251,11 +174,15 @@ impl Factorizer {
 
     /// Crops, resizes and dilates a frame and its mask for the inpainter; they must share a size.
     pub fn prepare(&self, rgb: &Rgb8, mask: &Rgb8) -> Result<PreparedFrame, FactorError> {
+        rgb.check().map_err(|source| FactorError::Image { what: "frame", source })?;
+        mask.check().map_err(|source| FactorError::Image { what: "mask", source })?;
         if (rgb.width, rgb.height) != (mask.width, mask.height) || rgb.width == 0 || rgb.height == 0 {
-            return Err(FactorError::Input(format!(
-                "the frame is {}x{} and its mask {}x{}: they must share a non-empty size",
-                rgb.width, rgb.height, mask.width, mask.height
-            )));
+            return Err(FactorError::SizeMismatch {
+                frame_width: rgb.width,
+                frame_height: rgb.height,
+                mask_width: mask.width,
+                mask_height: mask.height,
+            });
         }
         Ok(prepare_frame(rgb, mask, self.inpainter.image_size(), self.dilation))
     }
@@ -270,18 +197,13 @@ impl Factorizer {
     /// A clip from images in memory, as [`Self::load_clip`] from files.
     pub fn clip_from_images(&self, names: Vec<String>, frames: &[Rgb8], masks: &[Rgb8]) -> Result<Clip, FactorError> {
         if names.len() != frames.len() || frames.len() != masks.len() {
-            return Err(FactorError::Input(format!(
-                "{} names, {} frames and {} masks: they must pair up",
-                names.len(),
-                frames.len(),
-                masks.len()
-            )));
+            return Err(FactorError::Pairing { names: names.len(), frames: frames.len(), masks: masks.len() });
         }
         let prepared = frames
             .iter()
             .zip(masks)
             .zip(&names)
-            .map(|((f, m), n)| self.prepare(f, m).map_err(|e| FactorError::Input(format!("{n}: {e}"))))
+            .map(|((f, m), n)| self.prepare(f, m).map_err(|e| FactorError::Frame { name: n.clone(), source: Box::new(e) }))
             .collect::<Result<_, _>>()?;
         let clip = Clip { names, frames: prepared };
         self.check_length(&clip, None)?;
@@ -294,22 +216,18 @@ impl Factorizer {
         if clip.frames.len() >= need {
             return Ok(());
         }
-        let (source, frames) = match folder.map(|f| (f, list_images(f, FRAME_EXTENSIONS))) {
+        let (place, frames) = match folder.map(|f| (f, list_images(f, FRAME_EXTENSIONS))) {
             Some((f, Ok(files))) => (f.display().to_string(), files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
             _ => ("the clip".to_string(), clip.names.join(", ")),
         };
-        Err(FactorError::Input(format!(
-            "{source}: {} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)",
-            clip.frames.len(),
-            need - 1
-        )))
+        Err(FactorError::TooFewFrames { place, count: clip.frames.len(), frames, need })
     }
 
     /// Frame `target` of `clip`, its context chosen by [`clip_order`] (`fps` is the video's frame
     /// rate; a clip of exactly one sample's frames ignores it).
     pub fn factorize(&mut self, clip: &Clip, target: usize, fps: f64) -> Result<Factored, FactorError> {
         if target >= clip.frames.len() {
-            return Err(FactorError::Input(format!("target frame {target}: the clip has {} frames", clip.frames.len())));
+            return Err(FactorError::Target { target, frames: clip.frames.len() });
         }
         let order = clip_order(clip.frames.len(), target, fps, self.frames_per_sample());
         Ok(self.factorize_orders(&clip.frames, &[order], &mut |_, _| {})?.remove(0))
@@ -319,7 +237,7 @@ impl Factorizer {
     /// calls as its batching allows (each frame is encoded once). `progress(done, total)`.
     pub fn factorize_clip(&mut self, clip: &Clip, fps: f64, progress: &mut dyn FnMut(usize, usize)) -> Result<Vec<Factored>, FactorError> {
         if !(fps.is_finite() && fps > 0.0) {
-            return Err(FactorError::Input(format!("fps must be a positive number, got {fps}")));
+            return Err(FactorError::Fps(fps));
         }
         let n = clip.frames.len();
         let orders: Vec<Vec<usize>> = (0..n).map(|t| clip_order(n, t, fps, self.frames_per_sample())).collect();
@@ -336,13 +254,10 @@ impl Factorizer {
     ) -> Result<Vec<Factored>, FactorError> {
         let (size, per_sample) = (self.inpainter.image_size(), self.frames_per_sample());
         if let Some(f) = frames.iter().position(|f| f.size() != size || f.rgb.height != size) {
-            return Err(FactorError::Input(format!(
-                "frame {f} is {}x{}, the inpainter takes {size}x{size}",
-                frames[f].rgb.width, frames[f].rgb.height
-            )));
+            return Err(FactorError::FrameSize { frame: f, width: frames[f].rgb.width, height: frames[f].rgb.height, size });
         }
         if let Some(o) = orders.iter().find(|o| o.len() != per_sample || o.iter().any(|&i| i >= frames.len())) {
-            return Err(FactorError::Input(format!("frame order {o:?}: needs {per_sample} indices into the {} frames", frames.len())));
+            return Err(FactorError::Order { order: o.clone(), per_sample, frames: frames.len() });
         }
         let masks: Vec<Mask> = orders.iter().map(|o| Mask::from_image(&frames[*o.last().expect("checked length")].mask)).collect();
         let to_inpaint: Vec<Vec<usize>> = orders.iter().zip(&masks).filter(|(_, m)| m.count() > 0).map(|(o, _)| o.clone()).collect();
@@ -351,9 +266,7 @@ impl Factorizer {
         for (order, mask) in orders.iter().zip(masks) {
             let raw = frames[*order.last().expect("checked length")].rgb.clone();
             let env = if mask.count() > 0 {
-                inpainted
-                    .next()
-                    .ok_or_else(|| FactorError::Input(format!("the {} inpainter returned too few frames", self.inpainter.name())))?
+                inpainted.next().ok_or_else(|| FactorError::TooFewResults(self.inpainter.name()))?
             } else {
                 raw.clone()
             };
@@ -365,48 +278,5 @@ impl Factorizer {
             out.push(Factored { order: order.clone(), agent: AgentLayer::new(&raw, &mask), raw, env, mask, point, abstraction });
         }
         Ok(out)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn mask(width: usize, rows: &[&str]) -> Mask {
-        Mask { width, height: rows.len(), data: rows.iter().flat_map(|r| r.chars().map(|c| c == '#')).collect() }
-    }
-
-    #[test]
-    fn top_point_is_the_median_of_the_first_masked_row() {
-        assert_eq!(mask(5, &[".....", ".###.", "#####"]).top_point(), Some(Point { x: 2, y: 1 }));
-        assert_eq!(mask(4, &["....", "#..#"]).top_point(), Some(Point { x: 0, y: 1 }), "lower median of an even count");
-        assert_eq!(mask(3, &["...", "..."]).top_point(), None);
-    }
-
-    #[test]
-    fn context_goes_back_in_gaps_and_repeats_frame_0_at_the_start() {
-        assert_eq!(context_gap(50.0), 36);
-        assert_eq!(context_gap(30.0), 22);
-        assert_eq!(context_gap(0.1), 1);
-        assert_eq!(video_order(100, 22, 4), vec![34, 56, 78, 100]);
-        assert_eq!(video_order(30, 22, 4), vec![0, 0, 8, 30]);
-        assert_eq!(video_order(0, 22, 4), vec![0, 0, 0, 0]);
-        assert_eq!(clip_order(4, 1, 30.0, 4), vec![0, 2, 3, 1], "one sample: the demo's rotation");
-        assert_eq!(clip_order(5, 4, 2.8, 4), vec![0, 0, 2, 4], "a video: gap round(0.72 * 2.8) = 2");
-    }
-
-    #[test]
-    fn dot_is_a_clipped_disc() {
-        let img = Rgb8 { width: 5, height: 4, data: vec![9; 60] };
-        let out = draw_dot(&img, Point { x: 0, y: 0 }, DotStyle { radius: 1, colour: [0, 255, 0] });
-        let green: Vec<usize> = (0..20).filter(|&p| out.data[p * 3..p * 3 + 3] == [0, 255, 0]).collect();
-        assert_eq!(green, vec![0, 1, 5]);
-    }
-
-    #[test]
-    fn agent_layer_keeps_only_the_agent() {
-        let raw = Rgb8 { width: 2, height: 1, data: vec![1, 2, 3, 4, 5, 6] };
-        let layer = AgentLayer::new(&raw, &mask(2, &[".#"]));
-        assert_eq!(layer.to_rgba(), vec![0, 0, 0, 0, 4, 5, 6, 255]);
     }
 }

@@ -1,0 +1,189 @@
+//! The subcommands and their own arguments.
+
+use super::args::{InpaintArgs, InpainterArgs, SegmenterArgs, VideoArgs};
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use vidm::pipeline::demo::synth::SynthOptions;
+use vidm::pipeline::factor::batch::Shard;
+use vidm::pipeline::Precision;
+
+#[derive(Parser)]
+#[command(name = "vidm", version, about = "VIDM video inpainting (agent-environment factorization) on wgpu")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Factorize a synthetic egocentric clip with known ground truth and print PSNR/SSIM against it;
+    /// needs no files. Without --weights it runs the weight-free temporal baseline.
+    Demo {
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+        /// Frames of the synthetic clip.
+        #[arg(long, default_value_t = SynthOptions::default().frames)]
+        frames: usize,
+        /// Seed of the synthetic scene.
+        #[arg(long, default_value_t = SynthOptions::default().seed)]
+        scene_seed: u64,
+        #[command(flatten)]
+        segmenter: SegmenterArgs,
+        #[command(flatten)]
+        inpainter: InpainterArgs,
+    },
+    /// Agent-environment factorization of a clip: env/, agent/, mask/, grid/ and points.csv.
+    Factor {
+        /// Folder of frames (PNG/JPEG, any size), sorted by name.
+        #[arg(long)]
+        frames: PathBuf,
+        /// Folder of masks (PNG, 1/3/4 channels, > 10 = agent), paired with the frames by name.
+        #[arg(long)]
+        masks: Option<PathBuf>,
+        #[command(flatten)]
+        segmenter: SegmenterArgs,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        video: VideoArgs,
+        #[command(flatten)]
+        inpainter: InpainterArgs,
+    },
+    /// Agent masks from frames with torchvision's DeepLabV3 (ResNet-50/101 or MobileNetV3-Large,
+    /// a `torch.save(model.state_dict())` file): out/<frame>.png (255 = agent, at the frame's
+    /// size; the folder serves as --masks) and out/overlay/grid.png (frame | mask | overlay).
+    Segment {
+        /// The DeepLabV3 state dict (.pth).
+        #[arg(long)]
+        weights: PathBuf,
+        /// Folder of frames (PNG/JPEG, any size).
+        #[arg(long)]
+        frames: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// The weights' pre-processing resizes the shorter side to this.
+        #[arg(long, default_value_t = vidm::model::deeplab::preset::DEFAULT_SIZE)]
+        size: usize,
+        /// Agent classes (default: 1 for a 2-class model, 15 = person for a 21-class one).
+        #[arg(long, value_delimiter = ',')]
+        agent_class: Vec<usize>,
+        /// Also write `input` [N,3,H,W] (normalised) and `logits` [N,classes,H,W] as safetensors.
+        #[arg(long)]
+        dump: Option<PathBuf>,
+        #[arg(long)]
+        adapter: Option<String>,
+    },
+    /// Factorize the clips of a manifest (`FRAMES_DIR MASKS_DIR [NAME]` per line) into --out/NAME/,
+    /// one shard of them; finished clips are skipped, failures listed at the end.
+    Batch {
+        #[arg(long)]
+        manifest: PathBuf,
+        /// I/N: the clips whose index is I modulo N (0-based; one shard per array task or pod).
+        #[arg(long, default_value = "0/1")]
+        shard: Shard,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        video: VideoArgs,
+        #[command(flatten)]
+        inpainter: InpainterArgs,
+    },
+    /// PSNR and SSIM of predictions against ground truth, inside the masks and over whole frames.
+    Eval {
+        /// Folder of predicted frames (e.g. `vidm factor`'s env/).
+        #[arg(long)]
+        pred: PathBuf,
+        /// Folder of ground-truth frames, paired by name, the predictions' size.
+        #[arg(long)]
+        gt: PathBuf,
+        /// Folder of masks (> 10 = inside), paired by name, e.g. `vidm factor`'s mask/.
+        #[arg(long)]
+        masks: PathBuf,
+        /// Also write the metrics as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Convert a checkpoint (the authors' .ckpt, or safetensors) to the safetensors file inference
+    /// reads: EMA U-Net under plain names, VQ model, schedule buffers, the config in the metadata.
+    Convert {
+        input: PathBuf,
+        output: PathBuf,
+        /// Model config (the authors' YAML); default: embedded in the input, else the built-in one.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Store the weights as f16 (the schedule buffers stay f32).
+        #[arg(long)]
+        half: bool,
+    },
+    /// Time the kernels at the model's shapes and whole U-Net evaluations (FLOPs, bytes, the
+    /// adapter's best GEMM rate); see BENCHMARKS.md.
+    Bench(BenchArgs),
+    /// Print the adapter the engine would use, its features and limits; with --plan, the
+    /// activation memory plan of each model part (recorded without weights).
+    Info {
+        #[arg(long)]
+        adapter: Option<String>,
+        /// Print the memory plan of the encoder, the decoder and one DDIM step.
+        #[arg(long)]
+        plan: bool,
+        /// With --plan: a preset (tiny, medium, full) or a config YAML.
+        #[arg(long, default_value = "full")]
+        config: String,
+        /// With --plan: rows per DDIM step.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
+        #[arg(long, value_enum, default_value = "f32")]
+        precision: Precision,
+    },
+    /// Inpaint the masked agent out of a clip's target frame(s).
+    ///
+    /// With no arguments it runs the bundled tiny example (synthetic frames, random weights).
+    Inpaint(InpaintArgs),
+}
+
+/// `vidm bench` flags (`vidm::bench::BenchOptions` documents them).
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// CI-sized: kernel rows at the medium config's shapes, tiny and medium U-Nets, one run each.
+    #[arg(long)]
+    short: bool,
+    /// Only the per-kernel rows.
+    #[arg(long)]
+    kernels: bool,
+    /// Only the whole-U-Net rows (plus the GEMM and streaming probes they are compared with).
+    #[arg(long)]
+    unet: bool,
+    /// U-Net presets to evaluate, comma-separated [default: tiny,medium,full; short: tiny,medium].
+    #[arg(long, value_delimiter = ',')]
+    config: Vec<String>,
+    /// Preset whose layer shapes the kernel rows use [default: full; short: medium].
+    #[arg(long)]
+    shapes: Option<String>,
+    /// Timed runs per row after the warm-up [default: 5; short: 1].
+    #[arg(long)]
+    runs: Option<usize>,
+    /// A row stops taking runs once they have used this many seconds.
+    #[arg(long, default_value_t = 10.0)]
+    budget_s: f64,
+    /// Also write the report as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Print the planned rows (cases, FLOPs, bytes) as JSON without running anything.
+    #[arg(long)]
+    list: bool,
+    #[arg(long)]
+    adapter: Option<String>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Storage of the kernel rows' tensors and the U-Nets' weights and activations; bytes are
+    /// counted at that width.
+    #[arg(long, value_enum, default_value = "f32")]
+    precision: Precision,
+}
+
+impl From<BenchArgs> for vidm::bench::BenchOptions {
+    fn from(a: BenchArgs) -> Self {
+        let BenchArgs { short, kernels, unet, config, shapes, runs, budget_s, json, list, adapter, seed, precision } = a;
+        vidm::bench::BenchOptions { short, kernels, unet, config, shapes, runs, budget_s, json, list, adapter, seed, precision }
+    }
+}
