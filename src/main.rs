@@ -16,6 +16,7 @@ use vidm::pipeline::factor::{context_gap, Factorizer};
 
 fn inpaint(args: InpaintArgs) -> Result<(), Failure> {
     let (job, example_weights) = args.job()?;
+    job.check()?;
     if example_weights {
         eprintln!("no --weights: running the bundled tiny example (random weights; the output is not a real inpainting)");
     }

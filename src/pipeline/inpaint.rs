@@ -112,12 +112,20 @@ fn dump(path: &Path, rows: &[Inpainted], cfg: &ModelConfig) -> Result<(), WriteE
 }
 
 /// Runs the job; `progress(done, total)` counts DDIM steps.
-/// Flags and output paths are checked before the adapter is opened, the schedule right after the
-/// model loads: a bad run fails at once, not after sampling.
+impl InpaintJob {
+    /// The checks that need no adapter: numeric flags and output paths.
+    pub fn check(&self) -> Result<(), InpaintJobError> {
+        crate::limits::Flags { steps: Some(self.steps), eta: Some(self.eta), dilation: Some(self.dilation), ..Default::default() }.check()?;
+        check_writable_dir(&self.out)?;
+        [&self.dump, &self.dump_ops].into_iter().flatten().try_for_each(|p| check_writable(p))?;
+        Ok(())
+    }
+}
+
+/// `job.check()` runs before the adapter is opened, the schedule's check right after the model
+/// loads: a bad run fails at once, not after sampling.
 pub fn run(job: &InpaintJob, progress: &mut dyn FnMut(usize, usize)) -> Result<InpaintOutcome, InpaintJobError> {
-    crate::limits::Flags { steps: Some(job.steps), eta: Some(job.eta), dilation: Some(job.dilation), ..Default::default() }.check()?;
-    check_writable_dir(&job.out)?;
-    [&job.dump, &job.dump_ops].into_iter().flatten().try_for_each(|p| check_writable(p))?;
+    job.check()?;
     let cfg = job.config.as_deref().map(ModelConfig::from_file).transpose()?;
     let mut engine = Engine::from_file(&job.weights, cfg, &job.engine)?;
     engine.schedule(job.steps, job.eta)?;

@@ -61,24 +61,19 @@ pub fn factor_grid(f: &Factored, name: &str, description: &str) -> Rgb8 {
     stack(&banner(tiles.width, tile / 128, &[vec![(0, format!("{name}: {description}"))], captions]), &tiles)
 }
 
-/// A CSV field, quoted when it needs to be.
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
-/// `points.csv` of a clip: one row per frame, `names` indexed by the frames' clip indices.
+/// `points.csv` of a clip: one row per frame, `names` indexed by the frames' clip indices (fields
+/// quoted by the `csv` crate where they need it).
 pub fn points_csv(names: &[String], factored: &[Factored], inpainter: &str) -> String {
-    let mut csv = String::from("frame,x,y,inpainter,context\n");
-    for f in factored {
+    let mut csv = csv::Writer::from_writer(Vec::new());
+    let rows = factored.iter().map(|f| {
         let (x, y) = f.point.map_or((String::new(), String::new()), |p| (p.x.to_string(), p.y.to_string()));
         let context: Vec<&str> = f.order[..f.order.len() - 1].iter().map(|&i| names[i].as_str()).collect();
-        csv += &format!("{},{x},{y},{},{}\n", csv_field(&names[f.target()]), csv_field(inpainter), csv_field(&context.join(" ")));
+        [names[f.target()].clone(), x, y, inpainter.to_string(), context.join(" ")]
+    });
+    for row in std::iter::once(["frame", "x", "y", "inpainter", "context"].map(String::from)).chain(rows) {
+        csv.write_record(&row).expect("writing CSV to memory cannot fail");
     }
-    csv
+    String::from_utf8(csv.into_inner().expect("an in-memory writer flushes")).expect("the fields are UTF-8")
 }
 
 /// Writes the layout above under `out` for frames `factored` of a clip whose frame names are
@@ -115,11 +110,21 @@ pub fn is_finished(out: &Path) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pipeline::factor::AgentLayer;
+    use crate::pipeline::image::{Mask, Point};
+
+    fn factored(order: Vec<usize>, point: Option<Point>) -> Factored {
+        let img = Rgb8 { width: 1, height: 1, data: vec![0; 3] };
+        let mask = Mask { width: 1, height: 1, data: vec![point.is_some()] };
+        let agent = AgentLayer::new(&img, &mask);
+        Factored { order, raw: img.clone(), env: img.clone(), agent, mask, point, abstraction: img }
+    }
 
     #[test]
-    fn csv_fields_are_quoted_when_needed() {
-        assert_eq!(csv_field("frame_1"), "frame_1");
-        assert_eq!(csv_field("a,b"), "\"a,b\"");
-        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+    fn points_csv_quotes_fields_when_needed() {
+        let names: Vec<String> = ["a,b", "say \"hi\"", "frame_2"].map(String::from).to_vec();
+        let rows = [factored(vec![1, 2, 0], Some(Point { x: 3, y: 4 })), factored(vec![0, 2, 1], None)];
+        let csv = points_csv(&names, &rows, "vidm");
+        assert_eq!(csv, "frame,x,y,inpainter,context\n\"a,b\",3,4,vidm,\"say \"\"hi\"\"\" frame_2\n\"say \"\"hi\"\"\",,,vidm,\"a,b frame_2\"\n");
     }
 }
