@@ -112,6 +112,9 @@ enum Command {
     Info {
         #[arg(long)]
         adapter: Option<String>,
+        /// List every adapter found, marking the one the engine would use.
+        #[arg(long)]
+        all: bool,
     },
     /// Inpaint the masked agent out of a clip's target frame(s).
     ///
@@ -590,9 +593,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
         Command::Bench(opts) => Ok(vidm::bench::main(&opts)?),
-        Command::Info { adapter } => {
-            let device = Device::new(&AdapterRequest::from_arg_or_env(adapter))?;
-            print!("{}", device.report());
+        Command::Info { adapter, all } => {
+            let request = AdapterRequest::from_arg_or_env(adapter);
+            let report = if all { vidm::gpu::adapters_report(&request)? } else { Device::new(&request)?.report() };
+            print!("{report}");
             Ok(())
         }
         Command::Inpaint {

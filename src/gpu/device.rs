@@ -1,8 +1,9 @@
 //! Adapter choice and device creation.
 //!
 //! Order of preference: an adapter named by `--adapter` / `VIDM_ADAPTER` (case-insensitive substring),
-//! else the best hardware GPU, else the software adapter (Mesa lavapipe). `WGPU_BACKEND` limits the
-//! backends searched. The device gets the adapter's real limits, not WebGPU's defaults.
+//! else a hardware GPU, else Mesa lavapipe, else any other software adapter (SwiftShader: about 10x
+//! slower than lavapipe here). `WGPU_BACKEND` limits the backends searched. The device gets the
+//! adapter's real limits, not WebGPU's defaults.
 
 use super::GpuError;
 
@@ -20,6 +21,129 @@ impl AdapterRequest {
     }
 }
 
+/// What the choice ranks and `vidm info --all` lists of one adapter.
+#[derive(Clone, Debug)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: wgpu::Backend,
+    pub device_type: wgpu::DeviceType,
+    pub driver: String,
+    pub driver_info: String,
+    pub vendor: u32,
+    pub device: u32,
+    pub features: wgpu::Features,
+    pub limits: wgpu::Limits,
+}
+
+impl AdapterSummary {
+    fn of(adapter: &wgpu::Adapter) -> AdapterSummary {
+        let i = adapter.get_info();
+        AdapterSummary {
+            name: i.name,
+            backend: i.backend,
+            device_type: i.device_type,
+            driver: i.driver,
+            driver_info: i.driver_info,
+            vendor: i.vendor,
+            device: i.device,
+            features: adapter.features(),
+            limits: adapter.limits(),
+        }
+    }
+
+    /// Mesa's lavapipe: its Vulkan device is named after the llvmpipe rasterizer it runs on.
+    fn is_lavapipe(&self) -> bool {
+        self.name.to_lowercase().contains("llvmpipe") || self.driver.eq_ignore_ascii_case("llvmpipe")
+    }
+
+    /// Sort key of the default choice, lowest first.
+    fn preference(&self) -> (u32, u32) {
+        let class = match self.device_type {
+            wgpu::DeviceType::DiscreteGpu => 0,
+            wgpu::DeviceType::IntegratedGpu => 1,
+            wgpu::DeviceType::VirtualGpu => 2,
+            wgpu::DeviceType::Other => 3,
+            wgpu::DeviceType::Cpu if self.is_lavapipe() => 4,
+            wgpu::DeviceType::Cpu => 5,
+        };
+        let backend = match self.backend {
+            wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
+            _ => 1,
+        };
+        (class, backend)
+    }
+
+    /// One line naming the adapter, for logs.
+    pub fn describe(&self) -> String {
+        format!("{} ({:?}, {:?}, {})", self.name, self.backend, self.device_type, self.driver_info)
+    }
+
+    /// The adapter's entry in `vidm info`: identity, the features the engine uses, the limits it plans against.
+    pub fn report(&self) -> String {
+        let l = &self.limits;
+        let yes = |f| if self.features.contains(f) { "yes" } else { "no" };
+        format!(
+            "adapter: {}\nbackend: {:?}\ndevice type: {:?}\ndriver: {} {}\nvendor/device: {:#x}/{:#x}\n\
+             f16 storage (SHADER_F16): {}\ntimestamp queries: {}\n\
+             limits:\n  max_buffer_size: {}\n  max_storage_buffer_binding_size: {}\n  max_uniform_buffer_binding_size: {}\n  \
+             max_storage_buffers_per_shader_stage: {}\n  max_compute_workgroup_storage_size: {}\n  \
+             max_compute_invocations_per_workgroup: {}\n  max_compute_workgroups_per_dimension: {}\n",
+            self.name,
+            self.backend,
+            self.device_type,
+            self.driver,
+            self.driver_info,
+            self.vendor,
+            self.device,
+            yes(wgpu::Features::SHADER_F16),
+            yes(wgpu::Features::TIMESTAMP_QUERY),
+            l.max_buffer_size,
+            l.max_storage_buffer_binding_size,
+            l.max_uniform_buffer_binding_size,
+            l.max_storage_buffers_per_shader_stage,
+            l.max_compute_workgroup_storage_size,
+            l.max_compute_invocations_per_workgroup,
+            l.max_compute_workgroups_per_dimension,
+        )
+    }
+}
+
+/// The index of the adapter to use: the best-ranked one whose name contains the requested name,
+/// or the best-ranked of all without a request.
+pub fn choose(adapters: &[AdapterSummary], request: &AdapterRequest) -> Result<usize, GpuError> {
+    if adapters.is_empty() {
+        return Err(GpuError::NoAdapter(INSTALL_HINT.into()));
+    }
+    let wanted = request.name.as_ref().map(|n| n.to_lowercase());
+    let matches = |a: &AdapterSummary| wanted.as_ref().is_none_or(|w| a.name.to_lowercase().contains(w));
+    (0..adapters.len()).filter(|&i| matches(&adapters[i])).min_by_key(|&i| adapters[i].preference()).ok_or_else(|| {
+        let names: Vec<String> = adapters.iter().map(AdapterSummary::describe).collect();
+        GpuError::NoAdapter(format!("no adapter matches '{}'; available: {}", request.name.as_deref().unwrap_or(""), names.join("; ")))
+    })
+}
+
+/// Every adapter of the backends `WGPU_BACKEND` allows, as wgpu enumerates them.
+fn enumerate() -> Vec<wgpu::Adapter> {
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+}
+
+/// `vidm info --all`: every adapter found, the one `request` (or the default order) picks marked.
+pub fn adapters_report(request: &AdapterRequest) -> Result<String, GpuError> {
+    let adapters: Vec<AdapterSummary> = enumerate().iter().map(AdapterSummary::of).collect();
+    let chosen = choose(&adapters, request)?;
+    let how = match &request.name {
+        Some(name) => format!("the first match of '{name}' in that order"),
+        None => "a hardware GPU, then lavapipe, then other software adapters; --adapter NAME or VIDM_ADAPTER picks by name".into(),
+    };
+    let mut out = format!("{} adapter(s); the engine uses the one marked (*): {how}\n", adapters.len());
+    for (i, a) in adapters.iter().enumerate() {
+        let mark = if i == chosen { " (*)" } else { "" };
+        out.push_str(&format!("\n[{i}]{mark}\n{}", a.report()));
+    }
+    Ok(out)
+}
+
 /// A device and its queue, with the facts about the adapter that the engine plans against.
 pub struct Device {
     pub device: wgpu::Device,
@@ -29,52 +153,21 @@ pub struct Device {
     pub features: wgpu::Features,
 }
 
-fn type_rank(t: wgpu::DeviceType) -> u32 {
-    match t {
-        wgpu::DeviceType::DiscreteGpu => 0,
-        wgpu::DeviceType::IntegratedGpu => 1,
-        wgpu::DeviceType::VirtualGpu => 2,
-        wgpu::DeviceType::Other => 3,
-        wgpu::DeviceType::Cpu => 4,
-    }
-}
-
-fn backend_rank(b: wgpu::Backend) -> u32 {
-    match b {
-        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
-        _ => 1,
-    }
-}
-
 const INSTALL_HINT: &str = "no GPU adapter found. Install a Vulkan driver; for the software adapter on \
 Debian/Ubuntu run `apt-get install mesa-vulkan-drivers libvulkan1` (lavapipe)";
 
 impl Device {
     pub fn new(request: &AdapterRequest) -> Result<Device, GpuError> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
-        if adapters.is_empty() {
-            return Err(GpuError::NoAdapter(INSTALL_HINT.into()));
-        }
-        let adapter = match &request.name {
-            Some(name) => {
-                let wanted = name.to_lowercase();
-                let names: Vec<String> = adapters.iter().map(|a| describe(&a.get_info())).collect();
-                adapters
-                    .into_iter()
-                    .find(|a| a.get_info().name.to_lowercase().contains(&wanted))
-                    .ok_or_else(|| GpuError::NoAdapter(format!("no adapter matches '{name}'; available: {}", names.join("; "))))?
-            }
-            None => adapters
-                .into_iter()
-                .min_by_key(|a| {
-                    let i = a.get_info();
-                    (type_rank(i.device_type), backend_rank(i.backend))
-                })
-                .expect("non-empty"),
-        };
+        Device::with_limits(request, |limits| limits)
+    }
+
+    /// A device whose limits are `adjust` of the adapter's (tests lower them to act as a smaller GPU).
+    pub fn with_limits(request: &AdapterRequest, adjust: impl FnOnce(wgpu::Limits) -> wgpu::Limits) -> Result<Device, GpuError> {
+        let mut adapters = enumerate();
+        let summaries: Vec<AdapterSummary> = adapters.iter().map(AdapterSummary::of).collect();
+        let adapter = adapters.swap_remove(choose(&summaries, request)?);
         let info = adapter.get_info();
-        let limits = adapter.limits();
+        let limits = adjust(adapter.limits());
         let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
         let features = adapter.features() & wanted;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -89,39 +182,85 @@ impl Device {
         Ok(Device { device, queue, info, limits, features })
     }
 
+    fn summary(&self) -> AdapterSummary {
+        let i = &self.info;
+        AdapterSummary {
+            name: i.name.clone(),
+            backend: i.backend,
+            device_type: i.device_type,
+            driver: i.driver.clone(),
+            driver_info: i.driver_info.clone(),
+            vendor: i.vendor,
+            device: i.device,
+            features: self.features,
+            limits: self.limits.clone(),
+        }
+    }
+
     /// One line naming the adapter, for logs.
     pub fn describe(&self) -> String {
-        describe(&self.info)
+        self.summary().describe()
     }
 
     /// The whole report of `vidm info`.
     pub fn report(&self) -> String {
-        let l = &self.limits;
-        let i = &self.info;
-        format!(
-            "adapter: {}\nbackend: {:?}\ndevice type: {:?}\ndriver: {} {}\nvendor/device: {:#x}/{:#x}\nfeatures: {:?}\n\
-             limits:\n  max_buffer_size: {}\n  max_storage_buffer_binding_size: {}\n  max_uniform_buffer_binding_size: {}\n  \
-             max_storage_buffers_per_shader_stage: {}\n  max_compute_workgroup_storage_size: {}\n  \
-             max_compute_invocations_per_workgroup: {}\n  max_compute_workgroups_per_dimension: {}\n",
-            i.name,
-            i.backend,
-            i.device_type,
-            i.driver,
-            i.driver_info,
-            i.vendor,
-            i.device,
-            self.features,
-            l.max_buffer_size,
-            l.max_storage_buffer_binding_size,
-            l.max_uniform_buffer_binding_size,
-            l.max_storage_buffers_per_shader_stage,
-            l.max_compute_workgroup_storage_size,
-            l.max_compute_invocations_per_workgroup,
-            l.max_compute_workgroups_per_dimension,
-        )
+        self.summary().report()
     }
 }
 
-fn describe(i: &wgpu::AdapterInfo) -> String {
-    format!("{} ({:?}, {:?}, {})", i.name, i.backend, i.device_type, i.driver_info)
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wgpu::{Backend, DeviceType};
+
+    fn adapter(name: &str, driver: &str, device_type: DeviceType, backend: Backend) -> AdapterSummary {
+        AdapterSummary {
+            name: name.into(),
+            backend,
+            device_type,
+            driver: driver.into(),
+            driver_info: String::new(),
+            vendor: 0,
+            device: 0,
+            features: wgpu::Features::empty(),
+            limits: wgpu::Limits::default(),
+        }
+    }
+
+    fn swiftshader() -> AdapterSummary {
+        adapter("SwiftShader Device (Subzero)", "SwiftShader driver", DeviceType::Cpu, Backend::Vulkan)
+    }
+
+    fn lavapipe() -> AdapterSummary {
+        adapter("llvmpipe (LLVM 15.0.6, 256 bits)", "llvmpipe", DeviceType::Cpu, Backend::Vulkan)
+    }
+
+    fn pick(adapters: &[AdapterSummary], name: Option<&str>) -> Result<String, GpuError> {
+        choose(adapters, &AdapterRequest { name: name.map(String::from) }).map(|i| adapters[i].name.clone())
+    }
+
+    #[test]
+    fn default_prefers_hardware_then_lavapipe_then_other_software() {
+        let gpu = adapter("NVIDIA GeForce RTX 4090", "NVIDIA", DeviceType::DiscreteGpu, Backend::Vulkan);
+        let igpu = adapter("Intel(R) UHD Graphics 770", "Intel open-source Mesa driver", DeviceType::IntegratedGpu, Backend::Vulkan);
+        // Either enumeration order: the loader lists ICDs in no fixed order.
+        assert_eq!(pick(&[swiftshader(), lavapipe()], None).unwrap(), lavapipe().name);
+        assert_eq!(pick(&[lavapipe(), swiftshader()], None).unwrap(), lavapipe().name);
+        assert_eq!(pick(&[swiftshader()], None).unwrap(), swiftshader().name);
+        assert_eq!(pick(&[swiftshader(), lavapipe(), igpu.clone()], None).unwrap(), igpu.name);
+        assert_eq!(pick(&[igpu, lavapipe(), gpu.clone(), swiftshader()], None).unwrap(), gpu.name);
+        // lavapipe through GL ranks below lavapipe through Vulkan.
+        let gl = adapter("llvmpipe (LLVM 15.0.6, 256 bits)", "", DeviceType::Cpu, Backend::Gl);
+        assert_eq!(choose(&[gl, lavapipe()], &AdapterRequest::default()).unwrap(), 1);
+    }
+
+    #[test]
+    fn a_requested_name_is_a_case_insensitive_substring() {
+        let both = [lavapipe(), swiftshader()];
+        assert_eq!(pick(&both, Some("swiftshader")).unwrap(), swiftshader().name);
+        assert_eq!(pick(&both, Some("LLVMpipe")).unwrap(), lavapipe().name);
+        let e = pick(&both, Some("radeon")).unwrap_err().to_string();
+        assert!(e.contains("no adapter matches 'radeon'") && e.contains("SwiftShader Device") && e.contains("llvmpipe"), "{e}");
+        assert!(pick(&[], None).unwrap_err().to_string().contains("mesa-vulkan-drivers"));
+    }
 }
