@@ -85,3 +85,14 @@ fn preprocessor_errors_are_named() {
     let e = Kernel::new("nope", "main").source().unwrap_err().to_string();
     assert!(e.contains("no shader family 'nope'"), "{e}");
 }
+
+/// WebGPU's guaranteed limits (8 storage buffers per stage, 16 KiB workgroup memory, 256
+/// invocations): every kernel the engine builds fits any adapter, lavapipe and SwiftShader included.
+#[test]
+fn every_kernel_fits_webgpus_minimum_limits() {
+    let floor = wgpu::Limits::default();
+    for k in kernels() {
+        let needs = k.needs().unwrap_or_else(|e| panic!("{e}"));
+        needs.check(&format!("{}::{} {:?}", k.family, k.entry, k.defines), &floor).unwrap_or_else(|e| panic!("{e}"));
+    }
+}

@@ -141,12 +141,66 @@ impl Kernel {
 
     /// Parses and validates the source with naga, as the device would.
     pub fn validate(&self) -> Result<(), GpuError> {
+        self.module().map(|_| ())
+    }
+
+    fn module(&self) -> Result<(naga::Module, naga::valid::ModuleInfo), GpuError> {
         let src = self.source()?;
         let module = naga::front::wgsl::parse_str(&src).map_err(|e| self.error(e.emit_to_string(&src)))?;
-        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+        let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
             .validate(&module)
             .map_err(|e| self.error(e.emit_to_string(&src)))?;
-        Ok(())
+        Ok((module, info))
+    }
+
+    /// What the entry point asks of the adapter, read from the validated module.
+    pub fn needs(&self) -> Result<KernelNeeds, GpuError> {
+        let (module, info) = self.module()?;
+        let index =
+            module.entry_points.iter().position(|e| e.name == self.entry).ok_or_else(|| self.error("no such entry point".into()))?;
+        let uses = info.get_entry_point(index);
+        let mut needs = KernelNeeds { storage_buffers: 0, workgroup_bytes: 0, workgroup_size: module.entry_points[index].workgroup_size };
+        for (_, var) in module.global_variables.iter().filter(|(h, _)| !uses[*h].is_empty()) {
+            match var.space {
+                naga::AddressSpace::Storage { .. } => needs.storage_buffers += 1,
+                // WebGPU counts each workgroup variable rounded up to 16 bytes.
+                naga::AddressSpace::WorkGroup => {
+                    needs.workgroup_bytes += module.types[var.ty].inner.size(module.to_ctx()).next_multiple_of(16)
+                }
+                _ => {}
+            }
+        }
+        Ok(needs)
+    }
+}
+
+/// The per-pipeline resources of a kernel that adapters limit differently (SwiftShader: 10 storage
+/// buffers per stage and 256 invocations per workgroup; lavapipe: 48 and 1024; WebGPU's floor: 8 and 256).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KernelNeeds {
+    pub storage_buffers: u32,
+    pub workgroup_bytes: u32,
+    pub workgroup_size: [u32; 3],
+}
+
+impl KernelNeeds {
+    /// A named Limit error for the first limit of `limits` the kernel `label` exceeds.
+    pub fn check(&self, label: &str, limits: &wgpu::Limits) -> Result<(), GpuError> {
+        let [x, y, z] = self.workgroup_size;
+        let checks = [
+            ("storage buffers per shader stage", self.storage_buffers, limits.max_storage_buffers_per_shader_stage),
+            ("workgroup memory bytes", self.workgroup_bytes, limits.max_compute_workgroup_storage_size),
+            ("invocations per workgroup", x * y * z, limits.max_compute_invocations_per_workgroup),
+            ("workgroup size x", x, limits.max_compute_workgroup_size_x),
+            ("workgroup size y", y, limits.max_compute_workgroup_size_y),
+            ("workgroup size z", z, limits.max_compute_workgroup_size_z),
+        ];
+        match checks.into_iter().find(|(_, needed, allowed)| needed > allowed) {
+            Some((what, needed, allowed)) => {
+                Err(GpuError::Limit { what: format!("kernel {label}: {what}"), needed: needed as u64, allowed: allowed as u64 })
+            }
+            None => Ok(()),
+        }
     }
 }
 
@@ -165,7 +219,9 @@ impl Gpu {
         if let Some(p) = self.kernels.pipelines.lock().unwrap().get(&key) {
             return Ok(p.clone());
         }
-        kernel.validate()?;
+        // Checked here because wgpu reports these only through the device's error handler (a panic), or,
+        // for workgroup memory, not at all.
+        kernel.needs()?.check(&format!("{}::{}", kernel.family, kernel.entry), &self.device.limits)?;
         let source = kernel.source()?;
         let module = self
             .wgpu()
@@ -180,5 +236,76 @@ impl Gpu {
         }));
         self.kernels.pipelines.lock().unwrap().insert(key, pipeline.clone());
         Ok(pipeline)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::{AdapterRequest, Device};
+
+    /// The conv kernel with emb and residual: x, w, bias, y, emb, residual, and norm when `norm`.
+    fn conv(entry: &'static str, norm: bool) -> Kernel {
+        let k = Kernel::new("conv", entry).u32("KSIZE", 3).u32("STRIDE", 1).flag("HAS_EMB", true).flag("HAS_RESIDUAL", true);
+        let k = k.flag("NORM_INPUT", norm).flag("SILU", norm);
+        k.ty("X_T", DType::F32).ty("W_T", DType::F32).ty("Y_T", DType::F32)
+    }
+
+    #[test]
+    fn needs_are_read_from_the_module() {
+        assert_eq!(
+            conv("conv2d", true).needs().unwrap(),
+            KernelNeeds { storage_buffers: 7, workgroup_bytes: 0, workgroup_size: [64, 1, 1] }
+        );
+        assert_eq!(conv("conv2d", false).needs().unwrap().storage_buffers, 6);
+        // a_tile 16 x 64 / 4 and b_tile 16 x 16 vec4s.
+        let tiled = conv("conv2d_tiled", false).needs().unwrap();
+        assert_eq!(tiled, KernelNeeds { storage_buffers: 6, workgroup_bytes: 8192, workgroup_size: [256, 1, 1] });
+        // group_norm_apply binds only what its entry point uses of the family's bindings.
+        let apply = Kernel::new("group_norm", "group_norm_apply").flag("APPLY", true).flag("SILU", false);
+        assert_eq!(apply.ty("X_T", DType::F32).ty("Y_T", DType::F32).needs().unwrap().storage_buffers, 3);
+    }
+
+    #[test]
+    fn each_limit_is_named() {
+        let needs = KernelNeeds { storage_buffers: 7, workgroup_bytes: 8192, workgroup_size: [256, 1, 1] };
+        let fits = wgpu::Limits::default();
+        needs.check("k", &fits).unwrap();
+        let lowered = [
+            (
+                wgpu::Limits { max_storage_buffers_per_shader_stage: 6, ..fits.clone() },
+                "storage buffers per shader stage needs 7 but the adapter allows 6",
+            ),
+            (
+                wgpu::Limits { max_compute_workgroup_storage_size: 4096, ..fits.clone() },
+                "workgroup memory bytes needs 8192 but the adapter allows 4096",
+            ),
+            (
+                wgpu::Limits { max_compute_invocations_per_workgroup: 128, ..fits.clone() },
+                "invocations per workgroup needs 256 but the adapter allows 128",
+            ),
+            (wgpu::Limits { max_compute_workgroup_size_x: 64, ..fits.clone() }, "workgroup size x needs 256 but the adapter allows 64"),
+        ];
+        for (limits, message) in lowered {
+            let e = needs.check("k", &limits).unwrap_err();
+            assert!(matches!(e, GpuError::Limit { .. }) && e.to_string() == format!("kernel k: {message}"), "{e}");
+        }
+    }
+
+    #[test]
+    fn too_many_storage_buffers_for_the_device_is_an_error_at_pipeline_creation() {
+        // A device whose limits are lowered through wgpu's required_limits acts as a smaller GPU:
+        // without the check, wgpu's own validation of the derived layout would panic here.
+        let lowered = |l| wgpu::Limits { max_storage_buffers_per_shader_stage: 6, ..l };
+        let device = Device::with_limits(&AdapterRequest::from_arg_or_env(None), lowered).unwrap_or_else(|e| panic!("{e}"));
+        let gpu = Gpu { device, kernels: KernelCache::default() };
+        match gpu.pipeline(&conv("conv2d", true)) {
+            Err(GpuError::Limit { what, needed: 7, allowed: 6 }) => {
+                assert_eq!(what, "kernel conv::conv2d: storage buffers per shader stage")
+            }
+            Err(e) => panic!("{e}"),
+            Ok(_) => panic!("a 7-buffer pipeline on a 6-buffer device"),
+        }
+        gpu.pipeline(&conv("conv2d", false)).unwrap_or_else(|e| panic!("{e}"));
     }
 }

@@ -7,7 +7,7 @@ mod program;
 mod tensor;
 
 pub use device::{adapters_report, choose, AdapterRequest, AdapterSummary, Device};
-pub use kernel::{Define, Kernel, KernelCache, SHADER_FAMILIES};
+pub use kernel::{Define, Kernel, KernelCache, KernelNeeds, SHADER_FAMILIES};
 pub use program::{grid_1d, Dispatch, Program, Recorder};
 pub use tensor::{DType, Tensor};
 

@@ -66,4 +66,20 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn a_head_dim_past_the_workgroup_memory_is_a_named_error() {
+        // Key and value tiles take 128 bytes per head channel: d = 512 needs 64 KiB, past every
+        // adapter's 32 KiB (lavapipe, SwiftShader), which wgpu itself does not check.
+        let gpu = gpu();
+        let mut rec = Recorder::new(&gpu);
+        let qkv = Tensor::from_f32_as(&gpu, &vec![0.0; 3 * 512 * 4], &[1, 3 * 512, 4], crate::gpu::DType::F32, "qkv").unwrap();
+        match attention(&mut rec, &qkv, 1, "attn") {
+            Err(GpuError::Limit { what, needed: 65536, allowed }) if allowed < 65536 => {
+                assert!(what.contains("attention::attention: workgroup memory"), "{what}")
+            }
+            Err(e) => panic!("{e}"),
+            Ok(_) => panic!("recorded attention with head dim 512"),
+        }
+    }
 }
