@@ -169,3 +169,37 @@ fn no_adapter_says_how_to_install_one() {
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && log.contains("mesa-vulkan-drivers"), "{log}");
 }
+
+/// With lavapipe and SwiftShader both visible (SwiftShader added through the loader, as .ci/run and
+/// the README do), the default is lavapipe, and `--adapter swiftshader` picks SwiftShader.
+#[test]
+fn with_both_software_drivers_the_default_is_lavapipe() {
+    let icd = std::env::var("VIDM_SWIFTSHADER_ICD").unwrap_or_else(|_| "/usr/lib/chromium/vk_swiftshader_icd.json".into());
+    if !Path::new(&icd).exists() {
+        return println!("skipped: no SwiftShader ICD at {icd} (apt-get install chromium-common, or set VIDM_SWIFTSHADER_ICD)");
+    }
+    let info = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_vidm"))
+            .arg("info")
+            .args(args)
+            .env("WGPU_BACKEND", "vulkan")
+            .env("VK_ADD_DRIVER_FILES", &icd)
+            .env_remove("VK_ICD_FILENAMES")
+            .env_remove("VK_DRIVER_FILES")
+            .env_remove("VIDM_ADAPTER")
+            .output()
+            .unwrap();
+        let log = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{log}");
+        log
+    };
+    let all = info(&["--all"]);
+    assert!(all.contains("adapter: SwiftShader Device") && all.contains("adapter: llvmpipe"), "{all}");
+    let chosen = all.split("\n[").find(|entry| entry.contains("] (*)\n")).unwrap_or_else(|| panic!("no adapter marked: {all}"));
+    // A hardware GPU, where the machine has one, outranks both.
+    if chosen.contains("device type: Cpu") {
+        assert!(chosen.contains("adapter: llvmpipe"), "{all}");
+        assert!(info(&[]).starts_with("adapter: llvmpipe"));
+    }
+    assert!(info(&["--adapter", "swiftshader"]).starts_with("adapter: SwiftShader Device"));
+}

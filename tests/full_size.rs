@@ -1,7 +1,8 @@
 //! The real full-size config (VIDM-SPEC §8) built with seeded random weights: every weight buffer,
 //! activation binding and dispatch of the VQ encoder, decoder and the 200-step U-Net program must fit
-//! the adapter's limits. Recording checks each binding and workgroup count (`Dispatch::new`), so
-//! building is the test. Running an evaluation takes minutes on lavapipe: see `vidm bench`.
+//! the adapter's limits. Recording checks each binding and workgroup count (`Dispatch::new`) and each
+//! kernel's storage buffers, workgroup memory and size (`Gpu::pipeline`), so building is the test;
+//! `.ci/run` builds it on lavapipe and on SwiftShader. Running an evaluation takes minutes on lavapipe: see `vidm bench`.
 
 use vidm::model::ModelConfig;
 use vidm::pipeline::engine::ModelParts;
@@ -22,8 +23,12 @@ fn full_size_model_fits_the_adapter() {
     println!("full-size U-Net step: {} dispatches", sampler.dispatches());
     assert!(sampler.dispatches() > 300);
     // The demo's batch of 4 targets needs 201 MB bindings at 64x64 (output_blocks.9's input): on
-    // an adapter with 128 MiB bindings the engine samples it as 2 batches of 2.
-    let limit = engine.gpu.device.limits.max_storage_buffer_binding_size;
+    // an adapter with 128 MiB bindings (lavapipe) the engine samples it as 2 batches of 2, with 1 GiB
+    // (SwiftShader) as one.
+    let l = &engine.gpu.device.limits;
+    let limit = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
+    let adapter = engine.gpu.device.describe();
     let fits = engine.batch_that_fits(4, 200).unwrap();
-    assert!(if limit < 201_326_592 { fits < 4 } else { fits == 4 }, "batch {fits} with {limit} B bindings");
+    println!("{adapter}: batch {fits} of 4 with {limit} B bindings");
+    assert!(if limit < 201_326_592 { fits < 4 } else { fits == 4 }, "batch {fits} with {limit} B bindings on {adapter}");
 }
