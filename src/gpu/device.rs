@@ -75,7 +75,9 @@ impl AdapterSummary {
 
     /// One line naming the adapter, for logs.
     pub fn describe(&self) -> String {
-        format!("{} ({:?}, {:?}, {})", self.name, self.backend, self.device_type, self.driver_info)
+        // SwiftShader leaves driver_info empty; its driver name says what it is.
+        let driver = if self.driver_info.is_empty() { &self.driver } else { &self.driver_info };
+        format!("{} ({:?}, {:?}, {driver})", self.name, self.backend, self.device_type)
     }
 
     /// The adapter's entry in `vidm info`: identity, the features the engine uses, the limits it plans against.
