@@ -194,11 +194,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
         Command::Bench(args) => Ok(vidm::bench::main(&args.into())?),
-        Command::Info { adapter, plan: false, .. } => {
-            print!("{}", Device::new(&AdapterRequest::from_arg_or_env(adapter))?.report());
+        Command::Info { adapter, all, plan: false, .. } => {
+            let request = AdapterRequest::from_arg_or_env(adapter);
+            let report = if all { vidm::gpu::adapters_report(&request)? } else { Device::new(&request)?.report() };
+            print!("{report}");
             Ok(())
         }
-        Command::Info { adapter, plan: true, config, batch, precision } => {
+        Command::Info { adapter, plan: true, config, batch, precision, .. } => {
             let cfg =
                 if Path::new(&config).is_file() { ModelConfig::from_file(Path::new(&config))? } else { ModelConfig::preset(&config)? };
             let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;

@@ -115,7 +115,8 @@ fn dump(path: &Path, rows: &[Inpainted], cfg: &ModelConfig) -> Result<(), WriteE
 impl InpaintJob {
     /// The checks that need no adapter: numeric flags and output paths.
     pub fn check(&self) -> Result<(), InpaintJobError> {
-        crate::limits::Flags { steps: Some(self.steps), eta: Some(self.eta), dilation: Some(self.dilation), ..Default::default() }.check()?;
+        crate::limits::Flags { steps: Some(self.steps), eta: Some(self.eta), dilation: Some(self.dilation), ..Default::default() }
+            .check()?;
         check_writable_dir(&self.out)?;
         [&self.dump, &self.dump_ops].into_iter().flatten().try_for_each(|p| check_writable(p))?;
         Ok(())

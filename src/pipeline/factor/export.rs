@@ -125,6 +125,9 @@ mod tests {
         let names: Vec<String> = ["a,b", "say \"hi\"", "frame_2"].map(String::from).to_vec();
         let rows = [factored(vec![1, 2, 0], Some(Point { x: 3, y: 4 })), factored(vec![0, 2, 1], None)];
         let csv = points_csv(&names, &rows, "vidm");
-        assert_eq!(csv, "frame,x,y,inpainter,context\n\"a,b\",3,4,vidm,\"say \"\"hi\"\"\" frame_2\n\"say \"\"hi\"\"\",,,vidm,\"a,b frame_2\"\n");
+        assert_eq!(
+            csv,
+            "frame,x,y,inpainter,context\n\"a,b\",3,4,vidm,\"say \"\"hi\"\"\" frame_2\n\"say \"\"hi\"\"\",,,vidm,\"a,b frame_2\"\n"
+        );
     }
 }
