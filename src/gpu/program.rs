@@ -180,6 +180,15 @@ struct Activation {
     tapped: bool,
 }
 
+/// A finished recording before anything exists on the device: the ops and their plan, every
+/// activation, the ids of those the plan places, and the taps.
+struct Planned {
+    recording: Recording,
+    activations: Vec<Activation>,
+    planned: Vec<usize>,
+    taps: Vec<(String, Tensor)>,
+}
+
 /// Records dispatches and plans the activation buffers they use.
 pub struct Recorder<'g> {
     pub gpu: &'g Gpu,
@@ -301,13 +310,13 @@ impl<'g> Recorder<'g> {
     /// The ops and the derived memory plan; creates nothing on the device (placeholder tensors may
     /// be bound: see `Tensor::placeholder`).
     pub fn finish_plan(self) -> Result<Recording, GpuError> {
-        Ok(self.split()?.0)
+        Ok(self.split()?.recording)
     }
 
     /// The live interval of every activation that needs storage, in recording order (with its
     /// activation id): taps live to the end; tensors still held outside the recorder (its only
     /// reference is `storage`) may be written before or read after a run, so they live throughout.
-    fn split(self) -> Result<(Recording, Vec<Activation>, Vec<usize>, Vec<(String, Tensor)>), GpuError> {
+    fn split(self) -> Result<Planned, GpuError> {
         let n = self.ops.len();
         let mut lifetimes = Vec::new();
         let mut planned = Vec::new();
@@ -325,7 +334,7 @@ impl<'g> Recorder<'g> {
         }
         let plan = MemoryPlan::new(lifetimes, n);
         plan.check()?;
-        Ok((Recording { ops: self.ops, plan }, self.activations, planned, self.taps))
+        Ok(Planned { recording: Recording { ops: self.ops, plan }, activations: self.activations, planned, taps: self.taps })
     }
 
     /// How many taps reference `a`'s storage.
@@ -337,7 +346,7 @@ impl<'g> Recorder<'g> {
     /// groups. Returns the program and its taps.
     pub fn finish(self) -> Result<(Program, Vec<(String, Tensor)>), GpuError> {
         let gpu = self.gpu;
-        let (recording, activations, planned, taps) = self.split()?;
+        let Planned { recording, activations, planned, taps } = self.split()?;
         let plan = &recording.plan;
         let buffers = plan
             .buffer_bytes
