@@ -123,6 +123,9 @@ pub enum Command {
     Info {
         #[arg(long)]
         adapter: Option<String>,
+        /// List every adapter found, marking the one the engine would use.
+        #[arg(long)]
+        all: bool,
         /// Print the memory plan of the encoder, the decoder and one DDIM step.
         #[arg(long)]
         plan: bool,

@@ -8,8 +8,8 @@ mod plan;
 mod program;
 mod tensor;
 
-pub use device::{AdapterRequest, Device};
-pub use kernel::{Define, Kernel, KernelCache, SHADER_FAMILIES};
+pub use device::{adapters_report, choose, AdapterRequest, AdapterSummary, Device};
+pub use kernel::{Define, Kernel, KernelCache, KernelNeeds, SHADER_FAMILIES};
 pub use params::{FamilyLayout, Field, KernelParams, StructLayout, WgslScalar};
 pub use plan::{Lifetime, MemoryPlan};
 pub use program::{grid_1d, Cost, Op, Program, Recorder, Recording};
