@@ -6,6 +6,9 @@
     python tools/make_deeplab_fixtures.py --full DIR [--size 520]
         # the three full-size architectures into DIR (not committed), then
         # VIDM_DEEPLAB_FULL=DIR cargo test --release --test deeplab -- --ignored
+    python tools/make_deeplab_fixtures.py --time DIR [--size 520] [--runs 3]
+        # torchvision's time per frame on the CPU for each architecture in DIR, beside which
+        # `vidm segment --weights DIR/ARCH.pth --frames F --size 520` reports its own
 
 Weights are random, but every activation is kept in a useful range: each BatchNorm's running
 statistics are set to the batch statistics of its own input on a calibration batch (one eval-mode
@@ -261,12 +264,35 @@ def full(out, size):
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
 
+@torch.no_grad()
+def time_models(folder, size, runs):
+    """Seconds per frame of torchvision's forward (after one warm-up) at the preset's size."""
+    x = preset(size)(read_png(folder / "frame.png"))[None]
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, input {list(x.shape)}")
+    for arch in ["resnet50", "resnet101", "mobilenet_v3_large"]:
+        path = folder / f"{arch}.pth"
+        if not path.exists():
+            continue
+        model = full_model(arch)
+        model.load_state_dict(torch.load(path, weights_only=True))
+        model.eval()
+        model(x)
+        start = time.perf_counter()
+        for _ in range(runs):
+            model(x)
+        print(f"{arch}: {(time.perf_counter() - start) / runs:.3f} s per frame")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--full", type=pathlib.Path, help="write the full-size architectures here instead")
-    parser.add_argument("--size", type=int, default=520, help="--full: the preset's resize size")
+    parser.add_argument("--size", type=int, default=520, help="--full, --time: the preset's resize size")
+    parser.add_argument("--time", type=pathlib.Path, help="time torchvision on the --full models in this folder")
+    parser.add_argument("--runs", type=int, default=3, help="--time: forwards timed per model")
     args = parser.parse_args()
-    if args.full:
+    if args.time:
+        time_models(args.time, args.size, args.runs)
+    elif args.full:
         full(args.full, args.size)
     else:
         reduced(OUT)
