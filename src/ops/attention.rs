@@ -92,7 +92,9 @@ mod tests {
         let gpu = gpu();
         let mut rec = Recorder::new(&gpu);
         let qkv = Tensor::from_f32_as(&gpu, &vec![0.0; 3 * 512 * 4], &[1, 3 * 512, 4], crate::gpu::DType::F32, "qkv").unwrap();
-        match attention(&mut rec, &qkv, 1, "attn") {
+        // Pipelines are created when the recording finishes: the check fires there at the latest.
+        let recorded = attention(&mut rec, &qkv, 1, "attn").and_then(|_| rec.finish().map(|_| ()));
+        match recorded {
             Err(GpuError::Limit { what, needed: 65536, allowed }) if allowed < 65536 => {
                 assert!(what.contains("attention::attention: workgroup memory"), "{what}")
             }

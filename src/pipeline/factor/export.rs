@@ -127,7 +127,7 @@ mod tests {
         let csv = points_csv(&names, &rows, "vidm");
         assert_eq!(
             csv,
-            "frame,x,y,inpainter,context\n\"a,b\",3,4,vidm,\"say \"\"hi\"\"\" frame_2\n\"say \"\"hi\"\"\",,,vidm,\"a,b frame_2\"\n"
+            "frame,x,y,inpainter,context\n\"a,b\",3,4,vidm,\"say \"\"hi\"\" frame_2\"\n\"say \"\"hi\"\"\",,,vidm,\"a,b frame_2\"\n"
         );
     }
 }
