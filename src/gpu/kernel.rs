@@ -247,7 +247,7 @@ mod tests {
     /// The conv kernel with emb and residual: x, w, bias, y, emb, residual, and norm when `norm`.
     fn conv(entry: &'static str, norm: bool) -> Kernel {
         let k = Kernel::new("conv", entry).u32("KSIZE", 3).u32("STRIDE", 1).flag("HAS_EMB", true).flag("HAS_RESIDUAL", true);
-        let k = k.flag("NORM_INPUT", norm).flag("SILU", norm);
+        let k = k.flag("NORM_INPUT", norm).flag("SILU", norm).u32("DILATION", 1).u32("ACT", 0).flag("SCALE_INPUT", false);
         k.ty("X_T", DType::F32).ty("W_T", DType::F32).ty("Y_T", DType::F32)
     }
 
