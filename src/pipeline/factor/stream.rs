@@ -64,6 +64,11 @@ impl<'f> Stream<'f> {
         self.next
     }
 
+    /// The factorizer the stream runs on (to prepare frames or take its engine's report between pushes).
+    pub fn factorizer(&mut self) -> &mut Factorizer {
+        self.factorizer
+    }
+
     /// Adds the next frame and its mask (any size, the same for both) and factorizes it.
     pub fn push(&mut self, frame: &Rgb8, mask: &Rgb8) -> Result<Factored, FactorError> {
         let prepared =

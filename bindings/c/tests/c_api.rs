@@ -1,0 +1,58 @@
+//! The C ABI from C: a program compiled with the system C compiler against include/vidm.h and
+//! libvidm_c.so factorizes the bundled example's clip; its env planes must be the bytes the
+//! library's `Factorizer` (built as `vidm factor` builds it) gives for the same inputs and seed.
+
+mod common;
+
+use common::{compile, run, scratch};
+use vidm::model::config::ModelConfig;
+use vidm::pipeline::bundled::Example;
+use vidm::pipeline::clip::{list_images, FRAME_EXTENSIONS};
+use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
+use vidm::pipeline::factor::Factorizer;
+use vidm::pipeline::preprocess::{load_frame, load_mask};
+use vidm::pipeline::{Engine, EngineOptions};
+
+const STEPS: usize = 3;
+const SEED: u64 = 7;
+
+#[test]
+fn c_program_matches_the_library_bit_for_bit() {
+    let dir = scratch("clip");
+    let example = Example::unpack().unwrap();
+    let frames = list_images(&example.frames, FRAME_EXTENSIONS).unwrap();
+    let masks = list_images(&example.masks, &["png"]).unwrap();
+    let mut size = None;
+    for (i, (f, m)) in frames.iter().zip(&masks).enumerate() {
+        let (rgb, mask) = (load_frame(f).unwrap(), load_mask(m).unwrap());
+        assert_eq!(*size.get_or_insert((rgb.width, rgb.height)), (rgb.width, rgb.height), "the example's frames share a size");
+        std::fs::write(dir.join(format!("frame_{i}.rgb")), &rgb.data).unwrap();
+        std::fs::write(dir.join(format!("mask_{i}.rgb")), &mask.data).unwrap();
+    }
+    let (w, h) = size.unwrap();
+    std::fs::write(dir.join("size.txt"), format!("{w} {h}\n")).unwrap();
+
+    let exe = compile("cc", "tests/c/clip.c", &["-std=c11"], &dir);
+    let stdout = run(&exe, &[dir.to_str().unwrap(), &frames.len().to_string(), &STEPS.to_string(), &SEED.to_string()]);
+    println!("{stdout}");
+    let from_c = std::fs::read(dir.join("env.bin")).unwrap();
+
+    let cfg = ModelConfig::from_file(&example.config).unwrap();
+    let engine = Engine::from_file(&example.weights, Some(cfg), &EngineOptions::default()).unwrap();
+    let sampling = Sampling { steps: STEPS, seed: SEED, ..Sampling::default() };
+    let mut factorizer = Factorizer::new(Box::new(VidmInpainter::new(engine, sampling)));
+    let clip = factorizer.load_clip(&example.frames, &example.masks).unwrap();
+    let factored = factorizer.factorize_clip(&clip, 30.0, &mut |_, _| {}).unwrap();
+    let from_rust: Vec<u8> = factored.iter().flat_map(|f| f.env.data.clone()).collect();
+    assert_eq!(from_c.len(), from_rust.len());
+    let differing = from_c.iter().zip(&from_rust).filter(|(a, b)| a != b).count();
+    assert_eq!(differing, 0, "{differing} of {} env bytes differ between the C ABI and the library", from_c.len());
+    assert!(factored.iter().any(|f| f.env != f.raw), "the example has agent pixels to inpaint");
+}
+
+#[test]
+fn bad_inputs_return_named_errors() {
+    let dir = scratch("errors");
+    let exe = compile("cc", "tests/c/errors.c", &["-std=c11"], &dir);
+    assert_eq!(run(&exe, &[]).trim(), "ok");
+}

@@ -1,0 +1,52 @@
+//! Compiling C and C++ programs against include/vidm.h and the built libvidm_c.so.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// target/release (or target/debug): where cargo put libvidm_c.so beside this test's binary.
+pub fn lib_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<test>").to_path_buf()
+}
+
+pub fn crate_dir() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A scratch folder for one test.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("vidm-c-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Compiles `source` (relative to the crate) with `compiler` ("cc" or "c++") into `dir`, warnings as
+/// errors, linked against libvidm_c; returns the executable.
+pub fn compile(compiler: &str, source: &str, extra: &[&str], dir: &Path) -> PathBuf {
+    let lib = lib_dir();
+    assert!(lib.join("libvidm_c.so").exists(), "{} has no libvidm_c.so", lib.display());
+    let exe = dir.join(Path::new(source).file_stem().unwrap());
+    let output = Command::new(compiler)
+        .args(extra)
+        .args(["-Wall", "-Wextra", "-Werror", "-O1", "-I"])
+        .arg(crate_dir().join("include"))
+        .arg(crate_dir().join(source))
+        .arg("-L")
+        .arg(&lib)
+        .arg(format!("-Wl,-rpath,{}", lib.display()))
+        .args(["-lvidm_c", "-o"])
+        .arg(&exe)
+        .output()
+        .unwrap_or_else(|e| panic!("running {compiler}: {e}"));
+    assert!(output.status.success(), "{compiler} {source} failed:\n{}", String::from_utf8_lossy(&output.stderr));
+    exe
+}
+
+/// Runs `exe` with `args`; its stdout, after asserting it succeeded.
+pub fn run(exe: &Path, args: &[&str]) -> String {
+    let output = Command::new(exe).args(args).output().unwrap_or_else(|e| panic!("running {}: {e}", exe.display()));
+    let (stdout, stderr) = (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
+    assert!(output.status.success(), "{} failed:\n{stdout}\n{stderr}", exe.display());
+    stdout.into_owned()
+}
