@@ -121,7 +121,7 @@ typedef struct vidm_stream vidm_stream;
 typedef struct {
   /**
    * VIDM weights (the authors' .ckpt or a safetensors state dict). NULL: the bundled tiny example
-   * model (random weights, 32x32 frames: for trying the API, not for results).
+   * model (random weights, 64x64 frames: for trying the API, not for results).
    */
   const char *weights;
   /**

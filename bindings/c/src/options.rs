@@ -19,7 +19,7 @@ use vidm::pipeline::{Engine, EngineOptions, Precision};
 #[derive(Clone, Copy, Debug)]
 pub struct VidmOptions {
     /// VIDM weights (the authors' .ckpt or a safetensors state dict). NULL: the bundled tiny example
-    /// model (random weights, 32x32 frames: for trying the API, not for results).
+    /// model (random weights, 64x64 frames: for trying the API, not for results).
     pub weights: *const c_char,
     /// The model's YAML config. NULL: embedded in the weights, else the built-in (the bundled
     /// model's own config when `weights` is NULL).

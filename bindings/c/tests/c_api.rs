@@ -56,3 +56,12 @@ fn bad_inputs_return_named_errors() {
     let exe = compile("cc", "tests/c/errors.c", &["-std=c11"], &dir);
     assert_eq!(run(&exe, &[]).trim(), "ok");
 }
+
+#[test]
+fn cpp_example_compiles_and_runs() {
+    let dir = scratch("cpp");
+    let exe = compile("c++", "examples/cpp/factorize.cpp", &["-std=c++17"], &dir);
+    let stdout = run(&exe, &[]);
+    assert_eq!(stdout.lines().filter(|l| l.starts_with("frame ")).count(), 4, "{stdout}");
+    assert_eq!(stdout.lines().filter(|l| l.starts_with("push ")).count(), 4, "{stdout}");
+}
