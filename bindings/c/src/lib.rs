@@ -80,6 +80,19 @@ thread_local! {
 
 /// Runs `body` with the boundary's rules: the thread's last error cleared, then set from a fault or
 /// a caught panic.
+/// Drops a box handed to the caller (NULL is a no-op).
+///
+/// # Safety
+/// `p` is NULL or came from `Box::into_raw` and is not used again.
+unsafe fn free_owned<T>(p: *mut T) -> VidmStatus {
+    guard(|| {
+        if !p.is_null() {
+            drop(Box::from_raw(p));
+        }
+        Ok(())
+    })
+}
+
 fn guard(body: impl FnOnce() -> Result<(), Fault>) -> VidmStatus {
     LAST_ERROR.with(|e| *e.borrow_mut() = CString::default());
     let Fault(status, message) = match catch_unwind(AssertUnwindSafe(body)) {
@@ -348,12 +361,7 @@ pub unsafe extern "C" fn vidm_results_get(results: *const VidmResults, index: us
 /// `results` is NULL or a live `vidm_results`, not used again.
 #[no_mangle]
 pub unsafe extern "C" fn vidm_results_free(results: *mut VidmResults) -> VidmStatus {
-    guard(|| {
-        if !results.is_null() {
-            drop(Box::from_raw(results));
-        }
-        Ok(())
-    })
+    free_owned(results)
 }
 
 /// Frees a result of `vidm_factorize` or `vidm_stream_push` (NULL is a no-op). Not for the borrowed
@@ -363,12 +371,7 @@ pub unsafe extern "C" fn vidm_results_free(results: *mut VidmResults) -> VidmSta
 /// `result` is NULL or a live result owned by the caller, not used again.
 #[no_mangle]
 pub unsafe extern "C" fn vidm_result_free(result: *mut VidmResult) -> VidmStatus {
-    guard(|| {
-        if !result.is_null() {
-            drop(Box::from_raw(result));
-        }
-        Ok(())
-    })
+    free_owned(result)
 }
 
 /// The result planes' width and height (the model's size).

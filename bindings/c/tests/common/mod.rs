@@ -3,10 +3,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// target/release (or target/debug): where cargo put libvidm_c.so beside this test's binary.
+/// Where cargo put libvidm_c.so for this test: `target/<profile>/deps` beside the test binary
+/// (`cargo test` leaves it there), else `target/<profile>` (where `cargo build` copies it).
 pub fn lib_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test binary path");
-    exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<test>").to_path_buf()
+    let deps = exe.parent().expect("target/<profile>/deps/<test>");
+    let candidates = [deps.to_path_buf(), deps.parent().expect("target/<profile>").to_path_buf()];
+    candidates.iter().find(|d| d.join("libvidm_c.so").exists()).unwrap_or(&candidates[0]).clone()
 }
 
 pub fn crate_dir() -> &'static Path {
