@@ -22,6 +22,7 @@ use std::time::Instant;
 use vidm::pipeline::factor::stream::Stream;
 use vidm::pipeline::factor::{FactorError, Factored, Factorizer};
 use vidm::pipeline::image::Rgb8;
+use vidm::pipeline::Clip;
 
 /// What a call returned. `VIDM_OK` is 0; on anything else `vidm_last_error()` says why.
 #[repr(C)]
@@ -254,8 +255,18 @@ unsafe fn images(frames: *const VidmImage, masks: *const VidmImage, count: usize
     Ok((convert(frames, "frame")?, convert(masks, "mask")?))
 }
 
-fn names(count: usize) -> Vec<String> {
-    (0..count).map(|i| format!("frame {i}")).collect()
+/// The clip of `count` C frames and masks as `f` prepares it, and the time that took.
+unsafe fn clip_of(
+    f: &VidmFactorizer,
+    frames: *const VidmImage,
+    masks: *const VidmImage,
+    count: usize,
+) -> Result<(Clip, VidmTimings), Fault> {
+    let started = Instant::now();
+    let (frames, masks) = images(frames, masks, count)?;
+    let names = (0..count).map(|i| format!("frame {i}")).collect();
+    let clip = f.inner.clip_from_images(names, &frames, &masks)?;
+    Ok((clip, VidmTimings { preprocess_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() }))
 }
 
 /// Reads the engine's stage times since the last call into `t`.
@@ -287,10 +298,7 @@ pub unsafe extern "C" fn vidm_factorize(
         let out = out_ptr(out, "out")?;
         *out = std::ptr::null_mut();
         let f = factorizer(f)?;
-        let started = Instant::now();
-        let (frames, masks) = images(frames, masks, count)?;
-        let clip = f.inner.clip_from_images(names(count), &frames, &masks)?;
-        let mut timings = VidmTimings { preprocess_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() };
+        let (clip, mut timings) = clip_of(f, frames, masks, count)?;
         let factored = f.inner.factorize(&clip, target, f.fps)?;
         stage_times(&mut f.inner, &mut timings);
         *out = Box::into_raw(Box::new(VidmResult::new(factored, timings)));
@@ -315,10 +323,7 @@ pub unsafe extern "C" fn vidm_factorize_clip(
         let out = out_ptr(out, "out")?;
         *out = std::ptr::null_mut();
         let f = factorizer(f)?;
-        let started = Instant::now();
-        let (frames, masks) = images(frames, masks, count)?;
-        let clip = f.inner.clip_from_images(names(count), &frames, &masks)?;
-        let mut timings = VidmTimings { preprocess_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() };
+        let (clip, mut timings) = clip_of(f, frames, masks, count)?;
         let factored = f.inner.factorize_clip(&clip, f.fps, &mut |_, _| {})?;
         stage_times(&mut f.inner, &mut timings);
         let results = factored.into_iter().map(|r| VidmResult::new(r, timings)).collect();
