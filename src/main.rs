@@ -3,7 +3,7 @@
 mod cli;
 
 use clap::Parser;
-use cli::args::{Failure, InpaintArgs, InpainterArgs, MaskSource, SegmenterArgs, VideoArgs};
+use cli::args::{Failure, InpaintArgs, InpainterArgs, SegmenterArgs, VideoArgs};
 use cli::commands::{Cli, Command};
 use cli::progress::Progress;
 use std::path::{Path, PathBuf};
@@ -79,11 +79,16 @@ fn convert(input: &Path, output: &Path, config: Option<PathBuf>, half: bool) -> 
     Ok(())
 }
 
-/// The factorizer of `args`, its adapter and inpainter printed.
-fn factorizer(args: &InpainterArgs, baseline_by_default: bool) -> Result<Factorizer, Failure> {
-    let (factorizer, adapter) = args.factorizer(baseline_by_default)?;
-    eprintln!("adapter: {adapter}");
+/// The factorizer of `args` (with the segmenter, if given), its adapter and inpainter printed.
+fn factorizer(args: &InpainterArgs, baseline_by_default: bool, fps: Option<f64>, segmenter: &SegmenterArgs) -> Result<Factorizer, Failure> {
+    let factorizer = args.factorizer(baseline_by_default, fps, segmenter.settings())?;
+    if let Some(adapter) = factorizer.inpainter().adapter() {
+        eprintln!("adapter: {adapter}");
+    }
     eprintln!("inpainter: {}", factorizer.inpainter().describe());
+    if let Some(segmenter) = factorizer.segmenter() {
+        eprintln!("segmenter: {}, agent class(es) {:?}", segmenter.model().architecture(), segmenter.agent_classes());
+    }
     Ok(factorizer)
 }
 
@@ -103,12 +108,9 @@ fn factor(
     args: &InpainterArgs,
 ) -> Result<(), Failure> {
     vidm::limits::fps(fps)?;
-    let masks = segmenter.masks(masks, args.adapter())?;
+    let masks = segmenter.masks(masks)?;
     check_outputs(Some(out), &[])?;
-    let (mut factorizer, masks) = match masks {
-        MaskSource::Folder(masks) => (factorizer(args, false)?, Some(masks)),
-        MaskSource::Segmenter(segmenter) => (factorizer(args, false)?.with_segmenter(*segmenter), None),
-    };
+    let mut factorizer = factorizer(args, false, Some(fps), segmenter)?;
     let clip = match masks {
         Some(masks) => factorizer.load_clip(frames, &masks)?,
         None => factorizer.load_frames(frames)?,
@@ -148,12 +150,9 @@ fn factor_video(
     args: &InpainterArgs,
 ) -> Result<(), Failure> {
     video.check()?;
-    let masks = segmenter.masks(masks, args.adapter())?;
+    let masks = segmenter.masks(masks)?;
     check_outputs(Some(out), &[])?;
-    let (mut factorizer, masks) = match masks {
-        MaskSource::Folder(masks) => (factorizer(args, false)?, Some(masks)),
-        MaskSource::Segmenter(segmenter) => (factorizer(args, false)?.with_segmenter(*segmenter), None),
-    };
+    let mut factorizer = factorizer(args, false, video.fps, segmenter)?;
     let opts = video.pipeline(&factorizer);
     let name = file.file_name().map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned());
     let job = ClipJob { name, input: ClipInput { frames: file.to_path_buf(), masks }, out: out.to_path_buf() };
@@ -186,11 +185,7 @@ fn batch(
     let entries = if segmenter.segmenter.is_some() { read_frames_manifest(manifest)? } else { read_manifest(manifest)? };
     let mine = shard.select(&entries);
     eprintln!("shard {shard}: {} of the manifest's {} clips", mine.len(), entries.len());
-    let segmenter = segmenter.open(args.adapter())?;
-    let mut factorizer = factorizer(args, false)?;
-    if let Some(segmenter) = segmenter {
-        factorizer = factorizer.with_segmenter(*segmenter);
-    }
+    let mut factorizer = factorizer(args, false, video.fps, segmenter)?;
     let mut bar = Progress::new("batch", "clips", 1);
     let (mut done, total) = (0, mine.len());
     let opts = video.pipeline(&factorizer);
@@ -258,13 +253,9 @@ fn eval(pred: &Path, gt: &Path, masks: &Path, json: Option<&Path>) -> Result<(),
 
 fn demo(out: &Path, frames: usize, scene_seed: u64, segmenter: &SegmenterArgs, args: &InpainterArgs) -> Result<(), Failure> {
     vidm::limits::Flags { demo_frames: Some(frames), ..Default::default() }.check()?;
-    // The synthetic clip's ground-truth masks unless a segmenter makes them.
-    let segmenter = segmenter.open(args.adapter())?;
     check_outputs(Some(out), &[])?;
-    let mut factorizer = factorizer(args, true)?;
-    if let Some(segmenter) = segmenter {
-        factorizer = factorizer.with_segmenter(*segmenter);
-    }
+    // The synthetic clip's ground-truth masks unless a segmenter makes them.
+    let mut factorizer = factorizer(args, true, None, segmenter)?;
     let opts = SynthOptions { size: factorizer.inpainter().image_size().max(SynthOptions::default().size), frames, seed: scene_seed };
     let width = vidm::pipeline::demo::frame_width(factorizer.full_frame, opts.size);
     vidm::limits::clip(frames, width)?;

@@ -4,19 +4,14 @@ use clap::ValueEnum;
 use std::path::PathBuf;
 use vidm::gpu::AdapterRequest;
 use vidm::model::config::ModelKind;
-use vidm::model::ModelConfig;
-use vidm::pipeline::factor::inpainter::Inpainter;
-use vidm::pipeline::factor::ldm::LdmInpainter;
 use vidm::pipeline::factor::pipeline::PipelineOptions;
+use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings, SettingsError, DEFAULT_FPS};
 use vidm::pipeline::factor::source::ReadOptions;
-use vidm::pipeline::factor::temporal::TemporalInpainter;
-use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
-use vidm::pipeline::segment::Segmenter;
 use vidm::pipeline::video::VideoRange;
-use vidm::pipeline::{Engine, EngineOptions, Precision};
+use vidm::pipeline::{EngineOptions, Precision};
 
 pub type Failure = Box<dyn std::error::Error>;
 
@@ -113,7 +108,7 @@ impl InpaintArgs {
 }
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
-pub enum InpainterKind {
+pub enum InpainterName {
     /// The VIDM diffusion model (needs --weights).
     Vidm,
     /// The weight-free temporal baseline: context pixels copied, the rest filled smoothly.
@@ -121,6 +116,16 @@ pub enum InpainterKind {
     /// The single-frame LDM inpainting baseline (CompVis inpainting_big; needs --weights and an
     /// LDM --config): each frame on its own, no context, at --size.
     Ldm,
+}
+
+impl From<InpainterName> for InpainterKind {
+    fn from(name: InpainterName) -> InpainterKind {
+        match name {
+            InpainterName::Vidm => InpainterKind::Vidm,
+            InpainterName::Temporal => InpainterKind::Temporal,
+            InpainterName::Ldm => InpainterKind::Ldm,
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -145,11 +150,8 @@ pub struct VideoArgs {
 }
 
 impl VideoArgs {
-    /// A frame folder's rate without --fps.
-    pub const FOLDER_FPS: f64 = 30.0;
-
     pub fn folder_fps(&self) -> f64 {
-        self.fps.unwrap_or(Self::FOLDER_FPS)
+        self.fps.unwrap_or(DEFAULT_FPS)
     }
 
     pub fn range(&self) -> VideoRange {
@@ -171,7 +173,7 @@ impl VideoArgs {
 
     pub fn pipeline(&self, factorizer: &Factorizer) -> PipelineOptions {
         let (size, dilation) = (factorizer.inpainter().image_size(), factorizer.dilation);
-        let read = ReadOptions { range: self.range(), fps: self.fps, folder_fps: Self::FOLDER_FPS, size, dilation };
+        let read = ReadOptions { range: self.range(), fps: self.fps, folder_fps: DEFAULT_FPS, size, dilation };
         PipelineOptions { read, out_video: self.out_video }
     }
 }
@@ -190,28 +192,19 @@ pub struct SegmenterArgs {
     pub agent_class: Vec<usize>,
 }
 
-/// Where a factorization's masks come from.
-pub enum MaskSource {
-    Folder(PathBuf),
-    Segmenter(Box<Segmenter>),
-}
-
 impl SegmenterArgs {
-    /// The segmenter, opened on `adapter`, if one is given.
-    pub fn open(&self, adapter: Option<String>) -> Result<Option<Box<Segmenter>>, Failure> {
-        let Some(weights) = &self.segmenter else { return Ok(None) };
-        let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
-        let segmenter = Segmenter::open(gpu, weights, self.seg_size, &self.agent_class)?;
-        eprintln!("segmenter: {}, agent class(es) {:?}", segmenter.model().architecture(), segmenter.agent_classes());
-        Ok(Some(Box::new(segmenter)))
+    /// The segmenter's settings, if one is given.
+    pub fn settings(&self) -> Option<SegmenterSettings> {
+        let weights = self.segmenter.clone()?;
+        Some(SegmenterSettings { weights, size: self.seg_size, agent_classes: self.agent_class.clone() })
     }
 
-    /// `--masks` or the segmenter: exactly one.
-    pub fn masks(&self, masks: Option<PathBuf>, adapter: Option<String>) -> Result<MaskSource, Failure> {
+    /// `--masks` or the segmenter, exactly one: the masks folder, or None when the segmenter makes them.
+    pub fn masks(&self, masks: Option<PathBuf>) -> Result<Option<PathBuf>, Failure> {
         match (masks, self.segmenter.is_some()) {
             (Some(_), true) => Err("--masks and --segmenter: give one (the segmenter makes the masks from the frames)".into()),
-            (Some(dir), false) => Ok(MaskSource::Folder(dir)),
-            (None, true) => Ok(MaskSource::Segmenter(self.open(adapter)?.expect("a segmenter is given"))),
+            (masks @ Some(_), false) => Ok(masks),
+            (None, true) => Ok(None),
             (None, false) => Err("give --masks DIR, or --segmenter W.pth to segment the frames".into()),
         }
     }
@@ -221,7 +214,7 @@ impl SegmenterArgs {
 pub struct InpainterArgs {
     /// What inpaints [default: vidm when --weights is given].
     #[arg(long, value_enum)]
-    inpainter: Option<InpainterKind>,
+    inpainter: Option<InpainterName>,
     /// VIDM weights: the authors' .ckpt or a safetensors state dict (LDM: inpainting_big's).
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -234,15 +227,15 @@ pub struct InpainterArgs {
     /// DDIM eta [default: 1 for VIDM, 0 for LDM].
     #[arg(long)]
     eta: Option<f64>,
-    #[arg(long, default_value_t = Sampling::default().seed)]
+    #[arg(long, default_value_t = FactorizerSettings::default().seed)]
     seed: u64,
     /// VIDM targets sampled together.
-    #[arg(long, default_value_t = Sampling::default().batch)]
+    #[arg(long, default_value_t = FactorizerSettings::default().batch)]
     batch: usize,
     /// Frame side of the temporal and LDM baselines (VIDM takes its model's).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = FactorizerSettings::default().size)]
     size: usize,
-    #[arg(long, default_value_t = DEFAULT_DILATION)]
+    #[arg(long, default_value_t = FactorizerSettings::default().dilation)]
     dilation: usize,
     /// Whole frames at their own resolution: square windows of the shorter side cover the frame, those
     /// holding the agent are inpainted and pasted back inside the mask (default: the demo's centre crop).
@@ -252,7 +245,7 @@ pub struct InpainterArgs {
     #[arg(long, value_enum, default_value = "f32")]
     precision: Precision,
     /// Radius in pixels of the dot at the agent's top-most point.
-    #[arg(long, default_value_t = DotStyle::default().radius)]
+    #[arg(long, default_value_t = FactorizerSettings::default().dot.radius)]
     dot_radius: usize,
     /// Colour of the dot as R,G,B.
     #[arg(long, default_value = "0,255,0", value_parser = parse_colour)]
@@ -269,86 +262,176 @@ fn parse_colour(s: &str) -> Result<[u8; 3], String> {
     }
 }
 
-impl InpainterArgs {
-    /// The DDIM settings, with the model's defaults where --steps / --eta are not given.
-    fn sampling(&self, steps: usize, eta: f64) -> Sampling {
-        Sampling { steps: self.steps.unwrap_or(steps), eta: self.eta.unwrap_or(eta), seed: self.seed, batch: self.batch }
-    }
-
-    /// `--adapter` (the segmenter runs on the same one).
-    pub fn adapter(&self) -> Option<String> {
-        self.adapter.clone()
-    }
-
-    fn flags(&self) -> vidm::limits::Flags {
-        vidm::limits::Flags {
-            steps: self.steps,
-            eta: self.eta,
-            batch: Some(self.batch),
-            size: Some(self.size),
-            dilation: Some(self.dilation),
-            dot_radius: Some(self.dot_radius),
-            ..Default::default()
+/// A settings error in the command line's words where the library's name a setting.
+fn worded(e: SettingsError) -> Failure {
+    match e {
+        SettingsError::WrongModel { origin, found: ModelKind::Ldm, .. } => {
+            format!("{origin}: these are LDM weights or config: use --inpainter ldm for the single-frame baseline").into()
         }
+        SettingsError::WrongModel { origin, found: ModelKind::Vidm, .. } => format!(
+            "{origin}: this is VIDM's model: use --inpainter vidm (--inpainter ldm needs an LDM config, cond_stage_key: masked_image)"
+        )
+        .into(),
+        e => e.into(),
     }
+}
 
-    /// The factorizer the arguments ask for, and its adapter; with neither --inpainter nor
-    /// --weights, the temporal baseline when `baseline_by_default`, else an error.
-    pub fn factorizer(&self, baseline_by_default: bool) -> Result<(Factorizer, String), Failure> {
-        let kind = match (self.inpainter, &self.weights) {
-            (Some(kind), _) => kind,
+impl InpainterArgs {
+    /// The settings the flags ask for, with the clip's `fps` and `segmenter`; with neither
+    /// --inpainter nor --weights, the temporal baseline when `baseline_by_default`, else an error.
+    /// The command line never falls back to the bundled model: VIDM needs --weights.
+    pub fn settings(
+        &self,
+        baseline_by_default: bool,
+        fps: Option<f64>,
+        segmenter: Option<SegmenterSettings>,
+    ) -> Result<FactorizerSettings, Failure> {
+        let inpainter = match (self.inpainter, &self.weights) {
+            (Some(name), _) => name.into(),
             (None, Some(_)) => InpainterKind::Vidm,
             (None, None) if baseline_by_default => InpainterKind::Temporal,
             (None, None) => {
                 return Err("give --weights W [--config C] to run VIDM, or --inpainter temporal for the weight-free baseline".into())
             }
         };
-        self.flags().check()?;
-        let adapter = AdapterRequest::from_arg_or_env(self.adapter.clone());
-        let (inpainter, adapter): (Box<dyn Inpainter>, String) = match kind {
-            InpainterKind::Temporal => {
-                if self.weights.is_some() {
-                    return Err("--weights is for VIDM; --inpainter temporal uses no weights".into());
-                }
-                let baseline = TemporalInpainter::new(&adapter, self.size)?;
-                let name = baseline.gpu().device.describe();
-                (Box::new(baseline), name)
+        let weights = match (inpainter, &self.weights, &self.config) {
+            (InpainterKind::Temporal, Some(_), _) => return Err("--weights is for VIDM; --inpainter temporal uses no weights".into()),
+            (InpainterKind::Vidm, None, _) => {
+                return Err(
+                    "--inpainter vidm needs --weights (the authors' checkpoint; tests/fixtures/vidm-tiny/ has a tiny random one)".into()
+                )
             }
-            InpainterKind::Vidm => {
-                let weights = self
-                    .weights
-                    .as_ref()
-                    .ok_or("--inpainter vidm needs --weights (the authors' checkpoint; tests/fixtures/vidm-tiny/ has a tiny random one)")?;
-                let cfg = self.config.as_ref().map(|c| ModelConfig::from_file(c)).transpose()?;
-                let engine = Engine::from_file(weights, cfg, &EngineOptions { adapter, tap_every_op: false, precision: self.precision })?;
-                if engine.cfg.kind == ModelKind::Ldm {
-                    return Err("these are LDM weights and config: use --inpainter ldm for the single-frame baseline".into());
-                }
-                let sampling = self.sampling(200, 1.0);
-                engine.schedule(sampling.steps, sampling.eta)?;
-                let name = engine.gpu.device.describe();
-                (Box::new(VidmInpainter::new(engine, sampling)), name)
+            (InpainterKind::Ldm, None, _) | (InpainterKind::Ldm, _, None) => {
+                return Err("--inpainter ldm needs --weights and --config (CompVis inpainting_big's last.ckpt and config.yaml; \
+                            tests/fixtures/ldm-tiny/ has a tiny random pair)"
+                    .into())
             }
-            InpainterKind::Ldm => {
-                let (Some(weights), Some(config)) = (&self.weights, &self.config) else {
-                    return Err("--inpainter ldm needs --weights and --config (CompVis inpainting_big's last.ckpt and config.yaml; \
-                                tests/fixtures/ldm-tiny/ has a tiny random pair)"
-                        .into());
-                };
-                let cfg = ModelConfig::from_file(config)?;
-                if cfg.kind != ModelKind::Ldm {
-                    return Err(format!("{}: --inpainter ldm needs an LDM config (cond_stage_key: masked_image)", config.display()).into());
-                }
-                let engine =
-                    Engine::from_file(weights, Some(cfg), &EngineOptions { adapter, tap_every_op: false, precision: self.precision })?;
-                let name = engine.gpu.device.describe();
-                (Box::new(LdmInpainter::new(engine, self.sampling(50, 0.0), self.size)?), name)
-            }
+            (_, Some(w), _) => ModelWeights::File(w.clone()),
+            (_, None, _) => ModelWeights::Bundled,
         };
-        let mut factorizer = Factorizer::new(inpainter);
-        factorizer.dot = DotStyle { radius: self.dot_radius, colour: self.dot_colour };
-        factorizer.dilation = self.dilation;
-        factorizer.full_frame = self.full_frame;
-        Ok((factorizer, adapter))
+        Ok(FactorizerSettings {
+            inpainter,
+            weights,
+            config: self.config.clone(),
+            adapter: AdapterRequest::from_arg_or_env(self.adapter.clone()),
+            precision: self.precision,
+            steps: self.steps,
+            eta: self.eta,
+            seed: self.seed,
+            batch: self.batch,
+            size: self.size,
+            dilation: self.dilation,
+            dot: DotStyle { radius: self.dot_radius, colour: self.dot_colour },
+            full_frame: self.full_frame,
+            fps,
+            segmenter,
+        })
+    }
+
+    /// The factorizer of [`Self::settings`], built by the library.
+    pub fn factorizer(
+        &self,
+        baseline_by_default: bool,
+        fps: Option<f64>,
+        segmenter: Option<SegmenterSettings>,
+    ) -> Result<Factorizer, Failure> {
+        self.settings(baseline_by_default, fps, segmenter)?.build().map_err(worded)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The command line's half of the front-end parity (issue 21): flags resolve to exactly the
+    //! library's settings, so a default changed here and not in the library (or back) fails.
+    use super::*;
+    use crate::cli::commands::{Cli, Command};
+    use clap::Parser;
+
+    fn factor_settings(flags: &[&str]) -> FactorizerSettings {
+        let argv = [&["vidm", "factor", "--frames", "f", "--out", "o"], flags].concat();
+        let Command::Factor { inpainter, segmenter, video, .. } = Cli::try_parse_from(argv).unwrap().command else {
+            unreachable!("factor parses as factor")
+        };
+        inpainter.settings(false, video.fps, segmenter.settings()).unwrap()
+    }
+
+    #[test]
+    fn flags_resolve_to_the_library_defaults() {
+        let vidm = factor_settings(&["--weights", "w.ckpt"]);
+        let expected = FactorizerSettings { weights: ModelWeights::File("w.ckpt".into()), ..FactorizerSettings::default() };
+        assert_eq!(vidm, FactorizerSettings { adapter: vidm.adapter.clone(), ..expected.clone() });
+        let sampling = vidm.sampling(ModelKind::Vidm);
+        assert_eq!((sampling.steps, sampling.eta), (200, 1.0));
+
+        let ldm = factor_settings(&["--inpainter", "ldm", "--weights", "last.ckpt", "--config", "c.yaml"]);
+        let expected = FactorizerSettings {
+            inpainter: InpainterKind::Ldm,
+            weights: ModelWeights::File("last.ckpt".into()),
+            config: Some("c.yaml".into()),
+            adapter: ldm.adapter.clone(),
+            ..FactorizerSettings::default()
+        };
+        assert_eq!(ldm, expected);
+        let sampling = ldm.sampling(ModelKind::Ldm);
+        assert_eq!((sampling.steps, sampling.eta), (50, 0.0), "CompVis's inpaint.py: 50 steps, eta 0");
+
+        let temporal = factor_settings(&["--inpainter", "temporal", "--segmenter", "seg.pth", "--fps", "50"]);
+        let expected = FactorizerSettings {
+            inpainter: InpainterKind::Temporal,
+            adapter: temporal.adapter.clone(),
+            fps: Some(50.0),
+            segmenter: Some(SegmenterSettings::new("seg.pth".into())),
+            ..FactorizerSettings::default()
+        };
+        assert_eq!(temporal, expected);
+    }
+
+    #[test]
+    fn flags_reach_every_setting() {
+        let given = factor_settings(&[
+            "--weights",
+            "w",
+            "--steps",
+            "9",
+            "--eta",
+            "0.5",
+            "--seed",
+            "3",
+            "--batch",
+            "2",
+            "--size",
+            "64",
+            "--dilation",
+            "3",
+            "--dot-radius",
+            "2",
+            "--dot-colour",
+            "1,2,3",
+            "--full-frame",
+            "--precision",
+            "f16",
+            "--segmenter",
+            "s.pth",
+            "--seg-size",
+            "100",
+            "--agent-class",
+            "2,3",
+        ]);
+        let expected = FactorizerSettings {
+            weights: ModelWeights::File("w".into()),
+            steps: Some(9),
+            eta: Some(0.5),
+            seed: 3,
+            batch: 2,
+            size: 64,
+            dilation: 3,
+            dot: DotStyle { radius: 2, colour: [1, 2, 3] },
+            full_frame: true,
+            precision: Precision::F16,
+            segmenter: Some(SegmenterSettings { weights: "s.pth".into(), size: 100, agent_classes: vec![2, 3] }),
+            adapter: given.adapter.clone(),
+            ..FactorizerSettings::default()
+        };
+        assert_eq!(given, expected);
     }
 }

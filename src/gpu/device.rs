@@ -8,7 +8,7 @@
 use super::GpuError;
 
 /// Which adapter to use; `name` is a case-insensitive substring of the adapter's name.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct AdapterRequest {
     pub name: Option<String>,
 }

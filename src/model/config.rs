@@ -195,6 +195,14 @@ impl ModelConfig {
         ModelConfig::from_yaml(&text, &path.display().to_string())
     }
 
+    /// The config a weights file carries in its metadata, else the built-in VIDM one.
+    pub fn of_weights(source: &dyn crate::model::weights::TensorSource) -> Result<ModelConfig, ConfigError> {
+        match source.embedded_config() {
+            Some(yaml) => ModelConfig::from_yaml(&yaml, &format!("{} (embedded config)", source.origin())),
+            None => Ok(ModelConfig::default_full()),
+        }
+    }
+
     /// `origin` names the source in errors.
     pub fn from_yaml(text: &str, origin: &str) -> Result<ModelConfig, ConfigError> {
         let root: Root = serde_yaml::from_str(text).map_err(|e| invalid(origin, format!("not a VIDM model config: {e}")))?;

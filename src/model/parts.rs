@@ -73,6 +73,20 @@ impl ModelParts {
     }
 }
 
+/// The diffusion model a weights file holds, told from the U-Net's head alone: VIDM's ends in the
+/// frame-joining 3-D `out.2` then `out.4`, the single-frame LDM one in a 2-D `out.2`.
+pub fn unet_kind(source: &dyn TensorSource) -> Option<ModelKind> {
+    let shape = |raw: &str| {
+        let ema = format!("{UNET_EMA}diffusion_model{}", raw.replace('.', ""));
+        source.shape(&format!("{UNET_RAW}.{raw}")).or_else(|| source.shape(&ema))
+    };
+    match (shape("out.4.weight"), shape("out.2.weight")) {
+        (Some(_), Some(join)) if join.len() == 5 => Some(ModelKind::Vidm),
+        (None, Some(head)) if head.len() == 4 => Some(ModelKind::Ldm),
+        _ => None,
+    }
+}
+
 /// What a weights file holds, told from its key names and shapes alone (`vidm info --weights`):
 /// VIDM's U-Net ends in the frame-joining `out.2` then `out.4`, the single-frame LDM one in a 2-D
 /// `out.2`; with the U-Net's width and input channels, its EMA copy and an embedded config.
@@ -84,9 +98,9 @@ pub fn identify(source: &dyn TensorSource) -> String {
         source.shape(&format!("{UNET_RAW}.{raw}")).or_else(|| source.shape(&ema))
     };
     let input = shape("input_blocks.0.0.weight");
-    let model = match (shape("out.4.weight"), shape("out.2.weight")) {
-        (Some(_), Some(join)) if join.len() == 5 => format!("VIDM (3-D U-Net over {} frames)", join[2]),
-        (None, Some(head)) if head.len() == 4 => ModelKind::Ldm.describe().to_string(),
+    let model = match (unet_kind(source), shape("out.2.weight")) {
+        (Some(ModelKind::Vidm), Some(join)) => format!("VIDM (3-D U-Net over {} frames)", join[2]),
+        (Some(ModelKind::Ldm), _) => ModelKind::Ldm.describe().to_string(),
         _ => return format!("{}: no VIDM or LDM diffusion U-Net among its {} tensors", source.origin(), names.len()),
     };
     let width = input.as_ref().map_or(String::new(), |s| format!(", model_channels {}, {} input channels", s[0], s.get(1).unwrap_or(&0)));

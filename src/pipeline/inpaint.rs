@@ -145,10 +145,8 @@ pub fn run(job: &InpaintJob, progress: &mut dyn FnMut(usize, usize)) -> Result<I
     job.check()?;
     let cfg = job.config.as_deref().map(ModelConfig::from_file).transpose()?;
     let mut engine = Engine::from_file(&job.weights, cfg, &job.engine)?;
-    let (steps, eta) = match engine.cfg.kind {
-        ModelKind::Vidm => (job.steps.unwrap_or(200), job.eta.unwrap_or(1.0)),
-        ModelKind::Ldm => (job.steps.unwrap_or(50), job.eta.unwrap_or(0.0)),
-    };
+    let (default_steps, default_eta) = engine.cfg.kind.default_sampling();
+    let (steps, eta) = (job.steps.unwrap_or(default_steps), job.eta.unwrap_or(default_eta));
     engine.schedule(steps, eta)?;
     let weights = format!(
         "weights: {} ({}, {} U-Net, {:.1} MB on the device)",

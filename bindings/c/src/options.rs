@@ -5,9 +5,8 @@ use crate::{Fault, VidmStatus};
 use std::ffi::{c_char, CStr};
 use std::path::PathBuf;
 use vidm::gpu::AdapterRequest;
-use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, SegmenterSettings};
-use vidm::pipeline::factor::vidm::Sampling;
-use vidm::pipeline::factor::Factorizer;
+use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
+use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::Precision;
 
 /// A factorizer's settings. Start from `vidm_options_default()` and change fields. Strings are
@@ -28,9 +27,9 @@ pub struct VidmOptions {
     pub adapter: *const c_char,
     /// "f32" (NULL) or "f16" (needs SHADER_F16).
     pub precision: *const c_char,
-    /// DDIM steps (default 200).
+    /// DDIM steps; 0 (the default): the model's own (VIDM 200, LDM 50).
     pub steps: u32,
-    /// DDIM eta (default 1.0).
+    /// DDIM eta; NaN (the default): the model's own (VIDM 1, LDM 0).
     pub eta: f64,
     /// Noise seed (default 0).
     pub seed: u64,
@@ -38,8 +37,17 @@ pub struct VidmOptions {
     pub batch: u32,
     /// Frame rate of clips longer than one sample (default 30, as `vidm factor --fps`).
     pub fps: f64,
-    /// Frame side of the temporal baseline (default 256; VIDM takes its model's).
+    /// Frame side of the temporal and LDM baselines (default 256; VIDM takes its model's).
     pub size: u32,
+    /// Side of the square mask dilation kernel (default 7, as `--dilation`).
+    pub dilation: u32,
+    /// Radius in pixels of the dot at the agent's top-most point (default 5, as `--dot-radius`).
+    pub dot_radius: u32,
+    /// The dot's colour, R, G, B (default 0, 255, 0, as `--dot-colour`).
+    pub dot_colour: [u8; 3],
+    /// Non-zero: whole frames at their own resolution (as `--full-frame`); 0 (the default): the
+    /// model's centre crop.
+    pub full_frame: u8,
     /// A torchvision DeepLabV3 state dict (.pth, as `--segmenter`): it makes the masks from the
     /// frames, and calls then take `masks` NULL (masks and a segmenter at once are an error).
     /// NULL: no segmenter, masks are required.
@@ -52,22 +60,27 @@ pub struct VidmOptions {
     pub agent_class_count: usize,
 }
 
-/// The defaults of `vidm factor`.
+/// The library's defaults (those of `vidm factor`, with the bundled model when `weights` is NULL).
 #[no_mangle]
 pub extern "C" fn vidm_options_default() -> VidmOptions {
-    let s = Sampling::default();
+    let s = FactorizerSettings::default();
+    let (steps, eta) = (s.steps.map_or(0, |n| n as u32), s.eta.unwrap_or(f64::NAN));
     VidmOptions {
         weights: std::ptr::null(),
         config: std::ptr::null(),
         inpainter: std::ptr::null(),
         adapter: std::ptr::null(),
         precision: std::ptr::null(),
-        steps: s.steps as u32,
-        eta: s.eta,
+        steps,
+        eta,
         seed: s.seed,
         batch: s.batch as u32,
-        fps: 30.0,
-        size: 256,
+        fps: s.clip_fps(),
+        size: s.size as u32,
+        dilation: s.dilation as u32,
+        dot_radius: s.dot.radius as u32,
+        dot_colour: s.dot.colour,
+        full_frame: s.full_frame as u8,
         segmenter: std::ptr::null(),
         seg_size: vidm::model::deeplab::preset::DEFAULT_SIZE as u32,
         agent_classes: std::ptr::null(),
@@ -83,20 +96,18 @@ unsafe fn string(s: *const c_char, field: &str) -> Result<Option<String>, Fault>
     CStr::from_ptr(s).to_str().map(|s| Some(s.to_string())).map_err(|_| Fault::arg(format!("options.{field} is not UTF-8")))
 }
 
-/// The factorizer `o` asks for and the frame rate of its clips.
-pub unsafe fn build(o: &VidmOptions) -> Result<(Factorizer, f64), Fault> {
+/// The library's settings `o` describes.
+pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
     let precision = match string(o.precision, "precision")?.as_deref() {
         None | Some("f32") => Precision::F32,
         Some("f16") => Precision::F16,
         Some(other) => return Err(Fault::arg(format!("options.precision {other:?}: expected \"f32\" or \"f16\""))),
     };
-    let inpainter = match string(o.inpainter, "inpainter")?.as_deref() {
-        None | Some("vidm") => InpainterKind::Vidm,
-        Some("temporal") => InpainterKind::Temporal,
-        Some("ldm") => InpainterKind::Ldm,
-        Some(other) => return Err(Fault::arg(format!("options.inpainter {other:?}: expected \"vidm\", \"temporal\" or \"ldm\""))),
+    let inpainter = match string(o.inpainter, "inpainter")? {
+        None => InpainterKind::Vidm,
+        Some(name) => InpainterKind::from_name(&name)
+            .ok_or_else(|| Fault::arg(format!("options.inpainter {name:?}: expected \"vidm\", \"temporal\" or \"ldm\"")))?,
     };
-    vidm::limits::fps(o.fps).map_err(|e| Fault::arg(e.to_string()))?;
     let segmenter = match string(o.segmenter, "segmenter")? {
         None => None,
         Some(weights) => {
@@ -108,19 +119,31 @@ pub unsafe fn build(o: &VidmOptions) -> Result<(Factorizer, f64), Fault> {
             Some(SegmenterSettings { weights: PathBuf::from(weights), size: o.seg_size as usize, agent_classes })
         }
     };
-    let settings = FactorizerSettings {
+    Ok(FactorizerSettings {
         inpainter,
-        weights: string(o.weights, "weights")?.map(PathBuf::from),
+        weights: string(o.weights, "weights")?.map_or(ModelWeights::Bundled, |w| ModelWeights::File(PathBuf::from(w))),
         config: string(o.config, "config")?.map(PathBuf::from),
         adapter: AdapterRequest::from_arg_or_env(string(o.adapter, "adapter")?),
         precision,
-        sampling: Sampling { steps: o.steps as usize, eta: o.eta, seed: o.seed, batch: o.batch as usize },
+        steps: (o.steps != 0).then_some(o.steps as usize),
+        eta: (!o.eta.is_nan()).then_some(o.eta),
+        seed: o.seed,
+        batch: o.batch as usize,
         size: o.size as usize,
+        dilation: o.dilation as usize,
+        dot: DotStyle { radius: o.dot_radius as usize, colour: o.dot_colour },
+        full_frame: o.full_frame != 0,
+        fps: Some(o.fps),
         segmenter,
-    };
+    })
+}
+
+/// The factorizer `o` asks for and the frame rate of its clips.
+pub unsafe fn build(o: &VidmOptions) -> Result<(Factorizer, f64), Fault> {
+    let settings = settings(o)?;
     let factorizer = settings.build().map_err(|e| {
         let status = if e.is_argument() { VidmStatus::VidmErrInvalidArgument } else { VidmStatus::VidmErrEngine };
         Fault(status, e.to_string())
     })?;
-    Ok((factorizer, o.fps))
+    Ok((factorizer, settings.clip_fps()))
 }

@@ -9,9 +9,8 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use vidm::gpu::AdapterRequest;
-use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, SegmenterSettings};
-use vidm::pipeline::factor::vidm::Sampling;
-use vidm::pipeline::factor::{Factored, Factorizer};
+use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
+use vidm::pipeline::factor::{DotStyle, Factored, Factorizer};
 use vidm::pipeline::image::Rgb8;
 use vidm::pipeline::{Clip, Precision};
 
@@ -76,7 +75,8 @@ pub fn fps_checked(fps: f64) -> Result<f64, BindError> {
 impl PyFactorizer {
     #[new]
     #[pyo3(signature = (weights=None, config=None, inpainter="vidm", segmenter=None, adapter=None, precision="f32",
-                        steps=200, eta=1.0, seed=0, agent_class=None, seg_size=520))]
+                        steps=None, eta=None, seed=0, agent_class=None, seg_size=520, *, batch=4, size=256, dilation=7,
+                        dot_radius=5, dot_colour=[0, 255, 0], full_frame=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -86,11 +86,17 @@ impl PyFactorizer {
         segmenter: Option<PathBuf>,
         adapter: Option<String>,
         precision: &str,
-        steps: usize,
-        eta: f64,
+        steps: Option<usize>,
+        eta: Option<f64>,
         seed: u64,
         agent_class: Option<&Bound<'_, PyAny>>,
         seg_size: usize,
+        batch: usize,
+        size: usize,
+        dilation: usize,
+        dot_radius: usize,
+        dot_colour: [u8; 3],
+        full_frame: bool,
     ) -> PyResult<PyFactorizer> {
         let value = |m: String| PyErr::from(BindError::Value(m));
         let precision = match precision {
@@ -98,22 +104,25 @@ impl PyFactorizer {
             "f16" => Precision::F16,
             other => return Err(value(format!("precision {other:?}: expected \"f32\" or \"f16\""))),
         };
-        let inpainter = match inpainter {
-            "vidm" => InpainterKind::Vidm,
-            "temporal" => InpainterKind::Temporal,
-            "ldm" => InpainterKind::Ldm,
-            other => return Err(value(format!("inpainter {other:?}: expected \"vidm\", \"temporal\" or \"ldm\""))),
-        };
+        let inpainter = InpainterKind::from_name(inpainter)
+            .ok_or_else(|| value(format!("inpainter {inpainter:?}: expected \"vidm\", \"temporal\" or \"ldm\"")))?;
         let agent_classes = agent_classes(agent_class)?;
         let settings = FactorizerSettings {
             inpainter,
-            weights,
+            weights: weights.map_or(ModelWeights::Bundled, ModelWeights::File),
             config,
             adapter: AdapterRequest::from_arg_or_env(adapter),
             precision,
-            sampling: Sampling { steps, eta, seed, ..Sampling::default() },
+            steps,
+            eta,
+            seed,
+            batch,
+            size,
+            dilation,
+            dot: DotStyle { radius: dot_radius, colour: dot_colour },
+            full_frame,
+            fps: None,
             segmenter: segmenter.map(|weights| SegmenterSettings { weights, size: seg_size, agent_classes }),
-            ..FactorizerSettings::default()
         };
         let engine = py.detach(|| -> Result<Engine, BindError> {
             let factorizer =

@@ -94,10 +94,7 @@ impl Engine {
         let source = open_weights(weights)?;
         let cfg = match cfg {
             Some(c) => c,
-            None => match source.embedded_config() {
-                Some(yaml) => ModelConfig::from_yaml(&yaml, &format!("{} (embedded config)", weights.display()))?,
-                None => ModelConfig::default_full(),
-            },
+            None => ModelConfig::of_weights(source.as_ref())?,
         };
         Engine::new(source, cfg, opts, &mut |_, _| {})
     }
@@ -115,13 +112,24 @@ impl Engine {
         opts: &EngineOptions,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Engine, EngineError> {
+        Engine::on(Gpu::new(&opts.adapter)?, source, cfg, opts, progress)
+    }
+
+    /// [`Engine::new`] on a device already open (`opts.adapter` is then not used), so a
+    /// factorizer's inpainter and segmenter share one.
+    pub fn on(
+        gpu: Arc<Gpu>,
+        source: Arc<dyn TensorSource>,
+        cfg: ModelConfig,
+        opts: &EngineOptions,
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Engine, EngineError> {
         let parts = ModelParts::describe(&cfg, Some(source.clone()))?;
         let alphas_cumprod = match source.shape("alphas_cumprod") {
             Some(s) if s == [cfg.timesteps] => source.read_f32("alphas_cumprod")?,
             Some(s) => return Err(EngineError::ScheduleBuffer { origin: source.origin(), shape: s, timesteps: cfg.timesteps }),
             None => linear_alphas_cumprod(cfg.linear_start, cfg.linear_end, cfg.timesteps),
         };
-        let gpu = Gpu::new(&opts.adapter)?;
         crate::limits::Capacity::of(&gpu).model(&cfg)?;
         if opts.precision == Precision::F16 && !gpu.device.features.contains(wgpu::Features::SHADER_F16) {
             return Err(EngineError::NoShaderF16 { adapter: gpu.device.describe() });

@@ -39,4 +39,8 @@ pub trait Inpainter: Send {
     fn take_report(&mut self) -> Option<RunReport> {
         None
     }
+    /// The device it runs on, for people (`vidm info`'s words); None for one on no device.
+    fn adapter(&self) -> Option<String> {
+        None
+    }
 }

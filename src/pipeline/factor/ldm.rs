@@ -39,6 +39,10 @@ impl Inpainter for LdmInpainter {
         "ldm-single-frame"
     }
 
+    fn adapter(&self) -> Option<String> {
+        Some(self.engine.gpu.device.describe())
+    }
+
     fn describe(&self) -> String {
         let s = &self.sampling;
         format!("LDM single-frame baseline (no context), {} DDIM steps, eta {}, seed {}", s.steps, s.eta, s.seed)

@@ -1,18 +1,28 @@
-//! The factorizer `vidm factor`'s inpainter flags describe, as plain settings for front ends that
-//! are not the command line (the C and Python bindings build theirs here).
+//! The one description of a factorizer, for every front end: the CLI converts its flags into
+//! [`FactorizerSettings`], the C ABI its `vidm_options`, the Python package its keywords, and all
+//! of them build through [`FactorizerSettings::build`], so defaults and checks cannot drift.
 
-use crate::gpu::AdapterRequest;
+use crate::gpu::{AdapterRequest, Gpu, GpuError};
 use crate::model::config::{ConfigError, ModelConfig, ModelKind};
+use crate::model::parts::unet_kind;
+use crate::model::weights::{open_weights, TensorSource, WeightsError};
 use crate::pipeline::bundled::{BundledError, Example};
 use crate::pipeline::engine::EngineError;
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use crate::pipeline::factor::ldm::LdmInpainter;
 use crate::pipeline::factor::temporal::TemporalInpainter;
 use crate::pipeline::factor::vidm::{Sampling, VidmInpainter};
-use crate::pipeline::factor::Factorizer;
+use crate::pipeline::factor::{DotStyle, Factorizer};
+use crate::pipeline::preprocess::DEFAULT_DILATION;
 use crate::pipeline::segment::{SegmentError, Segmenter};
 use crate::pipeline::{Engine, EngineOptions, Precision};
 use std::path::PathBuf;
+use std::sync::Arc;
+
+/// The frame rate of a clip that does not carry one (a frame folder, frames from memory).
+pub const DEFAULT_FPS: f64 = 30.0;
+/// The frame side of the temporal and LDM baselines (what inpainting_big was trained at).
+pub const DEFAULT_BASELINE_SIZE: usize = 256;
 
 /// What inpaints.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -25,8 +35,37 @@ pub enum InpainterKind {
     Ldm,
 }
 
+impl InpainterKind {
+    /// The names every front end takes ("vidm", "temporal", "ldm").
+    pub const NAMES: [(&'static str, InpainterKind); 3] =
+        [("vidm", InpainterKind::Vidm), ("temporal", InpainterKind::Temporal), ("ldm", InpainterKind::Ldm)];
+
+    pub fn from_name(name: &str) -> Option<InpainterKind> {
+        Self::NAMES.iter().find(|(n, _)| *n == name).map(|&(_, k)| k)
+    }
+
+    /// The diffusion model this inpainter runs; None for the weight-free baseline.
+    pub fn model(self) -> Option<ModelKind> {
+        match self {
+            InpainterKind::Vidm => Some(ModelKind::Vidm),
+            InpainterKind::Ldm => Some(ModelKind::Ldm),
+            InpainterKind::Temporal => None,
+        }
+    }
+}
+
+/// Where the diffusion model's weights come from.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum ModelWeights {
+    /// The bundled tiny VIDM example (random weights: for trying the API, not for results).
+    #[default]
+    Bundled,
+    /// The authors' `.ckpt`, a safetensors state dict, or CompVis inpainting_big's `last.ckpt`.
+    File(PathBuf),
+}
+
 /// The segmenter that makes the masks from the frames (`--segmenter`, `--seg-size`, `--agent-class`).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SegmenterSettings {
     /// A torchvision DeepLabV3 state dict.
     pub weights: PathBuf,
@@ -36,26 +75,68 @@ pub struct SegmenterSettings {
     pub agent_classes: Vec<usize>,
 }
 
-/// A factorizer's settings; the defaults are `vidm factor`'s.
-#[derive(Clone, Debug)]
+impl SegmenterSettings {
+    pub fn new(weights: PathBuf) -> SegmenterSettings {
+        SegmenterSettings { weights, size: crate::model::deeplab::preset::DEFAULT_SIZE, agent_classes: Vec::new() }
+    }
+}
+
+/// A factorizer's settings. `Default` is what every front end starts from.
+#[derive(Clone, Debug, PartialEq)]
 pub struct FactorizerSettings {
     pub inpainter: InpainterKind,
-    /// VIDM weights; None: the bundled tiny example model (and its config unless `config` is given).
-    pub weights: Option<PathBuf>,
-    /// The model's YAML config; None: embedded in the weights, else the built-in.
+    pub weights: ModelWeights,
+    /// The model's YAML config; None: embedded in the weights, else the bundled example's (bundled
+    /// weights) or the built-in `inpaint_4frame.yaml`.
     pub config: Option<PathBuf>,
     pub adapter: AdapterRequest,
     pub precision: Precision,
-    pub sampling: Sampling,
+    /// DDIM steps; None: the model's own (see [`ModelKind::default_sampling`]).
+    pub steps: Option<usize>,
+    /// DDIM eta; None: the model's own.
+    pub eta: Option<f64>,
+    pub seed: u64,
+    /// Targets sampled together.
+    pub batch: usize,
     /// Frame side of the temporal and LDM baselines (VIDM takes its model's).
     pub size: usize,
+    /// Side of the square mask dilation kernel.
+    pub dilation: usize,
+    pub dot: DotStyle,
+    /// Whole frames at their own resolution instead of the demo's centre crop.
+    pub full_frame: bool,
+    /// The clips' frame rate; None: a video's own, else [`DEFAULT_FPS`].
+    pub fps: Option<f64>,
     /// None: the caller gives every frame's mask.
     pub segmenter: Option<SegmenterSettings>,
 }
 
+impl Default for FactorizerSettings {
+    fn default() -> Self {
+        let sampling = Sampling::default();
+        FactorizerSettings {
+            inpainter: InpainterKind::Vidm,
+            weights: ModelWeights::Bundled,
+            config: None,
+            adapter: AdapterRequest::default(),
+            precision: Precision::F32,
+            steps: None,
+            eta: None,
+            seed: sampling.seed,
+            batch: sampling.batch,
+            size: DEFAULT_BASELINE_SIZE,
+            dilation: DEFAULT_DILATION,
+            dot: DotStyle::default(),
+            full_frame: false,
+            fps: None,
+            segmenter: None,
+        }
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum SettingsError {
-    /// A setting out of range (steps, eta, batch, size).
+    /// A setting out of range (steps, eta, batch, size, dilation, dot radius, fps).
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
     #[error("weights are for VIDM; the temporal inpainter uses no weights")]
@@ -65,6 +146,10 @@ pub enum SettingsError {
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
+    Weights(#[from] WeightsError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
     Engine(#[from] EngineError),
     /// The DDIM schedule of these steps and eta cannot be made.
     #[error("{0}")]
@@ -73,8 +158,11 @@ pub enum SettingsError {
     Inpaint(#[from] InpaintError),
     #[error("the LDM baseline needs its weights and config (CompVis inpainting_big's last.ckpt and config.yaml)")]
     LdmNeedsFiles,
-    #[error("{0}: not an LDM config (cond_stage_key: masked_image); VIDM's config goes with the vidm inpainter")]
-    NotLdmConfig(PathBuf),
+    /// The config or the weights hold another model than the inpainter runs.
+    #[error("{origin} holds the {found} model, but the {inpainter} inpainter runs {wanted}{hint}",
+        found = found.describe(), wanted = wanted.describe(),
+        hint = match found { ModelKind::Ldm => "; use the ldm inpainter for the single-frame baseline", ModelKind::Vidm => "; use the vidm inpainter" })]
+    WrongModel { origin: String, inpainter: &'static str, found: ModelKind, wanted: ModelKind },
     #[error("segmenter: {0}")]
     Segment(#[from] SegmentError),
 }
@@ -88,6 +176,7 @@ impl SettingsError {
                 | SettingsError::WeightsForTemporal
                 | SettingsError::Schedule(_)
                 | SettingsError::LdmNeedsFiles
+                | SettingsError::WrongModel { .. }
                 | SettingsError::Segment(
                     SegmentError::AgentClassRequired { .. } | SegmentError::AgentClassOutOfRange { .. } | SegmentError::ZeroSize
                 )
@@ -95,64 +184,102 @@ impl SettingsError {
     }
 }
 
-impl Default for FactorizerSettings {
-    /// VIDM with the paper's sampling (the bundled model), the temporal baseline at 256.
-    fn default() -> Self {
-        FactorizerSettings {
-            inpainter: InpainterKind::Vidm,
-            weights: None,
-            config: None,
-            adapter: AdapterRequest::default(),
-            precision: Precision::F32,
-            sampling: Sampling::default(),
-            size: 256,
-            segmenter: None,
+impl ModelKind {
+    /// DDIM steps and eta as the model's own scripts run it: VIDM 200 at eta 1 (the paper's),
+    /// LDM 50 at eta 0 (CompVis `scripts/inpaint.py`).
+    pub fn default_sampling(self) -> (usize, f64) {
+        match self {
+            ModelKind::Vidm => (200, 1.0),
+            ModelKind::Ldm => (50, 0.0),
         }
     }
 }
 
 impl FactorizerSettings {
-    /// Loads the weights, opens the adapter and records the model's programs (slow: build once, reuse).
-    pub fn build(&self) -> Result<Factorizer, SettingsError> {
-        let s = &self.sampling;
+    /// The DDIM settings for `model`: the given steps and eta, else the model's own.
+    pub fn sampling(&self, model: ModelKind) -> Sampling {
+        let (steps, eta) = model.default_sampling();
+        Sampling { steps: self.steps.unwrap_or(steps), eta: self.eta.unwrap_or(eta), seed: self.seed, batch: self.batch }
+    }
+
+    /// The clips' frame rate where a clip carries none.
+    pub fn clip_fps(&self) -> f64 {
+        self.fps.unwrap_or(DEFAULT_FPS)
+    }
+
+    /// Every check that needs no file: ranges and combinations.
+    pub fn check(&self) -> Result<(), SettingsError> {
         let flags = crate::limits::Flags {
-            steps: Some(s.steps),
-            eta: Some(s.eta),
-            batch: Some(s.batch),
+            steps: self.steps,
+            eta: self.eta,
+            batch: Some(self.batch),
             size: Some(self.size),
+            fps: self.fps,
+            dilation: Some(self.dilation),
+            dot_radius: Some(self.dot.radius),
             ..Default::default()
         };
         flags.check()?;
-        let inpainter: Box<dyn Inpainter> = match self.inpainter {
-            InpainterKind::Temporal if self.weights.is_some() => return Err(SettingsError::WeightsForTemporal),
-            InpainterKind::Temporal => Box::new(TemporalInpainter::new(&self.adapter, self.size)?),
-            InpainterKind::Vidm => {
-                let (weights, config) = match &self.weights {
-                    Some(w) => (w.clone(), self.config.clone()),
-                    None => {
-                        let example = Example::unpack()?;
-                        (example.weights, self.config.clone().or(Some(example.config)))
-                    }
-                };
-                let cfg = config.map(|c| ModelConfig::from_file(&c)).transpose()?;
-                let options = EngineOptions { adapter: self.adapter.clone(), tap_every_op: false, precision: self.precision };
-                let engine = Engine::from_file(&weights, cfg, &options)?;
-                engine.schedule(s.steps, s.eta).map_err(SettingsError::Schedule)?;
-                Box::new(VidmInpainter::new(engine, s.clone()))
-            }
-            InpainterKind::Ldm => {
-                let (Some(weights), Some(config)) = (&self.weights, &self.config) else { return Err(SettingsError::LdmNeedsFiles) };
-                let cfg = ModelConfig::from_file(config)?;
-                if cfg.kind != ModelKind::Ldm {
-                    return Err(SettingsError::NotLdmConfig(config.clone()));
-                }
-                let options = EngineOptions { adapter: self.adapter.clone(), tap_every_op: false, precision: self.precision };
-                Box::new(LdmInpainter::new(Engine::from_file(weights, Some(cfg), &options)?, s.clone(), self.size)?)
+        match (self.inpainter, &self.weights) {
+            (InpainterKind::Temporal, ModelWeights::File(_)) => Err(SettingsError::WeightsForTemporal),
+            (InpainterKind::Ldm, ModelWeights::Bundled) => Err(SettingsError::LdmNeedsFiles),
+            (InpainterKind::Ldm, _) if self.config.is_none() => Err(SettingsError::LdmNeedsFiles),
+            _ => Ok(()),
+        }
+    }
+
+    /// The weights and config of `model`, opened (not loaded) and checked to hold that model.
+    fn open_model(&self, model: ModelKind) -> Result<(Arc<dyn TensorSource>, ModelConfig), SettingsError> {
+        let (weights, bundled_config) = match &self.weights {
+            ModelWeights::File(w) => (w.clone(), None),
+            ModelWeights::Bundled => {
+                let example = Example::unpack()?;
+                (example.weights, Some(example.config))
             }
         };
-        let factorizer = Factorizer::new(inpainter);
+        let source = open_weights(&weights)?;
+        let cfg = match self.config.as_ref().or(bundled_config.as_ref()) {
+            Some(c) => ModelConfig::from_file(c)?,
+            None => ModelConfig::of_weights(source.as_ref())?,
+        };
+        let inpainter = InpainterKind::NAMES.iter().find(|(_, k)| k.model() == Some(model)).map_or("", |(n, _)| *n);
+        let wrong = |origin: String, found| SettingsError::WrongModel { origin, inpainter, found, wanted: model };
+        if cfg.kind != model {
+            let origin =
+                self.config.as_ref().map_or_else(|| format!("{} (embedded config)", weights.display()), |c| c.display().to_string());
+            return Err(wrong(origin, cfg.kind));
+        }
+        match unet_kind(source.as_ref()) {
+            Some(found) if found != model => Err(wrong(weights.display().to_string(), found)),
+            _ => Ok((source, cfg)),
+        }
+    }
+
+    /// Checks everything, opens one device for the inpainter and the segmenter, loads the weights
+    /// and records the model's programs (slow: build once, reuse).
+    pub fn build(&self) -> Result<Factorizer, SettingsError> {
+        self.check()?;
+        let model = self.inpainter.model().map(|m| self.open_model(m)).transpose()?;
+        let gpu = Gpu::new(&self.adapter)?;
+        let engine = |(source, cfg)| {
+            let options = EngineOptions { adapter: self.adapter.clone(), tap_every_op: false, precision: self.precision };
+            Engine::on(gpu.clone(), source, cfg, &options, &mut |_, _| {})
+        };
+        let inpainter: Box<dyn Inpainter> = match (self.inpainter, model) {
+            (InpainterKind::Vidm, Some(model)) => {
+                let engine = engine(model)?;
+                let sampling = self.sampling(ModelKind::Vidm);
+                engine.schedule(sampling.steps, sampling.eta).map_err(SettingsError::Schedule)?;
+                Box::new(VidmInpainter::new(engine, sampling))
+            }
+            (InpainterKind::Ldm, Some(model)) => Box::new(LdmInpainter::new(engine(model)?, self.sampling(ModelKind::Ldm), self.size)?),
+            _ => Box::new(TemporalInpainter::with_gpu(gpu.clone(), self.size)?),
+        };
+        let mut factorizer = Factorizer::new(inpainter);
+        factorizer.dot = self.dot;
+        factorizer.dilation = self.dilation;
+        factorizer.full_frame = self.full_frame;
         let Some(seg) = &self.segmenter else { return Ok(factorizer) };
-        let gpu = crate::gpu::Gpu::new(&self.adapter).map_err(|e| SettingsError::Segment(e.into()))?;
         Ok(factorizer.with_segmenter(Segmenter::open(gpu, &seg.weights, seg.size, &seg.agent_classes)?))
     }
 }

@@ -35,7 +35,13 @@ impl TemporalInpainter {
     /// and the memory (`limits::Capacity::temporal`), and the batch lowered to what fits.
     pub fn new(adapter: &AdapterRequest, size: usize) -> Result<TemporalInpainter, InpaintError> {
         crate::limits::frame_side(size)?;
-        let mut baseline = TemporalInpainter::on(Gpu::new(adapter)?, size);
+        TemporalInpainter::with_gpu(Gpu::new(adapter)?, size)
+    }
+
+    /// [`Self::new`] on a device already open.
+    pub fn with_gpu(gpu: Arc<Gpu>, size: usize) -> Result<TemporalInpainter, InpaintError> {
+        crate::limits::frame_side(size)?;
+        let mut baseline = TemporalInpainter::on(gpu, size);
         baseline.batch = crate::limits::Capacity::of(&baseline.gpu).temporal(size, baseline.batch)?;
         Ok(baseline)
     }
@@ -65,6 +71,10 @@ impl TemporalInpainter {
 impl Inpainter for TemporalInpainter {
     fn name(&self) -> &'static str {
         "temporal-baseline"
+    }
+
+    fn adapter(&self) -> Option<String> {
+        Some(self.gpu.device.describe())
     }
 
     fn describe(&self) -> String {

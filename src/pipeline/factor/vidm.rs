@@ -67,6 +67,10 @@ impl Inpainter for VidmInpainter {
         "vidm"
     }
 
+    fn adapter(&self) -> Option<String> {
+        Some(self.engine.gpu.device.describe())
+    }
+
     fn describe(&self) -> String {
         let s = &self.sampling;
         format!("VIDM, {} DDIM steps, eta {}, seed {}", s.steps, s.eta, s.seed)

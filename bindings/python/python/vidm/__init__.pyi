@@ -80,7 +80,11 @@ class Factorizer:
         the shorter side).
     adapter: adapter name substring (None: $VIDM_ADAPTER, else the best adapter).
     precision: "f32", or "f16" (needs SHADER_F16).
-    steps, eta, seed: DDIM sampling, as `vidm factor --steps --eta --seed`.
+    steps, eta, seed: DDIM sampling, as `vidm factor --steps --eta --seed`; steps and eta None: the
+        model's own (VIDM 200 steps at eta 1, LDM 50 at eta 0).
+    batch: targets sampled together; size: frame side of the temporal and LDM baselines; dilation,
+        dot_radius, dot_colour, full_frame: as `vidm factor --dilation --dot-radius --dot-colour
+        --full-frame`.
 
     Raises ValueError for a bad setting, VidmError when the weights, config or adapter fail.
     """
@@ -93,11 +97,18 @@ class Factorizer:
         segmenter: Optional[_Path] = None,
         adapter: Optional[str] = None,
         precision: Literal["f32", "f16"] = "f32",
-        steps: int = 200,
-        eta: float = 1.0,
+        steps: Optional[int] = None,
+        eta: Optional[float] = None,
         seed: int = 0,
         agent_class: Union[int, Sequence[int], None] = None,
         seg_size: int = 520,
+        *,
+        batch: int = 4,
+        size: int = 256,
+        dilation: int = 7,
+        dot_radius: int = 5,
+        dot_colour: Sequence[int] = [0, 255, 0],
+        full_frame: bool = False,
     ) -> Factorizer: ...
     @property
     def image_size(self) -> int:
