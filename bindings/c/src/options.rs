@@ -147,3 +147,65 @@ pub unsafe fn build(o: &VidmOptions) -> Result<(Factorizer, f64), Fault> {
     })?;
     Ok((factorizer, settings.clip_fps()))
 }
+
+#[cfg(test)]
+mod tests {
+    //! The C ABI's half of the front-end parity (issue 21): `vidm_options_default()` is the
+    //! library's settings, and every field reaches its setting.
+    use super::*;
+    use std::ffi::CString;
+    use vidm::model::config::ModelKind;
+    use vidm::pipeline::factor::settings::DEFAULT_FPS;
+
+    #[test]
+    fn defaults_are_the_librarys() {
+        let o = vidm_options_default();
+        let s = unsafe { settings(&o) }.unwrap();
+        assert_eq!(s, FactorizerSettings { adapter: s.adapter.clone(), fps: Some(DEFAULT_FPS), ..FactorizerSettings::default() });
+        let (ldm, config) = (CString::new("ldm").unwrap(), CString::new("c.yaml").unwrap());
+        let o = VidmOptions { inpainter: ldm.as_ptr(), weights: config.as_ptr(), config: config.as_ptr(), ..o };
+        let sampling = unsafe { settings(&o) }.unwrap().sampling(ModelKind::Ldm);
+        assert_eq!((sampling.steps, sampling.eta), (50, 0.0), "CompVis's inpaint.py: 50 steps, eta 0");
+    }
+
+    #[test]
+    fn every_field_reaches_its_setting() {
+        let (weights, seg) = (CString::new("w").unwrap(), CString::new("s.pth").unwrap());
+        let classes = [2u32, 3];
+        let o = VidmOptions {
+            weights: weights.as_ptr(),
+            steps: 9,
+            eta: 0.5,
+            seed: 3,
+            batch: 2,
+            fps: 50.0,
+            size: 64,
+            dilation: 3,
+            dot_radius: 2,
+            dot_colour: [1, 2, 3],
+            full_frame: 1,
+            segmenter: seg.as_ptr(),
+            seg_size: 100,
+            agent_classes: classes.as_ptr(),
+            agent_class_count: 2,
+            ..vidm_options_default()
+        };
+        let s = unsafe { settings(&o) }.unwrap();
+        let expected = FactorizerSettings {
+            weights: ModelWeights::File("w".into()),
+            steps: Some(9),
+            eta: Some(0.5),
+            seed: 3,
+            batch: 2,
+            fps: Some(50.0),
+            size: 64,
+            dilation: 3,
+            dot: DotStyle { radius: 2, colour: [1, 2, 3] },
+            full_frame: true,
+            segmenter: Some(SegmenterSettings { weights: "s.pth".into(), size: 100, agent_classes: vec![2, 3] }),
+            adapter: s.adapter.clone(),
+            ..FactorizerSettings::default()
+        };
+        assert_eq!(s, expected);
+    }
+}
