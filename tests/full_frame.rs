@@ -218,3 +218,52 @@ fn factor_full_frame_writes_outputs_at_the_frames_size() {
     let (ok, log) = vidm(&[&args[..], &["--frames", s(&frames), "--masks", s(&masks), "--out", s(&out)]].concat());
     assert!(!ok && log.contains("frame_0003.png: 36x36, but the clip's first frame is 64x36"), "{log}");
 }
+
+// --- issue 20 ---
+
+/// `frames` of `width` x `height` with a square agent mask each, saved as `f<i>.png` in raw/ and masks/.
+fn save_clip(dir: &std::path::Path, frames: usize, width: usize, height: usize) -> (Vec<Rgb8>, Vec<Rgb8>) {
+    let (mut raws, mut masks) = (Vec::new(), Vec::new());
+    for i in 0..frames {
+        let raw = Rgb8 { width, height, data: (0..width * height * 3).map(|p| (p * 7 + i * 13) as u8).collect() };
+        let side = height.min(width) / 2;
+        let data = (0..width * height).flat_map(|p| [if p % width < side && p / width < side { 255 } else { 0 }; 3]).collect();
+        let mask = Rgb8 { width, height, data };
+        save_png(&dir.join("raw").join(format!("f{i}.png")), &raw).unwrap();
+        save_png(&dir.join("masks").join(format!("f{i}.png")), &mask).unwrap();
+        raws.push(raw);
+        masks.push(mask);
+    }
+    (raws, masks)
+}
+
+#[test]
+fn a_frame_needing_too_many_windows_is_refused_before_any_work() {
+    let dir = temp_dir("full-frame-strip");
+    let (raws, masks) = save_clip(&dir, 4, 2000, 8);
+    let out = dir.join("out");
+    let args = ["factor", "--full-frame", "--inpainter", "temporal", "--size", "16", "--fps", "5"];
+    let (ok, log) = vidm(&[&args[..], &["--frames", s(&dir.join("raw")), "--masks", s(&dir.join("masks")), "--out", s(&out)]].concat());
+    assert!(!ok && log.contains("f0.png") && log.contains("2000x8") && log.contains("250 windows") && log.contains("at most 8"), "{log}");
+    assert!(!out.exists(), "{log}");
+
+    // The library's whole-frame path: the same bound, the frame named; 8:1 is still taken.
+    let (factorizer, calls) = counting(temporal(16), true);
+    let names: Vec<String> = (0..4).map(|i| format!("f{i}")).collect();
+    let e = factorizer.clip_from_images(names.clone(), &raws, &masks).err().expect("a 2000x8 frame is refused").to_string();
+    assert!(e.contains("f0") && e.contains("2000x8") && e.contains("at most 8"), "{e}");
+    let eight = |i: usize| Rgb8 { width: 64, height: 8, data: vec![i as u8; 64 * 8 * 3] };
+    let clip = factorizer.clip_from_images(names, &(0..4).map(eight).collect::<Vec<_>>(), &(0..4).map(eight).collect::<Vec<_>>());
+    assert_eq!(clip.map(|c| c.full[0].plan.len()).map_err(|e| e.to_string()), Ok(8));
+    assert!(calls.lock().unwrap().is_empty());
+}
+
+#[test]
+fn factor_full_frame_reports_the_clips_frames() {
+    let dir = temp_dir("full-frame-count");
+    save_clip(&dir, 4, 48, 32);
+    let args = ["factor", "--full-frame", "--inpainter", "temporal", "--size", "16", "--fps", "5"];
+    let out = dir.join("out");
+    let (ok, log) = vidm(&[&args[..], &["--frames", s(&dir.join("raw")), "--masks", s(&dir.join("masks")), "--out", s(&out)]].concat());
+    assert!(ok && log.contains("4 frames: one sample") && log.contains("4 frames in") && !log.contains("inf ms"), "{log}");
+}

@@ -245,3 +245,133 @@ fn cli_factor_video_and_batch_of_videos_and_folders() {
         serde_json::from_str(&std::fs::read_to_string(batch_out.join("batch-shard-0-of-1.json")).unwrap()).unwrap();
     assert_eq!((summary["throughput"]["clips"].as_u64(), summary["throughput"]["frames"].as_u64()), (Some(2), Some(20)));
 }
+
+// --- issue 20 ---
+
+/// Runs the `vidm` binary in `dir` (so paths may be given relative, as a user types them).
+fn vidm_in(dir: &Path, args: &[&str]) -> (bool, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vidm")).current_dir(dir).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
+}
+
+/// `frames` as a video at `path`.
+fn write_video(path: &Path, frames: &[(usize, Rgb8)], fps: f64) {
+    let mut writer = VideoWriter::create(path, frames[0].1.width, frames[0].1.height, fps).unwrap();
+    frames.iter().for_each(|(_, f)| writer.write(f).unwrap());
+    writer.finish().unwrap();
+}
+
+/// A local TCP port that counts the connections made to it (each closed at once).
+fn counting_listener() -> (u16, std::sync::Arc<std::sync::atomic::AtomicUsize>) {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let accepted = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let count = accepted.clone();
+    std::thread::spawn(move || {
+        for stream in listener.incoming() {
+            count.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            drop(stream);
+        }
+    });
+    (port, accepted)
+}
+
+#[test]
+fn paths_reach_ffmpeg_as_local_files_only() {
+    if !have_ffmpeg() {
+        return;
+    }
+    let dir = temp_dir("video-paths");
+    let (raw, masks, synth) = write_clip(&dir, 6);
+    let base = ["--inpainter", "temporal", "--size", "32"];
+    let factor = |video: &str, masks: &str, out: &str, extra: &[&str]| {
+        vidm_in(&dir, &[&["factor", "--video", video, "--masks", masks, "--out", out], extra, &base[..]].concat())
+    };
+
+    // `concat:raw.mp4` is a local file of 6 frames (with its 6 masks), not the protocol reading raw.mp4's 10.
+    let all = VideoRange::default();
+    let (_, frames) = read_all(&raw, &all, false).unwrap();
+    let (_, mask_frames) = read_all(&masks, &all, true).unwrap();
+    write_video(&dir.join("concat:raw.mp4"), &frames[..6], synth.fps);
+    write_video(&dir.join("concat:masks.mp4"), &mask_frames[..6], synth.fps);
+    let (ok, log) = factor("concat:raw.mp4", "concat:masks.mp4", "out-concat", &[]);
+    assert!(ok && log.contains("concat:raw.mp4: 6 frames at"), "{log}");
+    let (ok, log) = factor("concat:gone.mp4", "masks.mp4", "out-gone", &[]);
+    assert!(!ok && log.contains("concat:gone.mp4: cannot read: No such file"), "{log}");
+
+    // A colon in a real file's name, and a file named like an option.
+    std::fs::copy(&raw, dir.join("a:b.mp4")).unwrap();
+    std::fs::copy(&raw, dir.join("-y.mp4")).unwrap();
+    let (ok, log) = factor("a:b.mp4", "masks.mp4", "out-colon", &[]);
+    assert!(ok && log.contains("a:b.mp4: 10 frames at"), "{log}");
+    // An output folder named like an option: the videos are written there, not read as flags.
+    let (ok, log) = vidm_in(&dir, &[&["factor", "--video=-y.mp4", "--masks", "masks.mp4", "--out=-v20", "--out-video"], &base[..]].concat());
+    assert!(ok && log.contains("-y.mp4: 10 frames at"), "{log}");
+    for video in ["env.mp4", "grid.mp4"] {
+        let (_, decoded) = read_all(&dir.join("-v20").join(video), &all, false).unwrap();
+        assert_eq!(decoded.len(), FRAMES, "{video}");
+    }
+
+    // `http://127.0.0.1:<port>/x.mp4` where a folder `http:` holds that path: the local file, and
+    // no connection to the port, from the command line or a manifest line.
+    let (port, accepted) = counting_listener();
+    let url = format!("http://127.0.0.1:{port}/x.mp4");
+    std::fs::create_dir_all(dir.join(format!("http:/127.0.0.1:{port}"))).unwrap();
+    std::fs::copy(&raw, dir.join(format!("http:/127.0.0.1:{port}/x.mp4"))).unwrap();
+    let (ok, log) = factor(&url, "masks.mp4", "out-http", &[]);
+    assert!(ok && log.contains("x.mp4: 10 frames at"), "{log}");
+    let gone = format!("http://127.0.0.1:{port}/gone.mp4");
+    let (ok, log) = factor(&gone, "masks.mp4", "out-http-gone", &[]);
+    assert!(!ok && log.contains(&format!("{gone}: cannot read: No such file")), "{log}");
+    std::fs::write(dir.join("clips.txt"), format!("{url} masks.mp4 web\n{gone} masks.mp4 gone\n")).unwrap();
+    let (ok, log) = vidm_in(&dir, &[&["batch", "--manifest", "clips.txt", "--out", "batch"], &base[..]].concat());
+    assert!(!ok && log.contains("1 done, 0 skipped (already finished), 1 failed") && log.contains("gone.mp4: cannot read"), "{log}");
+    assert_eq!(accepted.load(std::sync::atomic::Ordering::SeqCst), 0, "ffmpeg connected to the port");
+}
+
+#[test]
+fn flags_the_run_would_ignore_are_refused_before_any_work() {
+    if !have_ffmpeg() {
+        return;
+    }
+    let dir = temp_dir("video-ignored-flags");
+    let (raw, masks, _) = write_clip(&dir, 7);
+    let all = VideoRange::default();
+    for (video, sub, grey) in [(&raw, "raw", false), (&masks, "masks", true)] {
+        for (i, frame) in read_all(video, &all, grey).unwrap().1 {
+            vidm::pipeline::output::save_png(&dir.join("pngs").join(sub).join(format!("{i:04}.png")), &frame).unwrap();
+        }
+    }
+    let base = ["--inpainter", "temporal", "--size", "32"];
+    let run = |args: &[&str]| vidm_in(&dir, &[args, &base[..]].concat());
+
+    // --out-video of a frame folder: refused, nothing written.
+    let (ok, log) = run(&["factor", "--frames", "pngs/raw", "--masks", "pngs/masks", "--out", "out-frames", "--out-video"]);
+    assert!(!ok && log.contains("--out-video") && log.contains("take --video"), "{log}");
+    assert!(!dir.join("out-frames").exists(), "{log}");
+
+    // --full-frame of a video: refused naming both flags and what to do, nothing written.
+    let (ok, log) = run(&["factor", "--video", "raw.mp4", "--masks", "masks.mp4", "--out", "out-full", "--full-frame"]);
+    assert!(!ok && log.contains("--full-frame") && log.contains("--video") && log.contains("extract"), "{log}");
+    assert!(!dir.join("out-full").exists(), "{log}");
+
+    // batch --full-frame: a video line, or a video-only flag, refused before the first clip.
+    std::fs::write(dir.join("clips.txt"), "pngs/raw pngs/masks folder\nraw.mp4 masks.mp4 video\n").unwrap();
+    let (ok, log) = run(&["batch", "--manifest", "clips.txt", "--out", "batch", "--full-frame"]);
+    assert!(!ok && log.contains("clips.txt:2") && log.contains("--full-frame") && log.contains("extract"), "{log}");
+    assert!(!dir.join("batch").join("folder").exists(), "{log}");
+    std::fs::write(dir.join("folders.txt"), "pngs/raw pngs/masks folder\n").unwrap();
+    let (ok, log) = run(&["batch", "--manifest", "folders.txt", "--out", "batch", "--full-frame", "--out-video"]);
+    assert!(!ok && log.contains("--out-video") && log.contains("--full-frame"), "{log}");
+    assert!(!dir.join("batch").join("folder").exists(), "{log}");
+    let (ok, log) = run(&["batch", "--manifest", "folders.txt", "--out", "batch", "--full-frame"]);
+    assert!(ok && log.contains("1 done"), "{log}");
+
+    // The library's pipeline streams cropped frames: a whole-frame factorizer is refused by name.
+    let mut factorizer = factorizer();
+    factorizer.full_frame = true;
+    let opts = options(&factorizer, all, false);
+    let e = run_one(&mut factorizer, ClipInput { frames: raw, masks: Some(masks) }, &dir.join("out-lib"), &opts).unwrap_err();
+    assert!(e.contains("--full-frame") && e.contains("raw.mp4"), "{e}");
+    assert!(!dir.join("out-lib").join("points.csv").exists());
+}
