@@ -22,6 +22,12 @@ pub const MAX_BATCH: usize = 1024;
 pub const MAX_FPS: f64 = 10_000.0;
 /// `--frames` of the synthetic demo clip.
 pub const MAX_DEMO_FRAMES: usize = 10_000;
+/// `--full-frame`: windows per frame. A window is a square of the frame's shorter side, each
+/// inpainted as its own sample, so the work grows with ceil(long side / short side): 2 windows for
+/// 16:9, 3 for 21:9, 4 for a 32:9 panorama. 8 (up to 8:1) takes any camera's frame; a strip such as
+/// 2000x8 would need 250 windows of 8 px squares magnified to the model's size, minutes of work on
+/// nothing the model can inpaint.
+pub const MAX_FULL_FRAME_WINDOWS: usize = 8;
 /// Bytes of host memory per pixel of each frame a clip holds: the decoded RGB and mask, their
 /// pre-processed (cropped, resized, dilated) copies and the outputs written from them.
 pub const HOST_BYTES_PER_FRAME_PIXEL: u64 = 32;
@@ -112,6 +118,20 @@ pub fn demo_frames(value: usize, per_sample: usize) -> Result<usize, LimitError>
         return Ok(value);
     }
     Err(out_of_range("--frames", value, format!("in {per_sample}..={MAX_DEMO_FRAMES}"), "the model takes samples of 4 frames"))
+}
+
+/// The windows a `width` x `height` frame needs under `--full-frame`, at most [`MAX_FULL_FRAME_WINDOWS`].
+pub fn full_frame_windows(width: usize, height: usize) -> Result<usize, LimitError> {
+    let windows = width.max(height).div_ceil(width.min(height).max(1));
+    if windows <= MAX_FULL_FRAME_WINDOWS {
+        return Ok(windows);
+    }
+    Err(out_of_range(
+        "--full-frame",
+        format!("{width}x{height} ({windows} windows)"),
+        format!("at most {MAX_FULL_FRAME_WINDOWS} windows per frame (the long side at most {MAX_FULL_FRAME_WINDOWS} times the short)"),
+        "each window, a square of the short side, is inpainted on its own: 2 for 16:9, 4 for a 32:9 panorama",
+    ))
 }
 
 /// What a run may allocate: the adapter's largest storage binding (every tensor is bound whole) and

@@ -11,10 +11,10 @@ use std::process::ExitCode;
 use vidm::gpu::{AdapterRequest, Device};
 use vidm::model::ModelConfig;
 use vidm::pipeline::demo::synth::SynthOptions;
-use vidm::pipeline::factor::batch::{read_frames_manifest, read_manifest, run_batch, ClipOutcome, Shard};
+use vidm::pipeline::factor::batch::{check_whole_frames, read_frames_manifest, read_manifest, run_batch, ClipOutcome, Shard};
 use vidm::pipeline::factor::pipeline::{run_pipeline, ClipJob};
 use vidm::pipeline::factor::source::ClipInput;
-use vidm::pipeline::factor::{context_gap, Factorizer};
+use vidm::pipeline::factor::{context_gap, FactorError, Factorizer};
 use vidm::pipeline::segment::{segment_folder, Segmenter};
 
 fn inpaint(args: InpaintArgs) -> Result<(), Failure> {
@@ -113,7 +113,7 @@ fn factor(
         Some(masks) => factorizer.load_clip(frames, &masks)?,
         None => factorizer.load_frames(frames)?,
     };
-    let n = clip.frames.len();
+    let n = clip.len();
     if factorizer.frames_per_sample() == 1 {
         eprintln!("{n} frames, each inpainted on its own (no context)");
     } else if n == factorizer.frames_per_sample() {
@@ -185,6 +185,9 @@ fn batch(
     // With a segmenter the lines name frames alone.
     let entries = if segmenter.segmenter.is_some() { read_frames_manifest(manifest)? } else { read_manifest(manifest)? };
     let mine = shard.select(&entries);
+    if args.full_frame() {
+        check_whole_frames(manifest, &mine, &video.range(), video.out_video)?;
+    }
     eprintln!("shard {shard}: {} of the manifest's {} clips", mine.len(), entries.len());
     let segmenter = segmenter.open(args.adapter())?;
     let mut factorizer = factorizer(args, false)?;
@@ -289,6 +292,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Demo { out, frames, scene_seed, segmenter, inpainter } => demo(&out, frames, scene_seed, &segmenter, &inpainter),
         Command::Factor { frames, video_file, masks, segmenter, out, video, inpainter } => match (frames, video_file) {
+            (None, Some(file)) if inpainter.full_frame() => Err(FactorError::WholeFramesFromFolders(file.display().to_string()).into()),
             (None, Some(file)) => factor_video(&file, masks, &segmenter, &out, &video, &inpainter),
             (Some(_), _) if video.video_only_flags() => Err("--start, --end, --every and --out-video take --video".into()),
             (Some(frames), _) => factor(&frames, masks, &segmenter, &out, video.folder_fps(), &inpainter),

@@ -166,7 +166,7 @@ impl VideoArgs {
 
     /// Whether a flag that only a video takes is given.
     pub fn video_only_flags(&self) -> bool {
-        self.range() != VideoRange::default()
+        self.range() != VideoRange::default() || self.out_video
     }
 
     pub fn pipeline(&self, factorizer: &Factorizer) -> PipelineOptions {
@@ -273,6 +273,11 @@ impl InpainterArgs {
     /// The DDIM settings, with the model's defaults where --steps / --eta are not given.
     fn sampling(&self, steps: usize, eta: f64) -> Sampling {
         Sampling { steps: self.steps.unwrap_or(steps), eta: self.eta.unwrap_or(eta), seed: self.seed, batch: self.batch }
+    }
+
+    /// `--full-frame`: whole frames, read clip by clip from frame folders.
+    pub fn full_frame(&self) -> bool {
+        self.full_frame
     }
 
     /// `--adapter` (the segmenter runs on the same one).

@@ -18,6 +18,9 @@ pub enum ClipError {
     Image(#[from] PreprocessError),
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
+    /// A bound a frame's own size breaks (the windows `--full-frame` needs of it).
+    #[error("{}: {source}", frame.display())]
+    FrameLimit { frame: PathBuf, source: crate::limits::LimitError },
     #[error("{} and {} differ in size ({}x{} vs {}x{})", frame.display(), mask.display(), fw, fh, mw, mh)]
     SizeMismatch { frame: PathBuf, mask: PathBuf, fw: usize, fh: usize, mw: usize, mh: usize },
     /// Full-frame windows pair up across a sample's frames only when the frames share a size.
@@ -170,7 +173,9 @@ impl Clip {
                         }
                         Some(_) => {}
                     }
-                    clip.full.push(FullFrame::prepare(&rgb, &mask, size, dilation));
+                    let full = FullFrame::prepare(&rgb, &mask, size, dilation)
+                        .map_err(|source| ClipError::FrameLimit { frame: f.clone(), source })?;
+                    clip.full.push(full);
                 }
             }
         }

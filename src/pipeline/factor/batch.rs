@@ -18,6 +18,7 @@ use crate::pipeline::factor::pipeline::{run_pipeline, ClipJob, PipelineOptions, 
 use crate::pipeline::factor::source::ClipInput;
 use crate::pipeline::factor::{FactorError, Factorizer};
 use crate::pipeline::output::{write_atomically, WriteError};
+use crate::pipeline::video::VideoRange;
 use serde::Serialize;
 use std::path::{Component, Path, PathBuf};
 use std::str::FromStr;
@@ -309,6 +310,32 @@ fn run_whole_frames(
     throughput
 }
 
+/// Whole frames take no option of streamed videos: a video range or videos written.
+fn whole_frame_options(range: &VideoRange, out_video: bool) -> Result<(), FactorError> {
+    if out_video || *range != VideoRange::default() {
+        return Err(FactorError::WholeFrameVideoOptions);
+    }
+    Ok(())
+}
+
+/// A clip whole frames can be read from: a frame folder.
+fn whole_frame_input(entry: &ManifestEntry) -> Result<(), FactorError> {
+    if !entry.frames.is_dir() {
+        return Err(FactorError::WholeFramesFromFolders(entry.frames.display().to_string()));
+    }
+    Ok(())
+}
+
+/// What [`run_batch`] with a whole-frame factorizer (`--full-frame`) refuses clip by clip, checked
+/// before any clip runs: the video options, and a video line (named `manifest:line`).
+pub fn check_whole_frames(manifest: &Path, entries: &[ManifestEntry], range: &VideoRange, out_video: bool) -> Result<(), FactorError> {
+    whole_frame_options(range, out_video)?;
+    entries.iter().try_for_each(|e| {
+        whole_frame_input(e)
+            .map_err(|source| FactorError::Frame { name: format!("{}:{}", manifest.display(), e.line), source: Box::new(source) })
+    })
+}
+
 fn whole_frame_clip(
     factorizer: &mut Factorizer,
     entry: &ManifestEntry,
@@ -316,9 +343,8 @@ fn whole_frame_clip(
     opts: &PipelineOptions,
     times: &mut StageTimes,
 ) -> Result<ClipOutcome, FactorError> {
-    if !entry.frames.is_dir() {
-        return Err(FactorError::WholeFramesFromFolders(entry.frames.display().to_string()));
-    }
+    whole_frame_options(&opts.read.range, opts.out_video)?;
+    whole_frame_input(entry)?;
     let stage = Instant::now();
     let clip = match &entry.masks {
         Some(masks) => factorizer.load_clip(&entry.frames, masks)?,

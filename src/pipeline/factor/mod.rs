@@ -146,8 +146,15 @@ pub enum FactorError {
     FrameSizes { frame: usize, width: usize, height: usize, first: usize, first_width: usize, first_height: usize },
     #[error("a stream takes the centre crop of each frame; full-frame mode is for clips (factorize_clip, vidm factor --full-frame)")]
     StreamFullFrame,
-    #[error("{0}: whole frames (--full-frame) are read from frame folders, not videos")]
+    #[error(
+        "{0}: whole frames (--full-frame) are read from frame folders, not videos (--video, a manifest's video line); \
+         extract the frames to a folder (ffmpeg -i VIDEO DIR/%06d.png) and give that folder"
+    )]
     WholeFramesFromFolders(String),
+    #[error("{0}: the pipeline streams each frame's centre crop; whole frames (--full-frame) are factorized clip by clip (factorize_clip, run_batch)")]
+    PipelineFullFrame(String),
+    #[error("--out-video, --start, --end and --every are for streamed videos; whole frames (--full-frame) are read from frame folders and written as PNGs")]
+    WholeFrameVideoOptions,
     #[error(transparent)]
     Video(Box<crate::pipeline::video::VideoError>),
     #[error("{0}: no masks given; give a mask folder or masks video, or a segmenter")]
@@ -269,7 +276,7 @@ impl Factorizer {
     /// A frame and its mask whole, with their windows for the inpainter; they must share a size.
     fn prepare_full(&self, rgb: &Rgb8, mask: &Rgb8) -> Result<FullFrame, FactorError> {
         self.check_pair(rgb, mask)?;
-        Ok(FullFrame::prepare(rgb, mask, self.inpainter.image_size(), self.dilation))
+        Ok(FullFrame::prepare(rgb, mask, self.inpainter.image_size(), self.dilation)?)
     }
 
     fn check_pair(&self, rgb: &Rgb8, mask: &Rgb8) -> Result<(), FactorError> {

@@ -252,7 +252,8 @@ struct Current {
     failed: bool,
 }
 
-/// Factorizes `jobs` in order through the pipeline; the factorizer's segmenter, if it has one,
+/// Factorizes `jobs` in order through the pipeline (cropped frames: a whole-frame factorizer's
+/// clips fail by name, unread); the factorizer's segmenter, if it has one,
 /// makes the masks of clips given none (on the decode thread, its time in the report's segment
 /// stage). `on_frames(total)` after each inpainter call, `on_clip(job, outcome)` as each clip is
 /// written or fails (a failure is its message, naming the file).
@@ -263,6 +264,12 @@ pub fn run_pipeline(
     on_frames: &mut dyn FnMut(usize),
     on_clip: &mut dyn FnMut(usize, &Result<ClipDone, String>),
 ) -> Throughput {
+    if factorizer.full_frame {
+        for (job, clip) in jobs.iter().enumerate() {
+            on_clip(job, &Err(FactorError::PipelineFullFrame(clip.input.frames.display().to_string()).to_string()));
+        }
+        return Throughput::default();
+    }
     let started = Instant::now();
     let mut segmenter = factorizer.segmenter.take();
     let mut segmented = (0, Duration::ZERO);

@@ -18,6 +18,7 @@
 use super::mask::MASK_THRESHOLD;
 use super::resize::resize_inter_area;
 use super::PreparedFrame;
+use crate::limits::LimitError;
 use crate::pipeline::image::{Mask, Rgb8, CHANNELS};
 
 /// A square window: its top-left corner in the frame; its side is the plan's.
@@ -200,14 +201,16 @@ pub struct FullFrame {
 
 impl FullFrame {
     /// `rgb` and its `mask` (same size, checked by the caller) for an inpainter of `size` with the
-    /// crop's `dilation`.
+    /// crop's `dilation`; a frame needing more windows than [`crate::limits::MAX_FULL_FRAME_WINDOWS`]
+    /// is refused before any is made.
     ///
     /// # Panics
     /// If the images are empty, differ in size or their data does not match their size.
-    pub fn prepare(rgb: &Rgb8, mask: &Rgb8, size: usize, dilation: usize) -> FullFrame {
+    pub fn prepare(rgb: &Rgb8, mask: &Rgb8, size: usize, dilation: usize) -> Result<FullFrame, LimitError> {
         rgb.assert_consistent();
         mask.assert_consistent();
         assert_eq!((rgb.width, rgb.height), (mask.width, mask.height), "a frame and its mask differ in size");
+        crate::limits::full_frame_windows(rgb.width, rgb.height)?;
         let plan = WindowPlan::new(rgb.width, rgb.height);
         let binary = Mask {
             width: mask.width,
@@ -226,7 +229,7 @@ impl FullFrame {
                 }
             })
             .collect();
-        FullFrame { raw: rgb.clone(), mask: m, plan, windows }
+        Ok(FullFrame { raw: rgb.clone(), mask: m, plan, windows })
     }
 
     /// The windows holding any pixel of M_agent: those to inpaint.
@@ -364,7 +367,7 @@ mod tests {
     #[test]
     fn a_square_frame_at_the_models_size_is_prepared_as_the_crop() {
         let (rgb, mask) = (pattern(24, 24, 5), sparse_mask(24, 24, 6));
-        let full = FullFrame::prepare(&rgb, &mask, 24, 7);
+        let full = FullFrame::prepare(&rgb, &mask, 24, 7).unwrap();
         let crop = prepare_frame(&rgb, &mask, 24, 7);
         assert_eq!(full.windows, std::slice::from_ref(&crop));
         assert_eq!(full.mask, Mask::from_image(&crop.mask));
@@ -374,7 +377,7 @@ mod tests {
     fn paste_keeps_every_pixel_outside_the_mask_and_blends_inside() {
         for (w, h, size) in [(41, 23, 16), (23, 41, 32), (30, 30, 8)] {
             let (rgb, mask) = (pattern(w, h, 1), sparse_mask(w, h, 2));
-            let full = FullFrame::prepare(&rgb, &mask, size, 3);
+            let full = FullFrame::prepare(&rgb, &mask, size, 3).unwrap();
             let agents = full.agent_windows();
             assert!(!agents.is_empty() && full.mask.count() > 0, "{w}x{h}");
             // Windows that all give one colour paste that colour; any outputs leave the rest alone.

@@ -3,7 +3,7 @@
 //! about one frame is in flight however long the video. Any error FFmpeg logs while decoding
 //! (a truncated file's "partial file", a corrupt packet) fails the read: no frame is made up.
 
-use super::{log_text, summarise, VideoError};
+use super::{ffmpeg_file, log_text, summarise, VideoError};
 use crate::pipeline::image::{Rgb8, CHANNELS};
 use ffmpeg_sidecar::child::FfmpegChild;
 use ffmpeg_sidecar::command::FfmpegCommand;
@@ -101,7 +101,9 @@ impl VideoReader {
     /// so a file with no decodable video fails here.
     pub fn open(path: &Path, range: &VideoRange, grey: bool) -> Result<VideoReader, VideoError> {
         range.check()?;
+        // A missing or unreadable file is named here, before FFmpeg runs.
         std::fs::File::open(path).map_err(|source| VideoError::Open { path: path.to_path_buf(), source })?;
+        let input = ffmpeg_file(path)?;
         let mut command = FfmpegCommand::new();
         command.hide_banner().arg("-nostdin");
         // Both as input options: the frames with start <= time < end, timed as the file times them.
@@ -111,7 +113,8 @@ impl VideoReader {
         if let Some(end) = range.end {
             command.args(["-to", &end.to_string()]);
         }
-        command.input(path);
+        // Only the file protocol: a container naming other resources (a playlist's URLs) opens none.
+        command.args(["-protocol_whitelist", "file"]).input(input);
         command.args(["-map", "0:v:0", "-f", "rawvideo", "-pix_fmt", if grey { "gray" } else { "rgb24" }, "-"]);
         let mut child = command.spawn().map_err(|source| VideoError::NoFfmpeg { path: path.to_path_buf(), source })?;
         let events = child.iter().map_err(|e| VideoError::Unreadable { path: path.to_path_buf(), message: e.to_string() })?;

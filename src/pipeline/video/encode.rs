@@ -2,7 +2,7 @@
 //! index at the front so players start at once), written to a temporary name and renamed when the
 //! last frame is in, so a failed or interrupted run leaves no half-written video.
 
-use super::{log_text, summarise, VideoError};
+use super::{ffmpeg_file, log_text, summarise, VideoError};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::output::PendingFile;
 use ffmpeg_sidecar::child::FfmpegChild;
@@ -30,6 +30,7 @@ impl VideoWriter {
     /// row or column: yuv420p needs even ones).
     pub fn create(path: &Path, width: usize, height: usize, fps: f64) -> Result<VideoWriter, VideoError> {
         let file = PendingFile::begin(path)?;
+        let output = ffmpeg_file(file.temporary())?;
         let mut command = FfmpegCommand::new();
         command
             .hide_banner()
@@ -38,7 +39,7 @@ impl VideoWriter {
             .input("-")
             .args(["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264", "-preset", "fast", "-crf", "18", "-pix_fmt", "yuv420p"])
             .args(["-movflags", "+faststart", "-f", "mp4", "-y"])
-            .output(file.temporary());
+            .output(output);
         let file = Some(file);
         let mut child = command.spawn().map_err(|source| VideoError::NoFfmpeg { path: path.to_path_buf(), source })?;
         let stdin = child.take_stdin();

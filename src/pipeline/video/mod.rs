@@ -9,7 +9,8 @@ pub mod encode;
 pub use decode::{VideoInfo, VideoRange, VideoReader};
 pub use encode::VideoWriter;
 
-use std::path::PathBuf;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
 
 /// File extensions taken as video when a path's kind must be told from its name.
 pub const VIDEO_EXTENSIONS: &[&str] = &["mp4", "m4v", "mov", "mkv", "webm", "avi", "mpg", "mpeg", "ts", "mts"];
@@ -39,6 +40,17 @@ pub enum VideoError {
     Range(String),
     #[error(transparent)]
     Write(#[from] crate::pipeline::output::WriteError),
+}
+
+/// `path` as an argument of FFmpeg, for every file it reads or writes: absolute and behind the
+/// `file:` protocol, so nothing in a file's name is taken as an option (`-y.mp4`, `-v20/env.mp4`),
+/// a protocol (`concat:a.mp4`, `http://host/x.mp4` beside a folder `http:`) or a device, and a colon
+/// in a name (`a:b.mp4`) is the name's.
+fn ffmpeg_file(path: &Path) -> Result<OsString, VideoError> {
+    let absolute = std::path::absolute(path).map_err(|source| VideoError::Open { path: path.to_path_buf(), source })?;
+    let mut arg = OsString::from("file:");
+    arg.push(absolute);
+    Ok(arg)
 }
 
 /// The text of an FFmpeg log line without its `[demuxer @ 0x..]` and `[error]` prefixes.
