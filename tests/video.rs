@@ -305,7 +305,8 @@ fn paths_reach_ffmpeg_as_local_files_only() {
     let (ok, log) = factor("a:b.mp4", "masks.mp4", "out-colon", &[]);
     assert!(ok && log.contains("a:b.mp4: 10 frames at"), "{log}");
     // An output folder named like an option: the videos are written there, not read as flags.
-    let (ok, log) = vidm_in(&dir, &[&["factor", "--video=-y.mp4", "--masks", "masks.mp4", "--out=-v20", "--out-video"], &base[..]].concat());
+    let (ok, log) =
+        vidm_in(&dir, &[&["factor", "--video=-y.mp4", "--masks", "masks.mp4", "--out=-v20", "--out-video"], &base[..]].concat());
     assert!(ok && log.contains("-y.mp4: 10 frames at"), "{log}");
     for video in ["env.mp4", "grid.mp4"] {
         let (_, decoded) = read_all(&dir.join("-v20").join(video), &all, false).unwrap();
