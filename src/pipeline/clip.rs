@@ -20,7 +20,7 @@ pub enum ClipError {
     Limit(#[from] crate::limits::LimitError),
     /// A bound a frame's own size breaks (the windows `--full-frame` needs of it).
     #[error("{}: {source}", frame.display())]
-    FrameLimit { frame: PathBuf, source: crate::limits::LimitError },
+    FrameLimit { frame: PathBuf, source: Box<crate::limits::LimitError> },
     #[error("{} and {} differ in size ({}x{} vs {}x{})", frame.display(), mask.display(), fw, fh, mw, mh)]
     SizeMismatch { frame: PathBuf, mask: PathBuf, fw: usize, fh: usize, mw: usize, mh: usize },
     /// Full-frame windows pair up across a sample's frames only when the frames share a size.
@@ -174,7 +174,7 @@ impl Clip {
                         Some(_) => {}
                     }
                     let full = FullFrame::prepare(&rgb, &mask, size, dilation)
-                        .map_err(|source| ClipError::FrameLimit { frame: f.clone(), source })?;
+                        .map_err(|source| ClipError::FrameLimit { frame: f.clone(), source: Box::new(source) })?;
                     clip.full.push(full);
                 }
             }
