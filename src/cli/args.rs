@@ -168,7 +168,7 @@ impl VideoArgs {
 
     /// Whether a flag that only a video takes is given.
     pub fn video_only_flags(&self) -> bool {
-        self.range() != VideoRange::default()
+        self.range() != VideoRange::default() || self.out_video
     }
 
     pub fn pipeline(&self, factorizer: &Factorizer) -> PipelineOptions {
@@ -277,6 +277,11 @@ fn worded(e: SettingsError) -> Failure {
 }
 
 impl InpainterArgs {
+    /// `--full-frame`: whole frames, read clip by clip from frame folders.
+    pub fn full_frame(&self) -> bool {
+        self.full_frame
+    }
+
     /// The settings the flags ask for, with the clip's `fps` and `segmenter`; with neither
     /// --inpainter nor --weights, the temporal baseline when `baseline_by_default`, else an error.
     /// The command line never falls back to the bundled model: VIDM needs --weights.
