@@ -8,6 +8,7 @@
 //! The agent–environment factorization users run (I_env, I_agent, M_agent and the dot abstraction,
 //! for clips, live streams and datasets) starts at [`pipeline::factor`].
 
+#[cfg(feature = "cli")]
 pub mod bench;
 pub mod checkpoint;
 pub mod gpu;

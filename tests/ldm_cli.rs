@@ -126,3 +126,23 @@ fn bad_inputs_are_named_errors() {
     let (ok, log) = vidm(&args);
     assert!(!ok && log.contains("use --inpainter ldm"), "{log}");
 }
+
+/// Issue 21: the library's one builder refuses LDM weights (alone, or with their config) under the
+/// VIDM inpainter before loading them, so no front end can run the LDM model and label it VIDM; and
+/// it resolves the LDM's own sampling (50 steps, eta 0) when none is given.
+#[test]
+fn the_settings_check_the_model_against_the_inpainter() {
+    use vidm::model::config::ModelKind;
+    use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SettingsError};
+    let weights = ModelWeights::File(ldm_fixture("model.safetensors"));
+    let alone = FactorizerSettings { weights: weights.clone(), ..FactorizerSettings::default() };
+    let with_config = FactorizerSettings { config: Some(ldm_fixture("config.yaml")), ..alone.clone() };
+    for settings in [alone, with_config.clone()] {
+        let err = settings.build().err().expect("LDM weights under the VIDM inpainter");
+        assert!(matches!(err, SettingsError::WrongModel { found: ModelKind::Ldm, wanted: ModelKind::Vidm, .. }), "{err}");
+        assert!(err.is_argument() && err.to_string().contains("use the ldm inpainter"), "{err}");
+    }
+    let ldm = FactorizerSettings { inpainter: InpainterKind::Ldm, size: 64, ..with_config };
+    let factorizer = ldm.build().unwrap();
+    assert!(factorizer.inpainter().describe().contains("50 DDIM steps, eta 0,"), "{}", factorizer.inpainter().describe());
+}

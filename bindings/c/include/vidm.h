@@ -144,11 +144,11 @@ typedef struct {
    */
   const char *precision;
   /**
-   * DDIM steps (default 200).
+   * DDIM steps; 0 (the default): the model's own (VIDM 200, LDM 50).
    */
   uint32_t steps;
   /**
-   * DDIM eta (default 1.0).
+   * DDIM eta; NaN (the default): the model's own (VIDM 1, LDM 0).
    */
   double eta;
   /**
@@ -164,9 +164,26 @@ typedef struct {
    */
   double fps;
   /**
-   * Frame side of the temporal baseline (default 256; VIDM takes its model's).
+   * Frame side of the temporal and LDM baselines (default 256; VIDM takes its model's).
    */
   uint32_t size;
+  /**
+   * Side of the square mask dilation kernel (default 7, as `--dilation`).
+   */
+  uint32_t dilation;
+  /**
+   * Radius in pixels of the dot at the agent's top-most point (default 5, as `--dot-radius`).
+   */
+  uint32_t dot_radius;
+  /**
+   * The dot's colour, R, G, B (default 0, 255, 0, as `--dot-colour`).
+   */
+  uint8_t dot_colour[3];
+  /**
+   * Non-zero: whole frames at their own resolution (as `--full-frame`); 0 (the default): the
+   * model's centre crop.
+   */
+  uint8_t full_frame;
   /**
    * A torchvision DeepLabV3 state dict (.pth, as `--segmenter`): it makes the masks from the
    * frames, and calls then take `masks` NULL (masks and a segmenter at once are an error).
@@ -427,7 +444,7 @@ vidm_status vidm_stream_push(vidm_stream *s,
 vidm_status vidm_stream_free(vidm_stream *s);
 
 /**
- * The defaults of `vidm factor`.
+ * The library's defaults (those of `vidm factor`, with the bundled model when `weights` is NULL).
  */
 vidm_options vidm_options_default(void);
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import vidm
+from conftest import REPO
 
 
 @pytest.fixture(scope="module")
@@ -86,3 +87,24 @@ def test_engine_failures_are_vidm_errors(tmp_path):
     with pytest.raises(vidm.VidmError, match="no adapter matches 'no-such-adapter'"):
         vidm.adapter_info("no-such-adapter")
     assert issubclass(vidm.VidmError, Exception) and not issubclass(vidm.VidmError, ValueError)
+
+
+def test_ldm_runs_its_own_sampling_and_its_weights_need_the_ldm_inpainter(tmp_path):
+    """Issue 21: through the library's one builder, the LDM baseline runs CompVis's 50 steps at eta 0
+    unless told otherwise (as `vidm factor --inpainter ldm`), and LDM weights under the VIDM
+    inpainter are refused before they are loaded."""
+    import gzip
+    import shutil
+
+    fixture = REPO / "tests" / "fixtures" / "ldm-tiny"
+    weights = tmp_path / "model.safetensors"
+    with gzip.open(fixture / "model.safetensors.gz") as src, open(weights, "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    ldm = vidm.Factorizer(inpainter="ldm", weights=weights, config=fixture / "config.yaml", size=64)
+    assert "50 DDIM steps, eta 0," in repr(ldm), repr(ldm)
+    told = vidm.Factorizer(inpainter="ldm", weights=weights, config=fixture / "config.yaml", size=64, steps=3, eta=0.5)
+    assert "3 DDIM steps, eta 0.5," in repr(told), repr(told)
+    assert "200 DDIM steps, eta 1," in repr(vidm.Factorizer()), "VIDM's own: the paper's 200 steps at eta 1"
+    for config in (None, fixture / "config.yaml"):
+        with pytest.raises(ValueError, match="use the ldm inpainter"):
+            vidm.Factorizer(weights=weights, config=config)

@@ -22,7 +22,8 @@ use std::sync::Arc;
 
 /// How the U-Net stores its weights and activations. Kernels accumulate in f32 either way; the VQ
 /// autoencoder, the latent and the DDIM update stay f32.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 pub enum Precision {
     #[default]
     F32,
