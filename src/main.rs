@@ -15,6 +15,7 @@ use vidm::pipeline::factor::batch::{read_frames_manifest, read_manifest, run_bat
 use vidm::pipeline::factor::pipeline::{run_pipeline, ClipJob};
 use vidm::pipeline::factor::source::ClipInput;
 use vidm::pipeline::factor::{context_gap, Factorizer};
+use vidm::pipeline::run_files::RunFiles;
 use vidm::pipeline::segment::{segment_folder, Segmenter};
 
 fn inpaint(args: InpaintArgs) -> Result<(), Failure> {
@@ -46,6 +47,10 @@ fn check_outputs(dir: Option<&Path>, files: &[Option<&Path>]) -> Result<(), Fail
 
 fn convert(input: &Path, output: &Path, config: Option<PathBuf>, half: bool) -> Result<(), Failure> {
     check_outputs(None, &[Some(output)])?;
+    let mut files = RunFiles::new();
+    files.input("input", input).output("output", output);
+    config.iter().for_each(|c| _ = files.input("--config", c));
+    files.check()?;
     let cfg = match config {
         Some(c) => ModelConfig::from_file(&c)?,
         None => match vidm::model::weights::open_weights(input)?.embedded_config() {
@@ -105,6 +110,12 @@ fn factor(
     vidm::limits::fps(fps)?;
     let masks = segmenter.masks(masks, args.adapter())?;
     check_outputs(Some(out), &[])?;
+    let masks_dir = match &masks {
+        MaskSource::Folder(dir) => Some(dir.clone()),
+        MaskSource::Segmenter(_) => None,
+    };
+    let job = ClipJob { name: String::new(), input: ClipInput { frames: frames.to_path_buf(), masks: masks_dir }, out: out.to_path_buf() };
+    job.files(false)?.extend(&args.model_files(segmenter)).check()?;
     let (mut factorizer, masks) = match masks {
         MaskSource::Folder(masks) => (factorizer(args, false)?, Some(masks)),
         MaskSource::Segmenter(segmenter) => (factorizer(args, false)?.with_segmenter(*segmenter), None),
@@ -132,7 +143,7 @@ fn factor(
         eprintln!("{}: {}", clip.names[f.0], f.1);
     }
     let inpainter = factorizer.inpainter();
-    vidm::pipeline::factor::export::write_factored(out, &clip.names, &factored, inpainter.name(), &inpainter.describe())?;
+    vidm::pipeline::factor::export::write_factored(out, &clip, &factored, inpainter.name(), &inpainter.describe())?;
     println!("{}", out.display());
     Ok(())
 }
@@ -154,7 +165,7 @@ fn factor_video(
         MaskSource::Folder(masks) => (factorizer(args, false)?, Some(masks)),
         MaskSource::Segmenter(segmenter) => (factorizer(args, false)?.with_segmenter(*segmenter), None),
     };
-    let opts = video.pipeline(&factorizer);
+    let opts = video.pipeline(&factorizer, args.model_files(segmenter));
     let name = file.file_name().map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned());
     let job = ClipJob { name, input: ClipInput { frames: file.to_path_buf(), masks }, out: out.to_path_buf() };
     let mut bar = Progress::new("factorizing", "frames", 50);
@@ -182,6 +193,9 @@ fn batch(
 ) -> Result<(), Failure> {
     video.check()?;
     check_outputs(Some(out), &[])?;
+    let summary_path = shard.summary_path(out);
+    let mut run_files = args.model_files(segmenter);
+    run_files.input("--manifest", manifest).output("batch summary", &summary_path).check()?;
     // With a segmenter the lines name frames alone.
     let entries = if segmenter.segmenter.is_some() { read_frames_manifest(manifest)? } else { read_manifest(manifest)? };
     let mine = shard.select(&entries);
@@ -193,7 +207,7 @@ fn batch(
     }
     let mut bar = Progress::new("batch", "clips", 1);
     let (mut done, total) = (0, mine.len());
-    let opts = video.pipeline(&factorizer);
+    let opts = video.pipeline(&factorizer, run_files);
     let (summary, throughput) = run_batch(&mut factorizer, &mine, shard, out, &opts, &mut |entry, outcome| {
         match outcome {
             ClipOutcome::Failed(e) => bar.println(&format!("failed: {} ({}:{}): {e}", entry.name, manifest.display(), entry.line)),
@@ -207,7 +221,6 @@ fn batch(
     bar.finish();
     print_report(&mut factorizer);
     eprint!("{throughput}");
-    let summary_path = shard.summary_path(out);
     summary.write_json(&summary_path)?;
     let (d, s, f) = (summary.done.len(), summary.skipped.len(), summary.failed.len());
     eprintln!("shard {shard}: {d} done, {s} skipped (already finished), {f} failed; summary {}", summary_path.display());
@@ -233,6 +246,8 @@ fn segment(
     let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
     let mut segmenter = Segmenter::open(gpu.clone(), weights, size, agent_class)?;
     check_outputs(Some(out), &[dump])?;
+    let files = vidm::pipeline::clip::list_images(frames, vidm::pipeline::clip::FRAME_EXTENSIONS)?;
+    vidm::pipeline::segment::run_files(&files, out, dump).input("--weights", weights).check()?;
     eprintln!("adapter: {}", gpu.device.describe());
     let model = segmenter.model();
     eprintln!("{}: {} classes, agent class(es) {:?}", model.architecture(), model.classes(), segmenter.agent_classes());
@@ -247,6 +262,16 @@ fn segment(
 
 fn eval(pred: &Path, gt: &Path, masks: &Path, json: Option<&Path>) -> Result<(), Failure> {
     check_outputs(None, &[json])?;
+    if let Some(json) = json {
+        use vidm::pipeline::clip::{list_images, FRAME_EXTENSIONS};
+        let mut files = RunFiles::new();
+        for (dir, role, extensions) in
+            [(pred, "prediction", FRAME_EXTENSIONS), (gt, "ground truth", FRAME_EXTENSIONS), (masks, "mask", &["png"])]
+        {
+            files.inputs(role, list_images(dir, extensions)?);
+        }
+        files.output("--json", json).check()?;
+    }
     let report = vidm::pipeline::eval::evaluate_dirs(pred, gt, masks)?;
     print!("{report}");
     if let Some(path) = json {
@@ -259,8 +284,11 @@ fn eval(pred: &Path, gt: &Path, masks: &Path, json: Option<&Path>) -> Result<(),
 fn demo(out: &Path, frames: usize, scene_seed: u64, segmenter: &SegmenterArgs, args: &InpainterArgs) -> Result<(), Failure> {
     vidm::limits::Flags { demo_frames: Some(frames), ..Default::default() }.check()?;
     // The synthetic clip's ground-truth masks unless a segmenter makes them.
+    let mut files = args.model_files(segmenter);
+    vidm::pipeline::demo::outputs(&mut files, out, frames);
     let segmenter = segmenter.open(args.adapter())?;
     check_outputs(Some(out), &[])?;
+    files.check()?;
     let mut factorizer = factorizer(args, true)?;
     if let Some(segmenter) = segmenter {
         factorizer = factorizer.with_segmenter(*segmenter);

@@ -392,3 +392,127 @@ fn concurrent_processes_writing_one_output_both_succeed() {
         assert!(std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap(), "round {round}: not one complete conversion");
     }
 }
+
+// --- issue 20, class 1: no output on an input ---
+
+/// Every file under `paths` (files or folders, symlinks followed) with its bytes.
+fn contents(paths: &[&Path]) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut all = Vec::new();
+    for &path in paths {
+        if path.is_dir() {
+            let mut entries: Vec<PathBuf> = std::fs::read_dir(path).unwrap().map(|e| e.unwrap().path()).collect();
+            entries.sort();
+            all.extend(contents(&entries.iter().map(PathBuf::as_path).collect::<Vec<_>>()));
+        } else {
+            all.push((path.to_path_buf(), std::fs::read(path).unwrap()));
+        }
+    }
+    all
+}
+
+/// `args` must fail with an error naming each of `named`, every file under `inputs` as it was and
+/// none added there.
+fn refused_untouched(args: &[&str], named: &[&Path], inputs: &[&Path]) {
+    let before = contents(inputs);
+    let (ok, log) = vidm(args);
+    assert!(!ok, "{args:?} succeeded: {log}");
+    for n in named {
+        assert!(log.contains(s(n)), "{args:?}: the error does not name {}: {log}", n.display());
+    }
+    assert!(contents(inputs) == before, "{args:?} changed its inputs: {log}");
+}
+
+/// A copy of the fixture clip: (dir, dir/raw, dir/masks).
+fn clip_in(name: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = temp_dir(name);
+    for sub in ["raw", "masks"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+        for entry in std::fs::read_dir(fixture(&format!("inputs/{sub}"))).unwrap() {
+            let from = entry.unwrap().path();
+            std::fs::copy(&from, dir.join(sub).join(from.file_name().unwrap())).unwrap();
+        }
+    }
+    (dir.clone(), dir.join("raw"), dir.join("masks"))
+}
+
+/// A small DeepLabV3 (5 classes) of tests/fixtures/deeplab.
+fn deeplab_weights() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/deeplab/mobilenet-reduced.pth")
+}
+
+/// Issue 20, class 1: an output folder that is the input folder (`segment`, `inpaint`), a mask
+/// folder under `factor --out`, and an output file that is an input file (`segment --dump` on the
+/// weights, `eval --json` on a frame, `convert` onto its input, through a symlink too) are refused
+/// before any work, naming both files, and every input stays byte-identical.
+#[test]
+fn no_output_lands_on_an_input() {
+    let (dir, raw, masks) = clip_in("output-on-input");
+    let frame = raw.join("frame_0000.png");
+    let weights = dir.join("deeplab.pth");
+    std::fs::copy(deeplab_weights(), &weights).unwrap();
+    let segment = ["segment", "--weights", s(&weights), "--frames", s(&raw), "--size", "31", "--agent-class", "1"];
+    refused_untouched(&[&segment[..], &["--out", s(&raw)]].concat(), &[&frame], &[&dir]);
+    let seg_out = dir.join("seg");
+    let dump = [&segment[..], &["--out", s(&seg_out), "--dump", s(&weights)]].concat();
+    refused_untouched(&dump, &[&weights], &[&dir]);
+
+    refused_untouched(&["inpaint", "--steps", "1", "--frames", s(&raw), "--masks", s(&masks), "--out", s(&raw)], &[&frame], &[&dir]);
+
+    // `factor --out C` writes C/mask/: the masks given from there would be replaced by the dilated ones.
+    let mask_dir = dir.join("mask");
+    std::fs::rename(&masks, &mask_dir).unwrap();
+    let mask = mask_dir.join("frame_0000.png");
+    let factor = ["factor", "--inpainter", "temporal", "--size", "32", "--frames", s(&raw), "--masks", s(&mask_dir)];
+    refused_untouched(&[&factor[..], &["--out", s(&dir)]].concat(), &[&mask], &[&dir]);
+
+    let eval = ["eval", "--pred", s(&raw), "--gt", s(&raw), "--masks", s(&mask_dir)];
+    refused_untouched(&[&eval[..], &["--json", s(&frame)]].concat(), &[&frame], &[&dir]);
+    let link = dir.join("metrics.json");
+    std::os::unix::fs::symlink(&frame, &link).unwrap();
+    refused_untouched(&[&eval[..], &["--json", s(&link)]].concat(), &[&link, &frame], &[&dir]);
+
+    let ckpt = dir.join("model.ckpt");
+    std::fs::copy(fixture("model.ckpt"), &ckpt).unwrap();
+    refused_untouched(&["convert", s(&ckpt), s(&ckpt), "--config", fixture_arg("config.yaml")], &[&ckpt], &[&dir]);
+}
+
+/// Issue 20, class 1: two frames with one stem (`a.png`, `a.jpg`) would share every output
+/// (`segment` wrote 3 masks for 4 frames): the folder's listing refuses them, naming both.
+#[test]
+fn frames_sharing_a_stem_are_refused() {
+    let (dir, raw, masks) = clip_in("same-stem");
+    let (png, jpg) = (raw.join("frame_0001.png"), raw.join("frame_0001.jpg"));
+    image::open(&png).unwrap().save(&jpg).unwrap();
+    let weights = deeplab_weights();
+    let out = dir.join("out");
+    let segment = ["segment", "--weights", s(&weights), "--frames", s(&raw), "--out", s(&out), "--size", "31", "--agent-class", "1"];
+    refused_untouched(&segment, &[&jpg, &png], &[&raw]);
+    let factor = ["factor", "--inpainter", "temporal", "--size", "32", "--frames", s(&raw), "--masks", s(&masks), "--out", s(&out)];
+    refused_untouched(&factor, &[&jpg, &png], &[&raw]);
+    assert!(!out.exists(), "nothing written");
+}
+
+/// Issue 20, class 1 and the last of class 6 in `vidm batch`: a clip whose masks are its own output
+/// folder's fails alone (the other clips run), and a clip named like the batch's summary file is
+/// refused when the manifest is read, naming the line.
+#[test]
+fn batch_clips_spare_their_inputs_and_the_summary() {
+    let (dir, raw, masks) = clip_in("batch-overlap");
+    let out = dir.join("out");
+    std::fs::create_dir_all(out.join("own")).unwrap();
+    std::fs::rename(&masks, out.join("own/mask")).unwrap();
+    let manifest = dir.join("clips.txt");
+    std::fs::write(&manifest, format!("{0} {1}/own/mask own\n{0} {1}/own/mask other\n", s(&raw), s(&out))).unwrap();
+    let batch = ["batch", "--inpainter", "temporal", "--size", "32", "--manifest", s(&manifest), "--out", s(&out)];
+    let before = contents(&[&raw, &out.join("own/mask")]);
+    let (ok, log) = vidm(&batch);
+    let mask = out.join("own/mask/frame_0000.png");
+    assert!(!ok && log.contains("failed: own") && log.contains(s(&mask)) && log.contains("1 done"), "{log}");
+    assert!(contents(&[&raw, &out.join("own/mask")]) == before, "{log}");
+    assert!(out.join("other/points.csv").is_file(), "{log}");
+
+    std::fs::write(&manifest, format!("{0} {1}/own/mask fine\n{0} {1}/own/mask batch-shard-0-of-1.json\n", s(&raw), s(&out))).unwrap();
+    let (ok, log) = vidm(&batch);
+    assert!(!ok && log.contains(&format!("{}:2", s(&manifest))) && log.contains("batch summary file"), "{log}");
+    assert!(!out.join("fine").exists() && out.join("batch-shard-0-of-1.json").is_file(), "{log}");
+}

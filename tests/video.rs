@@ -64,7 +64,7 @@ fn factorizer() -> Factorizer {
 
 fn options(factorizer: &Factorizer, range: VideoRange, out_video: bool) -> PipelineOptions {
     let read = ReadOptions { range, fps: None, folder_fps: 30.0, size: SIZE, dilation: factorizer.dilation };
-    PipelineOptions { read, out_video }
+    PipelineOptions { read, out_video, run_files: Default::default() }
 }
 
 /// Runs one clip through the pipeline; its outcome.

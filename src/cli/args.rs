@@ -14,6 +14,7 @@ use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
+use vidm::pipeline::run_files::RunFiles;
 use vidm::pipeline::segment::Segmenter;
 use vidm::pipeline::video::VideoRange;
 use vidm::pipeline::{Engine, EngineOptions, Precision};
@@ -169,10 +170,11 @@ impl VideoArgs {
         self.range() != VideoRange::default()
     }
 
-    pub fn pipeline(&self, factorizer: &Factorizer) -> PipelineOptions {
+    /// `run_files`: the whole run's own files, checked with each clip's.
+    pub fn pipeline(&self, factorizer: &Factorizer, run_files: RunFiles) -> PipelineOptions {
         let (size, dilation) = (factorizer.inpainter().image_size(), factorizer.dilation);
         let read = ReadOptions { range: self.range(), fps: self.fps, folder_fps: Self::FOLDER_FPS, size, dilation };
-        PipelineOptions { read, out_video: self.out_video }
+        PipelineOptions { read, out_video: self.out_video, run_files }
     }
 }
 
@@ -273,6 +275,15 @@ impl InpainterArgs {
     /// The DDIM settings, with the model's defaults where --steps / --eta are not given.
     fn sampling(&self, steps: usize, eta: f64) -> Sampling {
         Sampling { steps: self.steps.unwrap_or(steps), eta: self.eta.unwrap_or(eta), seed: self.seed, batch: self.batch }
+    }
+
+    /// The files the models are read from (--weights, --config, --segmenter), as a run's inputs.
+    pub fn model_files(&self, segmenter: &SegmenterArgs) -> RunFiles {
+        let mut files = RunFiles::new();
+        self.weights.iter().for_each(|w| _ = files.input("--weights", w));
+        self.config.iter().for_each(|c| _ = files.input("--config", c));
+        segmenter.segmenter.iter().for_each(|s| _ = files.input("--segmenter", s));
+        files
     }
 
     /// `--adapter` (the segmenter runs on the same one).

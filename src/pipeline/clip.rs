@@ -2,6 +2,7 @@
 
 use super::image::Rgb8;
 use super::preprocess::{load_frame, load_mask, prepare_frame, prepare_still, FullFrame, PreparedFrame, PreprocessError};
+use super::run_files::RunFile;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
@@ -14,6 +15,9 @@ pub enum ClipError {
     Count { frames_dir: PathBuf, masks_dir: PathBuf, frames: usize, masks: usize },
     #[error("{}: does not pair with frame {} (names differ)", mask.display(), frame.display())]
     Unpaired { frame: PathBuf, mask: PathBuf },
+    /// Outputs are named by the stem, so one of the two would be lost (or written twice).
+    #[error("{} and {}: two images named {stem:?}; outputs are named by it, so rename or remove one", first.display(), second.display())]
+    SameName { first: PathBuf, second: PathBuf, stem: String },
     #[error(transparent)]
     Image(#[from] PreprocessError),
     #[error(transparent)]
@@ -33,6 +37,8 @@ pub struct Clip {
     pub frames: Vec<PreparedFrame>,
     /// Each frame whole with its windows (`--full-frame`); empty in a cropped clip.
     pub full: Vec<FullFrame>,
+    /// The frame and mask files it was read from (none from memory): what its outputs must spare.
+    pub sources: Vec<RunFile>,
 }
 
 /// How a clip's frames are made ready for the inpainter.
@@ -48,7 +54,11 @@ enum Preparation {
 
 pub const FRAME_EXTENSIONS: &[&str] = &["png", "jpg", "jpeg"];
 
-/// Sorted image files of `dir` with one of `extensions`.
+/// The roles of a clip's files in [`RunFile`]s.
+pub const FRAME: &str = "frame";
+pub const MASK: &str = "mask";
+
+/// Sorted image files of `dir` with one of `extensions`, no two with one stem (`a.png`, `a.jpg`).
 pub fn list_images(dir: &Path, extensions: &[&'static str]) -> Result<Vec<PathBuf>, ClipError> {
     let entries = std::fs::read_dir(dir).map_err(|source| ClipError::ReadFolder { path: dir.to_path_buf(), source })?;
     let mut files: Vec<PathBuf> = entries
@@ -61,10 +71,17 @@ pub fn list_images(dir: &Path, extensions: &[&'static str]) -> Result<Vec<PathBu
     if files.is_empty() {
         return Err(ClipError::NoImages { path: dir.to_path_buf(), extensions: extensions.to_vec() });
     }
+    let mut stems = std::collections::HashMap::with_capacity(files.len());
+    for file in &files {
+        if let Some(first) = stems.insert(stem(file), file) {
+            return Err(ClipError::SameName { first: first.clone(), second: file.clone(), stem: stem(file) });
+        }
+    }
     Ok(files)
 }
 
-fn stem(p: &Path) -> String {
+/// A file's name without its extension: the name its outputs take.
+pub fn stem(p: &Path) -> String {
     p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
 }
 
@@ -146,7 +163,8 @@ impl Clip {
         if let Preparation::Crop { size, .. } = preparation {
             crate::limits::clip(pairs.len(), size)?;
         }
-        let mut clip = Clip { names: Vec::new(), frames: Vec::new(), full: Vec::new() };
+        let sources = pairs.iter().flat_map(|(f, m)| [RunFile::new(FRAME, f), RunFile::new(MASK, m)]).collect();
+        let mut clip = Clip { names: Vec::new(), frames: Vec::new(), full: Vec::new(), sources };
         for (f, m) in &pairs {
             let (rgb, mask) = load_checked(f, m)?;
             clip.names.push(stem(f));

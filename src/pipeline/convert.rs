@@ -24,6 +24,8 @@ pub enum ConvertError {
     Weights(#[from] WeightsError),
     #[error(transparent)]
     Write(#[from] WriteError),
+    #[error(transparent)]
+    Overlap(#[from] crate::pipeline::run_files::OverlapError),
 }
 
 /// What a conversion wrote.
@@ -68,6 +70,7 @@ pub fn convert(
     half: bool,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<ConvertReport, ConvertError> {
+    crate::pipeline::run_files::RunFiles::new().input("input", input).output("output", output).check()?;
     let source = open_weights(input)?;
     let (plan, uses_ema) = plan(source.clone(), cfg, half)?;
     let metadata = HashMap::from([(CONFIG_METADATA_KEY.to_string(), cfg.to_yaml()), ("format".to_string(), "pt".to_string())]);

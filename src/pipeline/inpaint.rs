@@ -3,10 +3,12 @@
 //! output (`--dump-ops`). With an LDM config the folders hold still images, each inpainted on its
 //! own as CompVis `scripts/inpaint.py` does, one request per image size.
 
+use super::clip::{paired_files, stem, FRAME, MASK};
 use super::engine::{Engine, EngineError, EngineOptions, InpaintRequest, Inpainted, Noise, RunReport};
 use super::image::{mask_image, Rgb8};
 use super::output::{check_writable, check_writable_dir, dump_taps, grid, save_png, save_safetensors, DumpError, DumpTensor, WriteError};
 use super::preprocess::PreparedFrame;
+use super::run_files::{OverlapError, RunFiles};
 use super::{Clip, ClipError};
 use crate::model::config::ConfigError;
 use crate::model::config::ModelKind;
@@ -60,6 +62,8 @@ pub enum InpaintJobError {
     Write(#[from] WriteError),
     #[error(transparent)]
     Dump(#[from] DumpError),
+    #[error(transparent)]
+    Overlap(#[from] OverlapError),
     #[error("{}: {count} frames, the model takes exactly {need} ({} context frames + the target)", folder.display(), need - 1)]
     FrameCount { folder: PathBuf, count: usize, need: usize },
     #[error(transparent)]
@@ -128,14 +132,44 @@ fn dump(path: &Path, rows: &[Inpainted], cfg: &ModelConfig) -> Result<(), WriteE
     save_safetensors(path, &tensors)
 }
 
-/// Runs the job; `progress(done, total)` counts DDIM steps.
+/// Where frame `name`'s result goes under `out`.
+fn frame_file(out: &Path, name: &str) -> PathBuf {
+    out.join(format!("{name}.png"))
+}
+
+/// The grid of the images of one size, named by it when the stills have several.
+fn grid_file(out: &Path, several_sizes: Option<[usize; 2]>) -> PathBuf {
+    match several_sizes {
+        None => out.join("grid.png"),
+        Some([width, height]) => out.join(format!("grid-{width}x{height}.png")),
+    }
+}
+
 impl InpaintJob {
-    /// The checks that need no adapter: numeric flags and output paths.
+    /// The checks that need no adapter: numeric flags, output paths, and the job's files
+    /// ([`Self::files`]).
     pub fn check(&self) -> Result<(), InpaintJobError> {
         crate::limits::Flags { steps: self.steps, eta: self.eta, dilation: Some(self.dilation), ..Default::default() }.check()?;
         check_writable_dir(&self.out)?;
         [&self.dump, &self.dump_ops].into_iter().flatten().try_for_each(|p| check_writable(p))?;
+        self.files()?.check()?;
         Ok(())
+    }
+
+    /// What the job reads and writes: its frames' results are planned as every frame's (a context
+    /// frame's is not written, but an input there is a mistake all the same).
+    pub fn files(&self) -> Result<RunFiles, InpaintJobError> {
+        let mut files = RunFiles::new();
+        files.input("--weights", &self.weights);
+        self.config.iter().for_each(|c| _ = files.input("--config", c));
+        self.noise.iter().for_each(|(n, _)| _ = files.input("--noise", n));
+        for (frame, mask) in paired_files(&self.frames, &self.masks)? {
+            files.output("inpainted frame", frame_file(&self.out, &stem(&frame))).input(FRAME, frame).input(MASK, mask);
+        }
+        files.output("grid", grid_file(&self.out, None));
+        self.dump.iter().for_each(|d| _ = files.output("--dump", d));
+        self.dump_ops.iter().for_each(|d| _ = files.output("--dump-ops", d));
+        Ok(files)
     }
 }
 
@@ -191,12 +225,12 @@ pub fn run(job: &InpaintJob, progress: &mut dyn FnMut(usize, usize)) -> Result<I
             None if empty.contains(&k) => &frame.rgb,
             None => continue,
         };
-        let path = job.out.join(format!("{}.png", clip.names[k]));
+        let path = frame_file(&job.out, &clip.names[k]);
         save_png(&path, result)?;
         written.push(path);
         tiles.push(vec![&frame.rgb, &masks[k], result]);
     }
-    let grid_path = job.out.join("grid.png");
+    let grid_path = grid_file(&job.out, None);
     save_png(&grid_path, &grid(&tiles))?;
     written.push(grid_path);
     if let Some(path) = &job.dump {
@@ -325,7 +359,7 @@ fn run_stills(
     let masks: Vec<Rgb8> = clip.frames.iter().map(|f| mask_image(&f.mask)).collect();
     let result = |k: usize| results[k].as_ref().map_or(&clip.frames[k].rgb, |r| &r.result);
     for k in 0..clip.frames.len() {
-        let path = job.out.join(format!("{}.png", clip.names[k]));
+        let path = frame_file(&job.out, &clip.names[k]);
         save_png(&path, result(k))?;
         written.push(path);
     }
@@ -334,8 +368,7 @@ fn run_stills(
             .filter(|&k| size(k) == [width, height])
             .map(|k| vec![&clip.frames[k].rgb, &masks[k], result(k)])
             .collect();
-        let name = if sizes.len() == 1 { "grid.png".to_string() } else { format!("grid-{width}x{height}.png") };
-        let path = job.out.join(name);
+        let path = grid_file(&job.out, (sizes.len() > 1).then_some([width, height]));
         save_png(&path, &grid(&tiles))?;
         written.push(path);
     }

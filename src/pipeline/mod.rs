@@ -2,7 +2,7 @@
 //! `image` (the shared types) <- `preprocess` (load, resize, mask, frame) <- `clip` <- `engine`
 //! (request, device chain, report) <- `inpaint` (the `vidm inpaint` job) and `factor` (the
 //! factorization front end: inpainters, context, drawing, export, streams, datasets) <- `demo`.
-//! `output`, `eval`, `convert` and `bundled` stand beside them.
+//! `output`, `run_files` (no output on an input), `eval`, `convert` and `bundled` stand beside them.
 
 pub mod bundled;
 pub mod clip;
@@ -16,6 +16,7 @@ pub mod inpaint;
 pub mod output;
 pub mod plan;
 pub mod preprocess;
+pub mod run_files;
 pub mod segment;
 pub mod video;
 

@@ -2,10 +2,11 @@
 //! frame, after the weights' own pre-processing; the agent mask is where the argmax of the logits
 //! (resized bilinearly to the frame's own size) is an agent class.
 
-use super::clip::{list_images, ClipError, FRAME_EXTENSIONS};
+use super::clip::{list_images, stem, ClipError, FRAME, FRAME_EXTENSIONS};
 use super::image::Rgb8;
 use super::output::{grid, save_png, save_safetensors, DumpTensor, WriteError};
 use super::preprocess::{load_frame, PreprocessError};
+use super::run_files::{OverlapError, RunFiles};
 use crate::gpu::{Gpu, GpuError};
 use crate::model::deeplab::gpu::DeviceDeepLab;
 use crate::model::deeplab::preset::preprocess;
@@ -34,6 +35,8 @@ pub enum SegmentError {
     Frame(#[from] PreprocessError),
     #[error(transparent)]
     Write(#[from] WriteError),
+    #[error(transparent)]
+    Overlap(#[from] OverlapError),
     #[error(
         "--dump: {first} gives a {}x{} network input and {other} {}x{}; one tensor needs frames of one size",
         first_dims.1, first_dims.0, other_dims.1, other_dims.0
@@ -116,6 +119,8 @@ impl Segmenter {
 
 /// The masks of a folder of frames, in file order, with the frames' names (stems).
 pub struct SegmentedFolder {
+    /// The frames' files.
+    pub files: Vec<PathBuf>,
     pub names: Vec<String>,
     pub frames: Vec<Rgb8>,
     pub segmentations: Vec<Segmentation>,
@@ -123,14 +128,37 @@ pub struct SegmentedFolder {
 
 /// Segments every frame of `dir` (PNG/JPEG, sorted by name).
 pub fn segment_folder(segmenter: &mut Segmenter, dir: &Path) -> Result<SegmentedFolder, SegmentError> {
-    let mut folder = SegmentedFolder { names: Vec::new(), frames: Vec::new(), segmentations: Vec::new() };
-    for path in list_images(dir, FRAME_EXTENSIONS)? {
-        let frame = load_frame(&path)?;
+    let files = list_images(dir, FRAME_EXTENSIONS)?;
+    let mut folder =
+        SegmentedFolder { names: files.iter().map(|f| stem(f)).collect(), files, frames: Vec::new(), segmentations: Vec::new() };
+    for path in &folder.files {
+        let frame = load_frame(path)?;
         folder.segmentations.push(segmenter.segment(&frame)?);
-        folder.names.push(path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
         folder.frames.push(frame);
     }
     Ok(folder)
+}
+
+/// Where [`SegmentedFolder::write`] puts frame `name`'s mask.
+fn mask_file(out: &Path, name: &str) -> PathBuf {
+    out.join(format!("{name}.png"))
+}
+
+fn grid_file(out: &Path) -> PathBuf {
+    out.join("overlay").join("grid.png")
+}
+
+/// The files of segmenting the frame files `frames` into `out` (with `dump`, that too); see
+/// [`SegmentedFolder::write`].
+pub fn run_files(frames: &[PathBuf], out: &Path, dump: Option<&Path>) -> RunFiles {
+    let mut files = RunFiles::new();
+    files.inputs(FRAME, frames);
+    frames.iter().for_each(|f| _ = files.output("mask PNG", mask_file(out, &stem(f))));
+    files.output("overlay grid", grid_file(out));
+    if let Some(dump) = dump {
+        files.output("--dump", dump);
+    }
+    files
 }
 
 /// The frame with its agent pixels tinted red.
@@ -149,18 +177,20 @@ pub fn overlay(frame: &Rgb8, mask: &Rgb8) -> Rgb8 {
 impl SegmentedFolder {
     /// `out/<name>.png` per mask (so `out` serves as `--masks`), `out/overlay/grid.png` (frame |
     /// mask | overlay rows, when the frames share a size), and with `dump` its `input` [N,3,H,W]
-    /// and `logits` [N,classes,H,W]. Checks the dump first, so nothing is written when it cannot be.
+    /// and `logits` [N,classes,H,W]. Checks the dump and that no output is a frame's file
+    /// ([`run_files`]) first, so nothing is written when it cannot be.
     pub fn write(&self, out: &Path, classes: usize, dump: Option<&Path>) -> Result<(), SegmentError> {
+        run_files(&self.files, out, dump).check()?;
         let dump_tensors = dump.map(|_| self.dump_tensors(classes)).transpose()?;
         for (name, s) in self.names.iter().zip(&self.segmentations) {
-            save_png(&out.join(format!("{name}.png")), &s.mask)?;
+            save_png(&mask_file(out, name), &s.mask)?;
         }
         let (w, h) = (self.frames[0].width, self.frames[0].height);
         if self.frames.iter().all(|f| (f.width, f.height) == (w, h)) {
             let overlays: Vec<Rgb8> = self.frames.iter().zip(&self.segmentations).map(|(f, s)| overlay(f, &s.mask)).collect();
             let rows: Vec<Vec<&Rgb8>> =
                 self.frames.iter().zip(&self.segmentations).zip(&overlays).map(|((f, s), o)| vec![f, &s.mask, o]).collect();
-            save_png(&out.join("overlay").join("grid.png"), &grid(&rows))?;
+            save_png(&grid_file(out), &grid(&rows))?;
         }
         if let (Some(path), Some(tensors)) = (dump, dump_tensors) {
             save_safetensors(path, &tensors)?;

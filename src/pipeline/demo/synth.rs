@@ -244,6 +244,11 @@ fn to_u8(c: Colour) -> [u8; 3] {
     c.map(|v| v.round().clamp(0.0, 255.0) as u8)
 }
 
+/// The name of the synthetic clip's frame `t`.
+pub fn frame_name(t: usize) -> String {
+    format!("frame_{t:04}")
+}
+
 impl SynthClip {
     /// Square frames of side `opts.size`.
     pub fn generate(opts: &SynthOptions) -> SynthClip {
@@ -273,7 +278,7 @@ impl SynthClip {
                 }
             }
             let image = |data| Rgb8 { width, height: s, data };
-            clip.names.push(format!("frame_{t:04}"));
+            clip.names.push(frame_name(t));
             clip.raw.push(image(raw));
             clip.gt.push(image(gt));
             clip.masks.push(image(mask));

@@ -34,6 +34,17 @@ pub struct ManifestEntry {
     pub name: String,
 }
 
+impl ManifestEntry {
+    /// The clip as a pipeline job writing into `out/<name>/`.
+    pub fn job(&self, out: &Path) -> ClipJob {
+        ClipJob {
+            name: self.name.clone(),
+            input: ClipInput { frames: self.frames.clone(), masks: self.masks.clone() },
+            out: out.join(&self.name),
+        }
+    }
+}
+
 /// A file name made of `path`'s normal components.
 fn folder_name(path: &str) -> String {
     let parts: Vec<String> = Path::new(path)
@@ -57,6 +68,8 @@ pub enum ManifestError {
     Fields { path: PathBuf, line: usize, fields: usize, expected: &'static str },
     #[error("{}:{line}: clip name {name:?} is not a plain folder name", path.display())]
     Name { path: PathBuf, line: usize, name: String },
+    #[error("{}:{line}: clip name {name:?} is the name of a batch summary file (batch-shard-I-of-N.json); name the clip otherwise", path.display())]
+    SummaryName { path: PathBuf, line: usize, name: String },
     #[error("{}:{line}: clip name {name:?} is already used on line {first}", path.display())]
     Duplicate { path: PathBuf, line: usize, name: String, first: usize },
     #[error("{}: no clips in the manifest", path.display())]
@@ -104,6 +117,9 @@ fn parse_manifest(path: &Path, with_masks: bool) -> Result<Vec<ManifestEntry>, M
         };
         if name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']) {
             return Err(ManifestError::Name { path, line: line_no, name });
+        }
+        if Shard::is_summary_name(&name) {
+            return Err(ManifestError::SummaryName { path, line: line_no, name });
         }
         if let Some(other) = entries.iter().find(|e| e.name == name) {
             return Err(ManifestError::Duplicate { path, line: line_no, name, first: other.line });
@@ -157,7 +173,18 @@ impl Shard {
 
     /// Where the shard's summary goes under `out`.
     pub fn summary_path(&self, out: &Path) -> PathBuf {
-        out.join(format!("batch-shard-{}-of-{}.json", self.index, self.count))
+        out.join(self.summary_name())
+    }
+
+    fn summary_name(&self) -> String {
+        format!("batch-shard-{}-of-{}.json", self.index, self.count)
+    }
+
+    /// Whether `name` is some shard's summary file name (so no clip may take it).
+    pub fn is_summary_name(name: &str) -> bool {
+        let numbers = name.strip_prefix("batch-shard-").and_then(|n| n.strip_suffix(".json")).and_then(|n| n.split_once("-of-"));
+        let shard = numbers.and_then(|(i, n)| Some(Shard { index: i.parse().ok()?, count: n.parse().ok()? }));
+        shard.is_some_and(|s| s.summary_name() == name)
     }
 }
 
@@ -250,14 +277,7 @@ pub fn run_batch(
         summary.throughput = ThroughputSummary::from(&throughput);
         return (summary, throughput);
     }
-    let jobs: Vec<ClipJob> = todo
-        .iter()
-        .map(|e| ClipJob {
-            name: e.name.clone(),
-            input: ClipInput { frames: e.frames.clone(), masks: e.masks.clone() },
-            out: out.join(&e.name),
-        })
-        .collect();
+    let jobs: Vec<ClipJob> = todo.iter().map(|e| e.job(out)).collect();
     let throughput = run_pipeline(factorizer, &jobs, opts, &mut |_| {}, &mut |job, outcome| {
         let entry = todo[job];
         let outcome = match outcome {
@@ -289,7 +309,7 @@ fn run_whole_frames(
     let started = Instant::now();
     let mut throughput = Throughput::default();
     for entry in todo {
-        let outcome = match whole_frame_clip(factorizer, entry, &out.join(&entry.name), opts, &mut throughput.times) {
+        let outcome = match whole_frame_clip(factorizer, &entry.job(out), opts, &mut throughput.times) {
             Ok(done) => {
                 summary.done.push(entry.name.clone());
                 throughput.clips += 1;
@@ -311,18 +331,19 @@ fn run_whole_frames(
 
 fn whole_frame_clip(
     factorizer: &mut Factorizer,
-    entry: &ManifestEntry,
-    out: &Path,
+    job: &ClipJob,
     opts: &PipelineOptions,
     times: &mut StageTimes,
 ) -> Result<ClipOutcome, FactorError> {
-    if !entry.frames.is_dir() {
-        return Err(FactorError::WholeFramesFromFolders(entry.frames.display().to_string()));
+    let input = &job.input;
+    if input.is_video() {
+        return Err(FactorError::WholeFramesFromFolders(input.frames.display().to_string()));
     }
+    job.files(false)?.extend(&opts.run_files).check()?;
     let stage = Instant::now();
-    let clip = match &entry.masks {
-        Some(masks) => factorizer.load_clip(&entry.frames, masks)?,
-        None => factorizer.load_frames(&entry.frames)?,
+    let clip = match &input.masks {
+        Some(masks) => factorizer.load_clip(&input.frames, masks)?,
+        None => factorizer.load_frames(&input.frames)?,
     };
     times.decode += stage.elapsed();
     let stage = Instant::now();
@@ -331,7 +352,7 @@ fn whole_frame_clip(
     let stage = Instant::now();
     let notices = factored.iter().filter_map(|f| f.notice().map(|n| format!("{}: {n}", clip.names[f.target()]))).collect();
     let inpainter = factorizer.inpainter();
-    write_factored(out, &clip.names, &factored, inpainter.name(), &inpainter.describe())?;
+    write_factored(&job.out, &clip, &factored, inpainter.name(), &inpainter.describe())?;
     times.write += stage.elapsed();
     Ok(ClipOutcome::Done { frames: factored.len(), notices })
 }
@@ -373,6 +394,10 @@ mod tests {
         std::fs::write(&path, "a b\nc d a_x\na b\n").unwrap();
         let e = read_manifest(&path).unwrap_err().to_string();
         assert!(e.contains("clips.txt:3") && e.contains("already used on line 1"), "{e}");
+        std::fs::write(&path, "a b\nc d batch-shard-0-of-1.json\n").unwrap();
+        let e = read_manifest(&path).unwrap_err().to_string();
+        assert!(e.contains("clips.txt:2: clip name \"batch-shard-0-of-1.json\" is the name of a batch summary file"), "{e}");
+        assert!(Shard::is_summary_name("batch-shard-3-of-12.json") && !Shard::is_summary_name("batch-shard-03-of-12.json"));
         std::fs::write(&path, "only-one-field\n").unwrap();
         assert!(read_manifest(&path).unwrap_err().to_string().contains("clips.txt:1: expected"));
         std::fs::write(&path, "P01/raw\nP02/raw second\nP03/raw P03/masks P03\n").unwrap();

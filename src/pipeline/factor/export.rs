@@ -13,9 +13,11 @@
 //! its presence marks a finished clip (`vidm batch` resumes by it).
 
 use super::label::{banner, stack};
-use crate::pipeline::factor::Factored;
+use crate::pipeline::factor::{FactorError, Factored};
 use crate::pipeline::image::{Point, Rgb8};
 use crate::pipeline::output::{grid, write_atomically, WriteError};
+use crate::pipeline::run_files::RunFiles;
+use crate::pipeline::Clip;
 use std::path::{Path, PathBuf};
 
 pub const ENV_DIR: &str = "env";
@@ -23,6 +25,28 @@ pub const AGENT_DIR: &str = "agent";
 pub const MASK_DIR: &str = "mask";
 pub const GRID_DIR: &str = "grid";
 pub const POINTS_FILE: &str = "points.csv";
+/// With `--out-video`: env and the grids.
+pub const VIDEO_FILES: [&str; 2] = ["env.mp4", "grid.mp4"];
+
+/// The per-frame folders with their files' roles in [`RunFiles`].
+const FRAME_DIRS: [(&str, &str); 4] = [(ENV_DIR, "env PNG"), (AGENT_DIR, "agent PNG"), (MASK_DIR, "mask PNG"), (GRID_DIR, "grid PNG")];
+
+/// Frame `name`'s PNG in `folder` (one of the per-frame folders) under `out`.
+pub fn frame_file(out: &Path, folder: &str, name: &str) -> PathBuf {
+    out.join(folder).join(format!("{name}.png"))
+}
+
+/// Adds the files the layout above makes under `out` for frames `names` to `files`' outputs, with
+/// `videos` the two videos.
+pub fn outputs(files: &mut RunFiles, out: &Path, names: &[String], videos: bool) {
+    for name in names {
+        FRAME_DIRS.iter().for_each(|(folder, role)| _ = files.output(role, frame_file(out, folder, name)));
+    }
+    files.output("points.csv", out.join(POINTS_FILE));
+    if videos {
+        VIDEO_FILES.iter().for_each(|v| _ = files.output("--out-video file", out.join(v)));
+    }
+}
 
 /// Column captions of [`factor_grid`].
 const COLUMNS: [&str; 4] = ["raw", "mask", "env", "env + dot"];
@@ -84,12 +108,11 @@ pub fn points_csv<'a>(names: &[String], rows: impl IntoIterator<Item = (&'a [usi
 
 /// Writes one frame's env, agent, mask and grid PNGs under `out` as `<name>.png`; returns the grid's path.
 pub fn write_frame(out: &Path, name: &str, f: &Factored, grid: &Rgb8, description: &str) -> Result<PathBuf, WriteError> {
-    let file = format!("{name}.png");
     let (w, h) = (f.env.width, f.env.height);
-    save_labelled_rgb(&out.join(ENV_DIR).join(&file), &f.env, description)?;
-    save_labelled_png(&out.join(AGENT_DIR).join(&file), w, h, png::ColorType::Rgba, &f.agent.to_rgba(), description)?;
-    save_labelled_png(&out.join(MASK_DIR).join(&file), w, h, png::ColorType::Grayscale, &f.agent.alpha, description)?;
-    let grid_path = out.join(GRID_DIR).join(&file);
+    save_labelled_rgb(&frame_file(out, ENV_DIR, name), &f.env, description)?;
+    save_labelled_png(&frame_file(out, AGENT_DIR, name), w, h, png::ColorType::Rgba, &f.agent.to_rgba(), description)?;
+    save_labelled_png(&frame_file(out, MASK_DIR, name), w, h, png::ColorType::Grayscale, &f.agent.alpha, description)?;
+    let grid_path = frame_file(out, GRID_DIR, name);
     save_labelled_rgb(&grid_path, grid, description)?;
     Ok(grid_path)
 }
@@ -105,15 +128,20 @@ pub fn write_points<'a>(
     write_atomically(&out.join(POINTS_FILE), |tmp| std::fs::write(tmp, csv).map_err(|e| e.to_string()))
 }
 
-/// Writes the layout above under `out` for frames `factored` of a clip whose frame names are
-/// `names`; `inpainter` is the short id, `description` the line for people. Returns the grid paths.
+/// Writes the layout above under `out` for frames `factored` of `clip`; `inpainter` is the short
+/// id, `description` the line for people. Returns the grid paths. Writes nothing when an output
+/// would be one of the clip's files ([`Clip::sources`]).
 pub fn write_factored(
     out: &Path,
-    names: &[String],
+    clip: &Clip,
     factored: &[Factored],
     inpainter: &str,
     description: &str,
-) -> Result<Vec<PathBuf>, WriteError> {
+) -> Result<Vec<PathBuf>, FactorError> {
+    let names = &clip.names;
+    let mut files = RunFiles { inputs: clip.sources.clone(), outputs: Vec::new() };
+    outputs(&mut files, out, names, false);
+    files.check()?;
     let mut grids = Vec::with_capacity(factored.len());
     for f in factored {
         let name = &names[f.target()];

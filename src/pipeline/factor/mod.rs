@@ -103,6 +103,8 @@ pub enum FactorError {
     #[error(transparent)]
     Write(#[from] WriteError),
     #[error(transparent)]
+    Overlap(#[from] crate::pipeline::run_files::OverlapError),
+    #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
     #[error(transparent)]
     Eval(#[from] EvalError),
@@ -319,10 +321,10 @@ impl Factorizer {
         Ok(if self.full_frame {
             let full = pairs().map(|((f, m), n)| self.prepare_full(f, m).map_err(|e| named(n, e))).collect::<Result<Vec<_>, _>>()?;
             full::check_sizes(&full)?;
-            Clip { names, frames: Vec::new(), full }
+            Clip { names, frames: Vec::new(), full, sources: Vec::new() }
         } else {
             let frames = pairs().map(|((f, m), n)| self.prepare_pair(f, m).map_err(|e| named(n, e))).collect::<Result<_, _>>()?;
-            Clip { names, frames, full: Vec::new() }
+            Clip { names, frames, full: Vec::new(), sources: Vec::new() }
         })
     }
 

@@ -4,12 +4,14 @@
 //! The channels between them are bounded, so each stage works while the others do and memory stays
 //! a few frames per stage, whatever the clips' lengths.
 
-use crate::pipeline::factor::export::{factor_grid, write_frame, write_points};
-use crate::pipeline::factor::source::{segmenter_masks, ClipInput, FrameSource, MaskMaker, ReadOptions};
+use crate::pipeline::clip::{list_images, paired_files, stem, FRAME, FRAME_EXTENSIONS, MASK};
+use crate::pipeline::factor::export::{self, factor_grid, write_frame, write_points, VIDEO_FILES};
+use crate::pipeline::factor::source::{segmenter_masks, video_frame_name, ClipInput, FrameSource, MaskMaker, ReadOptions};
 use crate::pipeline::factor::window::{Window, TARGETS_PER_CALL};
 use crate::pipeline::factor::{FactorError, Factored, Factorizer};
 use crate::pipeline::image::{Point, Rgb8};
 use crate::pipeline::preprocess::PreparedFrame;
+use crate::pipeline::run_files::RunFiles;
 use crate::pipeline::video::VideoWriter;
 use std::path::PathBuf;
 use std::sync::mpsc::{channel, sync_channel, Receiver, Sender, SyncSender};
@@ -28,11 +30,51 @@ pub struct ClipJob {
     pub out: PathBuf,
 }
 
+impl ClipJob {
+    /// The clip's input files and the files its output folder will receive (see [`RunFiles`]).
+    /// A video's frames are named by their index ([`video_frame_name`]): at most one per mask of a
+    /// mask folder, and the first stands for them all when no input could be a frame's output.
+    pub fn files(&self, out_video: bool) -> Result<RunFiles, FactorError> {
+        let (input, mut files) = (&self.input, RunFiles::new());
+        let names: Vec<String> = match (&input.masks, input.is_video()) {
+            (Some(masks), false) => {
+                let pairs = paired_files(&input.frames, masks)?;
+                pairs.iter().for_each(|(f, m)| _ = files.input(FRAME, f).input(MASK, m));
+                pairs.iter().map(|(f, _)| stem(f)).collect()
+            }
+            (None, false) => {
+                let frames = list_images(&input.frames, FRAME_EXTENSIONS)?;
+                files.inputs(FRAME, &frames);
+                frames.iter().map(|f| stem(f)).collect()
+            }
+            (masks, true) => {
+                files.input("--video", &input.frames);
+                let mask_files = match masks {
+                    Some(dir) if dir.is_dir() => list_images(dir, &["png"])?,
+                    Some(video) => {
+                        files.input("masks video", video);
+                        Vec::new()
+                    }
+                    None => Vec::new(),
+                };
+                let frames = mask_files.len();
+                files.inputs(MASK, mask_files);
+                (0..frames.max(1)).map(video_frame_name).collect()
+            }
+        };
+        export::outputs(&mut files, &self.out, &names, out_video);
+        Ok(files)
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct PipelineOptions {
     pub read: ReadOptions,
     /// Also write `env.mp4` and `grid.mp4` beside the PNG folders.
     pub out_video: bool,
+    /// The whole run's own files (the weights, a manifest, the batch's summary): checked with each
+    /// clip's [`ClipJob::files`] before the clip is read.
+    pub run_files: RunFiles,
 }
 
 /// A clip factorized and written.
@@ -106,16 +148,18 @@ enum ToWrite {
 }
 
 /// The decode stage: every job's frames in order, each clip opened by [`FrameSource`].
+/// A clip whose files overlap ([`ClipJob::files`] with the run's) fails before it is read.
 fn decode_stage(
     jobs: &[ClipJob],
-    read: &ReadOptions,
+    opts: &PipelineOptions,
     mut segment: Option<&mut MaskMaker<'_>>,
     tx: SyncSender<(usize, Decoded)>,
 ) -> Duration {
     let mut busy = Duration::ZERO;
     for (job, clip) in jobs.iter().enumerate() {
         let started = Instant::now();
-        let opened = FrameSource::open(&clip.input, read, segment.is_some());
+        let checked = clip.files(opts.out_video).and_then(|mut files| Ok(files.extend(&opts.run_files).check()?));
+        let opened = checked.and_then(|()| FrameSource::open(&clip.input, &opts.read, segment.is_some()));
         busy += started.elapsed();
         let mut source = match opened {
             Ok(source) => source,
@@ -178,8 +222,9 @@ impl Writer<'_> {
             if self.out_video {
                 if clip.videos.is_none() {
                     let open = |file: &str, img: &Rgb8| VideoWriter::create(&out.join(file), img.width, img.height, clip.fps);
+                    let [env, grid_video] = VIDEO_FILES;
                     clip.videos =
-                        Some([open("env.mp4", &f.env).map_err(|e| e.to_string())?, open("grid.mp4", &grid).map_err(|e| e.to_string())?]);
+                        Some([open(env, &f.env).map_err(|e| e.to_string())?, open(grid_video, &grid).map_err(|e| e.to_string())?]);
                 }
                 let [env, grid_video] = clip.videos.as_mut().expect("opened above");
                 env.write(&f.env).map_err(|e| e.to_string())?;
@@ -287,7 +332,7 @@ pub fn run_pipeline(
         on_clip(job, &outcome);
     };
     let (decode, write, inpaint) = std::thread::scope(|scope| {
-        let decoder = scope.spawn(|| decode_stage(jobs, &opts.read, segment, decoded_tx));
+        let decoder = scope.spawn(|| decode_stage(jobs, opts, segment, decoded_tx));
         let writing = scope.spawn(|| writer.run(write_rx, done_tx));
         let mut inpaint = Duration::ZERO;
         let mut frames_done = 0;

@@ -4,9 +4,10 @@
 //! `segment` stage.
 
 use super::{FactorError, Factorizer};
-use crate::pipeline::clip::{list_images, FRAME_EXTENSIONS};
+use crate::pipeline::clip::{list_images, FRAME, FRAME_EXTENSIONS};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::{load_frame, PreparedFrame};
+use crate::pipeline::run_files::RunFile;
 use crate::pipeline::segment::Segmenter;
 use crate::pipeline::{Clip, ClipError};
 use std::path::Path;
@@ -76,8 +77,9 @@ impl Factorizer {
         let names: Vec<String> =
             files.iter().map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()).collect();
         let masks = self.masks_of(&names, &images)?;
-        let clip = self.prepare_clip(names, &images, &masks)?;
+        let mut clip = self.prepare_clip(names, &images, &masks)?;
         self.check_length(&clip, Some(frames))?;
+        clip.sources = files.into_iter().map(|f| RunFile::new(FRAME, f)).collect();
         Ok(clip)
     }
 }

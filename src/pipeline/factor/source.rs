@@ -160,10 +160,15 @@ impl FrameSource {
                     let name = format!("{} frame {index} (mask from {masks})", reader.path().display());
                     return Err(FactorError::Frame { name, source: Box::new(source) });
                 }
-                Ok(Some((format!("frame_{index:06}"), prepare_frame(&frame, &mask, size, dilation))))
+                Ok(Some((video_frame_name(index), prepare_frame(&frame, &mask, size, dilation))))
             }
         }
     }
+}
+
+/// The name of a video's frame `index` (counting the range's decoded frames), as outputs name it.
+pub fn video_frame_name(index: usize) -> String {
+    format!("frame_{index:06}")
 }
 
 fn masks_short(reader: &VideoReader, masks: &Path, frame: usize) -> FactorError {
