@@ -10,6 +10,7 @@ use vidm::pipeline::factor::source::ReadOptions;
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
+use vidm::pipeline::run_files::RunFiles;
 use vidm::pipeline::video::VideoRange;
 use vidm::pipeline::{EngineOptions, Precision};
 
@@ -171,10 +172,11 @@ impl VideoArgs {
         self.range() != VideoRange::default() || self.out_video
     }
 
-    pub fn pipeline(&self, factorizer: &Factorizer) -> PipelineOptions {
+    /// `run_files`: the whole run's own files, checked with each clip's.
+    pub fn pipeline(&self, factorizer: &Factorizer, run_files: RunFiles) -> PipelineOptions {
         let (size, dilation) = (factorizer.inpainter().image_size(), factorizer.dilation);
         let read = ReadOptions { range: self.range(), fps: self.fps, folder_fps: DEFAULT_FPS, size, dilation };
-        PipelineOptions { read, out_video: self.out_video }
+        PipelineOptions { read, out_video: self.out_video, run_files }
     }
 }
 
@@ -280,6 +282,15 @@ impl InpainterArgs {
     /// `--full-frame`: whole frames, read clip by clip from frame folders.
     pub fn full_frame(&self) -> bool {
         self.full_frame
+    }
+
+    /// The files the models are read from (--weights, --config, --segmenter), as a run's inputs.
+    pub fn model_files(&self, segmenter: &SegmenterArgs) -> RunFiles {
+        let mut files = RunFiles::new();
+        self.weights.iter().for_each(|w| _ = files.input("--weights", w));
+        self.config.iter().for_each(|c| _ = files.input("--config", c));
+        segmenter.segmenter.iter().for_each(|s| _ = files.input("--segmenter", s));
+        files
     }
 
     /// The settings the flags ask for, with the clip's `fps` and `segmenter`; with neither
