@@ -98,6 +98,15 @@ pub fn frame_side(value: usize) -> Result<usize, LimitError> {
     Err(out_of_range("--size", value, format!("in 1..={MAX_FRAME_SIDE}"), "the side of the square frames in pixels"))
 }
 
+/// The segmenter's resize, the shorter side of its network input, as `setting` names it (`vidm
+/// segment --size`, `factor --seg-size`, a binding's field): bounded like `--size`.
+pub fn segmenter_side(setting: &'static str, value: usize) -> Result<usize, LimitError> {
+    if (1..=MAX_FRAME_SIDE).contains(&value) {
+        return Ok(value);
+    }
+    Err(out_of_range(setting, value, format!("in 1..={MAX_FRAME_SIDE}"), "the shorter side of the segmenter's network input in pixels"))
+}
+
 /// `--dilation` and `--dot-radius`: pixel counts; beyond the largest frame side they change nothing.
 pub fn pixels(flag: &'static str, value: usize) -> Result<usize, LimitError> {
     if value <= MAX_FRAME_SIDE {
@@ -161,6 +170,15 @@ impl Capacity {
         let vq = (v.ch * v.ch_mult[0]) as u64 * (v.resolution as u64).pow(2) * 4;
         let unet = (u.frames * u.model_channels * u.channel_mult[0]) as u64 * (u.image_size as u64).pow(2) * 4;
         self.check("--config resolution", v.resolution, "the model's largest activation", vq.max(unet), frame_host_bytes(v.resolution) * 4)
+    }
+
+    /// One frame's segmentation at `side` (of `setting`): each of `buffers` (what, f32 elements)
+    /// is one device buffer, and the host holds them all twice over (the resize's planes, the
+    /// read-back logits).
+    pub fn segmentation(&self, setting: &'static str, side: usize, buffers: &[(&'static str, u64)]) -> Result<(), LimitError> {
+        let bytes = |elements: u64| elements.saturating_mul(4);
+        let host = buffers.iter().fold(0u64, |sum, &(_, n)| sum.saturating_add(bytes(n).saturating_mul(2)));
+        buffers.iter().try_for_each(|&(what, n)| self.check(setting, side, what, bytes(n), host))
     }
 }
 

@@ -15,7 +15,7 @@ use vidm::pipeline::factor::batch::{read_frames_manifest, read_manifest, run_bat
 use vidm::pipeline::factor::pipeline::{run_pipeline, ClipJob};
 use vidm::pipeline::factor::source::ClipInput;
 use vidm::pipeline::factor::{context_gap, Factorizer};
-use vidm::pipeline::segment::{segment_folder, Segmenter};
+use vidm::pipeline::segment::{segment_folder, SegmentSize, Segmenter};
 
 fn inpaint(args: InpaintArgs) -> Result<(), Failure> {
     let (job, example_weights) = args.job()?;
@@ -231,7 +231,7 @@ fn segment(
     adapter: Option<String>,
 ) -> Result<(), Failure> {
     let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
-    let mut segmenter = Segmenter::open(gpu.clone(), weights, size, agent_class)?;
+    let mut segmenter = Segmenter::open(gpu.clone(), weights, SegmentSize { side: size, setting: "--size" }, agent_class)?;
     check_outputs(Some(out), &[dump])?;
     eprintln!("adapter: {}", gpu.device.describe());
     let model = segmenter.model();

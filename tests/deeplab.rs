@@ -343,7 +343,7 @@ fn a_factorizer_with_a_segmenter_takes_frames_alone() {
     use vidm::pipeline::factor::{FactorError, Factorizer};
     use vidm::pipeline::segment::Segmenter;
     let synth = SynthClip::generate(&SynthOptions { size: 40, frames: 5, seed: 4 });
-    let segmenter = || Segmenter::open(gpu(), &fixture("resnet101-reduced.pth"), 45, &[]).unwrap();
+    let segmenter = || Segmenter::open(gpu(), &fixture("resnet101-reduced.pth"), 45usize, &[]).unwrap();
     let mut alone = segmenter();
     let masks: Vec<_> = synth.raw.iter().map(|f| alone.mask(f).unwrap()).collect();
     assert_eq!(alone.segment(&synth.raw[1]).unwrap().mask, masks[1], "mask() is segment()'s mask");
@@ -378,4 +378,184 @@ fn a_factorizer_with_a_segmenter_takes_frames_alone() {
         assert!(g.env == w.env && g.order == w.order && g.point == w.point, "stream frame {}", w.target());
     }
     assert_eq!(stream.factorizer().take_report().map(|r| r.segmented_frames), Some(5), "one mask per pushed frame");
+}
+
+// --- issue 20, sizes bounded before work ---
+
+#[path = "common/torch_save.rs"]
+mod torch_save;
+
+/// One tensor of a state dict to save, over its own storage of f32s.
+struct Saved {
+    name: String,
+    tensor: torch_save::Tensor,
+    storage: Vec<f32>,
+}
+
+fn saved(name: &str, shape: &[usize], values: Vec<f32>) -> Saved {
+    Saved { name: name.to_string(), tensor: torch_save::contiguous("FloatStorage", name, shape), storage: values }
+}
+
+/// Every tensor of the fixture `name` as f32, contiguous, for a hostile copy.
+fn fixture_tensors(name: &str) -> Vec<Saved> {
+    let ckpt = vidm::checkpoint::Checkpoint::open(&fixture(name)).unwrap();
+    ckpt.names().iter().map(|&n| saved(n, &ckpt.info(n).unwrap().shape, ckpt.read_f32(n).unwrap())).collect()
+}
+
+/// `tensors` saved as `torch.save(state_dict)` writes them; the path.
+fn save_state_dict(file: &str, tensors: &[Saved]) -> PathBuf {
+    let state: Vec<(&str, torch_save::Tensor)> = tensors.iter().map(|t| (t.name.as_str(), t.tensor.clone())).collect();
+    let pickle = torch_save::PickleWriter::new().state_dict(&state).finish();
+    let storages: Vec<(&str, Vec<u8>)> = tensors.iter().map(|t| (t.tensor.key.as_str(), torch_save::f32_bytes(&t.storage))).collect();
+    torch_save::write_checkpoint(file, pickle, &storages)
+}
+
+/// The fixture `name` with its tensor `key` changed by `change`.
+fn with_tensor(name: &str, file: &str, key: &str, change: impl FnOnce(&mut Saved)) -> PathBuf {
+    let mut tensors = fixture_tensors(name);
+    change(tensors.iter_mut().find(|t| t.name == key).expect("the fixture has the tensor"));
+    save_state_dict(file, &tensors)
+}
+
+/// mobilenet-reduced (5 classes) with `classes` classes: the classifier's weight and bias resized.
+fn with_classes(file: &str, classes: usize) -> PathBuf {
+    let mut tensors = fixture_tensors("mobilenet-reduced.pth");
+    for t in &mut tensors {
+        if let Some(rest) = t.name.strip_prefix("classifier.4.") {
+            let mut shape = t.tensor.shape.clone();
+            let per_class = t.storage.len() / shape[0];
+            shape[0] = classes;
+            let values = t.storage.iter().copied().cycle().take(classes * per_class).collect();
+            *t = saved(&format!("classifier.4.{rest}"), &shape, values);
+        }
+    }
+    save_state_dict(file, &tensors)
+}
+
+/// The most memory a refused run may take (the adapter and the model are far less than this).
+const REFUSED_PEAK_BYTES: u64 = 512 << 20;
+
+/// Runs `vidm` under GNU time, which must fail with an error (exit 1, not an abort or success)
+/// without ever holding more than [`REFUSED_PEAK_BYTES`]: its output.
+fn vidm_refuses(args: &[&str]) -> String {
+    let peak_file = std::env::temp_dir().join(format!("vidm-deeplab-{}-peak-{}", std::process::id(), args.join(" ").len()));
+    let out = std::process::Command::new("/usr/bin/time")
+        .args(["-f", "%M", "-o", peak_file.to_str().unwrap(), env!("CARGO_BIN_EXE_vidm")])
+        .args(args)
+        .output()
+        .expect("GNU time (/usr/bin/time) measures the peak memory");
+    let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "an error, not an abort or success: {text}");
+    let peak_kib: u64 = std::fs::read_to_string(&peak_file).unwrap().trim().parse().unwrap();
+    assert!(peak_kib * 1024 < REFUSED_PEAK_BYTES, "refused after holding {peak_kib} KiB: {text}");
+    text
+}
+
+/// A folder holding one `width`x`height` frame `f.png`.
+fn frames_of(name: &str, width: usize, height: usize) -> PathBuf {
+    let dir = temp_dir(name).join("frames");
+    let frame = vidm::pipeline::image::Rgb8 { width, height, data: (0..width * height * 3).map(|i| (i % 251) as u8).collect() };
+    vidm::pipeline::output::save_png(&dir.join("f.png"), &frame).unwrap();
+    dir
+}
+
+/// Class 3: the segmenter's size is bounded like --size by the library, named as the front end
+/// calls it (`segment --size`, `factor --seg-size`), before any weights are read.
+#[test]
+fn the_segmenter_size_is_bounded_and_named_by_its_flag() {
+    let dir = temp_dir("seg-size");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let (pth, frames, out) = (s(&fixture("mobilenet-reduced.pth")), s(&frames_of("seg-size-frames", 48, 40)), s(&dir.join("out")));
+    let segment = ["segment", "--weights", &pth, "--frames", &frames, "--out", &out, "--agent-class", "1", "--size"];
+    for size in ["100000", "0"] {
+        let text = vidm_refuses(&[&segment[..], &[size]].concat());
+        assert!(text.contains(&format!("--size {size}: must be in 1..=16384")) && !text.contains("--seg-size"), "{text}");
+    }
+    let factor = ["factor", "--frames", &frames, "--segmenter", &pth, "--agent-class", "1", "--inpainter", "temporal", "--size", "32"];
+    let text = vidm_refuses(&[&factor[..], &["--seg-size", "100000", "--out", &out]].concat());
+    assert!(text.contains("--seg-size 100000: must be in 1..=16384"), "{text}");
+    assert!(!dir.join("out").exists(), "nothing written");
+    let e = vidm::pipeline::segment::Segmenter::open(gpu(), Path::new("/nonexistent.pth"), 100000usize, &[1]).err().expect("refused");
+    assert!(matches!(e, vidm::pipeline::segment::SegmentError::Size(_)), "refused before the weights are read: {e}");
+}
+
+/// Class 4: a frame whose network input (or logits) cannot be allocated is refused before the
+/// resize, naming the frame, its size, the flag and the limit.
+#[test]
+fn a_frame_too_large_for_the_network_is_refused_before_the_resize() {
+    let dir = temp_dir("frame-too-large");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let (pth, frames) = (s(&fixture("mobilenet-reduced.pth")), frames_of("frame-too-large-frames", 100, 2));
+    // Shorter side 2 resized to 16384: a 16384x819200 network input, 161 GB.
+    let segment = ["segment", "--weights", &pth, "--frames", &s(&frames), "--out", &s(&dir.join("out")), "--agent-class", "1"];
+    let text = vidm_refuses(&[&segment[..], &["--size", "16384"]].concat());
+    let frame = s(&frames.join("f.png"));
+    assert!(
+        text.contains(&frame) && text.contains("a 100x2 frame") && text.contains("--size 16384") && text.contains("network input"),
+        "{text}"
+    );
+    assert!(text.contains("more than the adapter's largest storage binding"), "{text}");
+    let factor = ["factor", "--frames", &s(&frames), "--segmenter", &pth, "--agent-class", "1", "--inpainter", "temporal", "--size", "32"];
+    let text = vidm_refuses(&[&factor[..], &["--seg-size", "16384", "--out", &s(&dir.join("factor"))]].concat());
+    assert!(text.contains(&frame) && text.contains("a 100x2 frame") && text.contains("--seg-size 16384"), "{text}");
+}
+
+/// Class 6: a 200000-class model's logits are bounded before any allocation, naming the file,
+/// the class count and the flag; a 0-class model is refused at load, naming the file.
+#[test]
+fn class_counts_are_named_and_bounded() {
+    let dir = temp_dir("classes");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let (frames, out) = (fixture("frame.png").parent().unwrap().to_path_buf(), dir.join("out"));
+    let many = with_classes("deeplab-200000-classes", 200_000);
+    let args = ["segment", "--weights", &s(&many), "--frames", &s(&frames), "--out", &s(&out), "--agent-class", "0"];
+    let text = vidm_refuses(&[&args[..], &["--size", "97"]].concat());
+    assert!(text.contains(&s(&many)) && text.contains("200000 classes") && text.contains("--size 97") && text.contains("logits"), "{text}");
+    let none = with_classes("deeplab-0-classes", 0);
+    let args = ["segment", "--weights", &s(&none), "--frames", &s(&frames), "--out", &s(&out), "--agent-class", "0"];
+    let text = vidm_refuses(&args);
+    assert!(text.contains(&s(&none)) && text.contains("classifier.4.weight") && text.contains("0 output channels"), "{text}");
+    assert!(!out.exists(), "nothing written");
+}
+
+/// Class 5: NaN classifier weights are an error naming the frame and the weights, not empty masks.
+#[test]
+fn non_finite_logits_are_refused() {
+    let dir = temp_dir("nan");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let nan = with_tensor("mobilenet-reduced.pth", "deeplab-nan", "classifier.4.weight", |t| t.storage.fill(f32::NAN));
+    let frames = frames_of("nan-frames", 48, 40);
+    let args = ["segment", "--weights", &s(&nan), "--frames", &s(&frames), "--out", &s(&dir.join("out")), "--agent-class", "1"];
+    let text = vidm_refuses(&[&args[..], &["--size", "31"]].concat());
+    assert!(text.contains(&s(&frames.join("f.png"))) && text.contains(&s(&nan)) && text.contains("not finite"), "{text}");
+    assert!(!dir.join("out").exists(), "nothing written");
+}
+
+/// Class 4: a tensor's declared shape is checked against the architecture before it is read
+/// (a 330 KB file declaring an 8001x8001 stem filled 768 MB first), and a weight declaring more
+/// elements than its storage holds (a stride-0 broadcast) is refused, not materialised.
+#[test]
+fn checkpoint_shapes_are_checked_before_any_tensor_is_read() {
+    let stem = "backbone.conv1.weight";
+    // `shape` over one float.
+    let broadcast = |shape: Option<[usize; 4]>| {
+        move |t: &mut Saved| {
+            let shape = shape.unwrap_or_else(|| t.tensor.shape.clone().try_into().unwrap());
+            *t = Saved { name: stem.into(), tensor: torch_save::strided("FloatStorage", stem, 1, &shape, &[0; 4]), storage: vec![0.5] };
+        }
+    };
+    let path = with_tensor("resnet50-reduced.pth", "deeplab-huge-stem", stem, broadcast(Some([1, 3, 8001, 8001])));
+    let err = DeepLabV3::load(&path).err().expect("refused");
+    let text = err.to_string();
+    assert!(matches!(err, DeepLabError::Tensor { ref key, .. } if key == "backbone.conv1.weight"), "{text}");
+    assert!(text.contains(path.to_str().unwrap()) && text.contains("[1, 3, 8001, 8001]") && text.contains("[C, 3, 7, 7]"), "{text}");
+    // Its 768 MB are never filled.
+    let (frames, out) = (fixture("frame.png").parent().unwrap().to_path_buf(), temp_dir("huge-stem").join("out"));
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let text = vidm_refuses(&["segment", "--weights", &s(&path), "--frames", &s(&frames), "--out", &s(&out), "--size", "31"]);
+    assert!(text.contains("[C, 3, 7, 7]"), "{text}");
+    // The architecture's own shape over one float: refused as a broadcast, before it is filled.
+    let path = with_tensor("resnet50-reduced.pth", "deeplab-broadcast-stem", stem, broadcast(None));
+    let text = DeepLabV3::load(&path).err().expect("a broadcast weight is refused").to_string();
+    assert!(text.contains(path.to_str().unwrap()) && text.contains("backbone.conv1.weight") && text.contains("broadcast"), "{text}");
 }

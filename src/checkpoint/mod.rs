@@ -56,6 +56,11 @@ pub enum CheckpointError {
     UnsupportedStorage { path: PathBuf, name: String, storage_type: String },
     #[error("{path}: tensor {name} needs {needed} elements of storage {key}, which holds {available}")]
     StorageTooShort { path: PathBuf, name: String, key: String, needed: usize, available: usize },
+    #[error(
+        "{path}: tensor {name} declares shape {shape:?} ({numel} elements) over a storage of {available}: \
+         a broadcast (stride 0) view, which no saved weight is"
+    )]
+    Broadcast { path: PathBuf, name: String, shape: Vec<usize>, numel: usize, available: usize },
     #[error("{path}: tensor {name} is too large to address or allocate")]
     TensorTooLarge { path: PathBuf, name: String },
     #[error("{path}: no tensor named {name}")]
@@ -96,6 +101,8 @@ pub struct TensorInfo {
     pub storage_key: String,
     /// The storage's bytes within the file, checked to cover every element.
     storage_bytes: Range<usize>,
+    /// Elements the storage holds (fewer than `numel` only for a broadcast view).
+    storage_numel: usize,
     /// Index of the storage's entry in `Checkpoint::storages`.
     storage: usize,
 }
@@ -219,6 +226,23 @@ impl Checkpoint {
         Ok(out)
     }
 
+    /// [`Self::read_f32`] for a model's weight, refused when it declares more elements than its
+    /// storage holds: a broadcast (stride 0) view, as `expand` makes and `torch.save` keeps, which
+    /// no model's weights are, and through which a small file would fill a tensor of any size.
+    pub fn read_weight_f32(&self, name: &str) -> Result<Vec<f32>, CheckpointError> {
+        let t = self.tensor(name)?;
+        if t.numel() > t.storage_numel {
+            return Err(CheckpointError::Broadcast {
+                path: self.path.clone(),
+                name: name.to_string(),
+                shape: t.shape.clone(),
+                numel: t.numel(),
+                available: t.storage_numel,
+            });
+        }
+        self.read_f32(name)
+    }
+
     /// The tensor's info, once its storage's CRC-32 is verified.
     fn tensor(&self, name: &str) -> Result<&TensorInfo, CheckpointError> {
         let info = self.info(name).ok_or_else(|| CheckpointError::UnknownTensor { path: self.path.clone(), name: name.to_string() })?;
@@ -317,6 +341,7 @@ impl Loader<'_> {
             storage_offset: record.storage_offset,
             storage_key: record.storage_key,
             storage_bytes,
+            storage_numel: available,
             storage,
         })
     }

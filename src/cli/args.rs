@@ -14,7 +14,7 @@ use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
-use vidm::pipeline::segment::Segmenter;
+use vidm::pipeline::segment::{SegmentSize, Segmenter};
 use vidm::pipeline::video::VideoRange;
 use vidm::pipeline::{Engine, EngineOptions, Precision};
 
@@ -201,7 +201,7 @@ impl SegmenterArgs {
     pub fn open(&self, adapter: Option<String>) -> Result<Option<Box<Segmenter>>, Failure> {
         let Some(weights) = &self.segmenter else { return Ok(None) };
         let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
-        let segmenter = Segmenter::open(gpu, weights, self.seg_size, &self.agent_class)?;
+        let segmenter = Segmenter::open(gpu, weights, SegmentSize { side: self.seg_size, setting: "--seg-size" }, &self.agent_class)?;
         eprintln!("segmenter: {}, agent class(es) {:?}", segmenter.model().architecture(), segmenter.agent_classes());
         Ok(Some(Box::new(segmenter)))
     }

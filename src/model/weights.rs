@@ -210,7 +210,7 @@ impl TensorSource for CheckpointFile {
     }
 
     fn read_f32(&self, name: &str) -> Result<Vec<f32>, WeightsError> {
-        self.ckpt.read_f32(name).map_err(|e| WeightsError::File { path: self.origin(), message: e.to_string() })
+        self.ckpt.read_weight_f32(name).map_err(|e| WeightsError::File { path: self.origin(), message: e.to_string() })
     }
 }
 

@@ -7,8 +7,9 @@ use super::image::Rgb8;
 use super::output::{grid, save_png, save_safetensors, DumpTensor, WriteError};
 use super::preprocess::{load_frame, PreprocessError};
 use crate::gpu::{Gpu, GpuError};
+use crate::limits::{segmenter_side, Capacity, LimitError};
 use crate::model::deeplab::gpu::DeviceDeepLab;
-use crate::model::deeplab::preset::preprocess;
+use crate::model::deeplab::preset::{preprocess, resized_dims};
 use crate::model::deeplab::{DeepLabError, DeepLabV3};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -26,8 +27,14 @@ pub enum SegmentError {
     AgentClassRequired { path: PathBuf, classes: usize },
     #[error("--agent-class {class}: {path} has classes 0..{classes}", classes = classes - 1)]
     AgentClassOutOfRange { path: PathBuf, class: usize, classes: usize },
-    #[error("--seg-size 0: the shorter side must be resized to at least one pixel")]
-    ZeroSize,
+    #[error(transparent)]
+    Size(LimitError),
+    #[error("{weights} ({classes} classes) on a {width}x{height} frame: a {}x{} network input: {source}", input.1, input.0)]
+    FrameTooLarge { weights: PathBuf, classes: usize, width: usize, height: usize, input: (usize, usize), source: LimitError },
+    #[error("{weights}: the logits of a {width}x{height} frame are not finite (NaN or infinite): check the weights file")]
+    NonFinite { weights: PathBuf, width: usize, height: usize },
+    #[error("{path}: {source}")]
+    AtFrame { path: PathBuf, source: Box<SegmentError> },
     #[error(transparent)]
     Folder(#[from] ClipError),
     #[error(transparent)]
@@ -53,25 +60,53 @@ pub struct Segmentation {
     pub mask: Rgb8,
 }
 
+/// The segmenter's resize (the shorter side of its network input) and the setting it comes from,
+/// which errors name: `--size` of `vidm segment`, `--seg-size` of `factor`, a binding's field.
+#[derive(Clone, Copy, Debug)]
+pub struct SegmentSize {
+    pub side: usize,
+    pub setting: &'static str,
+}
+
+impl From<usize> for SegmentSize {
+    /// A size no front end named.
+    fn from(side: usize) -> SegmentSize {
+        SegmentSize { side, setting: "the segmenter's size" }
+    }
+}
+
 pub struct Segmenter {
     model: DeepLabV3,
+    weights: PathBuf,
     device: DeviceDeepLab,
-    size: usize,
+    capacity: Capacity,
+    size: SegmentSize,
     agent: Vec<usize>,
 }
 
 impl Segmenter {
     /// `size`: the preset's resize (520 for torchvision's weights); `agent`: the agent classes,
     /// by default 1 for a 2-class model and `person` for a 21-class one.
-    pub fn open(gpu: Arc<Gpu>, weights: &Path, size: usize, agent: &[usize]) -> Result<Segmenter, SegmentError> {
+    /// The size is checked before the weights are read.
+    pub fn open(gpu: Arc<Gpu>, weights: &Path, size: impl Into<SegmentSize>, agent: &[usize]) -> Result<Segmenter, SegmentError> {
+        let size = Self::checked(size.into())?;
         Segmenter::new(gpu, DeepLabV3::load(weights)?, weights, size, agent)
     }
 
+    fn checked(size: SegmentSize) -> Result<SegmentSize, SegmentError> {
+        segmenter_side(size.setting, size.side).map_err(SegmentError::Size)?;
+        Ok(size)
+    }
+
     /// [`Self::open`] for a model already built (`weights` names it in errors).
-    pub fn new(gpu: Arc<Gpu>, model: DeepLabV3, weights: &Path, size: usize, agent: &[usize]) -> Result<Segmenter, SegmentError> {
-        if size == 0 {
-            return Err(SegmentError::ZeroSize);
-        }
+    pub fn new(
+        gpu: Arc<Gpu>,
+        model: DeepLabV3,
+        weights: &Path,
+        size: impl Into<SegmentSize>,
+        agent: &[usize],
+    ) -> Result<Segmenter, SegmentError> {
+        let size = Self::checked(size.into())?;
         let classes = model.classes();
         let agent = match (agent, classes) {
             ([], 2) => vec![1],
@@ -82,7 +117,8 @@ impl Segmenter {
         if let Some(&class) = agent.iter().find(|&&c| c >= classes) {
             return Err(SegmentError::AgentClassOutOfRange { path: weights.to_owned(), class, classes });
         }
-        Ok(Segmenter { model, device: DeviceDeepLab::new(gpu), size, agent })
+        let capacity = Capacity::of(&gpu);
+        Ok(Segmenter { model, weights: weights.to_owned(), device: DeviceDeepLab::new(gpu), capacity, size, agent })
     }
 
     pub fn model(&self) -> &DeepLabV3 {
@@ -95,17 +131,47 @@ impl Segmenter {
 
     /// The frame's network input, logits and agent mask.
     pub fn segment(&mut self, frame: &Rgb8) -> Result<Segmentation, SegmentError> {
-        let (input, h, w) = preprocess(&frame.data, frame.width, frame.height, self.size);
+        self.run(frame)
+    }
+
+    /// The frame's agent mask alone.
+    pub fn mask(&mut self, frame: &Rgb8) -> Result<Rgb8, SegmentError> {
+        Ok(self.run(frame)?.mask)
+    }
+
+    /// Checks the frame's buffers, resizes it, runs the model and refuses non-finite logits (an
+    /// argmax over NaN would be class 0 everywhere: empty masks, no error).
+    fn run(&mut self, frame: &Rgb8) -> Result<Segmentation, SegmentError> {
+        self.check_input(frame)?;
+        let (input, h, w) = preprocess(&frame.data, frame.width, frame.height, self.size.side);
         let classes = self.device.forward(&self.model, &input, h, w, (frame.height, frame.width))?;
         let logits = self.device.logits()?;
+        if logits.iter().any(|v| !v.is_finite()) {
+            return Err(SegmentError::NonFinite { weights: self.weights.clone(), width: frame.width, height: frame.height });
+        }
         Ok(Segmentation { input, logits, dims: (h, w), mask: self.agent_mask(frame, &classes) })
     }
 
-    /// The frame's agent mask alone (the logits stay on the device).
-    pub fn mask(&mut self, frame: &Rgb8) -> Result<Rgb8, SegmentError> {
-        let (input, h, w) = preprocess(&frame.data, frame.width, frame.height, self.size);
-        let classes = self.device.forward(&self.model, &input, h, w, (frame.height, frame.width))?;
-        Ok(self.agent_mask(frame, &classes))
+    /// Whether `frame`'s network input and logits (at the input's size and at the frame's) fit the
+    /// adapter and the memory: checked before the resize allocates them.
+    fn check_input(&self, frame: &Rgb8) -> Result<(), SegmentError> {
+        let (h, w) = resized_dims(frame.height, frame.width, self.size.side);
+        let (classes, input) = (self.model.classes() as u64, (h as u64).saturating_mul(w as u64));
+        let mut buffers = vec![
+            ("the network input (3 channels)", input.saturating_mul(3)),
+            ("the logits (one channel per class)", input.saturating_mul(classes)),
+        ];
+        if (h, w) != (frame.height, frame.width) {
+            buffers.push(("the logits at the frame's size", (frame.width as u64 * frame.height as u64).saturating_mul(classes)));
+        }
+        self.capacity.segmentation(self.size.setting, self.size.side, &buffers).map_err(|source| SegmentError::FrameTooLarge {
+            weights: self.weights.clone(),
+            classes: self.model.classes(),
+            width: frame.width,
+            height: frame.height,
+            input: (h, w),
+            source,
+        })
     }
 
     fn agent_mask(&self, frame: &Rgb8, classes: &[u32]) -> Rgb8 {
@@ -126,7 +192,9 @@ pub fn segment_folder(segmenter: &mut Segmenter, dir: &Path) -> Result<Segmented
     let mut folder = SegmentedFolder { names: Vec::new(), frames: Vec::new(), segmentations: Vec::new() };
     for path in list_images(dir, FRAME_EXTENSIONS)? {
         let frame = load_frame(&path)?;
-        folder.segmentations.push(segmenter.segment(&frame)?);
+        folder
+            .segmentations
+            .push(segmenter.segment(&frame).map_err(|e| SegmentError::AtFrame { path: path.clone(), source: Box::new(e) })?);
         folder.names.push(path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
         folder.frames.push(frame);
     }

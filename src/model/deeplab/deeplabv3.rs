@@ -25,13 +25,13 @@ impl DeepLabHead {
     pub fn load(w: &StateDict, cin: usize) -> Result<DeepLabHead, DeepLabError> {
         let relu = |dilation| ConvSpec::new(1, dilation, Activation::Relu);
         let aspp = "classifier.0";
-        let mut branches = vec![w.conv_bn(&format!("{aspp}.convs.0.0"), &format!("{aspp}.convs.0.1"), EPS, cin, relu(1))?];
+        let mut branches = vec![w.conv_bn(&format!("{aspp}.convs.0.0"), &format!("{aspp}.convs.0.1"), EPS, cin, 1, relu(1))?];
         for (i, &rate) in RATES.iter().enumerate() {
             let at = format!("{aspp}.convs.{}", i + 1);
-            branches.push(w.conv_bn(&format!("{at}.0"), &format!("{at}.1"), EPS, cin, relu(rate))?);
+            branches.push(w.conv_bn(&format!("{at}.0"), &format!("{at}.1"), EPS, cin, 3, relu(rate))?);
         }
         let at = format!("{aspp}.convs.{}", RATES.len() + 1);
-        let pooling = w.conv_bn(&format!("{at}.1"), &format!("{at}.2"), EPS, cin, relu(1))?;
+        let pooling = w.conv_bn(&format!("{at}.1"), &format!("{at}.2"), EPS, cin, 1, relu(1))?;
         let width = branches[0].cout;
         for conv in branches.iter().chain([&pooling]) {
             if conv.cout != width {
@@ -41,9 +41,13 @@ impl DeepLabHead {
                 });
             }
         }
-        let project = w.conv_bn(&format!("{aspp}.project.0"), &format!("{aspp}.project.1"), EPS, width * (RATES.len() + 2), relu(1))?;
-        let conv = w.conv_bn("classifier.1", "classifier.2", EPS, project.cout, relu(1))?;
-        let classifier = w.conv_bias("classifier.4", conv.cout, ConvSpec::new(1, 1, Activation::None))?;
+        let project = w.conv_bn(&format!("{aspp}.project.0"), &format!("{aspp}.project.1"), EPS, width * (RATES.len() + 2), 1, relu(1))?;
+        let conv = w.conv_bn("classifier.1", "classifier.2", EPS, project.cout, 3, relu(1))?;
+        let classifier = w.conv_bias("classifier.4", conv.cout, 1, ConvSpec::new(1, 1, Activation::None))?;
+        if classifier.cout == 0 {
+            let problem = "has 0 output channels: a model of no classes segments nothing".to_string();
+            return Err(DeepLabError::Tensor { path: w.path().to_owned(), key: "classifier.4.weight".into(), problem });
+        }
         Ok(DeepLabHead { branches, pooling, project, conv, classifier })
     }
 

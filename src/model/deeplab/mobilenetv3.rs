@@ -83,18 +83,18 @@ impl InvertedResidual {
         let mut i = 0;
         let expand = if has_expand {
             i += 1;
-            Some(w.conv_bn(&format!("{}.0", layer(0)), &format!("{}.1", layer(0)), EPS, cin, ConvSpec::new(1, 1, act))?)
+            Some(w.conv_bn(&format!("{}.0", layer(0)), &format!("{}.1", layer(0)), EPS, cin, 1, ConvSpec::new(1, 1, act))?)
         } else {
             None
         };
         let expanded = expand.as_ref().map_or(cin, |e| e.cout);
         let spec = ConvSpec { stride, dilation, groups: expanded, act };
-        let depthwise = w.conv_bn(&format!("{}.0", layer(i)), &format!("{}.1", layer(i)), EPS, expanded, spec)?;
+        let depthwise = w.conv_bn(&format!("{}.0", layer(i)), &format!("{}.1", layer(i)), EPS, expanded, conf.kernel, spec)?;
         i += 1;
-        if depthwise.k != conf.kernel || depthwise.cout != expanded {
+        if depthwise.cout != expanded {
             let problem = format!(
-                "is a {0}x{0} conv to {1} channels, expected MobileNetV3-Large's depthwise {2}x{2} on {expanded}",
-                depthwise.k, depthwise.cout, conf.kernel
+                "is a {0}x{0} conv to {1} channels, expected MobileNetV3-Large's depthwise {0}x{0} on {expanded}",
+                conf.kernel, depthwise.cout
             );
             return Err(DeepLabError::Tensor { path: w.path().to_owned(), key: format!("{}.0.weight", layer(i - 1)), problem });
         }
@@ -110,15 +110,15 @@ impl InvertedResidual {
             });
         }
         let se = if has_se {
-            let fc1 = w.conv_bias(&format!("{}.fc1", layer(i)), expanded, ConvSpec::new(1, 1, Activation::Relu))?;
-            let fc2 = w.conv_bias(&format!("{}.fc2", layer(i)), fc1.cout, ConvSpec::new(1, 1, Activation::Hardsigmoid))?;
+            let fc1 = w.conv_bias(&format!("{}.fc1", layer(i)), expanded, 1, ConvSpec::new(1, 1, Activation::Relu))?;
+            let fc2 = w.conv_bias(&format!("{}.fc2", layer(i)), fc1.cout, 1, ConvSpec::new(1, 1, Activation::Hardsigmoid))?;
             i += 1;
             Some(SqueezeExcitation { fc1, fc2 })
         } else {
             None
         };
         let project =
-            w.conv_bn(&format!("{}.0", layer(i)), &format!("{}.1", layer(i)), EPS, expanded, ConvSpec::new(1, 1, Activation::None))?;
+            w.conv_bn(&format!("{}.0", layer(i)), &format!("{}.1", layer(i)), EPS, expanded, 1, ConvSpec::new(1, 1, Activation::None))?;
         // torchvision tests the configured stride, so the dilated block 12 (stride 2 in the
         // table, 1 in effect) has no residual even where its widths would match.
         let residual = conf.stride == 1 && cin == project.cout;
@@ -169,7 +169,7 @@ impl MobileNetV3 {
                 ),
             });
         }
-        let stem = w.conv_bn("backbone.0.0", "backbone.0.1", EPS, 3, ConvSpec::new(2, 1, Activation::Hardswish))?;
+        let stem = w.conv_bn("backbone.0.0", "backbone.0.1", EPS, 3, 3, ConvSpec::new(2, 1, Activation::Hardswish))?;
         let mut cin = stem.cout;
         let mut list = Vec::with_capacity(blocks);
         for index in 0..blocks {
@@ -179,7 +179,7 @@ impl MobileNetV3 {
         }
         let at = blocks + 1;
         let last =
-            w.conv_bn(&format!("backbone.{at}.0"), &format!("backbone.{at}.1"), EPS, cin, ConvSpec::new(1, 1, Activation::Hardswish))?;
+            w.conv_bn(&format!("backbone.{at}.0"), &format!("backbone.{at}.1"), EPS, cin, 1, ConvSpec::new(1, 1, Activation::Hardswish))?;
         Ok(MobileNetV3 { stem, blocks: list, last })
     }
 

@@ -24,19 +24,19 @@ pub struct Bottleneck {
 impl Bottleneck {
     fn load(w: &StateDict, at: &str, cin: usize, stride: usize, dilation: usize) -> Result<Bottleneck, DeepLabError> {
         let relu = |stride, dilation| ConvSpec::new(stride, dilation, Activation::Relu);
-        let conv1 = w.conv_bn(&format!("{at}.conv1"), &format!("{at}.bn1"), EPS, cin, relu(1, 1))?;
-        let conv2 = w.conv_bn(&format!("{at}.conv2"), &format!("{at}.bn2"), EPS, conv1.cout, relu(stride, dilation))?;
+        let conv1 = w.conv_bn(&format!("{at}.conv1"), &format!("{at}.bn1"), EPS, cin, 1, relu(1, 1))?;
+        let conv2 = w.conv_bn(&format!("{at}.conv2"), &format!("{at}.bn2"), EPS, conv1.cout, 3, relu(stride, dilation))?;
         // ReLU after the residual sum.
-        let conv3 = w.conv_bn(&format!("{at}.conv3"), &format!("{at}.bn3"), EPS, conv2.cout, relu(1, 1))?;
+        let conv3 = w.conv_bn(&format!("{at}.conv3"), &format!("{at}.bn3"), EPS, conv2.cout, 1, relu(1, 1))?;
         let downsample = if w.has(&format!("{at}.downsample.0.weight")) || stride != 1 || cin != conv3.cout {
             let spec = ConvSpec::new(stride, 1, Activation::None);
-            Some(w.conv_bn(&format!("{at}.downsample.0"), &format!("{at}.downsample.1"), EPS, cin, spec)?)
+            Some(w.conv_bn(&format!("{at}.downsample.0"), &format!("{at}.downsample.1"), EPS, cin, 1, spec)?)
         } else {
             None
         };
         if let Some(d) = &downsample {
-            if d.cout != conv3.cout || d.k != 1 {
-                let problem = format!("is a {}x{} conv to {} channels, expected 1x1 to {}", d.k, d.k, d.cout, conv3.cout);
+            if d.cout != conv3.cout {
+                let problem = format!("is a 1x1 conv to {} channels, expected 1x1 to {}", d.cout, conv3.cout);
                 return Err(DeepLabError::Tensor { path: w.path().to_owned(), key: format!("{at}.downsample.0.weight"), problem });
             }
         }
@@ -67,14 +67,7 @@ impl ResNet {
     }
 
     pub fn load(w: &StateDict) -> Result<ResNet, DeepLabError> {
-        let stem = w.conv_bn("backbone.conv1", "backbone.bn1", EPS, 3, ConvSpec::new(2, 1, Activation::Relu))?;
-        if stem.k != 7 {
-            return Err(DeepLabError::Tensor {
-                path: w.path().to_owned(),
-                key: "backbone.conv1.weight".into(),
-                problem: format!("is {}x{}, expected ResNet's 7x7 stem", stem.k, stem.k),
-            });
-        }
+        let stem = w.conv_bn("backbone.conv1", "backbone.bn1", EPS, 3, 7, ConvSpec::new(2, 1, Activation::Relu))?;
         let mut cin = stem.cout;
         let mut dilation = 1;
         let mut layers: [Vec<Bottleneck>; 4] = Default::default();

@@ -96,32 +96,44 @@ impl StateDict {
         DeepLabError::Tensor { path: self.path.clone(), key: key.to_string(), problem }
     }
 
-    /// The tensor `key`, which must have `shape`.
-    pub fn tensor(&self, key: &str, shape: &[usize]) -> Result<Vec<f32>, DeepLabError> {
+    /// Fails unless the tensor `key` has `shape`; reads nothing.
+    fn expect(&self, key: &str, shape: &[usize]) -> Result<(), DeepLabError> {
         let found = self.shape(key).ok_or_else(|| self.error(key, format!("missing (expected shape {shape:?})")))?;
         if found != shape {
             return Err(self.error(key, format!("has shape {found:?}, expected {shape:?}")));
         }
+        Ok(())
+    }
+
+    /// The tensor `key`, which must have `shape`.
+    pub fn tensor(&self, key: &str, shape: &[usize]) -> Result<Vec<f32>, DeepLabError> {
+        self.expect(key, shape)?;
         self.used.borrow_mut().insert(key.to_string());
         match &self.source {
-            Source::File { checkpoint, prefix } => Ok(checkpoint.read_f32(&format!("{prefix}{key}"))?),
+            Source::File { checkpoint, prefix } => Ok(checkpoint.read_weight_f32(&format!("{prefix}{key}"))?),
             Source::Random { rng, .. } => Ok(random_values(key, shape, &mut rng.borrow_mut())),
         }
     }
 
-    /// `[cout, cin / groups, k, k]` of conv `key`, checked against the input channels `cin`.
-    fn conv_shape(&self, key: &str, cin: usize, groups: usize) -> Result<(usize, usize), DeepLabError> {
-        let shape = self.shape(key).ok_or_else(|| self.error(key, format!("missing (a conv from {cin} channels)")))?;
+    /// `cout` of conv `key`, checked against the architecture's `k`x`k` kernel from `cin` channels
+    /// before anything is read (the file's shape is what it would allocate).
+    fn conv_shape(&self, key: &str, cin: usize, k: usize, groups: usize) -> Result<usize, DeepLabError> {
+        let per_group = cin / groups;
+        let expected = format!("expected [C, {per_group}, {k}, {k}] (a {k}x{k} conv from {cin} channels in {groups} groups)");
+        let shape = self.shape(key).ok_or_else(|| self.error(key, format!("missing, {expected}")))?;
         match *shape {
-            [cout, per_group, k, k2] if k == k2 && k % 2 == 1 && per_group * groups == cin && cout % groups == 0 => Ok((cout, k)),
-            _ => Err(self.error(key, format!("has shape {shape:?}, expected a square odd conv from {cin} channels in {groups} groups"))),
+            [cout, p, k1, k2] if [p, k1, k2] == [per_group, k, k] && cout % groups == 0 => Ok(cout),
+            _ => Err(self.error(key, format!("has shape {shape:?}, {expected}"))),
         }
     }
 
-    /// Conv `conv` (no bias) followed by BatchNorm `bn`, folded.
-    pub fn conv_bn(&self, conv: &str, bn: &str, eps: f64, cin: usize, spec: ConvSpec) -> Result<Conv, DeepLabError> {
+    /// Conv `conv` (`k`x`k`, no bias) followed by BatchNorm `bn`, folded; every shape is checked
+    /// before any tensor is read.
+    pub fn conv_bn(&self, conv: &str, bn: &str, eps: f64, cin: usize, k: usize, spec: ConvSpec) -> Result<Conv, DeepLabError> {
         let key = format!("{conv}.weight");
-        let (cout, k) = self.conv_shape(&key, cin, spec.groups)?;
+        let cout = self.conv_shape(&key, cin, k, spec.groups)?;
+        const BATCH_NORM: [&str; 4] = ["weight", "bias", "running_mean", "running_var"];
+        BATCH_NORM.iter().try_for_each(|name| self.expect(&format!("{bn}.{name}"), &[cout]))?;
         let mut weight = self.tensor(&key, &[cout, cin / spec.groups, k, k])?;
         let read = |name: &str| self.tensor(&format!("{bn}.{name}"), &[cout]);
         let (gamma, beta, mean, var) = (read("weight")?, read("bias")?, read("running_mean")?, read("running_var")?);
@@ -130,10 +142,11 @@ impl StateDict {
         Ok(Conv { id: self.next_id(), cin, cout, k, spec, weight, bias })
     }
 
-    /// Conv `conv` with its own bias and no BatchNorm.
-    pub fn conv_bias(&self, conv: &str, cin: usize, spec: ConvSpec) -> Result<Conv, DeepLabError> {
+    /// Conv `conv` (`k`x`k`) with its own bias and no BatchNorm.
+    pub fn conv_bias(&self, conv: &str, cin: usize, k: usize, spec: ConvSpec) -> Result<Conv, DeepLabError> {
         let key = format!("{conv}.weight");
-        let (cout, k) = self.conv_shape(&key, cin, spec.groups)?;
+        let cout = self.conv_shape(&key, cin, k, spec.groups)?;
+        self.expect(&format!("{conv}.bias"), &[cout])?;
         let weight = self.tensor(&key, &[cout, cin / spec.groups, k, k])?;
         let bias = self.tensor(&format!("{conv}.bias"), &[cout])?;
         Ok(Conv { id: self.next_id(), cin, cout, k, spec, weight, bias })

@@ -89,7 +89,7 @@ impl SettingsError {
                 | SettingsError::Schedule(_)
                 | SettingsError::LdmNeedsFiles
                 | SettingsError::Segment(
-                    SegmentError::AgentClassRequired { .. } | SegmentError::AgentClassOutOfRange { .. } | SegmentError::ZeroSize
+                    SegmentError::AgentClassRequired { .. } | SegmentError::AgentClassOutOfRange { .. } | SegmentError::Size(_)
                 )
         )
     }

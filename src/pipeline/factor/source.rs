@@ -139,7 +139,10 @@ impl FrameSource {
                 let mask = match (next_mask(masks, index)?, &*masks) {
                     (Some(mask), _) => mask,
                     (None, VideoMasks::Segmenter) => match segment {
-                        Some(segment) => segment(&frame)?,
+                        Some(segment) => segment(&frame).map_err(|e| FactorError::Frame {
+                            name: format!("{} frame {index}", reader.path().display()),
+                            source: Box::new(e),
+                        })?,
                         None => return Err(FactorError::NoMasks(reader.path().display().to_string())),
                     },
                     (None, VideoMasks::Video(m)) => return Err(masks_short(reader, m.path(), index)),
