@@ -177,8 +177,9 @@ impl Capacity {
     /// read-back logits).
     pub fn segmentation(&self, setting: &'static str, side: usize, buffers: &[(&'static str, u64)]) -> Result<(), LimitError> {
         let bytes = |elements: u64| elements.saturating_mul(4);
+        buffers.iter().try_for_each(|&(what, n)| self.check(setting, side, what, bytes(n), 0))?;
         let host = buffers.iter().fold(0u64, |sum, &(_, n)| sum.saturating_add(bytes(n).saturating_mul(2)));
-        buffers.iter().try_for_each(|&(what, n)| self.check(setting, side, what, bytes(n), host))
+        self.check(setting, side, "the network input and logits on the host", 0, host)
     }
 }
 

@@ -446,7 +446,8 @@ fn vidm_refuses(args: &[&str]) -> String {
         .expect("GNU time (/usr/bin/time) measures the peak memory");
     let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
     assert_eq!(out.status.code(), Some(1), "an error, not an abort or success: {text}");
-    let peak_kib: u64 = std::fs::read_to_string(&peak_file).unwrap().trim().parse().unwrap();
+    // GNU time's last line; a line before it notes the exit status.
+    let peak_kib: u64 = std::fs::read_to_string(&peak_file).unwrap().lines().last().unwrap().trim().parse().unwrap();
     assert!(peak_kib * 1024 < REFUSED_PEAK_BYTES, "refused after holding {peak_kib} KiB: {text}");
     text
 }
@@ -497,7 +498,8 @@ fn a_frame_too_large_for_the_network_is_refused_before_the_resize() {
     assert!(text.contains("more than the adapter's largest storage binding"), "{text}");
     let factor = ["factor", "--frames", &s(&frames), "--segmenter", &pth, "--agent-class", "1", "--inpainter", "temporal", "--size", "32"];
     let text = vidm_refuses(&[&factor[..], &["--seg-size", "16384", "--out", &s(&dir.join("factor"))]].concat());
-    assert!(text.contains(&frame) && text.contains("a 100x2 frame") && text.contains("--seg-size 16384"), "{text}");
+    // `factor` names a folder's frames by their stems.
+    assert!(text.contains("f: ") && text.contains("a 100x2 frame") && text.contains("--seg-size 16384"), "{text}");
 }
 
 /// Class 6: a 200000-class model's logits are bounded before any allocation, naming the file,
