@@ -594,6 +594,6 @@ fn broadcast_weights_are_refused_before_they_are_read() {
     );
     assert_eq!(Checkpoint::open(&path).unwrap().read_f32("w").unwrap().len(), 6000);
     let weights = vidm::model::weights::open_weights(&path).unwrap();
-    let text = weights.read_f32("w").err().expect("a broadcast weight is refused").to_string();
+    let text = weights.read_f32("w").expect_err("a broadcast weight is refused").to_string();
     assert!(text.contains(path.to_str().unwrap()) && text.contains("tensor w") && text.contains("broadcast"), "{text}");
 }

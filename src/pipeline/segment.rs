@@ -29,8 +29,8 @@ pub enum SegmentError {
     AgentClassOutOfRange { path: PathBuf, class: usize, classes: usize },
     #[error(transparent)]
     Size(LimitError),
-    #[error("{weights} ({classes} classes) on a {width}x{height} frame: a {}x{} network input: {source}", input.1, input.0)]
-    FrameTooLarge { weights: PathBuf, classes: usize, width: usize, height: usize, input: (usize, usize), source: LimitError },
+    #[error(transparent)]
+    FrameTooLarge(Box<FrameTooLarge>),
     #[error("{weights}: the logits of a {width}x{height} frame are not finite (NaN or infinite): check the weights file")]
     NonFinite { weights: PathBuf, width: usize, height: usize },
     #[error("{path}: {source}")]
@@ -46,6 +46,19 @@ pub enum SegmentError {
         first_dims.1, first_dims.0, other_dims.1, other_dims.0
     )]
     DumpSizes { first: String, first_dims: (usize, usize), other: String, other_dims: (usize, usize) },
+}
+
+/// A frame whose network input or logits the adapter or the memory cannot take.
+#[derive(Debug, thiserror::Error)]
+#[error("{weights} ({classes} classes) on a {width}x{height} frame: a {}x{} network input: {source}", input.1, input.0)]
+pub struct FrameTooLarge {
+    pub weights: PathBuf,
+    pub classes: usize,
+    pub width: usize,
+    pub height: usize,
+    /// (height, width)
+    pub input: (usize, usize),
+    pub source: LimitError,
 }
 
 /// One frame's segmentation.
@@ -158,19 +171,21 @@ impl Segmenter {
         let (h, w) = resized_dims(frame.height, frame.width, self.size.side);
         let (classes, input) = (self.model.classes() as u64, (h as u64).saturating_mul(w as u64));
         let mut buffers = vec![
-            ("the network input (3 channels)", input.saturating_mul(3)),
-            ("the logits (one channel per class)", input.saturating_mul(classes)),
+            ("the network input buffer (3 channels)", input.saturating_mul(3)),
+            ("the logits buffer (a channel per class)", input.saturating_mul(classes)),
         ];
         if (h, w) != (frame.height, frame.width) {
-            buffers.push(("the logits at the frame's size", (frame.width as u64 * frame.height as u64).saturating_mul(classes)));
+            buffers.push(("the logits buffer at the frame's size", (frame.width as u64 * frame.height as u64).saturating_mul(classes)));
         }
-        self.capacity.segmentation(self.size.setting, self.size.side, &buffers).map_err(|source| SegmentError::FrameTooLarge {
-            weights: self.weights.clone(),
-            classes: self.model.classes(),
-            width: frame.width,
-            height: frame.height,
-            input: (h, w),
-            source,
+        self.capacity.segmentation(self.size.setting, self.size.side, &buffers).map_err(|source| {
+            SegmentError::FrameTooLarge(Box::new(FrameTooLarge {
+                weights: self.weights.clone(),
+                classes: self.model.classes(),
+                width: frame.width,
+                height: frame.height,
+                input: (h, w),
+                source,
+            }))
         })
     }
 

@@ -119,7 +119,8 @@ impl StateDict {
     /// before anything is read (the file's shape is what it would allocate).
     fn conv_shape(&self, key: &str, cin: usize, k: usize, groups: usize) -> Result<usize, DeepLabError> {
         let per_group = cin / groups;
-        let expected = format!("expected [C, {per_group}, {k}, {k}] (a {k}x{k} conv from {cin} channels in {groups} groups)");
+        let grouped = if groups > 1 { format!(" in {groups} groups") } else { String::new() };
+        let expected = format!("expected [C, {per_group}, {k}, {k}] (a {k}x{k} conv from {cin} channels{grouped})");
         let shape = self.shape(key).ok_or_else(|| self.error(key, format!("missing, {expected}")))?;
         match *shape {
             [cout, p, k1, k2] if [p, k1, k2] == [per_group, k, k] && cout % groups == 0 => Ok(cout),
