@@ -142,19 +142,10 @@ impl Segmenter {
         &self.agent
     }
 
-    /// The frame's network input, logits and agent mask.
+    /// The frame's network input, logits and agent mask. The frame's buffers are checked before
+    /// it is resized, and non-finite logits refused (an argmax over NaN is class 0 everywhere:
+    /// empty masks, no error).
     pub fn segment(&mut self, frame: &Rgb8) -> Result<Segmentation, SegmentError> {
-        self.run(frame)
-    }
-
-    /// The frame's agent mask alone.
-    pub fn mask(&mut self, frame: &Rgb8) -> Result<Rgb8, SegmentError> {
-        Ok(self.run(frame)?.mask)
-    }
-
-    /// Checks the frame's buffers, resizes it, runs the model and refuses non-finite logits (an
-    /// argmax over NaN would be class 0 everywhere: empty masks, no error).
-    fn run(&mut self, frame: &Rgb8) -> Result<Segmentation, SegmentError> {
         self.check_input(frame)?;
         let (input, h, w) = preprocess(&frame.data, frame.width, frame.height, self.size.side);
         let classes = self.device.forward(&self.model, &input, h, w, (frame.height, frame.width))?;
@@ -187,6 +178,11 @@ impl Segmenter {
                 source,
             }))
         })
+    }
+
+    /// The frame's agent mask alone.
+    pub fn mask(&mut self, frame: &Rgb8) -> Result<Rgb8, SegmentError> {
+        Ok(self.segment(frame)?.mask)
     }
 
     fn agent_mask(&self, frame: &Rgb8, classes: &[u32]) -> Rgb8 {
