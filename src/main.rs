@@ -16,7 +16,7 @@ use vidm::pipeline::factor::pipeline::{run_pipeline, ClipJob};
 use vidm::pipeline::factor::source::ClipInput;
 use vidm::pipeline::factor::{context_gap, FactorError, Factorizer};
 use vidm::pipeline::run_files::RunFiles;
-use vidm::pipeline::segment::{segment_folder, Segmenter};
+use vidm::pipeline::segment::{segment_folder, SegmentSize, Segmenter};
 
 fn inpaint(args: InpaintArgs) -> Result<(), Failure> {
     let (job, example_weights) = args.job()?;
@@ -239,7 +239,7 @@ fn segment(
     adapter: Option<String>,
 ) -> Result<(), Failure> {
     let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
-    let mut segmenter = Segmenter::open(gpu.clone(), weights, size, agent_class)?;
+    let mut segmenter = Segmenter::open(gpu.clone(), weights, SegmentSize { side: size, setting: "--size" }, agent_class)?;
     check_outputs(Some(out), &[dump])?;
     let files = vidm::pipeline::clip::list_images(frames, vidm::pipeline::clip::FRAME_EXTENSIONS)?;
     vidm::pipeline::segment::run_files(&files, out, dump).input("--weights", weights).check()?;

@@ -3,6 +3,7 @@
 use clap::ValueEnum;
 use std::path::PathBuf;
 use vidm::gpu::AdapterRequest;
+use vidm::limits::LimitError;
 use vidm::model::config::ModelKind;
 use vidm::pipeline::factor::pipeline::PipelineOptions;
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings, SettingsError, DEFAULT_FPS};
@@ -11,6 +12,7 @@ use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
 use vidm::pipeline::run_files::RunFiles;
+use vidm::pipeline::segment::SegmentError;
 use vidm::pipeline::video::VideoRange;
 use vidm::pipeline::{EngineOptions, Precision};
 
@@ -274,6 +276,9 @@ fn worded(e: SettingsError) -> Failure {
             "{origin}: this is VIDM's model: use --inpainter vidm (--inpainter ldm needs an LDM config, cond_stage_key: masked_image)"
         )
         .into(),
+        SettingsError::Segment(SegmentError::Size(LimitError::OutOfRange { value, range, why, .. })) => {
+            LimitError::OutOfRange { flag: "--seg-size", value, range, why }.into()
+        }
         e => e.into(),
     }
 }

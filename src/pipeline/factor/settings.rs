@@ -178,7 +178,7 @@ impl SettingsError {
                 | SettingsError::LdmNeedsFiles
                 | SettingsError::WrongModel { .. }
                 | SettingsError::Segment(
-                    SegmentError::AgentClassRequired { .. } | SegmentError::AgentClassOutOfRange { .. } | SegmentError::ZeroSize
+                    SegmentError::AgentClassRequired { .. } | SegmentError::AgentClassOutOfRange { .. } | SegmentError::Size(_)
                 )
         )
     }
@@ -220,6 +220,9 @@ impl FactorizerSettings {
             ..Default::default()
         };
         flags.check()?;
+        if let Some(seg) = &self.segmenter {
+            Segmenter::checked(seg.size.into())?;
+        }
         match (self.inpainter, &self.weights) {
             (InpainterKind::Temporal, ModelWeights::File(_)) => Err(SettingsError::WeightsForTemporal),
             (InpainterKind::Ldm, ModelWeights::Bundled) => Err(SettingsError::LdmNeedsFiles),
