@@ -12,6 +12,7 @@ pub mod cost;
 pub mod measure;
 pub mod report;
 pub mod segmenter;
+mod timing;
 
 pub use cases::{plan, Case, Kernel, Planned, UnetCase};
 pub use cost::{step_costs, OpCost, OpKind};

@@ -3,8 +3,8 @@
 //! mask, then a random-weight VIDM of a preset inpainting it) as a stream factorizes a live video.
 //! A frame's time is the host's too: pre-processing, upload, the forward and the classes' readback.
 
-use super::measure::{ms, row, sample};
 use super::report::Row;
+use super::timing::{ms, row, sample};
 use super::{cost, BenchError, BenchOptions, Case, Planned};
 use crate::gpu::{AdapterRequest, Gpu};
 use crate::model::deeplab::gpu::DeviceDeepLab;

@@ -3,7 +3,6 @@
 use clap::ValueEnum;
 use std::path::PathBuf;
 use vidm::gpu::AdapterRequest;
-use vidm::limits::LimitError;
 use vidm::model::config::ModelKind;
 use vidm::pipeline::factor::pipeline::PipelineOptions;
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings, SettingsError, DEFAULT_FPS};
@@ -12,7 +11,7 @@ use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
 use vidm::pipeline::run_files::RunFiles;
-use vidm::pipeline::segment::SegmentError;
+use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::video::VideoRange;
 use vidm::pipeline::{EngineOptions, Precision};
 
@@ -197,10 +196,14 @@ pub struct SegmenterArgs {
 }
 
 impl SegmenterArgs {
+    fn size(&self) -> SegmentSize {
+        SegmentSize { side: self.seg_size, setting: "--seg-size" }
+    }
+
     /// The segmenter's settings, if one is given.
     pub fn settings(&self) -> Option<SegmenterSettings> {
         let weights = self.segmenter.clone()?;
-        Some(SegmenterSettings { weights, size: self.seg_size, agent_classes: self.agent_class.clone() })
+        Some(SegmenterSettings { weights, size: self.size(), agent_classes: self.agent_class.clone() })
     }
 
     /// `--masks` or the segmenter, exactly one: the masks folder, or None when the segmenter makes them.
@@ -276,9 +279,6 @@ fn worded(e: SettingsError) -> Failure {
             "{origin}: this is VIDM's model: use --inpainter vidm (--inpainter ldm needs an LDM config, cond_stage_key: masked_image)"
         )
         .into(),
-        SettingsError::Segment(SegmentError::Size(LimitError::OutOfRange { value, range, why, .. })) => {
-            LimitError::OutOfRange { flag: "--seg-size", value, range, why }.into()
-        }
         e => e.into(),
     }
 }
@@ -401,7 +401,10 @@ mod tests {
             inpainter: InpainterKind::Temporal,
             adapter: temporal.adapter.clone(),
             fps: Some(50.0),
-            segmenter: Some(SegmenterSettings::new("seg.pth".into())),
+            segmenter: Some(SegmenterSettings {
+                size: SegmentSize { side: 520, setting: "--seg-size" },
+                ..SegmenterSettings::new("seg.pth".into())
+            }),
             ..FactorizerSettings::default()
         };
         assert_eq!(temporal, expected);
@@ -449,7 +452,11 @@ mod tests {
             dot: DotStyle { radius: 2, colour: [1, 2, 3] },
             full_frame: true,
             precision: Precision::F16,
-            segmenter: Some(SegmenterSettings { weights: "s.pth".into(), size: 100, agent_classes: vec![2, 3] }),
+            segmenter: Some(SegmenterSettings {
+                weights: "s.pth".into(),
+                size: SegmentSize { side: 100, setting: "--seg-size" },
+                agent_classes: vec![2, 3],
+            }),
             adapter: given.adapter.clone(),
             ..FactorizerSettings::default()
         };

@@ -78,7 +78,7 @@ pub struct Segmentation {
 
 /// The segmenter's resize (the shorter side of its network input) and the setting it comes from,
 /// which errors name: `--size` of `vidm segment`, `--seg-size` of `factor`, a binding's field.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SegmentSize {
     pub side: usize,
     pub setting: &'static str,

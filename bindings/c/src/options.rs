@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use vidm::gpu::AdapterRequest;
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
 use vidm::pipeline::factor::{DotStyle, Factorizer};
+use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::Precision;
 
 /// A factorizer's settings. Start from `vidm_options_default()` and change fields. Strings are
@@ -116,7 +117,11 @@ pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
                 (true, n) => return Err(Fault::arg(format!("options.agent_classes is NULL and options.agent_class_count {n}"))),
                 (false, n) => std::slice::from_raw_parts(o.agent_classes, n).iter().map(|&c| c as usize).collect(),
             };
-            Some(SegmenterSettings { weights: PathBuf::from(weights), size: o.seg_size as usize, agent_classes })
+            Some(SegmenterSettings {
+                weights: PathBuf::from(weights),
+                size: SegmentSize { side: o.seg_size as usize, setting: "options.seg_size" },
+                agent_classes,
+            })
         }
     };
     Ok(FactorizerSettings {
@@ -202,7 +207,11 @@ mod tests {
             dilation: 3,
             dot: DotStyle { radius: 2, colour: [1, 2, 3] },
             full_frame: true,
-            segmenter: Some(SegmenterSettings { weights: "s.pth".into(), size: 100, agent_classes: vec![2, 3] }),
+            segmenter: Some(SegmenterSettings {
+                weights: "s.pth".into(),
+                size: SegmentSize { side: 100, setting: "options.seg_size" },
+                agent_classes: vec![2, 3],
+            }),
             adapter: s.adapter.clone(),
             ..FactorizerSettings::default()
         };

@@ -12,6 +12,7 @@ use vidm::gpu::AdapterRequest;
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
 use vidm::pipeline::factor::{DotStyle, Factored, Factorizer};
 use vidm::pipeline::image::Rgb8;
+use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::{Clip, Precision};
 
 /// A loaded model (weights uploaded, GPU programs recorded) and its settings, reused by every call.
@@ -122,7 +123,11 @@ impl PyFactorizer {
             dot: DotStyle { radius: dot_radius, colour: dot_colour },
             full_frame,
             fps: None,
-            segmenter: segmenter.map(|weights| SegmenterSettings { weights, size: seg_size, agent_classes }),
+            segmenter: segmenter.map(|weights| SegmenterSettings {
+                weights,
+                size: SegmentSize { side: seg_size, setting: "seg_size" },
+                agent_classes,
+            }),
         };
         let engine = py.detach(|| -> Result<Engine, BindError> {
             let factorizer =

@@ -28,5 +28,5 @@ def test_segmenter_errors():
         vidm.Factorizer(segmenter=REPO / "tests/fixtures/deeplab/whole-module.pth")
     with pytest.raises(ValueError, match="--agent-class 5: .*resnet101-reduced.pth has classes 0..1"):
         vidm.Factorizer(segmenter=SEGMENTER, agent_class=[5])
-    with pytest.raises(ValueError, match="--seg-size 0"):
+    with pytest.raises(ValueError, match="seg_size 0"):
         vidm.Factorizer(segmenter=SEGMENTER, seg_size=0)

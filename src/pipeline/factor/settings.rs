@@ -14,7 +14,7 @@ use crate::pipeline::factor::temporal::TemporalInpainter;
 use crate::pipeline::factor::vidm::{Sampling, VidmInpainter};
 use crate::pipeline::factor::{DotStyle, Factorizer};
 use crate::pipeline::preprocess::DEFAULT_DILATION;
-use crate::pipeline::segment::{SegmentError, Segmenter};
+use crate::pipeline::segment::{SegmentError, SegmentSize, Segmenter};
 use crate::pipeline::{Engine, EngineOptions, Precision};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -69,15 +69,15 @@ pub enum ModelWeights {
 pub struct SegmenterSettings {
     /// A torchvision DeepLabV3 state dict.
     pub weights: PathBuf,
-    /// The pre-processing's shorter side (torchvision's 520).
-    pub size: usize,
+    /// The pre-processing's shorter side (torchvision's 520), named as the front end calls it.
+    pub size: SegmentSize,
     /// Agent classes; empty: the model's default (1 of 2 classes, 15 = person of 21).
     pub agent_classes: Vec<usize>,
 }
 
 impl SegmenterSettings {
     pub fn new(weights: PathBuf) -> SegmenterSettings {
-        SegmenterSettings { weights, size: crate::model::deeplab::preset::DEFAULT_SIZE, agent_classes: Vec::new() }
+        SegmenterSettings { weights, size: crate::model::deeplab::preset::DEFAULT_SIZE.into(), agent_classes: Vec::new() }
     }
 }
 
@@ -221,7 +221,7 @@ impl FactorizerSettings {
         };
         flags.check()?;
         if let Some(seg) = &self.segmenter {
-            Segmenter::checked(seg.size.into())?;
+            Segmenter::checked(seg.size)?;
         }
         match (self.inpainter, &self.weights) {
             (InpainterKind::Temporal, ModelWeights::File(_)) => Err(SettingsError::WeightsForTemporal),
