@@ -1,0 +1,80 @@
+//! What can go wrong factorizing: every front end maps these to its own statuses or exceptions.
+
+use super::inpainter::InpaintError;
+use crate::pipeline::clip::ClipError;
+use crate::pipeline::eval::EvalError;
+use crate::pipeline::image::ImageShapeError;
+use crate::pipeline::output::WriteError;
+
+#[derive(Debug, thiserror::Error)]
+pub enum FactorError {
+    #[error(transparent)]
+    Clip(#[from] ClipError),
+    #[error(transparent)]
+    Inpaint(#[from] InpaintError),
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    #[error(transparent)]
+    Overlap(#[from] crate::pipeline::run_files::OverlapError),
+    #[error(transparent)]
+    Limit(#[from] crate::limits::LimitError),
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+    #[error("the {what}: {source}")]
+    Image { what: &'static str, source: ImageShapeError },
+    #[error("the frame is {frame_width}x{frame_height} and its mask {mask_width}x{mask_height}: they must share a non-empty size")]
+    SizeMismatch { frame_width: usize, frame_height: usize, mask_width: usize, mask_height: usize },
+    #[error(
+        "masks given to a factorizer with a segmenter: give the frames alone (the segmenter makes their masks), or drop the segmenter"
+    )]
+    MasksAndSegmenter,
+    #[error("frames without masks need a segmenter: give each frame's mask, or make the factorizer with_segmenter")]
+    NoSegmenter,
+    #[error("{names} names, {frames} frames and {masks} masks: they must pair up")]
+    Pairing { names: usize, frames: usize, masks: usize },
+    /// The segmenter could not make a frame's mask.
+    #[error(transparent)]
+    Segment(#[from] Box<crate::pipeline::segment::SegmentError>),
+    /// A frame's problem, named by its frame.
+    #[error("{name}: {source}")]
+    Frame { name: String, source: Box<FactorError> },
+    #[error("stream frame {index}: {source}")]
+    StreamFrame { index: usize, source: Box<FactorError> },
+    /// `place` is the frames folder, or "the clip" for frames from memory.
+    #[error("{place}: {count} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)", need - 1)]
+    TooFewFrames { place: String, count: usize, frames: String, need: usize },
+    #[error("target frame {target}: the clip has {frames} frames")]
+    Target { target: usize, frames: usize },
+    #[error("fps must be a positive number, got {0}")]
+    Fps(f64),
+    #[error("frame {frame} is {width}x{height}, the inpainter takes {size}x{size}")]
+    FrameSize { frame: usize, width: usize, height: usize, size: usize },
+    #[error("frame order {order:?}: needs {per_sample} indices into the {frames} frames")]
+    Order { order: Vec<usize>, per_sample: usize, frames: usize },
+    #[error("the {0} inpainter returned too few frames")]
+    TooFewResults(&'static str),
+    /// Full-frame windows pair up across a sample's frames only when the frames share a size.
+    #[error(
+        "frame {frame} is {width}x{height}, frame {first} {first_width}x{first_height}: whole frames (--full-frame) must share a size"
+    )]
+    FrameSizes { frame: usize, width: usize, height: usize, first: usize, first_width: usize, first_height: usize },
+    #[error("a stream takes the centre crop of each frame; full-frame mode is for clips (factorize_clip, vidm factor --full-frame)")]
+    StreamFullFrame,
+    #[error(
+        "{0}: whole frames (--full-frame) are read from frame folders, not videos (--video, a manifest's video line); \
+         extract the frames to a folder (ffmpeg -i VIDEO DIR/%06d.png) and give that folder"
+    )]
+    WholeFramesFromFolders(String),
+    #[error("{0}: the pipeline streams each frame's centre crop; whole frames (--full-frame) are factorized clip by clip (factorize_clip, run_batch)")]
+    PipelineFullFrame(String),
+    #[error("--out-video, --start, --end and --every are for streamed videos; whole frames (--full-frame) are read from frame folders and written as PNGs")]
+    WholeFrameVideoOptions,
+    #[error(transparent)]
+    Video(Box<crate::pipeline::video::VideoError>),
+    #[error("{0}: no masks given; give a mask folder or masks video, or a segmenter")]
+    NoMasks(String),
+    #[error("{masks}: the masks end before frame {frame} of {video} (one mask per decoded frame of the range)")]
+    MasksShort { masks: String, video: String, frame: usize },
+    #[error("{masks}: more masks than the {frames} decoded frames of {video}")]
+    MasksLong { masks: String, video: String, frames: usize },
+}
