@@ -167,8 +167,13 @@ impl Capacity {
 /// A clip of `frames` frames pre-processed to `side`, checked against the available memory before
 /// any frame is decoded.
 pub fn clip(frames: usize, side: usize) -> Result<(), LimitError> {
-    let host = Capacity { binding: u64::MAX, memory: available_memory() };
-    host.check("--frames", frames, "the clip, pre-processed", 0, frame_host_bytes(side).saturating_mul(frames as u64))
+    host_memory("--frames", frames, "the clip, pre-processed", frame_host_bytes(side).saturating_mul(frames as u64))
+}
+
+/// `bytes` of host memory that `value` of `flag` asks for (`what`), checked against the available
+/// memory before they are allocated (a binding's copy of its caller's images, say).
+pub fn host_memory(flag: &'static str, value: usize, what: &'static str, bytes: u64) -> Result<(), LimitError> {
+    Capacity { binding: u64::MAX, memory: available_memory() }.check(flag, value, what, 0, bytes)
 }
 
 fn with_hint(e: LimitError, text: String) -> LimitError {

@@ -120,6 +120,7 @@ impl Inpainter for Recording {
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         _: &mut dyn FnMut(usize, usize),
+        _: Option<&vidm::pipeline::cancel::Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
         self.calls.lock().unwrap().extend(orders.iter().cloned());
         Ok(orders.iter().map(|o| Rgb8 { width: 8, height: 8, data: frames[o[3]].rgb.data.iter().map(|_| 128).collect() }).collect())
@@ -211,7 +212,7 @@ fn temporal_inpainter_matches_its_cpu_reference_across_batches() {
     let f = temporal(16);
     let (_, clip) = synth_clip(&f, 16, 9);
     let orders: Vec<Vec<usize>> = (0..7).map(|t| vec![t, t + 1, t + 2, (t * 5) % 9]).collect();
-    let got = baseline.inpaint(&clip.frames, &orders, &mut |_, _| {}).unwrap();
+    let got = baseline.inpaint(&clip.frames, &orders, &mut |_, _| {}, None).unwrap();
     for (o, img) in orders.iter().zip(&got) {
         let slots: Vec<&PreparedFrame> = o.iter().map(|&i| &clip.frames[i]).collect();
         let chw: Vec<f32> =

@@ -134,7 +134,7 @@ fn bad_sizes_are_named_errors() {
     let frames = [frame.clone()];
     let request = InpaintRequest { steps: STEPS, eta: 0.0, ..InpaintRequest::new(&frames, vec![vec![0]]) };
     let Err(err) = e.run(&request, &mut |_, _| {}) else { panic!("64x40 must fail") };
-    assert!(matches!(err, EngineError::SideMultiple { width: 40, height: 64, multiple: 16 }), "{err}");
+    assert!(matches!(err, EngineError::SideMultiple { width: 40, height: 64, multiple: 16, .. }), "{err}");
     assert!(err.to_string().contains("multiples of 16"), "{err}");
     let frames = [still("img_a"), still("img_b")];
     let request = InpaintRequest { steps: STEPS, eta: 0.0, ..InpaintRequest::new(&frames, vec![vec![0], vec![1]]) };

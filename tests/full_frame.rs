@@ -42,9 +42,10 @@ impl Inpainter for Counting {
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&vidm::pipeline::cancel::Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
         self.calls.lock().unwrap().push(orders.len());
-        self.inner.inpaint(frames, orders, progress)
+        self.inner.inpaint(frames, orders, progress, cancel)
     }
 }
 

@@ -392,3 +392,58 @@ fn concurrent_processes_writing_one_output_both_succeed() {
         assert!(std::fs::read(&out).unwrap() == std::fs::read(&reference).unwrap(), "round {round}: not one complete conversion");
     }
 }
+
+// --- issue 20, class 6: errors that name the problem ---
+
+/// A directory given as a segmenter's weights (`segment --weights`, `factor --segmenter`) is named
+/// as a directory, not reported as the mapping's "No such device (os error 19)".
+#[test]
+fn a_directory_as_segmenter_weights_is_named_as_one() {
+    let dir = temp_dir("segmenter-weights-dir");
+    let weights = dir.join("deeplab.pth");
+    std::fs::create_dir_all(&weights).unwrap();
+    let frames = fixture_arg("clip/raw");
+    for args in [
+        vec!["segment", "--weights", s(&weights), "--frames", frames, "--out", s(&dir.join("masks"))],
+        vec!["factor", "--segmenter", s(&weights), "--frames", frames, "--out", s(&dir.join("out")), "--steps", "1"],
+    ] {
+        let (ok, log) = vidm(&args);
+        assert!(!ok && log.contains(&format!("{}: is a directory", weights.display())) && !log.contains("os error 19"), "{log}");
+    }
+}
+
+/// LDM: an image whose sides are not multiples of the model's 16 is named by its file; under
+/// `factor --inpainter ldm --size 50` the size setting is to blame, not "an image".
+#[test]
+fn ldm_side_errors_name_the_file_or_the_size() {
+    use vidm::pipeline::image::Rgb8;
+    use vidm::pipeline::output::save_png;
+    let dir = temp_dir("ldm-sides");
+    let still = |w: usize, h: usize| Rgb8 { width: w, height: h, data: (0..w * h * 3).map(|i| if i % 7 == 0 { 255 } else { 0 }).collect() };
+    save_png(&dir.join("images/x.png"), &still(50, 40)).unwrap();
+    save_png(&dir.join("masks/x.png"), &still(50, 40)).unwrap();
+    let model = ["--config", s(&ldm_fixture("config.yaml")), "--weights", s(&ldm_fixture("model.safetensors"))];
+    let (images, masks) = (dir.join("images"), dir.join("masks"));
+    let mut args = vec!["inpaint", "--frames", s(&images), "--masks", s(&masks), "--out", s(&dir.join("out")), "--steps", "1"];
+    args.extend(model);
+    let (ok, log) = vidm(&args);
+    let file = images.join("x.png");
+    assert!(!ok && log.contains(&format!("{} is 50x40; the LDM model takes sides that are multiples of 16", file.display())), "{log}");
+    let mut args = vec!["factor", "--inpainter", "ldm", "--frames", s(&images), "--masks", s(&masks), "--out", s(&dir.join("f"))];
+    args.extend(model);
+    args.extend(["--size", "50", "--steps", "1"]);
+    let (ok, log) = vidm(&args);
+    assert!(!ok && log.contains("--size 50: the LDM model takes frame sides that are multiples of 16 (e.g. 48 or 64)"), "{log}");
+    assert!(!log.contains("an image"), "{log}");
+}
+
+/// A damaged checkpoint's CRC error names the file once (it was "F: F: entry … is damaged").
+#[test]
+fn checkpoint_crc_errors_name_the_file_once() {
+    let (path, entry) = damaged_checkpoint("crc-once", "/data/3", 100);
+    let out = path.with_file_name("out.safetensors");
+    let (ok, log) = vidm(&["convert", s(&path), s(&out), "--config", fixture_arg("config.yaml")]);
+    let line = log.lines().find(|l| l.contains("CRC-32")).unwrap_or_default();
+    assert!(!ok && line.contains(&entry), "{log}");
+    assert_eq!(line.matches(s(&path)).count(), 1, "the file named once: {line}");
+}

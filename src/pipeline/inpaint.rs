@@ -3,6 +3,7 @@
 //! output (`--dump-ops`). With an LDM config the folders hold still images, each inpainted on its
 //! own as CompVis `scripts/inpaint.py` does, one request per image size.
 
+use super::clip::paired_files;
 use super::engine::{Engine, EngineError, EngineOptions, InpaintRequest, Inpainted, Noise, RunReport};
 use super::image::{mask_image, Rgb8};
 use super::output::{check_writable, check_writable_dir, dump_taps, grid, save_png, save_safetensors, DumpError, DumpTensor, WriteError};
@@ -281,6 +282,11 @@ fn run_stills(
 ) -> Result<InpaintOutcome, InpaintJobError> {
     let clip = Clip::load_stills(&job.frames, &job.masks)?;
     let size = |k: usize| [clip.frames[k].rgb.width, clip.frames[k].rgb.height];
+    // Every still fits the model, named by its file, before any is sampled.
+    for (k, (file, _)) in paired_files(&job.frames, &job.masks)?.iter().enumerate() {
+        let [width, height] = size(k);
+        engine.check_sides(&file.display().to_string(), width, height)?;
+    }
     let mut sizes: Vec<[usize; 2]> = Vec::new();
     (0..clip.frames.len()).for_each(|k| {
         if !sizes.contains(&size(k)) {

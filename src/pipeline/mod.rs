@@ -5,6 +5,7 @@
 //! `output`, `eval`, `convert` and `bundled` stand beside them.
 
 pub mod bundled;
+pub mod cancel;
 pub mod clip;
 pub mod convert;
 pub mod demo;

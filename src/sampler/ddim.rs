@@ -6,6 +6,7 @@ use crate::gpu::{DType, Gpu, GpuError, Program, Recorder, Recording, Tensor};
 use crate::model::unet::{timestep_embedding, UNet};
 use crate::model::weights::DeviceWeights;
 use crate::ops::sampler::{assemble_input, ddim_step};
+use std::ops::ControlFlow;
 use std::sync::Arc;
 
 /// What `DdimSampler::prepare` rejects: inputs of another batch, size or step count.
@@ -209,19 +210,29 @@ impl DdimSampler {
 
     /// All iterations of `schedule`; `progress(i)` after each submit. Returns the final x.
     pub fn run(&self, schedule: &DdimSchedule, progress: &mut dyn FnMut(usize)) -> Result<Vec<f32>, GpuError> {
-        self.iterate(schedule, progress)?;
+        let _always_continues = self.iterate(schedule, &mut |i| {
+            progress(i);
+            ControlFlow::Continue(())
+        })?;
         self.x.read_f32(&self.gpu)
     }
 
-    /// [`Self::run`] leaving the final x on the device ([`Self::x`]).
-    pub fn iterate(&self, schedule: &DdimSchedule, progress: &mut dyn FnMut(usize)) -> Result<(), GpuError> {
+    /// [`Self::run`] leaving the final x on the device ([`Self::x`]). `after_step(i)` after each
+    /// step; `Break` stops before the next one (x is then a partial sample: the caller discards it).
+    pub fn iterate(
+        &self,
+        schedule: &DdimSchedule,
+        after_step: &mut dyn FnMut(usize) -> ControlFlow<()>,
+    ) -> Result<ControlFlow<()>, GpuError> {
         assert_eq!(schedule.len(), self.steps, "sampler recorded for {} steps", self.steps);
         for i in 0..self.steps {
             self.step(&schedule.step(i));
             self.gpu.wait()?;
-            progress(i + 1);
+            if after_step(i + 1).is_break() {
+                return Ok(ControlFlow::Break(()));
+            }
         }
-        Ok(())
+        Ok(ControlFlow::Continue(()))
     }
 
     /// A tapped tensor by name (block outputs; every op in the bisect mode).

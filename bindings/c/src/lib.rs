@@ -11,13 +11,14 @@
 mod image;
 mod options;
 
-use image::{to_rgb8, ImageError};
+use image::{rgb8_bytes, to_rgb8, ImageError};
 pub use image::{VidmEncoding, VidmImage};
 pub use options::{vidm_options_default, VidmOptions};
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::ffi::{c_char, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::Once;
 use std::time::Instant;
 use vidm::gpu::{AdapterRequest, Device};
 use vidm::pipeline::factor::stream::Stream;
@@ -84,8 +85,6 @@ thread_local! {
     static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
 }
 
-/// Runs `body` with the boundary's rules: the thread's last error cleared, then set from a fault or
-/// a caught panic.
 /// Drops a box handed to the caller (NULL is a no-op).
 ///
 /// # Safety
@@ -99,14 +98,51 @@ unsafe fn free_owned<T>(p: *mut T) -> VidmStatus {
     })
 }
 
+thread_local! {
+    /// vidm calls in progress on this thread: a panic in one is reported, not printed.
+    static IN_CALL: Cell<usize> = const { Cell::new(0) };
+    /// The last caught panic's message and place, kept by the hook for the call's error.
+    static PANIC_TEXT: RefCell<Option<String>> = const { RefCell::new(None) };
+}
+
+fn panic_payload(payload: &(dyn std::any::Any + Send)) -> String {
+    payload.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| payload.downcast_ref::<String>().cloned()).unwrap_or_default()
+}
+
+/// Installs, once per process, a panic hook that keeps the text of a panic inside a vidm call for
+/// `vidm_last_error` instead of printing it on the host's stderr, and hands every other panic (the
+/// host's own threads, or this thread outside vidm) to the hook that was there before. Once, and
+/// not around each call: the hook is global, so swapping it per call would race between threads
+/// (one call restoring the hook while another runs, or hiding a host thread's panic meanwhile).
+fn install_panic_hook() {
+    static INSTALLED: Once = Once::new();
+    INSTALLED.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if IN_CALL.try_with(Cell::get).unwrap_or(0) == 0 {
+                return previous(info);
+            }
+            let place = info.location().map(|l| format!(" (at {}:{})", l.file(), l.line())).unwrap_or_default();
+            let text = format!("{}{place}", panic_payload(info.payload()));
+            let _ = PANIC_TEXT.try_with(|t| *t.borrow_mut() = Some(text));
+        }));
+    });
+}
+
+/// Runs `body` with the boundary's rules: the thread's last error cleared, then set from a fault or
+/// a caught panic (whose text is kept, not printed: see [`install_panic_hook`]).
 fn guard(body: impl FnOnce() -> Result<(), Fault>) -> VidmStatus {
+    install_panic_hook();
     LAST_ERROR.with(|e| *e.borrow_mut() = CString::default());
-    let Fault(status, message) = match catch_unwind(AssertUnwindSafe(body)) {
+    IN_CALL.with(|c| c.set(c.get() + 1));
+    let outcome = catch_unwind(AssertUnwindSafe(body));
+    IN_CALL.with(|c| c.set(c.get() - 1));
+    let Fault(status, message) = match outcome {
         Ok(Ok(())) => return VidmStatus::VidmOk,
         Ok(Err(fault)) => fault,
         Err(panic) => {
-            let what = panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned());
-            Fault(VidmStatus::VidmErrPanic, format!("internal error (a bug in vidm): {}", what.unwrap_or_default()))
+            let what = PANIC_TEXT.with(|t| t.borrow_mut().take()).unwrap_or_else(|| panic_payload(panic.as_ref()));
+            Fault(VidmStatus::VidmErrPanic, format!("internal error (a bug in vidm): {what}"))
         }
     };
     let message = CString::new(message.replace('\0', " ")).unwrap_or_default();
@@ -291,11 +327,21 @@ unsafe fn images(
     if count == 0 {
         return Err(Fault::arg("count is 0: give the clip's frames".into()));
     }
-    let convert = |list: *const VidmImage, what: &'static str| -> Result<Vec<Rgb8>, Fault> {
-        (0..count).map(|i| to_rgb8(&*list.add(i)).map_err(|e| Fault::from(e.of(what, i)))).collect()
+    let frames = (std::slice::from_raw_parts(frames, count), "frame");
+    let masks = (!masks.is_null()).then(|| (std::slice::from_raw_parts(masks, count), "mask"));
+    // Every image's size, and the copies' total against the available memory, before a pixel is read.
+    let mut bytes = 0u64;
+    for (list, what) in std::iter::once(frames).chain(masks) {
+        for (i, img) in list.iter().enumerate() {
+            bytes = bytes.saturating_add(rgb8_bytes(img).map_err(|e| Fault::from(e.of(what, i)))?);
+        }
+    }
+    vidm::limits::host_memory("count", count, "the frames and masks, copied as RGB,", bytes)
+        .map_err(|e| Fault(VidmStatus::VidmErrImage, e.to_string()))?;
+    let convert = |(list, what): (&[VidmImage], &'static str)| -> Result<Vec<Rgb8>, Fault> {
+        list.iter().enumerate().map(|(i, img)| to_rgb8(img).map_err(|e| Fault::from(e.of(what, i)))).collect()
     };
-    let masks = if masks.is_null() { None } else { Some(convert(masks, "mask")?) };
-    Ok((convert(frames, "frame")?, masks))
+    Ok((convert(frames)?, masks.map(convert).transpose()?))
 }
 
 /// The clip of `count` C frames (and masks, or the segmenter's) as `f` prepares it, and the time
@@ -624,12 +670,34 @@ mod tests {
         assert_send::<VidmResults>();
     }
 
+    /// The child half of [`a_caught_panic_prints_nothing`]: a panic inside a vidm call.
+    #[test]
+    fn panic_inside_a_call_child() {
+        if std::env::var_os("VIDM_C_PANIC_CHILD").is_some() {
+            assert_eq!(guard(|| panic!("boom in the child")), VidmStatus::VidmErrPanic);
+        }
+    }
+
+    /// A panic caught at the boundary reaches the host as a status and a message only: nothing is
+    /// printed on its stderr (the default hook would print "thread ... panicked at ...").
+    #[test]
+    fn a_caught_panic_prints_nothing() {
+        let child = std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "tests::panic_inside_a_call_child", "--nocapture", "--test-threads", "1"])
+            .env("VIDM_C_PANIC_CHILD", "1")
+            .output()
+            .unwrap();
+        let (stdout, stderr) = (String::from_utf8_lossy(&child.stdout), String::from_utf8_lossy(&child.stderr));
+        assert!(child.status.success() && stdout.contains("1 passed"), "{stdout}\n{stderr}");
+        assert!(!stderr.contains("boom") && !stderr.contains("panicked"), "printed on the host's stderr:\n{stderr}");
+    }
+
     #[test]
     fn a_panic_becomes_a_status_and_a_message() {
         let status = guard(|| panic!("boom"));
         assert_eq!(status, VidmStatus::VidmErrPanic);
         let message = unsafe { std::ffi::CStr::from_ptr(vidm_last_error()) }.to_str().unwrap().to_string();
-        assert!(message.contains("boom"), "{message}");
+        assert!(message.contains("boom") && message.contains("lib.rs:"), "the panic and its place: {message}");
         assert_eq!(guard(|| Ok(())), VidmStatus::VidmOk);
         assert_eq!(unsafe { std::ffi::CStr::from_ptr(vidm_last_error()) }.to_bytes(), b"");
     }

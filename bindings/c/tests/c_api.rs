@@ -57,6 +57,14 @@ fn bad_inputs_return_named_errors() {
     assert_eq!(run(&exe, &[]).trim(), "ok");
 }
 
+/// Issue 20: a segmenter size that would allocate 144 GB is an error, not an abort of the host.
+#[test]
+fn segmenter_size_100000_is_an_error() {
+    let dir = scratch("seg-size");
+    let exe = compile("cc", "tests/c/seg_size.c", &["-std=c11"], &dir);
+    assert_eq!(run(&exe, &[]).trim(), "ok");
+}
+
 #[test]
 fn cpp_example_compiles_and_runs() {
     let dir = scratch("cpp");

@@ -1,11 +1,12 @@
-//! NumPy arrays in and out: inputs are checked (dtype, shape, C order) and copied once into the
+//! NumPy arrays in and out: inputs are checked (dtype, shape, C order, size) and copied once into the
 //! library's packed RGB; result planes become new arrays that own their bytes (no second copy).
 
 use crate::errors::BindError;
 use numpy::ndarray::{Array2, Array3};
 use numpy::prelude::*;
-use numpy::{PyArrayDyn, PyUntypedArray};
+use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArray};
 use pyo3::prelude::*;
+use vidm::limits::MAX_FRAME_SIDE;
 use vidm::pipeline::image::Rgb8;
 
 /// `obj` as a C-contiguous NumPy array of `ndim` dimensions (`shape` names them for messages).
@@ -26,18 +27,39 @@ fn array<'a, 'py>(obj: &'a Bound<'py, PyAny>, what: &str, shape: &str, ndim: usi
     Ok(a)
 }
 
-/// The bytes of a checked uint8 array.
-fn bytes_of(a: &Bound<'_, PyUntypedArray>) -> Vec<u8> {
-    let typed = a.cast::<PyArrayDyn<u8>>().expect("checked dtype uint8");
-    typed.readonly().as_slice().expect("checked C-contiguous").to_vec()
+/// Checks the size of an array of `dims` before anything is copied: its value count (checked
+/// arithmetic), each frame side (`height`, `width`) within [`MAX_FRAME_SIDE`], and the copy the call
+/// makes (`copy_per_value` bytes a value, as RGB) within the available memory.
+fn check_size(
+    what: &'static str,
+    dims: &[usize],
+    batched: bool,
+    (height, width): (usize, usize),
+    copy_per_value: u64,
+) -> Result<(), BindError> {
+    if height > MAX_FRAME_SIDE || width > MAX_FRAME_SIDE {
+        return Err(BindError::Value(format!(
+            "{what}: a frame is {width}x{height} pixels (shape {dims:?}); each side must be at most {MAX_FRAME_SIDE}"
+        )));
+    }
+    let copy = dims.iter().try_fold(copy_per_value, |n, &d| n.checked_mul(d as u64));
+    let copy = copy.ok_or_else(|| BindError::Value(format!("{what}: shape {dims:?} holds more values than memory can address")))?;
+    let frames = if batched { dims[0] } else { 1 };
+    vidm::limits::host_memory(what, frames, "the copy as RGB", copy).map_err(|e| BindError::Value(e.to_string()))
+}
+
+/// The values of a checked C-contiguous array, borrowed (no copy).
+fn values<'py, T: numpy::Element>(a: &Bound<'py, PyUntypedArray>, what: &str) -> Result<PyReadonlyArrayDyn<'py, T>, BindError> {
+    let typed = a.cast::<PyArrayDyn<T>>().map_err(|_| BindError::Value(format!("{what}: unexpected dtype {}", dtype_name(a))))?;
+    typed.try_readonly().map_err(|_| BindError::Value(format!("{what}: the array is being written elsewhere")))
 }
 
 fn dtype_name(a: &Bound<'_, PyUntypedArray>) -> String {
     a.dtype().str().map(|s| s.to_string()).unwrap_or_default()
 }
 
-/// RGB frames: uint8 `[T, H, W, 3]` (`batched`) or `[H, W, 3]`.
-pub fn frames(obj: &Bound<'_, PyAny>, what: &str, batched: bool) -> Result<Vec<Rgb8>, BindError> {
+/// RGB frames: uint8 `[T, H, W, 3]` (`batched`) or `[H, W, 3]`, sizes checked, then copied once.
+pub fn frames(obj: &Bound<'_, PyAny>, what: &'static str, batched: bool) -> Result<Vec<Rgb8>, BindError> {
     let shape = if batched { "uint8 [T, H, W, 3] (RGB)" } else { "uint8 [H, W, 3] (RGB)" };
     let a = array(obj, what, shape, if batched { 4 } else { 3 })?;
     if !a.dtype().is_equiv_to(&numpy::dtype::<u8>(obj.py())) {
@@ -48,27 +70,41 @@ pub fn frames(obj: &Bound<'_, PyAny>, what: &str, batched: bool) -> Result<Vec<R
     if c != 3 {
         return Err(BindError::Value(format!("{what}: expected {shape}, got {c} channels (shape {dims:?})")));
     }
-    let data = bytes_of(a);
+    check_size(what, dims, batched, (h, w), 1)?;
+    let values = values::<u8>(a, what)?;
+    let data = values.as_slice().map_err(|_| BindError::Value(format!("{what}: the array is not C-contiguous")))?;
     Ok(data.chunks_exact(h * w * 3).map(|f| Rgb8 { width: w, height: h, data: f.to_vec() }).collect())
 }
 
 /// Masks: uint8 (> 10 = agent, as a mask PNG's values) or bool (True = agent), `[T, H, W]` or
-/// `[H, W]`; as the library's masks (grey in all three channels, True as 255).
-pub fn masks(obj: &Bound<'_, PyAny>, what: &str, batched: bool) -> Result<Vec<Rgb8>, BindError> {
+/// `[H, W]`; as the library's masks (grey in all three channels, True as 255), sizes checked, then
+/// copied once.
+pub fn masks(obj: &Bound<'_, PyAny>, what: &'static str, batched: bool) -> Result<Vec<Rgb8>, BindError> {
     let shape = if batched { "uint8 or bool [T, H, W]" } else { "uint8 or bool [H, W]" };
     let a = array(obj, what, shape, if batched { 3 } else { 2 })?;
     let py = obj.py();
-    let grey = if a.dtype().is_equiv_to(&numpy::dtype::<u8>(py)) {
-        bytes_of(a)
-    } else if a.dtype().is_equiv_to(&numpy::dtype::<bool>(py)) {
-        let typed = a.cast::<PyArrayDyn<bool>>().expect("checked dtype bool");
-        typed.readonly().as_slice().expect("checked C-contiguous").iter().map(|&m| if m { 255 } else { 0 }).collect()
-    } else {
-        return Err(BindError::Value(format!("{what}: expected {shape}, got dtype {}", dtype_name(a))));
-    };
     let dims = a.shape();
     let (h, w) = (dims[dims.len() - 2], dims[dims.len() - 1]);
-    Ok(grey.chunks_exact(h * w).map(|m| Rgb8 { width: w, height: h, data: m.iter().flat_map(|&g| [g; 3]).collect() }).collect())
+    // Each mask straight into its RGB copy.
+    fn rgb<T: numpy::Element + Copy>(
+        a: &Bound<'_, PyUntypedArray>,
+        what: &str,
+        (h, w): (usize, usize),
+        grey: fn(T) -> u8,
+    ) -> Result<Vec<Rgb8>, BindError> {
+        let values = values::<T>(a, what)?;
+        let data = values.as_slice().map_err(|_| BindError::Value(format!("{what}: the array is not C-contiguous")))?;
+        Ok(data.chunks_exact(h * w).map(|m| Rgb8 { width: w, height: h, data: m.iter().flat_map(|&v| [grey(v); 3]).collect() }).collect())
+    }
+    if a.dtype().is_equiv_to(&numpy::dtype::<u8>(py)) {
+        check_size(what, dims, batched, (h, w), 3)?;
+        rgb::<u8>(a, what, (h, w), |g| g)
+    } else if a.dtype().is_equiv_to(&numpy::dtype::<bool>(py)) {
+        check_size(what, dims, batched, (h, w), 3)?;
+        rgb::<bool>(a, what, (h, w), |m| if m { 255 } else { 0 })
+    } else {
+        Err(BindError::Value(format!("{what}: expected {shape}, got dtype {}", dtype_name(a))))
+    }
 }
 
 /// An `[h, w, 3]` array owning `rgb`'s bytes.

@@ -11,6 +11,8 @@ pyo3::create_exception!(vidm, VidmError, PyException, "A failure of the engine: 
 pub enum BindError {
     Value(String),
     Engine(String),
+    /// An exception Python raised during the call (a signal handler's KeyboardInterrupt), re-raised as it is.
+    Raised(PyErr),
 }
 
 impl From<BindError> for PyErr {
@@ -18,6 +20,7 @@ impl From<BindError> for PyErr {
         match e {
             BindError::Value(m) => PyValueError::new_err(m),
             BindError::Engine(m) => VidmError::new_err(m),
+            BindError::Raised(e) => e,
         }
     }
 }

@@ -164,13 +164,14 @@ impl PyFactorizer {
             return Err(BindError::Value(format!("target frame {target}: the clip has {count} frames")).into());
         }
         let factored = py.detach(|| -> Result<Factored, BindError> {
-            let mut engine = lock(&self.shared)?;
-            let clip = clip(&mut engine.factorizer, frames, masks, &mut timings)?;
-            let factored = engine.factorizer.factorize(&clip, index as usize, fps)?;
-            let segment = timings.segment;
-            timings.take_stages(&mut engine.factorizer);
-            timings.segment = segment;
-            Ok(factored)
+            lock(&self.shared)?.interruptible(|f| {
+                let clip = clip(f, frames, masks, &mut timings)?;
+                let factored = f.factorize(&clip, index as usize, fps)?;
+                let segment = timings.segment;
+                timings.take_stages(f);
+                timings.segment = segment;
+                Ok(factored)
+            })
         })?;
         Ok(PyFactored::new(py, factored, timings))
     }
@@ -189,13 +190,14 @@ impl PyFactorizer {
         let fps = fps_checked(fps)?;
         let (frames, masks) = inputs(frames, masks, &mut timings)?;
         let factored = py.detach(|| -> Result<Vec<Factored>, BindError> {
-            let mut engine = lock(&self.shared)?;
-            let clip = clip(&mut engine.factorizer, frames, masks, &mut timings)?;
-            let factored = engine.factorizer.factorize_clip(&clip, fps, &mut |_, _| {})?;
-            let segment = timings.segment;
-            timings.take_stages(&mut engine.factorizer);
-            timings.segment = segment;
-            Ok(factored)
+            lock(&self.shared)?.interruptible(|f| {
+                let clip = clip(f, frames, masks, &mut timings)?;
+                let factored = f.factorize_clip(&clip, fps, &mut |_, _| {})?;
+                let segment = timings.segment;
+                timings.take_stages(f);
+                timings.segment = segment;
+                Ok(factored)
+            })
         })?;
         Ok(factored.into_iter().map(|f| PyFactored::new(py, f, timings)).collect())
     }

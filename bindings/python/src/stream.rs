@@ -41,19 +41,19 @@ impl PyStream {
         let factored = py.detach(|| -> Result<Factored, BindError> {
             let mut ring =
                 self.ring.lock().map_err(|_| crate::errors::engine_err("internal error (a bug in vidm): an earlier push panicked"))?;
-            let mut engine = lock(&self.shared)?;
-            let started = Instant::now();
-            let f = &mut engine.factorizer;
-            let factored = match &masks {
-                Some(masks) => ring.push(f, &frames[0], &masks[0])?,
-                None if f.segmenter().is_some() => ring.push_frame(f, &frames[0])?,
-                None => return Err(BindError::Value(MASKS_REQUIRED.into())),
-            };
-            let pushed = ms(started.elapsed());
-            timings.take_stages(f);
-            // The push's own pre-processing: what its stages leave of it.
-            timings.preprocess += (pushed - timings.segment - timings.encode - timings.sample - timings.decode).max(0.0);
-            Ok(factored)
+            lock(&self.shared)?.interruptible(|f| {
+                let started = Instant::now();
+                let factored = match &masks {
+                    Some(masks) => ring.push(f, &frames[0], &masks[0])?,
+                    None if f.segmenter().is_some() => ring.push_frame(f, &frames[0])?,
+                    None => return Err(BindError::Value(MASKS_REQUIRED.into())),
+                };
+                let pushed = ms(started.elapsed());
+                timings.take_stages(f);
+                // The push's own pre-processing: what its stages leave of it.
+                timings.preprocess += (pushed - timings.segment - timings.encode - timings.sample - timings.decode).max(0.0);
+                Ok(factored)
+            })
         })?;
         Ok(PyFactored::new(py, factored, timings))
     }

@@ -1,9 +1,15 @@
 """Bad inputs and settings: ValueError with the library's (the CLI's) words; engine failures VidmError."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
 import vidm
+from conftest import REPO
+
+SEGMENTER = REPO / "tests/fixtures/deeplab/resnet101-reduced.pth"
 
 
 @pytest.fixture(scope="module")
@@ -86,3 +92,43 @@ def test_engine_failures_are_vidm_errors(tmp_path):
     with pytest.raises(vidm.VidmError, match="no adapter matches 'no-such-adapter'"):
         vidm.adapter_info("no-such-adapter")
     assert issubclass(vidm.VidmError, Exception) and not issubclass(vidm.VidmError, ValueError)
+
+
+# --- issue 20: sizes are checked before anything is copied; the host is never aborted -------------
+
+
+def test_oversized_frames_are_value_errors(factorizer):
+    side = 16384  # vidm::limits::MAX_FRAME_SIDE
+    wide = np.zeros((4, 1, side + 1, 3), np.uint8)
+    with pytest.raises(ValueError, match=rf"frames: a frame is {side + 1}x1 pixels \(shape \[4, 1, {side + 1}, 3\]\); each side must be at most {side}"):
+        factorizer.factorize_clip(wide, np.zeros((4, 1, side + 1), np.uint8))
+    with pytest.raises(ValueError, match=rf"masks: a frame is {side + 1}x1 pixels"):
+        factorizer.factorize(np.zeros((4, 1, 16, 3), np.uint8), np.zeros((4, 1, side + 1), bool))
+    with pytest.raises(ValueError, match=rf"frame: a frame is 1x{side + 1} pixels"):
+        vidm.Stream(factorizer).push(np.zeros((side + 1, 1, 3), np.uint8), np.zeros((side + 1, 1), np.uint8))
+
+
+def test_a_huge_array_is_refused_before_it_is_copied(factorizer):
+    # 4.8 GB (and 1.6 GB of masks) of zero pages the OS maps only when touched: a copy before the
+    # size check would touch (and double) them.
+    frames = np.zeros((4, 20000, 20000, 3), np.uint8)
+    masks = np.zeros((4, 20000, 20000), bool)
+    with pytest.raises(ValueError, match=r"frames: a frame is 20000x20000 pixels \(shape \[4, 20000, 20000, 3\]\)"):
+        factorizer.factorize_clip(frames, masks)
+
+
+def test_segmenter_size_100000_is_a_value_error():
+    """Issue 20: seg_size=100000 (144 GB of segmenter input) is refused, not an abort of Python.
+    Run in a child interpreter, so that an abort fails this test instead of killing the suite."""
+    code = f"""
+import numpy as np, vidm
+try:
+    f = vidm.Factorizer(segmenter={str(SEGMENTER)!r}, seg_size=100000, steps=2)
+    f.factorize_clip(np.zeros((4, 30, 40, 3), np.uint8))
+    print("no error")
+except ValueError as e:
+    print("ValueError:", e)
+"""
+    child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert child.returncode == 0, f"the interpreter died (rc {child.returncode}):\n{child.stderr[-2000:]}"
+    assert child.stdout.startswith("ValueError:") and "100000" in child.stdout, child.stdout + child.stderr

@@ -22,11 +22,14 @@ pub enum EngineError {
     Schedule(#[from] crate::sampler::ScheduleError),
     #[error("frame {frame} is {width}x{height}, the model takes {size}x{size}")]
     FrameSize { frame: usize, width: usize, height: usize, size: usize },
+    /// `what` names the image: its file, or the request's images.
     #[error(
-        "an image is {width}x{height}; the LDM model takes sides that are multiples of {multiple} (pad or crop it first: \
+        "{what} is {width}x{height}; the LDM model takes sides that are multiples of {multiple} (pad or crop it first: \
          padding changes what the model sees, so it is not done silently)"
     )]
-    SideMultiple { width: usize, height: usize, multiple: usize },
+    SideMultiple { what: String, width: usize, height: usize, multiple: usize },
+    #[error("--size {size}: the LDM model takes frame sides that are multiples of {multiple} (e.g. {below} or {above})")]
+    SizeMultiple { size: usize, multiple: usize, below: usize, above: usize },
     #[error("frame {frame} is {width}x{height}, frame 0 {width0}x{height0}: one request takes images of one size")]
     MixedSizes { frame: usize, width: usize, height: usize, width0: usize, height0: usize },
     #[error("frame {frame} is {width}x{height}, its mask {mask_width}x{mask_height}")]
@@ -44,6 +47,10 @@ pub enum EngineError {
     NoiseShape { x_t: usize, noise: usize, rows: usize, steps: usize, want_x_t: usize, want_noise: usize },
     #[error(transparent)]
     Sampler(#[from] crate::sampler::SamplerError),
+    /// The request's [`crate::pipeline::cancel::Cancel`] was requested between two work units (frame
+    /// encodings and DDIM steps; the temporal baseline's batches).
+    #[error("cancelled by the caller ({done} of {total} {unit} done)")]
+    Cancelled { done: usize, total: usize, unit: &'static str },
     #[error("the sampled latent has non-finite values: {hint}")]
     NonFinite { hint: &'static str },
 }

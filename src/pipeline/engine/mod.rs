@@ -199,6 +199,16 @@ impl Engine {
         self.frame.map(|side| side / self.cfg.vq_factor())
     }
 
+    /// An LDM image `what` of `width` x `height` has sides that are multiples of
+    /// [`ModelConfig::side_multiple`].
+    pub fn check_sides(&self, what: &str, width: usize, height: usize) -> Result<(), EngineError> {
+        let m = self.cfg.side_multiple();
+        if height == 0 || width == 0 || !height.is_multiple_of(m) || !width.is_multiple_of(m) {
+            return Err(EngineError::SideMultiple { what: what.to_string(), width, height, multiple: m });
+        }
+        Ok(())
+    }
+
     /// Records the encoder, decoder and (on use) the samplers for `height` x `width` frames: any
     /// size whose sides are multiples of [`ModelConfig::side_multiple`] for LDM, the config's
     /// square for VIDM (its U-Net was trained at one size).
@@ -206,16 +216,12 @@ impl Engine {
         if [height, width] == self.frame {
             return Ok(());
         }
-        let m = self.cfg.side_multiple();
         match self.cfg.kind {
             ModelKind::Vidm => {
                 let size = self.cfg.image_size();
                 return Err(EngineError::FrameSize { frame: 0, width, height, size });
             }
-            ModelKind::Ldm if height == 0 || width == 0 || !height.is_multiple_of(m) || !width.is_multiple_of(m) => {
-                return Err(EngineError::SideMultiple { width, height, multiple: m })
-            }
-            ModelKind::Ldm => {}
+            ModelKind::Ldm => self.check_sides("the request's images", width, height)?,
         }
         crate::limits::clip(1, height.max(width))?;
         let frame = [height, width];

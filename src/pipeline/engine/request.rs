@@ -2,6 +2,7 @@
 //! row, one [`RunReport`] per call). Every route (the CLI's `inpaint`, the factorizer behind
 //! `factor`, `batch`, `demo` and streams, the library) builds one of these.
 
+use crate::pipeline::cancel::Cancel;
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
 use std::time::Duration;
@@ -38,12 +39,23 @@ pub struct InpaintRequest<'a> {
     /// Also read back cond, the final latent, the VQ codes and the decoded image of every row
     /// (tests, `--dump`); without it one buffer per batch comes back.
     pub keep_intermediates: bool,
+    /// Polled after each DDIM step; when requested the run stops with `EngineError::Cancelled`.
+    pub cancel: Option<Cancel>,
 }
 
 impl<'a> InpaintRequest<'a> {
     /// The paper's sampling (200 DDIM steps, eta 1, seed 0) of `orders`.
     pub fn new(frames: &'a [PreparedFrame], orders: Vec<Vec<usize>>) -> InpaintRequest<'a> {
-        InpaintRequest { frames, orders, steps: 200, eta: 1.0, noise: Noise::Seed(0), max_batch: None, keep_intermediates: false }
+        InpaintRequest {
+            frames,
+            orders,
+            steps: 200,
+            eta: 1.0,
+            noise: Noise::Seed(0),
+            max_batch: None,
+            keep_intermediates: false,
+            cancel: None,
+        }
     }
 
     /// Each of `targets` (indices into `frames`) with the other frames as context, in

@@ -7,8 +7,10 @@ use super::request::{InpaintRequest, Inpainted, Intermediates, Noise, RunReport,
 use super::{Engine, EngineError, Precision};
 use crate::gpu::{Program, Tensor};
 use crate::model::config::ModelKind;
+use crate::pipeline::cancel::Cancel;
 use crate::pipeline::preprocess::{ldm_composite, ldm_pixels, paste_back, to_pixels};
 use crate::sampler::{DdimSampler, NoiseInput};
+use std::ops::ControlFlow;
 use std::time::Instant;
 
 /// The noise of every row, sliced per batch.
@@ -144,7 +146,8 @@ impl Engine {
     }
 
     /// Inpaints the last frame of each of the request's orders. `progress(done, total)` counts DDIM
-    /// steps across all batches.
+    /// steps across all batches; after each, a requested [`InpaintRequest::cancel`] stops the run
+    /// with [`EngineError::Cancelled`] (no rows are returned).
     pub fn run(
         &mut self,
         req: &InpaintRequest,
@@ -185,7 +188,18 @@ impl Engine {
             } else {
                 None
             };
-            sampler.iterate(&schedule, &mut |s| progress(i * steps + s, batches.len() * steps))?;
+            let (total, mut done) = (batches.len() * steps, 0);
+            let stopped = sampler.iterate(&schedule, &mut |s| {
+                done = i * steps + s;
+                progress(done, total);
+                match req.cancel.as_ref().is_some_and(Cancel::requested) {
+                    true => ControlFlow::Break(()),
+                    false => ControlFlow::Continue(()),
+                }
+            })?;
+            if stopped.is_break() {
+                return Err(EngineError::Cancelled { done, total, unit: "DDIM steps" });
+            }
             report.transfers.step_writes += steps;
             report.times.sample += started.elapsed();
             let started = Instant::now();
@@ -223,6 +237,9 @@ impl Engine {
             });
             // Bounds the queued uploads to one frame.
             self.gpu.wait()?;
+            if req.cancel.as_ref().is_some_and(Cancel::requested) {
+                return Err(EngineError::Cancelled { done: s + 1, total: next, unit: "frame encodings" });
+            }
         }
         report.encoded_frames = next;
         Ok(FrameStore { slot, encoded, masks })

@@ -50,7 +50,7 @@ impl Factorizer {
                 owners.push((k, i));
             }
         }
-        let results = self.inpainter.inpaint(&inputs, &rows, progress)?;
+        let results = self.inpainter.inpaint(&inputs, &rows, progress, self.cancel.as_ref())?;
         if results.len() != rows.len() {
             return Err(FactorError::TooFewResults(self.inpainter.name()));
         }

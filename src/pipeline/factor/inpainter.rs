@@ -2,6 +2,7 @@
 //! baseline (`temporal.rs`) implement.
 
 use crate::gpu::GpuError;
+use crate::pipeline::cancel::Cancel;
 use crate::pipeline::engine::{EngineError, RunReport};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
@@ -28,12 +29,14 @@ pub trait Inpainter: Send {
     /// Frames per sample: context frames, then the target.
     fn frames_per_sample(&self) -> usize;
     /// The last frame of each order (`frames_per_sample` indices into `frames`, context oldest
-    /// first) with its dilated mask filled in and its own pixels elsewhere. `progress(done, total)`.
+    /// first) with its dilated mask filled in and its own pixels elsewhere. `progress(done, total)`
+    /// after each step; then a requested `cancel` stops it with `EngineError::Cancelled`.
     fn inpaint(
         &mut self,
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError>;
     /// How the calls since the last `take_report` ran, for inpainters that run the engine.
     fn take_report(&mut self) -> Option<RunReport> {

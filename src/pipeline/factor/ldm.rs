@@ -3,6 +3,7 @@
 //! or the first frames of a stream need).
 
 use crate::model::config::ModelKind;
+use crate::pipeline::cancel::Cancel;
 use crate::pipeline::engine::{EngineError, RunReport};
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use crate::pipeline::factor::vidm::{sample_rows, Sampling};
@@ -23,6 +24,11 @@ impl LdmInpainter {
     pub fn new(mut engine: Engine, sampling: Sampling, size: usize) -> Result<LdmInpainter, InpaintError> {
         if engine.cfg.kind != ModelKind::Ldm {
             return Err(InpaintError::Engine(EngineError::NotLdm { kind: engine.cfg.kind.describe() }));
+        }
+        let m = engine.cfg.side_multiple();
+        if size == 0 || !size.is_multiple_of(m) {
+            let below = (size / m * m).max(m);
+            return Err(EngineError::SizeMultiple { size, multiple: m, below, above: below.max(size.next_multiple_of(m)) }.into());
         }
         engine.record_for(size, size)?;
         engine.schedule(sampling.steps, sampling.eta)?;
@@ -59,8 +65,9 @@ impl Inpainter for LdmInpainter {
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, orders, progress)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, orders, progress, cancel)
     }
 
     fn take_report(&mut self) -> Option<RunReport> {

@@ -83,6 +83,7 @@ pub use crate::pipeline::image::{Mask, Point};
 pub use context::{clip_order, context_gap, video_order, CONTEXT_SPACING_S};
 pub use draw::{draw_dot, AgentLayer, DotStyle};
 
+use super::cancel::Cancel;
 use super::clip::{list_images, FRAME_EXTENSIONS};
 use super::eval::EvalError;
 use super::image::{ImageShapeError, Rgb8};
@@ -209,6 +210,9 @@ pub struct Factorizer {
     /// instead of the demo's centre crop at the inpainter's size: clips loaded or made from images
     /// from then on are whole.
     pub full_frame: bool,
+    /// Polled between the inpainter's steps by every call (clips, single targets, stream pushes):
+    /// when requested, the call fails with `EngineError::Cancelled` and returns no results.
+    pub cancel: Option<Cancel>,
 }
 
 impl Factorizer {
@@ -220,6 +224,7 @@ impl Factorizer {
             dot: DotStyle::default(),
             dilation: DEFAULT_DILATION,
             full_frame: false,
+            cancel: None,
         }
     }
 
@@ -388,7 +393,7 @@ impl Factorizer {
         self.check_orders(frames.len(), orders)?;
         let masks: Vec<Mask> = orders.iter().map(|o| Mask::from_image(&frames[*o.last().expect("checked length")].mask)).collect();
         let to_inpaint: Vec<Vec<usize>> = orders.iter().zip(&masks).filter(|(_, m)| m.count() > 0).map(|(o, _)| o.clone()).collect();
-        let mut inpainted = self.inpainter.inpaint(frames, &to_inpaint, progress)?.into_iter();
+        let mut inpainted = self.inpainter.inpaint(frames, &to_inpaint, progress, self.cancel.as_ref())?.into_iter();
         let mut out = Vec::with_capacity(orders.len());
         for (order, mask) in orders.iter().zip(masks) {
             let raw = frames[*order.last().expect("checked length")].rgb.clone();

@@ -149,18 +149,28 @@ impl StreamRing {
             let source = FactorError::FrameSize { frame: self.next, width: frame.rgb.width, height: frame.rgb.height, size };
             return Err(FactorError::StreamFrame { index: self.next, source: Box::new(source) });
         }
-        if self.ring.len() == self.capacity() {
-            self.ring.pop_front();
-        }
+        let evicted = if self.ring.len() == self.capacity() { self.ring.pop_front() } else { None };
         self.ring.push_back(frame);
         let target = self.next;
-        self.next += 1;
         let order = video_order(target, self.gap, self.per_sample);
         let oldest = target + 1 - self.ring.len();
         let local: Vec<usize> = order.iter().map(|&f| f - oldest).collect();
         // A factorizer of another frames-per-sample than the ring's is refused there (FactorError::Order).
-        let mut factored = factorizer.factorize_orders(self.ring.make_contiguous(), &[local], &mut |_, _| {})?.remove(0);
-        factored.order = order;
-        Ok(factored)
+        match factorizer.factorize_orders(self.ring.make_contiguous(), &[local], &mut |_, _| {}) {
+            Ok(mut results) => {
+                self.next += 1;
+                let mut factored = results.remove(0);
+                factored.order = order;
+                Ok(factored)
+            }
+            // A failed (or cancelled) push leaves the stream as it was: the frame was not seen.
+            Err(e) => {
+                self.ring.pop_back();
+                if let Some(oldest) = evicted {
+                    self.ring.push_front(oldest);
+                }
+                Err(e)
+            }
+        }
     }
 }

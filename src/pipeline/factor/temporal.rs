@@ -2,6 +2,8 @@
 
 use crate::gpu::{AdapterRequest, Gpu, GpuError, Program, Recorder, Tensor};
 use crate::ops::temporal::temporal_fill;
+use crate::pipeline::cancel::Cancel;
+use crate::pipeline::engine::EngineError;
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use crate::pipeline::image::{Mask, Rgb8, CHANNELS};
 use crate::pipeline::preprocess::PreparedFrame;
@@ -84,6 +86,7 @@ impl Inpainter for TemporalInpainter {
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
         let plane = self.size * self.size;
         let chunks: Vec<&[Vec<usize>]> = orders.chunks(self.batch.max(1)).collect();
@@ -108,6 +111,9 @@ impl Inpainter for TemporalInpainter {
                 out.push(Rgb8 { width: self.size, height: self.size, data });
             }
             progress(i + 1, total);
+            if cancel.is_some_and(Cancel::requested) {
+                return Err(EngineError::Cancelled { done: i + 1, total, unit: "batches" }.into());
+            }
         }
         Ok(out)
     }

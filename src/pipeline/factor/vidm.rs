@@ -1,5 +1,6 @@
 //! VIDM as an [`Inpainter`]: the engine with its DDIM settings.
 
+use crate::pipeline::cancel::Cancel;
 use crate::pipeline::engine::{InpaintRequest, Noise, RunReport};
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use crate::pipeline::image::Rgb8;
@@ -17,7 +18,8 @@ pub struct Sampling {
 }
 
 /// One engine request for all `orders` with `sampling`; each row's noise is the seed's one-row
-/// draw, so a frame's result does not depend on its batch. The run's report is added to `report`.
+/// draw, so a frame's result does not depend on its batch. The run's report is added to `report`;
+/// `cancel` is polled between steps.
 pub(super) fn sample_rows(
     engine: &mut Engine,
     sampling: &Sampling,
@@ -25,6 +27,7 @@ pub(super) fn sample_rows(
     frames: &[PreparedFrame],
     orders: &[Vec<usize>],
     progress: &mut dyn FnMut(usize, usize),
+    cancel: Option<&Cancel>,
 ) -> Result<Vec<Rgb8>, InpaintError> {
     let Sampling { steps, eta, seed, batch } = *sampling;
     let request = InpaintRequest {
@@ -32,6 +35,7 @@ pub(super) fn sample_rows(
         eta,
         noise: Noise::SharedSeed(seed),
         max_batch: Some(batch.max(1)),
+        cancel: cancel.cloned(),
         ..InpaintRequest::new(frames, orders.to_vec())
     };
     let (rows, run) = engine.run(&request, progress)?;
@@ -87,8 +91,9 @@ impl Inpainter for VidmInpainter {
         frames: &[PreparedFrame],
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, orders, progress)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, orders, progress, cancel)
     }
 
     fn take_report(&mut self) -> Option<RunReport> {

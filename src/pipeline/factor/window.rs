@@ -113,6 +113,7 @@ mod tests {
             frames: &[PreparedFrame],
             orders: &[Vec<usize>],
             _: &mut dyn FnMut(usize, usize),
+            _: Option<&crate::pipeline::cancel::Cancel>,
         ) -> Result<Vec<Rgb8>, InpaintError> {
             self.0.lock().unwrap().extend(orders.iter().cloned());
             Ok(orders.iter().map(|o| frames[*o.last().unwrap()].rgb.clone()).collect())

@@ -90,6 +90,22 @@ int main(void) {
     expect("frame and mask sizes differ", vidm_factorize(f, frames, masks, N, 0, &r), VIDM_ERR_IMAGE,
            "the frame is 40x30 and its mask 30x30");
     masks[0].width = W;
+    /* Sizes are checked with checked arithmetic before a pixel is read or a byte allocated. */
+    frames[0] = (vidm_image){pixels, 1u << 31, 1u << 31, (size_t)3 << 31, VIDM_RGB8};
+    expect("huge image", vidm_factorize(f, frames, masks, N, 0, &r), VIDM_ERR_IMAGE,
+           "frame 0: the image is 2147483648x2147483648; each side must be at most 16384 pixels");
+    frames[0] = (vidm_image){pixels, W, H, SIZE_MAX / 2, VIDM_RGB8};
+    expect("rows past the address space", vidm_factorize(f, frames, masks, N, 0, &r), VIDM_ERR_IMAGE,
+           "frame 0: 30 rows of stride_bytes");
+    frames[0] = (vidm_image){pixels, W, H, W * 3, VIDM_RGB8};
+    /* More pixels than the machine's memory holds (each image's data is not read: the total is
+     * refused first). */
+    enum { MANY = 4096, SIDE = 16384 };
+    static vidm_image big[MANY];
+    for (int i = 0; i < MANY; i++)
+        big[i] = (vidm_image){pixels, SIDE, SIDE, SIDE * 3, VIDM_RGB8};
+    expect("more than the memory", vidm_factorize_clip(f, big, big, MANY, &rs), VIDM_ERR_IMAGE,
+           "more than the machine's available memory allows");
     if (r != NULL || rs != NULL) {
         fprintf(stderr, "a failed call left a result\n");
         failures++;
