@@ -28,6 +28,8 @@ use record::{RecordError, TensorRecord};
 pub enum CheckpointError {
     #[error("{path}: cannot read the file: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {what}; a checkpoint is one file (as torch.save writes it)")]
+    NotAFile { path: PathBuf, what: &'static str },
     #[error("{path}: not a readable zip archive: {source}")]
     Zip { path: PathBuf, source: zip::result::ZipError },
     #[error("{path}: the zip has no entry ending in data.pkl")]
@@ -171,6 +173,12 @@ struct Storage {
 impl Checkpoint {
     pub fn open(path: &Path) -> Result<Checkpoint, CheckpointError> {
         let io_error = |source| CheckpointError::Io { path: path.to_owned(), source };
+        // A directory opens, then fails to map as "No such device": say what it is.
+        match std::fs::metadata(path).map_err(io_error)? {
+            meta if meta.is_dir() => return Err(CheckpointError::NotAFile { path: path.to_owned(), what: "is a directory" }),
+            meta if !meta.is_file() => return Err(CheckpointError::NotAFile { path: path.to_owned(), what: "is not a regular file" }),
+            _ => {}
+        }
         let file = File::open(path).map_err(io_error)?;
         // SAFETY: the map is only read; like every mmap-based reader this
         // assumes nobody truncates or rewrites the file while it is open.

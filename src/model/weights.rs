@@ -20,6 +20,9 @@ use std::sync::Arc;
 pub enum WeightsError {
     #[error("{path}: {message}")]
     File { path: String, message: String },
+    /// A checkpoint's own error, which names its file.
+    #[error(transparent)]
+    Checkpoint(#[from] crate::checkpoint::CheckpointError),
     #[error("{0}")]
     Mismatch(Box<Mismatch>),
     #[error(transparent)]
@@ -184,7 +187,7 @@ pub fn open_weights(path: &Path) -> Result<Arc<dyn TensorSource>, WeightsError> 
         });
     }
     if is_zip {
-        let ckpt = Checkpoint::open(path).map_err(|e| WeightsError::File { path: path.display().to_string(), message: e.to_string() })?;
+        let ckpt = Checkpoint::open(path)?;
         return Ok(Arc::new(CheckpointFile { path: path.to_path_buf(), ckpt }));
     }
     Ok(Arc::new(SafetensorsFile::open(path)?))
@@ -210,7 +213,7 @@ impl TensorSource for CheckpointFile {
     }
 
     fn read_f32(&self, name: &str) -> Result<Vec<f32>, WeightsError> {
-        self.ckpt.read_f32(name).map_err(|e| WeightsError::File { path: self.origin(), message: e.to_string() })
+        Ok(self.ckpt.read_f32(name)?)
     }
 }
 

@@ -3,7 +3,8 @@
 //! Conventions (as tract's C API and rerun's C SDK): opaque handles made by `vidm_*_new(..., &out)`
 //! and released by `vidm_*_free`; every call returns a [`VidmStatus`]; on an error,
 //! [`vidm_last_error`] names the problem (thread-local, valid until this thread's next vidm call);
-//! no panic crosses the boundary (each entry point catches it and returns `VIDM_ERR_PANIC`).
+//! no panic crosses the boundary (each entry point catches it and returns `VIDM_ERR_PANIC`, its text
+//! in [`vidm_last_error`], nothing printed on the host's stderr).
 //!
 //! Every computation is the library's own [`Factorizer`] / [`Stream`]: this crate only converts
 //! images and errors.
