@@ -87,6 +87,7 @@ pub use draw::{draw_dot, AgentLayer, DotStyle};
 pub use error::FactorError;
 pub use factored::Factored;
 
+use super::cancel::Cancel;
 use super::clip::{list_images, FRAME_EXTENSIONS};
 use super::image::Rgb8;
 use super::preprocess::{prepare_frame, FullFrame, PreparedFrame, DEFAULT_DILATION};
@@ -110,6 +111,9 @@ pub struct Factorizer {
     /// instead of the demo's centre crop at the inpainter's size: clips loaded or made from images
     /// from then on are whole.
     pub full_frame: bool,
+    /// Polled between the inpainter's steps by every call (clips, single targets, stream pushes):
+    /// when requested, the call fails with `EngineError::Cancelled` and returns no results.
+    pub cancel: Option<Cancel>,
 }
 
 impl Factorizer {
@@ -121,6 +125,7 @@ impl Factorizer {
             dot: DotStyle::default(),
             dilation: DEFAULT_DILATION,
             full_frame: false,
+            cancel: None,
         }
     }
 
@@ -289,7 +294,7 @@ impl Factorizer {
         self.check_orders(frames.len(), orders)?;
         let masks: Vec<Mask> = orders.iter().map(|o| Mask::from_image(&frames[*o.last().expect("checked length")].mask)).collect();
         let to_inpaint: Vec<Vec<usize>> = orders.iter().zip(&masks).filter(|(_, m)| m.count() > 0).map(|(o, _)| o.clone()).collect();
-        let mut inpainted = self.inpainter.inpaint(frames, &to_inpaint, progress)?.into_iter();
+        let mut inpainted = self.inpainter.inpaint(frames, &to_inpaint, progress, self.cancel.as_ref())?.into_iter();
         let mut out = Vec::with_capacity(orders.len());
         for (order, mask) in orders.iter().zip(masks) {
             let raw = frames[*order.last().expect("checked length")].rgb.clone();
