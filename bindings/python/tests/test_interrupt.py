@@ -9,8 +9,9 @@ import time
 
 import numpy as np
 
-# Repeats of the bundled 4-frame clip: at 3 steps a batch of 4 targets, a run of many seconds.
-REPEATS = 100
+# Repeats of the bundled 4-frame clip: 16 frames, about 40 s uninterrupted on lavapipe (4 frames take
+# about 9 s), against the 5 s the interrupt is given.
+REPEATS = 4
 
 
 def test_sigint_stops_a_long_factorize_clip(clip, factorizer):
