@@ -344,7 +344,7 @@ fn checkpoint_without_data_pkl_is_a_named_error() {
     let out = temp("no-data-pkl-out.safetensors");
     let err = convert_tiny(&input, &out).unwrap_err();
     assert!(
-        matches!(&err, ConvertError::Weights(WeightsError::File { message, .. }) if message.contains("no entry ending in data.pkl")),
+        matches!(&err, ConvertError::Weights(WeightsError::Checkpoint(e)) if e.to_string().contains("no entry ending in data.pkl")),
         "{err}"
     );
     assert_no_output(&out);

@@ -83,8 +83,8 @@ class Factorizer:
     steps, eta, seed: DDIM sampling, as `vidm factor --steps --eta --seed`; steps and eta None: the
         model's own (VIDM 200 steps at eta 1, LDM 50 at eta 0).
     batch: targets sampled together; size: frame side of the temporal and LDM baselines; dilation,
-        dot_radius, dot_colour, full_frame: as `vidm factor --dilation --dot-radius --dot-colour
-        --full-frame`.
+        dot_radius, dot_colour (default [0, 255, 0]), full_frame: as `vidm factor --dilation
+        --dot-radius --dot-colour --full-frame`.
 
     Raises ValueError for a bad setting, VidmError when the weights, config or adapter fail.
     """
@@ -107,7 +107,7 @@ class Factorizer:
         size: int = 256,
         dilation: int = 7,
         dot_radius: int = 5,
-        dot_colour: Sequence[int] = [0, 255, 0],
+        dot_colour: Sequence[int] = ...,
         full_frame: bool = False,
     ) -> Factorizer: ...
     @property
