@@ -529,7 +529,7 @@ fn a_directory_as_segmenter_weights_is_named_as_one() {
     let frames = fixture_arg("clip/raw");
     for args in [
         vec!["segment", "--weights", s(&weights), "--frames", frames, "--out", s(&dir.join("masks"))],
-        vec!["factor", "--segmenter", s(&weights), "--frames", frames, "--out", s(&dir.join("out")), "--steps", "1"],
+        vec!["factor", "--segmenter", s(&weights), "--frames", frames, "--out", s(&dir.join("out")), "--inpainter", "temporal"],
     ] {
         let (ok, log) = vidm(&args);
         assert!(!ok && log.contains(&format!("{}: is a directory", weights.display())) && !log.contains("os error 19"), "{log}");
