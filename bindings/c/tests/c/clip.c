@@ -4,34 +4,11 @@
  * mismatch): vidm_factorize of the last frame equals the clip's; the same clip given as BGR8 frames
  * with a padded stride and MONO8 masks gives the same bytes; a stream of the clip runs, its
  * per-push timings printed as "push i: preprocess .. encode .. sample .. decode .. ms". */
-#include "vidm.h"
+#include "helpers.h"
 
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-
-#define CHECK(call)                                                                     \
-    do {                                                                                \
-        vidm_status s_ = (call);                                                        \
-        if (s_ != VIDM_OK) {                                                            \
-            fprintf(stderr, "%s:%d: %s: status %d: %s\n", __FILE__, __LINE__, #call, s_, \
-                    vidm_last_error());                                                 \
-            exit(1);                                                                    \
-        }                                                                               \
-    } while (0)
-
-static unsigned char *read_file(const char *dir, const char *name, int i, size_t want) {
-    char path[4096];
-    snprintf(path, sizeof path, "%s/%s_%d.rgb", dir, name, i);
-    FILE *f = fopen(path, "rb");
-    unsigned char *buf = malloc(want);
-    if (!f || !buf || fread(buf, 1, want, f) != want) {
-        fprintf(stderr, "cannot read %zu bytes from %s\n", want, path);
-        exit(1);
-    }
-    fclose(f);
-    return buf;
-}
 
 /* The env planes of a clip, concatenated (the caller frees them). */
 static unsigned char *clip_env(vidm_factorizer *f, const vidm_image *frames, const vidm_image *masks, size_t count,
@@ -67,15 +44,8 @@ int main(int argc, char **argv) {
     }
     const char *dir = argv[1];
     size_t count = (size_t)atoi(argv[2]);
-    char path[4096];
-    snprintf(path, sizeof path, "%s/size.txt", dir);
-    FILE *sz = fopen(path, "r");
     unsigned w = 0, h = 0;
-    if (!sz || fscanf(sz, "%u %u", &w, &h) != 2) {
-        fprintf(stderr, "cannot read %s\n", path);
-        return 1;
-    }
-    fclose(sz);
+    read_size(dir, &w, &h);
     printf("vidm %s\n", vidm_version());
 
     vidm_options opts = vidm_options_default();
@@ -88,8 +58,8 @@ int main(int argc, char **argv) {
     vidm_image *bgr = calloc(count, sizeof *bgr), *mono = calloc(count, sizeof *mono);
     size_t stride = w * 3 + 13; /* a padded row, as a ROS image's step may be */
     for (size_t i = 0; i < count; i++) {
-        unsigned char *rgb = read_file(dir, "frame", (int)i, (size_t)w * h * 3);
-        unsigned char *mask = read_file(dir, "mask", (int)i, (size_t)w * h * 3);
+        unsigned char *rgb = read_plane(dir, "frame", (int)i, (size_t)w * h * 3);
+        unsigned char *mask = read_plane(dir, "mask", (int)i, (size_t)w * h * 3);
         frames[i] = (vidm_image){rgb, w, h, (size_t)w * 3, VIDM_RGB8};
         masks[i] = (vidm_image){mask, w, h, (size_t)w * 3, VIDM_RGB8};
         unsigned char *b = malloc(stride * h), *m = malloc((size_t)w * h);
@@ -107,12 +77,7 @@ int main(int argc, char **argv) {
 
     size_t len = 0, len2 = 0;
     unsigned char *env = clip_env(f, frames, masks, count, &len);
-    snprintf(path, sizeof path, "%s/env.bin", dir);
-    FILE *out = fopen(path, "wb");
-    if (!out || fwrite(env, 1, len, out) != len || fclose(out) != 0) {
-        fprintf(stderr, "cannot write %s\n", path);
-        return 1;
-    }
+    write_file(dir, "env.bin", env, len);
 
     unsigned char *env_bgr = clip_env(f, bgr, mono, count, &len2);
     if (len2 != len || memcmp(env, env_bgr, len) != 0) {

@@ -6,44 +6,11 @@
  * bytes (the clip is longer than one sample, so its context is the stream's); every result's
  * segment_ms is positive; masks given beside the segmenter are refused; vidm_adapter_info names
  * an adapter. */
-#include "vidm.h"
+#include "helpers.h"
 
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-
-#define CHECK(call)                                                                     \
-    do {                                                                                \
-        vidm_status s_ = (call);                                                        \
-        if (s_ != VIDM_OK) {                                                            \
-            fprintf(stderr, "%s:%d: %s: status %d: %s\n", __FILE__, __LINE__, #call, s_, \
-                    vidm_last_error());                                                 \
-            exit(1);                                                                    \
-        }                                                                               \
-    } while (0)
-
-static unsigned char *read_frame(const char *dir, int i, size_t want) {
-    char path[4096];
-    snprintf(path, sizeof path, "%s/frame_%d.rgb", dir, i);
-    FILE *f = fopen(path, "rb");
-    unsigned char *buf = malloc(want);
-    if (!f || !buf || fread(buf, 1, want, f) != want) {
-        fprintf(stderr, "cannot read %zu bytes from %s\n", want, path);
-        exit(1);
-    }
-    fclose(f);
-    return buf;
-}
-
-static void write_file(const char *dir, const char *name, const unsigned char *data, size_t len) {
-    char path[4096];
-    snprintf(path, sizeof path, "%s/%s", dir, name);
-    FILE *out = fopen(path, "wb");
-    if (!out || fwrite(data, 1, len, out) != len || fclose(out) != 0) {
-        fprintf(stderr, "cannot write %s\n", path);
-        exit(1);
-    }
-}
 
 int main(int argc, char **argv) {
     if (argc != 7) {
@@ -52,15 +19,8 @@ int main(int argc, char **argv) {
     }
     const char *dir = argv[1];
     size_t count = (size_t)atoi(argv[2]);
-    char path[4096];
-    snprintf(path, sizeof path, "%s/size.txt", dir);
-    FILE *sz = fopen(path, "r");
     unsigned w = 0, h = 0;
-    if (!sz || fscanf(sz, "%u %u", &w, &h) != 2) {
-        fprintf(stderr, "cannot read %s\n", path);
-        return 1;
-    }
-    fclose(sz);
+    read_size(dir, &w, &h);
 
     const char *info = NULL;
     CHECK(vidm_adapter_info(NULL, &info));
@@ -79,7 +39,7 @@ int main(int argc, char **argv) {
 
     vidm_image *frames = calloc(count, sizeof *frames);
     for (size_t i = 0; i < count; i++)
-        frames[i] = (vidm_image){read_frame(dir, (int)i, (size_t)w * h * 3), w, h, (size_t)w * 3, VIDM_RGB8};
+        frames[i] = (vidm_image){read_plane(dir, "frame", (int)i, (size_t)w * h * 3), w, h, (size_t)w * 3, VIDM_RGB8};
 
     vidm_result *r = NULL;
     if (vidm_factorize(f, frames, frames, count, 0, &r) != VIDM_ERR_INVALID_ARGUMENT ||
