@@ -1,8 +1,8 @@
 //! `vidm.Factorizer` and `vidm.Factored`.
 
 use crate::arrays;
-use crate::engine::{lock, ms, Engine, Shared, Timings, MASKS_REQUIRED};
 use crate::errors::{self, BindError};
+use crate::shared::{lock, ms, Shared, SharedFactorizer, Timings, MASKS_REQUIRED};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
@@ -129,15 +129,15 @@ impl PyFactorizer {
                 agent_classes,
             }),
         };
-        let engine = py.detach(|| -> Result<Engine, BindError> {
+        let shared = py.detach(|| -> Result<SharedFactorizer, BindError> {
             let factorizer =
                 settings.build().map_err(|e| if e.is_argument() { BindError::Value(e.to_string()) } else { errors::engine_err(e) })?;
-            Ok(Engine { factorizer })
+            Ok(SharedFactorizer { factorizer })
         })?;
-        let f = &engine.factorizer;
+        let f = &shared.factorizer;
         let (image_size, frames_per_sample) = (f.inpainter().image_size(), f.frames_per_sample());
         let description = f.inpainter().describe();
-        Ok(PyFactorizer { shared: Arc::new(Mutex::new(engine)), image_size, frames_per_sample, description })
+        Ok(PyFactorizer { shared: Arc::new(Mutex::new(shared)), image_size, frames_per_sample, description })
     }
 
     /// The model's frame side in pixels: every result plane is image_size x image_size.

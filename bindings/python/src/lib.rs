@@ -3,9 +3,9 @@
 //! it with type stubs.
 
 mod arrays;
-mod engine;
 mod errors;
 mod factorizer;
+mod shared;
 mod stream;
 
 use pyo3::prelude::*;

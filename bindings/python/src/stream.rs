@@ -1,9 +1,9 @@
 //! `vidm.Stream`: a live video on a factorizer it shares (the library's `StreamRing`).
 
 use crate::arrays;
-use crate::engine::{lock, ms, Shared, Timings, MASKS_REQUIRED};
 use crate::errors::BindError;
 use crate::factorizer::{fps_checked, PyFactored, PyFactorizer};
+use crate::shared::{lock, ms, Shared, Timings, MASKS_REQUIRED};
 use pyo3::prelude::*;
 use std::sync::Mutex;
 use std::time::Instant;

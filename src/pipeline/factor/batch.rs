@@ -14,7 +14,7 @@
 //! decoding ahead of and writing behind the inpainting.
 
 use crate::pipeline::factor::export::{is_finished, write_factored};
-use crate::pipeline::factor::pipeline::{run_pipeline, ClipJob, PipelineOptions, StageTimes, Throughput};
+use crate::pipeline::factor::pipeline::{run_pipeline, BusyTimes, ClipJob, PipelineOptions, Throughput};
 use crate::pipeline::factor::source::ClipInput;
 use crate::pipeline::factor::{FactorError, Factorizer};
 use crate::pipeline::output::{write_atomically, WriteError};
@@ -360,7 +360,7 @@ fn whole_frame_clip(
     factorizer: &mut Factorizer,
     job: &ClipJob,
     opts: &PipelineOptions,
-    times: &mut StageTimes,
+    times: &mut BusyTimes,
 ) -> Result<ClipOutcome, FactorError> {
     whole_frame_options(&opts.read.range, opts.out_video)?;
     let input = &job.input;

@@ -89,7 +89,7 @@ pub struct ClipDone {
 
 /// Busy time per stage (they overlap: the sum may exceed the wall time).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct StageTimes {
+pub struct BusyTimes {
     /// Reading and decoding frames and masks, pre-processing them.
     pub decode: Duration,
     /// The inpainter's calls (for VIDM, the engine's report splits them further).
@@ -106,7 +106,7 @@ pub struct Throughput {
     pub clips: usize,
     /// Frames factorized in them.
     pub frames: usize,
-    pub times: StageTimes,
+    pub times: BusyTimes,
 }
 
 impl std::fmt::Display for Throughput {
@@ -419,6 +419,6 @@ pub fn run_pipeline(
     factorizer.segmenter = segmenter;
     factorizer.segmented.0 += segmented.0;
     factorizer.segmented.1 += segmented.1;
-    throughput.times = StageTimes { decode, inpaint, write, wall: started.elapsed() };
+    throughput.times = BusyTimes { decode, inpaint, write, wall: started.elapsed() };
     throughput
 }

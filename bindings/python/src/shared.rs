@@ -8,18 +8,18 @@ use std::time::Duration;
 use vidm::pipeline::cancel::Cancel;
 use vidm::pipeline::factor::Factorizer;
 
-pub struct Engine {
+pub struct SharedFactorizer {
     pub factorizer: Factorizer,
 }
 
-pub type Shared = Arc<Mutex<Engine>>;
+pub type Shared = Arc<Mutex<SharedFactorizer>>;
 
 /// The engine, waited for (call with the GIL released: another thread may be computing).
-pub fn lock(shared: &Shared) -> Result<MutexGuard<'_, Engine>, BindError> {
+pub fn lock(shared: &Shared) -> Result<MutexGuard<'_, SharedFactorizer>, BindError> {
     shared.lock().map_err(|_| engine_err("internal error (a bug in vidm): an earlier call panicked while computing; make a new Factorizer"))
 }
 
-impl Engine {
+impl SharedFactorizer {
     /// Runs `work` on the factorizer with Python's pending signals checked between its steps (the
     /// GIL re-attached for each check; call it with the GIL released): an exception a signal
     /// handler raises (KeyboardInterrupt for Ctrl-C) stops the run at its next step and is raised
