@@ -18,3 +18,4 @@ pub mod ops;
 pub mod pipeline;
 pub mod rng;
 pub mod sampler;
+pub mod setting;

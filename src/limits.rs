@@ -1,17 +1,19 @@
 //! The bounds every user-given number is checked against, before any work or large allocation:
 //! the numeric flags' ranges (each with the reason for it), and the sizes a run asks for against
 //! what the adapter (its largest storage binding) and the machine (its available memory) can take.
-//! Errors name the flag (or config value) and the limit.
+//! Errors name the setting (in the words of the front end that gave it, see [`crate::setting`]) and
+//! the limit.
 
 use crate::gpu::Gpu;
 use crate::model::ModelConfig;
+use crate::setting::Setting;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LimitError {
-    #[error("{flag} {value}: must be {range} ({why})")]
-    OutOfRange { flag: &'static str, value: String, range: String, why: &'static str },
-    #[error("{flag} {value}: {what} needs {needed} bytes, more than {limit} allows ({allowed} bytes){hint}")]
-    TooLarge { flag: &'static str, value: usize, what: &'static str, needed: u64, limit: &'static str, allowed: u64, hint: String },
+    #[error("{}: must be {range} ({why})", setting.given(value))]
+    OutOfRange { setting: Setting, value: String, range: String, why: &'static str },
+    #[error("{}: {what} needs {needed} bytes, more than {limit} allows ({allowed} bytes){hint}", setting.given(value))]
+    TooLarge { setting: Setting, value: usize, what: &'static str, needed: u64, limit: &'static str, allowed: u64, hint: String },
 }
 
 /// The largest frame side any flag or config may ask for: 16384² RGB frames are 805 MB each.
@@ -32,8 +34,8 @@ pub const MAX_FULL_FRAME_WINDOWS: usize = 8;
 /// pre-processed (cropped, resized, dilated) copies and the outputs written from them.
 pub const HOST_BYTES_PER_FRAME_PIXEL: u64 = 32;
 
-fn out_of_range(flag: &'static str, value: impl ToString, range: impl ToString, why: &'static str) -> LimitError {
-    LimitError::OutOfRange { flag, value: value.to_string(), range: range.to_string(), why }
+fn out_of_range(setting: Setting, value: impl ToString, range: impl ToString, why: &'static str) -> LimitError {
+    LimitError::OutOfRange { setting, value: value.to_string(), range: range.to_string(), why }
 }
 
 /// `--eta`, DDIM's noise scale. σ = eta·sqrt((1 − ᾱ_prev)/(1 − ᾱ)·(1 − ᾱ/ᾱ_prev)) must keep
@@ -45,7 +47,7 @@ pub fn eta(value: f64) -> Result<f64, LimitError> {
         return Ok(value);
     }
     Err(out_of_range(
-        "--eta",
+        Setting::Eta,
         value,
         "a finite number in 0..=1",
         "DDIM's sigma must keep 1 - a_prev - sigma^2 >= 0 at every step, true for every schedule exactly when eta <= 1; 0 is deterministic, 1 the paper's",
@@ -56,7 +58,7 @@ pub fn eta(value: f64) -> Result<f64, LimitError> {
 /// schedule once the model is known).
 pub fn steps(value: usize) -> Result<usize, LimitError> {
     match value {
-        0 => Err(out_of_range("--steps", value, "at least 1", "DDIM needs at least one step")),
+        0 => Err(out_of_range(Setting::Steps, value, "at least 1", "DDIM needs at least one step")),
         v => Ok(v),
     }
 }
@@ -66,7 +68,7 @@ pub fn steps_of_model(value: usize, timesteps: usize) -> Result<usize, LimitErro
     steps(value)?;
     if value > timesteps {
         return Err(out_of_range(
-            "--steps",
+            Setting::Steps,
             value,
             format!("in 1..={timesteps}"),
             "DDIM steps are a subset of the model's diffusion timesteps",
@@ -81,7 +83,7 @@ pub fn batch(value: usize) -> Result<usize, LimitError> {
         return Ok(value);
     }
     Err(out_of_range(
-        "--batch",
+        Setting::Batch,
         value,
         format!("in 1..={MAX_BATCH}"),
         "targets sampled together; the engine lowers it to what the adapter takes",
@@ -93,7 +95,12 @@ pub fn fps(value: f64) -> Result<f64, LimitError> {
     if value.is_finite() && value > 0.0 && value <= MAX_FPS {
         return Ok(value);
     }
-    Err(out_of_range("--fps", value, format!("a finite number in (0, {MAX_FPS}]"), "context frames are round(0.72 s * fps) frames apart"))
+    Err(out_of_range(
+        Setting::Fps,
+        value,
+        format!("a finite number in (0, {MAX_FPS}]"),
+        "context frames are round(0.72 s * fps) frames apart",
+    ))
 }
 
 /// `--size`: the side of the square frames (the temporal baseline's; VIDM's comes from its config).
@@ -101,12 +108,12 @@ pub fn frame_side(value: usize) -> Result<usize, LimitError> {
     if (1..=MAX_FRAME_SIDE).contains(&value) {
         return Ok(value);
     }
-    Err(out_of_range("--size", value, format!("in 1..={MAX_FRAME_SIDE}"), "the side of the square frames in pixels"))
+    Err(out_of_range(Setting::Size, value, format!("in 1..={MAX_FRAME_SIDE}"), "the side of the square frames in pixels"))
 }
 
 /// The segmenter's resize, the shorter side of its network input, as `setting` names it (`vidm
 /// segment --size`, `factor --seg-size`, a binding's field): bounded like `--size`.
-pub fn segmenter_side(setting: &'static str, value: usize) -> Result<usize, LimitError> {
+pub fn segmenter_side(setting: Setting, value: usize) -> Result<usize, LimitError> {
     if (1..=MAX_FRAME_SIDE).contains(&value) {
         return Ok(value);
     }
@@ -114,11 +121,16 @@ pub fn segmenter_side(setting: &'static str, value: usize) -> Result<usize, Limi
 }
 
 /// `--dilation` and `--dot-radius`: pixel counts; beyond the largest frame side they change nothing.
-pub fn pixels(flag: &'static str, value: usize) -> Result<usize, LimitError> {
+pub fn pixels(setting: Setting, value: usize) -> Result<usize, LimitError> {
     if value <= MAX_FRAME_SIDE {
         return Ok(value);
     }
-    Err(out_of_range(flag, value, format!("in 0..={MAX_FRAME_SIDE}"), "a length in pixels; a larger one covers every frame the same way"))
+    Err(out_of_range(
+        setting,
+        value,
+        format!("in 0..={MAX_FRAME_SIDE}"),
+        "a length in pixels; a larger one covers every frame the same way",
+    ))
 }
 
 /// `--frames` of the synthetic demo clip: at least one sample of `per_sample` frames.
@@ -126,7 +138,7 @@ pub fn demo_frames(value: usize, per_sample: usize) -> Result<usize, LimitError>
     if (per_sample..=MAX_DEMO_FRAMES).contains(&value) {
         return Ok(value);
     }
-    Err(out_of_range("--frames", value, format!("in {per_sample}..={MAX_DEMO_FRAMES}"), "the model takes samples of 4 frames"))
+    Err(out_of_range(Setting::DemoFrames, value, format!("in {per_sample}..={MAX_DEMO_FRAMES}"), "the model takes samples of 4 frames"))
 }
 
 /// The windows a `width` x `height` frame needs under `--full-frame`, at most [`MAX_FULL_FRAME_WINDOWS`].
@@ -136,7 +148,7 @@ pub fn full_frame_windows(width: usize, height: usize) -> Result<usize, LimitErr
         return Ok(windows);
     }
     Err(out_of_range(
-        "--full-frame",
+        Setting::FullFrame,
         format!("{width}x{height} ({windows} windows)"),
         format!("at most {MAX_FULL_FRAME_WINDOWS} windows per frame (the long side at most {MAX_FULL_FRAME_WINDOWS} times the short)"),
         "each window, a square of the short side, is inpainted on its own: 2 for 16:9, 4 for a 32:9 panorama",
@@ -157,9 +169,9 @@ impl Capacity {
         Capacity { binding: l.max_storage_buffer_binding_size.min(l.max_buffer_size), memory: available_memory() }
     }
 
-    /// `value` of `flag` needs one device buffer of `device` bytes and `host` bytes of memory.
-    pub fn check(&self, flag: &'static str, value: usize, what: &'static str, device: u64, host: u64) -> Result<(), LimitError> {
-        let too_large = |needed, limit, allowed| LimitError::TooLarge { flag, value, what, needed, limit, allowed, hint: String::new() };
+    /// `value` of `setting` needs one device buffer of `device` bytes and `host` bytes of memory.
+    pub fn check(&self, setting: Setting, value: usize, what: &'static str, device: u64, host: u64) -> Result<(), LimitError> {
+        let too_large = |needed, limit, allowed| LimitError::TooLarge { setting, value, what, needed, limit, allowed, hint: String::new() };
         if device > self.binding {
             return Err(too_large(device, "the adapter's largest storage binding", self.binding));
         }
@@ -176,7 +188,7 @@ impl Capacity {
         let per_row = 4 * 3 * 4 * (side as u64).pow(2);
         let fit = ((self.binding / per_row) as usize).min(rows).max(1);
         let host = per_row * fit as u64 + frame_host_bytes(side) * 4;
-        self.check("--size", side, "one frame batch of the temporal baseline", per_row * fit as u64, host).map_err(|e| {
+        self.check(Setting::Size, side, "one frame batch of the temporal baseline", per_row * fit as u64, host).map_err(|e| {
             with_hint(e, format!("; the largest side that fits is {}", ((self.binding / (4 * 3 * 4)) as f64).sqrt().floor() as u64))
         })?;
         Ok(fit)
@@ -189,13 +201,19 @@ impl Capacity {
         let (u, v) = (&cfg.unet, &cfg.vq);
         let vq = (v.ch * v.ch_mult[0]) as u64 * (v.resolution as u64).pow(2) * 4;
         let unet = (u.frames * u.model_channels * u.channel_mult[0]) as u64 * (u.image_size as u64).pow(2) * 4;
-        self.check("--config resolution", v.resolution, "the model's largest activation", vq.max(unet), frame_host_bytes(v.resolution) * 4)
+        self.check(
+            Setting::ConfigResolution,
+            v.resolution,
+            "the model's largest activation",
+            vq.max(unet),
+            frame_host_bytes(v.resolution) * 4,
+        )
     }
 
     /// One frame's segmentation at `side` (of `setting`): each of `buffers` (what, f32 elements)
     /// is one device buffer, and the host holds them all twice over (the resize's planes, the
     /// read-back logits).
-    pub fn segmentation(&self, setting: &'static str, side: usize, buffers: &[(&'static str, u64)]) -> Result<(), LimitError> {
+    pub fn segmentation(&self, setting: Setting, side: usize, buffers: &[(&'static str, u64)]) -> Result<(), LimitError> {
         let bytes = |elements: u64| elements.saturating_mul(4);
         buffers.iter().try_for_each(|&(what, n)| self.check(setting, side, what, bytes(n), 0))?;
         let host = buffers.iter().fold(0u64, |sum, &(_, n)| sum.saturating_add(bytes(n).saturating_mul(2)));
@@ -206,19 +224,19 @@ impl Capacity {
 /// A clip of `frames` frames pre-processed to `side`, checked against the available memory before
 /// any frame is decoded.
 pub fn clip(frames: usize, side: usize) -> Result<(), LimitError> {
-    host_memory("--frames", frames, "the clip, pre-processed", frame_host_bytes(side).saturating_mul(frames as u64))
+    host_memory(Setting::Frames, frames, "the clip, pre-processed", frame_host_bytes(side).saturating_mul(frames as u64))
 }
 
-/// `bytes` of host memory that `value` of `flag` asks for (`what`), checked against the available
+/// `bytes` of host memory that `value` of `setting` asks for (`what`), checked against the available
 /// memory before they are allocated (a binding's copy of its caller's images, say).
-pub fn host_memory(flag: &'static str, value: usize, what: &'static str, bytes: u64) -> Result<(), LimitError> {
-    Capacity { binding: u64::MAX, memory: available_memory() }.check(flag, value, what, 0, bytes)
+pub fn host_memory(setting: Setting, value: usize, what: &'static str, bytes: u64) -> Result<(), LimitError> {
+    Capacity { binding: u64::MAX, memory: available_memory() }.check(setting, value, what, 0, bytes)
 }
 
 fn with_hint(e: LimitError, text: String) -> LimitError {
     match e {
-        LimitError::TooLarge { flag, value, what, needed, limit, allowed, .. } => {
-            LimitError::TooLarge { flag, value, what, needed, limit, allowed, hint: text }
+        LimitError::TooLarge { setting, value, what, needed, limit, allowed, .. } => {
+            LimitError::TooLarge { setting, value, what, needed, limit, allowed, hint: text }
         }
         other => other,
     }
@@ -258,8 +276,8 @@ impl Flags {
         self.batch.map(batch).transpose()?;
         self.size.map(frame_side).transpose()?;
         self.fps.map(fps).transpose()?;
-        self.dilation.map(|v| pixels("--dilation", v)).transpose()?;
-        self.dot_radius.map(|v| pixels("--dot-radius", v)).transpose()?;
+        self.dilation.map(|v| pixels(Setting::Dilation, v)).transpose()?;
+        self.dot_radius.map(|v| pixels(Setting::DotRadius, v)).transpose()?;
         self.demo_frames.map(|v| demo_frames(v, 4)).transpose()?;
         Ok(())
     }

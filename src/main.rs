@@ -84,7 +84,12 @@ fn segment(
     adapter: Option<String>,
 ) -> Result<(), Failure> {
     let gpu = vidm::gpu::Gpu::new(&AdapterRequest::from_arg_or_env(adapter))?;
-    let mut segmenter = Segmenter::open(gpu.clone(), weights, SegmentSize { side: size, setting: "--size" }, agent_class)?;
+    let mut segmenter = Segmenter::open(
+        gpu.clone(),
+        weights,
+        SegmentSize { side: size, setting: vidm::setting::Setting::SegmentCommandSize },
+        agent_class,
+    )?;
     check_outputs(Some(out), &[dump])?;
     let files = vidm::pipeline::clip::list_images(frames, vidm::pipeline::clip::FRAME_EXTENSIONS)?;
     vidm::pipeline::segment::run_files(&files, out, dump).input("--weights", weights).check()?;

@@ -71,7 +71,7 @@ fn options(factorizer: &Factorizer, range: VideoRange, out_video: bool) -> Pipel
 fn run_one(factorizer: &mut Factorizer, input: ClipInput, out: &Path, opts: &PipelineOptions) -> Result<ClipDone, String> {
     let job = ClipJob { name: "clip".into(), input, out: out.to_path_buf() };
     let mut outcome = None;
-    run_pipeline(factorizer, &[job], opts, &mut |_| {}, &mut |_, o| outcome = Some(o.clone()));
+    run_pipeline(factorizer, &[job], opts, &mut |_| {}, &mut |_, o| outcome = Some(o.as_ref().cloned().map_err(|e| e.to_string())));
     outcome.expect("one outcome per clip")
 }
 

@@ -3,9 +3,8 @@
 use clap::ValueEnum;
 use std::path::PathBuf;
 use vidm::gpu::AdapterRequest;
-use vidm::model::config::ModelKind;
 use vidm::pipeline::factor::pipeline::PipelineOptions;
-use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings, SettingsError, DEFAULT_FPS};
+use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings, DEFAULT_FPS};
 use vidm::pipeline::factor::source::ReadOptions;
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
@@ -14,6 +13,7 @@ use vidm::pipeline::run_files::RunFiles;
 use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::video::VideoRange;
 use vidm::pipeline::{EngineOptions, Precision};
+use vidm::setting::Setting;
 
 pub type Failure = Box<dyn std::error::Error>;
 
@@ -197,7 +197,7 @@ pub struct SegmenterArgs {
 
 impl SegmenterArgs {
     fn size(&self) -> SegmentSize {
-        SegmentSize { side: self.seg_size, setting: "--seg-size" }
+        SegmentSize { side: self.seg_size, setting: Setting::SegmenterSize }
     }
 
     /// The segmenter's settings, if one is given.
@@ -269,33 +269,10 @@ fn parse_colour(s: &str) -> Result<[u8; 3], String> {
     }
 }
 
-/// A settings error in the command line's words where the library's name a setting.
-fn worded(e: SettingsError) -> Failure {
-    match e {
-        SettingsError::WrongModel { origin, found: ModelKind::Ldm, .. } => {
-            format!("{origin}: these are LDM weights or config: use --inpainter ldm for the single-frame baseline").into()
-        }
-        SettingsError::WrongModel { origin, found: ModelKind::Vidm, .. } => format!(
-            "{origin}: this is VIDM's model: use --inpainter vidm (--inpainter ldm needs an LDM config, cond_stage_key: masked_image)"
-        )
-        .into(),
-        e => e.into(),
-    }
-}
-
 impl InpainterArgs {
     /// `--full-frame`: whole frames, read clip by clip from frame folders.
     pub fn full_frame(&self) -> bool {
         self.full_frame
-    }
-
-    /// The files the models are read from (--weights, --config, --segmenter), as a run's inputs.
-    pub fn model_files(&self, segmenter: &SegmenterArgs) -> RunFiles {
-        let mut files = RunFiles::new();
-        self.weights.iter().for_each(|w| _ = files.input("--weights", w));
-        self.config.iter().for_each(|c| _ = files.input("--config", c));
-        segmenter.segmenter.iter().for_each(|s| _ = files.input("--segmenter", s));
-        files
     }
 
     /// The settings the flags ask for, with the clip's `fps` and `segmenter`; with neither
@@ -348,16 +325,6 @@ impl InpainterArgs {
             segmenter,
         })
     }
-
-    /// The factorizer of [`Self::settings`], built by the library.
-    pub fn factorizer(
-        &self,
-        baseline_by_default: bool,
-        fps: Option<f64>,
-        segmenter: Option<SegmenterSettings>,
-    ) -> Result<Factorizer, Failure> {
-        self.settings(baseline_by_default, fps, segmenter)?.build().map_err(worded)
-    }
 }
 
 #[cfg(test)]
@@ -367,6 +334,7 @@ mod tests {
     use super::*;
     use crate::cli::commands::{Cli, Command};
     use clap::Parser;
+    use vidm::model::config::ModelKind;
 
     fn factor_settings(flags: &[&str]) -> FactorizerSettings {
         let argv = [&["vidm", "factor", "--frames", "f", "--out", "o"], flags].concat();
@@ -402,7 +370,7 @@ mod tests {
             adapter: temporal.adapter.clone(),
             fps: Some(50.0),
             segmenter: Some(SegmenterSettings {
-                size: SegmentSize { side: 520, setting: "--seg-size" },
+                size: SegmentSize { side: 520, setting: Setting::SegmenterSize },
                 ..SegmenterSettings::new("seg.pth".into())
             }),
             ..FactorizerSettings::default()
@@ -454,7 +422,7 @@ mod tests {
             precision: Precision::F16,
             segmenter: Some(SegmenterSettings {
                 weights: "s.pth".into(),
-                size: SegmentSize { side: 100, setting: "--seg-size" },
+                size: SegmentSize { side: 100, setting: Setting::SegmenterSize },
                 agent_classes: vec![2, 3],
             }),
             adapter: given.adapter.clone(),

@@ -8,12 +8,25 @@ use std::path::{Path, PathBuf};
 use vidm::pipeline::demo::synth::SynthOptions;
 use vidm::pipeline::factor::batch::{check_whole_frames, read_frames_manifest, read_manifest, run_batch, ClipOutcome, Shard};
 use vidm::pipeline::factor::pipeline::{run_pipeline, ClipJob};
+use vidm::pipeline::factor::settings::FactorizerSettings;
 use vidm::pipeline::factor::source::ClipInput;
 use vidm::pipeline::factor::{context_gap, Factorizer};
 
-/// The factorizer of `args` (with the segmenter, if given), its adapter and inpainter printed.
-fn factorizer(args: &InpainterArgs, baseline_by_default: bool, fps: Option<f64>, segmenter: &SegmenterArgs) -> Result<Factorizer, Failure> {
-    let factorizer = args.factorizer(baseline_by_default, fps, segmenter.settings())?;
+/// The settings `args` ask for (with the segmenter, if given), checked; nothing is opened yet.
+fn settings(
+    args: &InpainterArgs,
+    baseline_by_default: bool,
+    fps: Option<f64>,
+    segmenter: &SegmenterArgs,
+) -> Result<FactorizerSettings, Failure> {
+    let settings = args.settings(baseline_by_default, fps, segmenter.settings())?;
+    settings.check()?;
+    Ok(settings)
+}
+
+/// The factorizer `settings` describe, its adapter and inpainter printed.
+fn factorizer(settings: &FactorizerSettings) -> Result<Factorizer, Failure> {
+    let factorizer = settings.build()?;
     if let Some(adapter) = factorizer.inpainter().adapter() {
         eprintln!("adapter: {adapter}");
     }
@@ -39,13 +52,13 @@ pub fn factor(
     fps: f64,
     args: &InpainterArgs,
 ) -> Result<(), Failure> {
-    vidm::limits::fps(fps)?;
+    let settings = settings(args, false, Some(fps), segmenter)?;
     let masks = segmenter.masks(masks)?;
     check_outputs(Some(out), &[])?;
     let job =
         ClipJob { name: String::new(), input: ClipInput { frames: frames.to_path_buf(), masks: masks.clone() }, out: out.to_path_buf() };
-    job.files(false)?.extend(&args.model_files(segmenter)).check()?;
-    let mut factorizer = factorizer(args, false, Some(fps), segmenter)?;
+    job.files(false)?.extend(&settings.model_files()).check()?;
+    let mut factorizer = factorizer(&settings)?;
     let clip = match masks {
         Some(masks) => factorizer.load_clip(frames, &masks)?,
         None => factorizer.load_frames(frames)?,
@@ -85,16 +98,18 @@ pub fn factor_video(
     args: &InpainterArgs,
 ) -> Result<(), Failure> {
     video.check()?;
+    let settings = settings(args, false, video.fps, segmenter)?;
     let masks = segmenter.masks(masks)?;
     check_outputs(Some(out), &[])?;
-    let mut factorizer = factorizer(args, false, video.fps, segmenter)?;
-    let opts = video.pipeline(&factorizer, args.model_files(segmenter));
+    let mut factorizer = factorizer(&settings)?;
+    let opts = video.pipeline(&factorizer, settings.model_files());
     let name = file.file_name().map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned());
     let job = ClipJob { name, input: ClipInput { frames: file.to_path_buf(), masks }, out: out.to_path_buf() };
     let mut bar = Progress::new("factorizing", "frames", 50);
     let mut outcome = None;
-    let throughput =
-        run_pipeline(&mut factorizer, &[job], &opts, &mut |frames| bar.set(frames, frames), &mut |_, o| outcome = Some(o.clone()));
+    let throughput = run_pipeline(&mut factorizer, &[job], &opts, &mut |frames| bar.set(frames, frames), &mut |_, o| {
+        outcome = Some(o.as_ref().cloned().map_err(|e| e.to_string()))
+    });
     bar.finish();
     let done = outcome.ok_or("the pipeline reported nothing")??;
     eprintln!("{}: {} frames at {:.3} fps, context frames {} apart", file.display(), done.frames, done.fps, context_gap(done.fps));
@@ -115,9 +130,10 @@ pub fn batch(
     args: &InpainterArgs,
 ) -> Result<(), Failure> {
     video.check()?;
+    let settings = settings(args, false, video.fps, segmenter)?;
     check_outputs(Some(out), &[])?;
     let summary_path = shard.summary_path(out);
-    let mut run_files = args.model_files(segmenter);
+    let mut run_files = settings.model_files();
     run_files.input("--manifest", manifest).output("batch summary", &summary_path).check()?;
     // With a segmenter the lines name frames alone.
     let entries = if segmenter.segmenter.is_some() { read_frames_manifest(manifest)? } else { read_manifest(manifest)? };
@@ -126,7 +142,7 @@ pub fn batch(
         check_whole_frames(manifest, &mine, &video.range(), video.out_video)?;
     }
     eprintln!("shard {shard}: {} of the manifest's {} clips", mine.len(), entries.len());
-    let mut factorizer = factorizer(args, false, video.fps, segmenter)?;
+    let mut factorizer = factorizer(&settings)?;
     let mut bar = Progress::new("batch", "clips", 1);
     let (mut done, total) = (0, mine.len());
     let opts = video.pipeline(&factorizer, run_files);
@@ -158,11 +174,12 @@ pub fn batch(
 pub fn demo(out: &Path, frames: usize, scene_seed: u64, segmenter: &SegmenterArgs, args: &InpainterArgs) -> Result<(), Failure> {
     vidm::limits::Flags { demo_frames: Some(frames), ..Default::default() }.check()?;
     // The synthetic clip's ground-truth masks unless a segmenter makes them.
-    let mut files = args.model_files(segmenter);
+    let settings = settings(args, true, None, segmenter)?;
+    let mut files = settings.model_files();
     vidm::pipeline::demo::outputs(&mut files, out, frames);
     check_outputs(Some(out), &[])?;
     files.check()?;
-    let mut factorizer = factorizer(args, true, None, segmenter)?;
+    let mut factorizer = factorizer(&settings)?;
     let opts = SynthOptions { size: factorizer.inpainter().image_size().max(SynthOptions::default().size), frames, seed: scene_seed };
     let width = vidm::pipeline::demo::frame_width(factorizer.full_frame, opts.size);
     vidm::limits::clip(frames, width)?;

@@ -114,13 +114,13 @@ impl AdapterSummary {
 /// or the best-ranked of all without a request.
 pub fn choose(adapters: &[AdapterSummary], request: &AdapterRequest) -> Result<usize, GpuError> {
     if adapters.is_empty() {
-        return Err(GpuError::NoAdapter(INSTALL_HINT.into()));
+        return Err(GpuError::NoAdapters);
     }
     let wanted = request.name.as_ref().map(|n| n.to_lowercase());
     let matches = |a: &AdapterSummary| wanted.as_ref().is_none_or(|w| a.name.to_lowercase().contains(w));
     (0..adapters.len()).filter(|&i| matches(&adapters[i])).min_by_key(|&i| adapters[i].preference()).ok_or_else(|| {
         let names: Vec<String> = adapters.iter().map(AdapterSummary::describe).collect();
-        GpuError::NoAdapter(format!("no adapter matches '{}'; available: {}", request.name.as_deref().unwrap_or(""), names.join("; ")))
+        GpuError::NoMatch { wanted: request.name.clone().unwrap_or_default(), available: names }
     })
 }
 
@@ -154,9 +154,6 @@ pub struct Device {
     pub limits: wgpu::Limits,
     pub features: wgpu::Features,
 }
-
-const INSTALL_HINT: &str = "no GPU adapter found. Install a Vulkan driver; for the software adapter on \
-Debian/Ubuntu run `apt-get install mesa-vulkan-drivers libvulkan1` (lavapipe)";
 
 impl Device {
     pub fn new(request: &AdapterRequest) -> Result<Device, GpuError> {

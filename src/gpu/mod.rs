@@ -19,8 +19,13 @@ use std::sync::Arc;
 
 #[derive(Debug, thiserror::Error)]
 pub enum GpuError {
-    #[error("{0}")]
-    NoAdapter(String),
+    #[error(
+        "no GPU adapter found. Install a Vulkan driver; for the software adapter on Debian/Ubuntu run \
+             `apt-get install mesa-vulkan-drivers libvulkan1` (lavapipe)"
+    )]
+    NoAdapters,
+    #[error("no adapter matches '{wanted}'; available: {}", available.join("; "))]
+    NoMatch { wanted: String, available: Vec<String> },
     #[error("could not create a device on {0}")]
     Device(String),
     #[error("shader {family} does not compile: {message}")]
@@ -28,7 +33,13 @@ pub enum GpuError {
     #[error("{what} needs {needed} but the adapter allows {allowed}")]
     Limit { what: String, needed: u64, allowed: u64 },
     #[error("reading back a buffer failed: {0}")]
-    Readback(String),
+    Poll(#[from] wgpu::PollError),
+    #[error("reading back a buffer failed: {0}")]
+    Map(#[from] wgpu::BufferAsyncError),
+    #[error("reading back a buffer failed: the device dropped the mapping's callback")]
+    MapLost,
+    #[error("reading back a buffer failed: {0}")]
+    MapRange(#[from] wgpu::MapRangeError),
     /// The memory planner's invariant failed (a planner bug, caught before any buffer exists).
     #[error("memory plan: {first} and {second} share pool buffer {buffer} while both are live")]
     Aliased { first: String, second: String, buffer: usize },
@@ -68,6 +79,6 @@ impl Gpu {
 
     /// Waits until all submitted work is done.
     pub fn wait(&self) -> Result<(), GpuError> {
-        self.wgpu().poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(|e| GpuError::Readback(e.to_string()))
+        self.wgpu().poll(wgpu::PollType::wait_indefinitely()).map(|_| ()).map_err(GpuError::Poll)
     }
 }

@@ -220,8 +220,8 @@ impl Tensor {
             let _ = tx.send(r);
         });
         gpu.wait()?;
-        rx.recv().map_err(|e| GpuError::Readback(e.to_string()))?.map_err(|e| GpuError::Readback(e.to_string()))?;
-        let view = slice.get_mapped_range().map_err(|e| GpuError::Readback(e.to_string()))?;
+        rx.recv().map_err(|_| GpuError::MapLost)??;
+        let view = slice.get_mapped_range()?;
         Ok(view.to_vec())
     }
 }

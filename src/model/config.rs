@@ -19,9 +19,48 @@ pub const PRESETS: &[(&str, &str)] = &[
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("{path}: {message}")]
-    Invalid { path: String, message: String },
+    #[error("unknown preset '{name}'; known: {}", PRESETS.iter().map(|p| p.0).collect::<Vec<_>>().join(", "))]
+    Preset { name: String },
+    #[error("{}: cannot read: {source}", path.display())]
+    Read { path: std::path::PathBuf, source: std::io::Error },
+    #[error("{origin}: not a VIDM model config: {source}")]
+    Parse { origin: String, source: serde_yaml::Error },
+    /// A setting of the authors' code the engine does not implement.
+    #[error("{origin}: unsupported setting: {what}")]
+    Unsupported { origin: String, what: &'static str },
+    #[error("{origin}: {problem}")]
+    Invalid { origin: String, problem: ConfigProblem },
 }
+
+/// Why a config's values cannot make a model.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ConfigProblem {
+    #[error("VQ resolution {resolution} / {down} does not give the U-Net image_size {image_size}")]
+    Resolution { resolution: usize, down: usize, image_size: usize },
+    #[error("image_size {image_size} is not divisible by 2^{levels_below}")]
+    ImageSize { image_size: usize, levels_below: usize },
+    #[error("U-Net in/out channels {in_channels}/{out_channels} do not fit embed_dim {embed_dim} (expected {}/{embed_dim})", 2 * embed_dim + 1)]
+    Channels { in_channels: usize, out_channels: usize, embed_dim: usize },
+    #[error("{0} channels do not split into 32 GroupNorm groups")]
+    GroupNorm(usize),
+    #[error("linear_start {start} and linear_end {end} must satisfy 0 < start <= end < 1")]
+    Schedule { start: f64, end: f64 },
+    #[error("channel_mult and ch_mult need 1 to {MAX_LEVELS} levels")]
+    Levels,
+    #[error("num_res_blocks above {MAX_BLOCKS}")]
+    Blocks,
+    #[error("{name} {value} is outside 1..={MAX_SIZE}")]
+    Size { name: &'static str, value: usize },
+    #[error(
+        "{channels} attention channels do not split into heads (of a multiple of 4 channels) of num_heads {num_heads} / num_head_channels {num_head_channels:?}"
+    )]
+    Heads { channels: usize, num_heads: usize, num_head_channels: Option<usize> },
+}
+
+/// Bounds of [`ModelConfig`]'s sizes: no tensor shape or loop of the model overflows within them.
+const MAX_SIZE: usize = 1 << 16;
+const MAX_LEVELS: usize = 8;
+const MAX_BLOCKS: usize = 16;
 
 /// Which model a config describes; the YAML decides (see [`ModelConfig::from_yaml`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -184,14 +223,12 @@ impl ModelConfig {
     }
 
     pub fn preset(name: &str) -> Result<ModelConfig, ConfigError> {
-        let (_, yaml) = PRESETS.iter().find(|(n, _)| *n == name).ok_or_else(|| {
-            invalid("preset", format!("unknown preset '{name}'; known: {}", PRESETS.iter().map(|p| p.0).collect::<Vec<_>>().join(", ")))
-        })?;
+        let (_, yaml) = PRESETS.iter().find(|(n, _)| *n == name).ok_or_else(|| ConfigError::Preset { name: name.to_string() })?;
         ModelConfig::from_yaml(yaml, &format!("preset {name}"))
     }
 
     pub fn from_file(path: &Path) -> Result<ModelConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| invalid(&path.display().to_string(), format!("cannot read: {e}")))?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
         ModelConfig::from_yaml(&text, &path.display().to_string())
     }
 
@@ -205,12 +242,12 @@ impl ModelConfig {
 
     /// `origin` names the source in errors.
     pub fn from_yaml(text: &str, origin: &str) -> Result<ModelConfig, ConfigError> {
-        let root: Root = serde_yaml::from_str(text).map_err(|e| invalid(origin, format!("not a VIDM model config: {e}")))?;
+        let root: Root = serde_yaml::from_str(text).map_err(|source| ConfigError::Parse { origin: origin.to_string(), source })?;
         let ldm = root.model.params;
         let u = ldm.unet_config.params;
         let fs = ldm.first_stage_config.params;
         let dd = fs.ddconfig;
-        let unsupported = |what: &str| Err(invalid(origin, format!("unsupported setting: {what}")));
+        let unsupported = |what: &'static str| Err(ConfigError::Unsupported { origin: origin.to_string(), what });
         if !root.model.target.ends_with("LatentDiffusion") {
             return unsupported("model must be a LatentDiffusion");
         }
@@ -274,52 +311,42 @@ impl ModelConfig {
             linear_start: ldm.linear_start,
             linear_end: ldm.linear_end,
         };
-        config.validate().map_err(|m| invalid(origin, m))?;
+        config.validate().map_err(|problem| ConfigError::Invalid { origin: origin.to_string(), problem })?;
         Ok(config)
     }
 
-    fn validate(&self) -> Result<(), String> {
+    fn validate(&self) -> Result<(), ConfigProblem> {
         self.check_sizes()?;
         let (u, v) = (&self.unet, &self.vq);
         let levels = u.channel_mult.len();
         let down = 1usize << (v.ch_mult.len() - 1);
         if v.resolution / down != u.image_size || v.resolution % down != 0 {
-            return Err(format!("VQ resolution {} / {down} does not give the U-Net image_size {}", v.resolution, u.image_size));
+            return Err(ConfigProblem::Resolution { resolution: v.resolution, down, image_size: u.image_size });
         }
         if u.image_size % (1 << (levels - 1)) != 0 {
-            return Err(format!("image_size {} is not divisible by 2^{}", u.image_size, levels - 1));
+            return Err(ConfigProblem::ImageSize { image_size: u.image_size, levels_below: levels - 1 });
         }
         if u.in_channels != 2 * v.embed_dim + 1 || u.out_channels != v.embed_dim {
-            return Err(format!(
-                "U-Net in/out channels {}/{} do not fit embed_dim {} (expected {}/{})",
-                u.in_channels,
-                u.out_channels,
-                v.embed_dim,
-                2 * v.embed_dim + 1,
-                v.embed_dim
-            ));
+            return Err(ConfigProblem::Channels { in_channels: u.in_channels, out_channels: u.out_channels, embed_dim: v.embed_dim });
         }
         let widths = u.channel_mult.iter().map(|m| m * u.model_channels).chain(v.ch_mult.iter().map(|m| m * v.ch));
         if let Some(c) = widths.clone().find(|c| c % 32 != 0) {
-            return Err(format!("{c} channels do not split into 32 GroupNorm groups"));
+            return Err(ConfigProblem::GroupNorm(c));
         }
         if !(0.0 < self.linear_start && self.linear_start <= self.linear_end && self.linear_end < 1.0) {
-            return Err(format!("linear_start {} and linear_end {} must satisfy 0 < start <= end < 1", self.linear_start, self.linear_end));
+            return Err(ConfigProblem::Schedule { start: self.linear_start, end: self.linear_end });
         }
         self.check_heads()
     }
 
     /// Every size at least 1 and small enough that no tensor shape or loop of the model overflows.
-    fn check_sizes(&self) -> Result<(), String> {
-        const MAX_SIZE: usize = 1 << 16;
-        const MAX_LEVELS: usize = 8;
-        const MAX_BLOCKS: usize = 16;
+    fn check_sizes(&self) -> Result<(), ConfigProblem> {
         let (u, v) = (&self.unet, &self.vq);
         if !(1..=MAX_LEVELS).contains(&u.channel_mult.len()) || !(1..=MAX_LEVELS).contains(&v.ch_mult.len()) {
-            return Err(format!("channel_mult and ch_mult need 1 to {MAX_LEVELS} levels"));
+            return Err(ConfigProblem::Levels);
         }
         if u.num_res_blocks > MAX_BLOCKS || v.num_res_blocks > MAX_BLOCKS {
-            return Err(format!("num_res_blocks above {MAX_BLOCKS}"));
+            return Err(ConfigProblem::Blocks);
         }
         let widths =
             u.channel_mult.iter().map(|m| m.saturating_mul(u.model_channels)).chain(v.ch_mult.iter().map(|m| m.saturating_mul(v.ch)));
@@ -344,7 +371,7 @@ impl ModelConfig {
         let mut all =
             named.chain(widths.map(|w| ("a level's channel count", w))).chain(u.num_head_channels.map(|c| ("num_head_channels", c)));
         match all.find(|&(_, n)| n == 0 || n > MAX_SIZE) {
-            Some((name, n)) => Err(format!("{name} {n} is outside 1..={MAX_SIZE}")),
+            Some((name, value)) => Err(ConfigProblem::Size { name, value }),
             None => Ok(()),
         }
     }
@@ -352,7 +379,7 @@ impl ModelConfig {
     /// The heads split the channels of every attention block (the levels listed in
     /// attention_resolutions, and the middle block at the deepest level), into head dims that are
     /// multiples of 4 (the attention kernel works in vec4s).
-    fn check_heads(&self) -> Result<(), String> {
+    fn check_heads(&self) -> Result<(), ConfigProblem> {
         let u = &self.unet;
         let deepest = u.channel_mult.len() - 1;
         let attended =
@@ -364,7 +391,7 @@ impl ModelConfig {
                 None => ch.is_multiple_of(u.num_heads) && (ch / u.num_heads).is_multiple_of(4),
             };
             if !split {
-                return Err(format!("{ch} attention channels do not split into heads (of a multiple of 4 channels) of num_heads {} / num_head_channels {:?}", u.num_heads, u.num_head_channels));
+                return Err(ConfigProblem::Heads { channels: ch, num_heads: u.num_heads, num_head_channels: u.num_head_channels });
             }
         }
         Ok(())
@@ -493,10 +520,6 @@ model:
     pub fn side_multiple(&self) -> usize {
         self.vq_factor() << (self.unet.channel_mult.len() - 1)
     }
-}
-
-fn invalid(path: &str, message: String) -> ConfigError {
-    ConfigError::Invalid { path: path.to_string(), message }
 }
 
 #[cfg(test)]

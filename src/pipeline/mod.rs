@@ -15,6 +15,7 @@ pub mod factor;
 pub mod image;
 pub mod inpaint;
 pub mod output;
+pub mod pixels;
 pub mod plan;
 pub mod preprocess;
 pub mod run_files;

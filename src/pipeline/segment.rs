@@ -12,6 +12,7 @@ use crate::limits::{segmenter_side, Capacity, LimitError};
 use crate::model::deeplab::gpu::DeviceDeepLab;
 use crate::model::deeplab::preset::{preprocess, resized_dims};
 use crate::model::deeplab::{DeepLabError, DeepLabV3};
+use crate::setting::Setting;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -24,9 +25,9 @@ pub enum SegmentError {
     Model(#[from] DeepLabError),
     #[error(transparent)]
     Gpu(#[from] GpuError),
-    #[error("{path}: a {classes}-class model has no agent class by default; name it with --agent-class")]
+    #[error("{path}: a {classes}-class model has no agent class by default; name it with {}", Setting::AgentClass)]
     AgentClassRequired { path: PathBuf, classes: usize },
-    #[error("--agent-class {class}: {path} has classes 0..{classes}", classes = classes - 1)]
+    #[error("{}: {path} has classes 0..{classes}", Setting::AgentClass.given(class), classes = classes - 1)]
     AgentClassOutOfRange { path: PathBuf, class: usize, classes: usize },
     #[error(transparent)]
     Size(LimitError),
@@ -81,13 +82,13 @@ pub struct Segmentation {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SegmentSize {
     pub side: usize,
-    pub setting: &'static str,
+    pub setting: Setting,
 }
 
 impl From<usize> for SegmentSize {
-    /// A size no front end named.
+    /// The size as `vidm factor` and the bindings take it.
     fn from(side: usize) -> SegmentSize {
-        SegmentSize { side, setting: "the segmenter's size" }
+        SegmentSize { side, setting: Setting::SegmenterSize }
     }
 }
 

@@ -362,6 +362,24 @@ vidm_status vidm_result_size(const vidm_result *result, uint32_t *width, uint32_
 vidm_status vidm_result_env(const vidm_result *result, const uint8_t **data, size_t *len);
 
 /**
+ * The agent-agnostic abstraction: I_env with a dot at the agent's top-most point (the options'
+ * dot radius and colour), RGB8 packed, as `vidm factor` writes it.
+ *
+ * # Safety
+ * As [`vidm_result_env`].
+ */
+vidm_status vidm_result_abstraction(const vidm_result *result, const uint8_t **data, size_t *len);
+
+/**
+ * The frame as the inpainter saw it (centre-cropped and resized, or whole with
+ * `options.full_frame`), RGB8 packed, as `vidm factor` writes it.
+ *
+ * # Safety
+ * As [`vidm_result_env`].
+ */
+vidm_status vidm_result_raw(const vidm_result *result, const uint8_t **data, size_t *len);
+
+/**
  * I_agent: the agent's pixels on black, RGB8 packed (its alpha is `vidm_result_alpha`).
  *
  * # Safety
@@ -412,6 +430,14 @@ vidm_status vidm_result_frame(const vidm_result *result, size_t *out);
  * `result` is NULL or a live result; `out` is NULL or writable.
  */
 vidm_status vidm_result_timings(const vidm_result *result, vidm_timings *out);
+
+/**
+ * Frames the VQ encoder ran on in the call that made the result.
+ *
+ * # Safety
+ * `result` is NULL or a live result; `out` is NULL or writable.
+ */
+vidm_status vidm_result_encoded_frames(const vidm_result *result, size_t *out);
 
 /**
  * A stream of a live video at `fps` frames per second on `f`. The stream takes the factorizer for

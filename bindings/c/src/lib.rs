@@ -12,7 +12,7 @@
 mod image;
 mod options;
 
-use image::{rgb8_bytes, to_rgb8, ImageError};
+use image::ImageError;
 pub use image::{VidmEncoding, VidmImage};
 pub use options::{vidm_options_default, VidmOptions};
 
@@ -20,12 +20,12 @@ use std::cell::{Cell, RefCell};
 use std::ffi::{c_char, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::Once;
-use std::time::Instant;
 use vidm::gpu::{AdapterRequest, Device};
+use vidm::pipeline::factor::inputs::{CallTimes, FrameInputs, Timed};
+use vidm::pipeline::factor::settings::SettingsError;
 use vidm::pipeline::factor::stream::Stream;
-use vidm::pipeline::factor::{FactorError, Factored, Factorizer};
-use vidm::pipeline::image::Rgb8;
-use vidm::pipeline::Clip;
+use vidm::pipeline::factor::{ErrorKind, FactorError, Factored, Factorizer};
+use vidm::setting::FrontEnd;
 
 /// What a call returned. `VIDM_OK` is 0; on anything else `vidm_last_error()` says why.
 #[repr(C)]
@@ -65,20 +65,25 @@ impl From<ImageError> for Fault {
     }
 }
 
+impl From<ErrorKind> for VidmStatus {
+    fn from(kind: ErrorKind) -> VidmStatus {
+        match kind {
+            ErrorKind::Argument => VidmStatus::VidmErrInvalidArgument,
+            ErrorKind::Image => VidmStatus::VidmErrImage,
+            ErrorKind::Engine => VidmStatus::VidmErrEngine,
+        }
+    }
+}
+
 impl From<FactorError> for Fault {
     fn from(e: FactorError) -> Fault {
-        let status = match &e {
-            FactorError::Inpaint(_) | FactorError::Limit(_) => VidmStatus::VidmErrEngine,
-            FactorError::Target { .. }
-            | FactorError::Fps(_)
-            | FactorError::Order { .. }
-            | FactorError::TooFewFrames { .. }
-            | FactorError::MasksAndSegmenter
-            | FactorError::NoSegmenter => VidmStatus::VidmErrInvalidArgument,
-            FactorError::Segment(_) => VidmStatus::VidmErrEngine,
-            _ => VidmStatus::VidmErrImage,
-        };
-        Fault(status, e.to_string())
+        Fault(e.kind().into(), e.to_string())
+    }
+}
+
+impl From<SettingsError> for Fault {
+    fn from(e: SettingsError) -> Fault {
+        Fault(e.kind().into(), e.to_string())
     }
 }
 
@@ -131,12 +136,13 @@ fn install_panic_hook() {
 }
 
 /// Runs `body` with the boundary's rules: the thread's last error cleared, then set from a fault or
-/// a caught panic (whose text is kept, not printed: see [`install_panic_hook`]).
+/// a caught panic (whose text is kept, not printed: see [`install_panic_hook`]); messages name
+/// settings in C's words (`options.steps`).
 fn guard(body: impl FnOnce() -> Result<(), Fault>) -> VidmStatus {
     install_panic_hook();
     LAST_ERROR.with(|e| *e.borrow_mut() = CString::default());
     IN_CALL.with(|c| c.set(c.get() + 1));
-    let outcome = catch_unwind(AssertUnwindSafe(body));
+    let outcome = FrontEnd::C.words(|| catch_unwind(AssertUnwindSafe(body)));
     IN_CALL.with(|c| c.set(c.get() - 1));
     let Fault(status, message) = match outcome {
         Ok(Ok(())) => return VidmStatus::VidmOk,
@@ -215,18 +221,32 @@ pub struct VidmTimings {
     pub decode_ms: f64,
 }
 
+impl From<CallTimes> for VidmTimings {
+    fn from(t: CallTimes) -> VidmTimings {
+        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+        VidmTimings {
+            preprocess_ms: ms(t.preprocess),
+            segment_ms: ms(t.segment),
+            encode_ms: ms(t.encode),
+            sample_ms: ms(t.sample),
+            decode_ms: ms(t.decode),
+        }
+    }
+}
+
 /// One frame's factorization, at the model's size (width x height).
 pub struct VidmResult {
     factored: Factored,
     alpha: Vec<u8>,
     mask: Vec<u8>,
     timings: VidmTimings,
+    encoded_frames: usize,
 }
 
 impl VidmResult {
-    fn new(factored: Factored, timings: VidmTimings) -> VidmResult {
+    fn new(factored: Factored, times: CallTimes) -> VidmResult {
         let mask = factored.mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect();
-        VidmResult { alpha: factored.agent.alpha.clone(), mask, factored, timings }
+        VidmResult { alpha: factored.agent.alpha.clone(), mask, factored, timings: times.into(), encoded_frames: times.encoded_frames }
     }
 }
 
@@ -312,66 +332,30 @@ pub unsafe extern "C" fn vidm_factorizer_image_size(f: *mut VidmFactorizer, out:
 }
 
 /// `count` frames (any sizes) and, unless `masks` is NULL, their masks (a frame's mask of its size)
-/// from C arrays, copied in once. NULL masks need the factorizer's segmenter.
-unsafe fn images(
-    f: &Factorizer,
-    frames: *const VidmImage,
-    masks: *const VidmImage,
-    count: usize,
-) -> Result<(Vec<Rgb8>, Option<Vec<Rgb8>>), Fault> {
+/// from C arrays: every image's layout and the copies' total are checked before a pixel is read,
+/// then the library copies them in once. NULL masks need the factorizer's segmenter.
+unsafe fn inputs(f: &Factorizer, frames: *const VidmImage, masks: *const VidmImage, count: usize) -> Result<FrameInputs, Fault> {
     if frames.is_null() {
         return Err(Fault::null("frames"));
     }
     if masks.is_null() && f.segmenter().is_none() {
         return Err(Fault::null("masks (masks are required unless options.segmenter is set)"));
     }
-    if count == 0 {
-        return Err(Fault::arg("count is 0: give the clip's frames".into()));
-    }
     let frames = (std::slice::from_raw_parts(frames, count), "frame");
     let masks = (!masks.is_null()).then(|| (std::slice::from_raw_parts(masks, count), "mask"));
-    // Every image's size, and the copies' total against the available memory, before a pixel is read.
-    let mut bytes = 0u64;
-    for (list, what) in std::iter::once(frames).chain(masks) {
-        for (i, img) in list.iter().enumerate() {
-            bytes = bytes.saturating_add(rgb8_bytes(img).map_err(|e| Fault::from(e.of(what, i)))?);
-        }
+    let layouts = std::iter::once(frames)
+        .chain(masks)
+        .map(|(list, what)| list.iter().enumerate().map(|(i, img)| image::layout(img, what, i)).collect::<Result<Vec<_>, _>>())
+        .collect::<Result<Vec<_>, _>>()?;
+    if count > 0 {
+        FrameInputs::check_copy(count, &layouts.concat())?;
     }
-    vidm::limits::host_memory("count", count, "the frames and masks, copied as RGB,", bytes)
-        .map_err(|e| Fault(VidmStatus::VidmErrImage, e.to_string()))?;
-    let convert = |(list, what): (&[VidmImage], &'static str)| -> Result<Vec<Rgb8>, Fault> {
-        list.iter().enumerate().map(|(i, img)| to_rgb8(img).map_err(|e| Fault::from(e.of(what, i)))).collect()
+    let views = |(list, what): (&[VidmImage], &'static str), layouts: &[_]| {
+        list.iter().zip(layouts).enumerate().map(|(i, (img, &l))| image::view(img, l, what, i)).collect::<Result<Vec<_>, _>>()
     };
-    Ok((convert(frames)?, masks.map(convert).transpose()?))
-}
-
-/// The clip of `count` C frames (and masks, or the segmenter's) as `f` prepares it, and the time
-/// that took.
-unsafe fn clip_of(
-    f: &mut VidmFactorizer,
-    frames: *const VidmImage,
-    masks: *const VidmImage,
-    count: usize,
-) -> Result<(Clip, VidmTimings), Fault> {
-    let started = Instant::now();
-    let (frames, masks) = images(&f.inner, frames, masks, count)?;
-    let names = (0..count).map(|i| format!("frame {i}")).collect();
-    let clip = match masks {
-        Some(masks) => f.inner.clip_from_images(names, &frames, &masks)?,
-        None => f.inner.clip_from_frames(names, &frames)?,
-    };
-    Ok((clip, VidmTimings { preprocess_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() }))
-}
-
-/// Reads the stage times since the last call into `t`: the engine's, and the segmenter's, which
-/// ran inside the `preprocess_ms` window and comes out of it.
-fn stage_times(f: &mut Factorizer, t: &mut VidmTimings) {
-    if let Some(report) = f.take_report() {
-        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
-        (t.encode_ms, t.sample_ms, t.decode_ms) = (ms(report.times.encode), ms(report.times.sample), ms(report.times.decode));
-        t.segment_ms = ms(report.times.segment);
-        t.preprocess_ms = (t.preprocess_ms - t.segment_ms).max(0.0);
-    }
+    let frame_views = views(frames, &layouts[0])?;
+    let mask_views = masks.map(|m| views(m, &layouts[1])).transpose()?;
+    Ok(FrameInputs::copy(&frame_views, mask_views.as_deref())?)
 }
 
 /// Factorizes frame `target` of a clip of `count` frames (`frames[i]` with mask `masks[i]`; a mask
@@ -396,10 +380,9 @@ pub unsafe extern "C" fn vidm_factorize(
         let out = out_ptr(out, "out")?;
         *out = std::ptr::null_mut();
         let f = factorizer(f)?;
-        let (clip, mut timings) = clip_of(f, frames, masks, count)?;
-        let factored = f.inner.factorize(&clip, target, f.fps)?;
-        stage_times(&mut f.inner, &mut timings);
-        *out = Box::into_raw(Box::new(VidmResult::new(factored, timings)));
+        let inputs = inputs(&f.inner, frames, masks, count)?;
+        let Timed { value, times } = f.inner.factorize_inputs(inputs, target, f.fps)?;
+        *out = Box::into_raw(Box::new(VidmResult::new(value, times)));
         Ok(())
     })
 }
@@ -421,10 +404,9 @@ pub unsafe extern "C" fn vidm_factorize_clip(
         let out = out_ptr(out, "out")?;
         *out = std::ptr::null_mut();
         let f = factorizer(f)?;
-        let (clip, mut timings) = clip_of(f, frames, masks, count)?;
-        let factored = f.inner.factorize_clip(&clip, f.fps, &mut |_, _| {})?;
-        stage_times(&mut f.inner, &mut timings);
-        let results = factored.into_iter().map(|r| VidmResult::new(r, timings)).collect();
+        let inputs = inputs(&f.inner, frames, masks, count)?;
+        let Timed { value, times } = f.inner.factorize_clip_inputs(inputs, f.fps)?;
+        let results = value.into_iter().map(|r| VidmResult::new(r, times)).collect();
         *out = Box::into_raw(Box::new(VidmResults { results }));
         Ok(())
     })
@@ -513,6 +495,26 @@ pub unsafe extern "C" fn vidm_result_env(result: *const VidmResult, data: *mut *
     plane(result, data, len, |r| &r.factored.env.data)
 }
 
+/// The agent-agnostic abstraction: I_env with a dot at the agent's top-most point (the options'
+/// dot radius and colour), RGB8 packed, as `vidm factor` writes it.
+///
+/// # Safety
+/// As [`vidm_result_env`].
+#[no_mangle]
+pub unsafe extern "C" fn vidm_result_abstraction(result: *const VidmResult, data: *mut *const u8, len: *mut usize) -> VidmStatus {
+    plane(result, data, len, |r| &r.factored.abstraction.data)
+}
+
+/// The frame as the inpainter saw it (centre-cropped and resized, or whole with
+/// `options.full_frame`), RGB8 packed, as `vidm factor` writes it.
+///
+/// # Safety
+/// As [`vidm_result_env`].
+#[no_mangle]
+pub unsafe extern "C" fn vidm_result_raw(result: *const VidmResult, data: *mut *const u8, len: *mut usize) -> VidmStatus {
+    plane(result, data, len, |r| &r.factored.raw.data)
+}
+
 /// I_agent: the agent's pixels on black, RGB8 packed (its alpha is `vidm_result_alpha`).
 ///
 /// # Safety
@@ -586,6 +588,19 @@ pub unsafe extern "C" fn vidm_result_timings(result: *const VidmResult, out: *mu
     })
 }
 
+/// Frames the VQ encoder ran on in the call that made the result.
+///
+/// # Safety
+/// `result` is NULL or a live result; `out` is NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vidm_result_encoded_frames(result: *const VidmResult, out: *mut usize) -> VidmStatus {
+    guard(|| {
+        let r = result.as_ref().ok_or_else(|| Fault::null("result"))?;
+        *out.as_mut().ok_or_else(|| Fault::null("out"))? = r.encoded_frames;
+        Ok(())
+    })
+}
+
 /// A stream of a live video at `fps` frames per second on `f`. The stream takes the factorizer for
 /// itself until freed: calls on `f` meanwhile fail with `VIDM_ERR_BUSY` (one stream at a time).
 ///
@@ -624,19 +639,9 @@ pub unsafe extern "C" fn vidm_stream_push(
         let out = out_ptr(out, "out")?;
         *out = std::ptr::null_mut();
         let s = s.as_mut().ok_or_else(|| Fault::null("stream"))?;
-        let started = Instant::now();
-        let (frames, masks) = images(s.stream.factorizer(), frame, mask, 1)?;
-        let index = s.stream.frames_seen();
-        let in_stream = |e: FactorError| Fault::from(FactorError::StreamFrame { index, source: Box::new(e) });
-        let prepared = match masks {
-            Some(masks) => s.stream.factorizer().prepare(&frames[0], &masks[0]),
-            None => s.stream.factorizer().prepare_frame(&frames[0]),
-        }
-        .map_err(in_stream)?;
-        let mut timings = VidmTimings { preprocess_ms: started.elapsed().as_secs_f64() * 1e3, ..Default::default() };
-        let factored = s.stream.push_prepared(prepared)?;
-        stage_times(s.stream.factorizer(), &mut timings);
-        *out = Box::into_raw(Box::new(VidmResult::new(factored, timings)));
+        let inputs = inputs(s.stream.factorizer(), frame, mask, 1)?;
+        let Timed { value, times } = s.stream.push_inputs(inputs)?;
+        *out = Box::into_raw(Box::new(VidmResult::new(value, times)));
         Ok(())
     })
 }

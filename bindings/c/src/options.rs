@@ -1,7 +1,7 @@
 //! `vidm_options`: what `vidm factor`'s flags choose, as a C struct, and the factorizer it builds
 //! (built by the library's `FactorizerSettings`, as the Python binding's).
 
-use crate::{Fault, VidmStatus};
+use crate::Fault;
 use std::ffi::{c_char, CStr};
 use std::path::PathBuf;
 use vidm::gpu::AdapterRequest;
@@ -9,6 +9,7 @@ use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelW
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::Precision;
+use vidm::setting::Setting;
 
 /// A factorizer's settings. Start from `vidm_options_default()` and change fields. Strings are
 /// borrowed for the `vidm_factorizer_new` call only; NULL takes the default.
@@ -99,16 +100,9 @@ unsafe fn string(s: *const c_char, field: &str) -> Result<Option<String>, Fault>
 
 /// The library's settings `o` describes.
 pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
-    let precision = match string(o.precision, "precision")?.as_deref() {
-        None | Some("f32") => Precision::F32,
-        Some("f16") => Precision::F16,
-        Some(other) => return Err(Fault::arg(format!("options.precision {other:?}: expected \"f32\" or \"f16\""))),
-    };
-    let inpainter = match string(o.inpainter, "inpainter")? {
-        None => InpainterKind::Vidm,
-        Some(name) => InpainterKind::from_name(&name)
-            .ok_or_else(|| Fault::arg(format!("options.inpainter {name:?}: expected \"vidm\", \"temporal\" or \"ldm\"")))?,
-    };
+    let defaults = FactorizerSettings::default();
+    let precision = string(o.precision, "precision")?.map_or(Ok(defaults.precision), |p| Precision::parse(&p)).map_err(Fault::from)?;
+    let inpainter = string(o.inpainter, "inpainter")?.map_or(Ok(defaults.inpainter), |i| InpainterKind::parse(&i)).map_err(Fault::from)?;
     let segmenter = match string(o.segmenter, "segmenter")? {
         None => None,
         Some(weights) => {
@@ -119,7 +113,7 @@ pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
             };
             Some(SegmenterSettings {
                 weights: PathBuf::from(weights),
-                size: SegmentSize { side: o.seg_size as usize, setting: "options.seg_size" },
+                size: SegmentSize { side: o.seg_size as usize, setting: Setting::SegmenterSize },
                 agent_classes,
             })
         }
@@ -146,10 +140,7 @@ pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
 /// The factorizer `o` asks for and the frame rate of its clips.
 pub unsafe fn build(o: &VidmOptions) -> Result<(Factorizer, f64), Fault> {
     let settings = settings(o)?;
-    let factorizer = settings.build().map_err(|e| {
-        let status = if e.is_argument() { VidmStatus::VidmErrInvalidArgument } else { VidmStatus::VidmErrEngine };
-        Fault(status, e.to_string())
-    })?;
+    let factorizer = settings.build()?;
     Ok((factorizer, settings.clip_fps()))
 }
 
@@ -209,7 +200,7 @@ mod tests {
             full_frame: true,
             segmenter: Some(SegmenterSettings {
                 weights: "s.pth".into(),
-                size: SegmentSize { side: 100, setting: "options.seg_size" },
+                size: SegmentSize { side: 100, setting: Setting::SegmenterSize },
                 agent_classes: vec![2, 3],
             }),
             adapter: s.adapter.clone(),

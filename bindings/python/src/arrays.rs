@@ -7,7 +7,11 @@ use numpy::prelude::*;
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArray};
 use pyo3::prelude::*;
 use vidm::limits::MAX_FRAME_SIDE;
-use vidm::pipeline::image::Rgb8;
+use vidm::pipeline::factor::inputs::FrameInputs;
+use vidm::pipeline::factor::FactorError;
+use vidm::pipeline::image::{Rgb8, CHANNELS};
+use vidm::pipeline::pixels::{PixelEncoding, PixelLayout, PixelView};
+use vidm::setting::Setting;
 
 /// `obj` as a C-contiguous NumPy array of `ndim` dimensions (`shape` names them for messages).
 fn array<'a, 'py>(obj: &'a Bound<'py, PyAny>, what: &str, shape: &str, ndim: usize) -> Result<&'a Bound<'py, PyUntypedArray>, BindError> {
@@ -27,25 +31,19 @@ fn array<'a, 'py>(obj: &'a Bound<'py, PyAny>, what: &str, shape: &str, ndim: usi
     Ok(a)
 }
 
-/// Checks the size of an array of `dims` before anything is copied: its value count (checked
-/// arithmetic), each frame side (`height`, `width`) within [`MAX_FRAME_SIDE`], and the copy the call
-/// makes (`copy_per_value` bytes a value, as RGB) within the available memory.
-fn check_size(
-    what: &'static str,
-    dims: &[usize],
-    batched: bool,
-    (height, width): (usize, usize),
-    copy_per_value: u64,
-) -> Result<(), BindError> {
+/// Checks the size of an array of `dims` before anything is copied: each frame side (`height`,
+/// `width`) within [`MAX_FRAME_SIDE`], and the RGB copy the call makes (checked arithmetic) within
+/// the available memory.
+fn check_size(what: &'static str, dims: &[usize], batched: bool, (height, width): (usize, usize)) -> Result<(), BindError> {
     if height > MAX_FRAME_SIDE || width > MAX_FRAME_SIDE {
         return Err(BindError::Value(format!(
             "{what}: a frame is {width}x{height} pixels (shape {dims:?}); each side must be at most {MAX_FRAME_SIDE}"
         )));
     }
-    let copy = dims.iter().try_fold(copy_per_value, |n, &d| n.checked_mul(d as u64));
-    let copy = copy.ok_or_else(|| BindError::Value(format!("{what}: shape {dims:?} holds more values than memory can address")))?;
     let frames = if batched { dims[0] } else { 1 };
-    vidm::limits::host_memory(what, frames, "the copy as RGB", copy).map_err(|e| BindError::Value(e.to_string()))
+    let copy = [frames, height, width].iter().try_fold(CHANNELS as u64, |n, &d| n.checked_mul(d as u64));
+    let copy = copy.ok_or_else(|| BindError::Value(format!("{what}: shape {dims:?} holds more values than memory can address")))?;
+    Ok(vidm::limits::host_memory(Setting::Frames, frames, "the copy as RGB", copy)?)
 }
 
 /// The values of a checked C-contiguous array, borrowed (no copy).
@@ -58,53 +56,121 @@ fn dtype_name(a: &Bound<'_, PyUntypedArray>) -> String {
     a.dtype().str().map(|s| s.to_string()).unwrap_or_default()
 }
 
-/// RGB frames: uint8 `[T, H, W, 3]` (`batched`) or `[H, W, 3]`, sizes checked, then copied once.
-pub fn frames(obj: &Bound<'_, PyAny>, what: &'static str, batched: bool) -> Result<Vec<Rgb8>, BindError> {
-    let shape = if batched { "uint8 [T, H, W, 3] (RGB)" } else { "uint8 [H, W, 3] (RGB)" };
-    let a = array(obj, what, shape, if batched { 4 } else { 3 })?;
+/// The encodings frames may come in: `[..., 3]` RGB (the default) or BGR (OpenCV's), `[..., 4]` RGBA.
+pub fn frame_encoding(name: &str) -> Result<PixelEncoding, BindError> {
+    match PixelEncoding::from_name(name) {
+        Some(e @ (PixelEncoding::Rgb8 | PixelEncoding::Bgr8 | PixelEncoding::Rgba8)) => Ok(e),
+        _ => Err(BindError::Value(format!("encoding={name:?}: expected \"rgb8\", \"bgr8\" or \"rgba8\""))),
+    }
+}
+
+/// Frames and their masks (None: the segmenter makes them) as a call hands them over, checked and
+/// copied into the library once: frames uint8 `[T, H, W, C]` (`batched`) or `[H, W, C]` with C the
+/// `encoding`'s bytes a pixel; masks uint8 (> 10 = agent, as a mask PNG's values) or bool (True =
+/// agent), `[T, H, W]` or `[H, W]`.
+pub fn inputs(
+    frames: &Bound<'_, PyAny>,
+    masks: Option<&Bound<'_, PyAny>>,
+    batched: bool,
+    encoding: PixelEncoding,
+) -> Result<FrameInputs, BindError> {
+    let (what_frames, what_masks) = if batched { ("frames", "masks") } else { ("frame", "mask") };
+    let frames = frame_array(frames, what_frames, batched, encoding)?;
+    let masks = masks.map(|m| mask_array(m, what_masks, batched)).transpose()?;
+    let frame_bytes = frames.bytes(what_frames)?;
+    let frame_views = frames.views(frame_bytes.as_slice()?, "frame")?;
+    let mask_bytes = masks.as_ref().map(|m| m.bytes(what_masks)).transpose()?;
+    let mask_views = masks.as_ref().zip(mask_bytes.as_ref()).map(|(m, bytes)| m.views(bytes.as_slice()?, "mask")).transpose()?;
+    Ok(FrameInputs::copy(&frame_views, mask_views.as_deref())?)
+}
+
+fn not_contiguous(what: &str) -> BindError {
+    BindError::Value(format!("{what}: the array is not C-contiguous"))
+}
+
+/// A checked array of images of one layout, `count` of them back to back.
+struct Images<'py> {
+    array: Bound<'py, PyUntypedArray>,
+    layout: PixelLayout,
+    count: usize,
+    bool_mask: bool,
+}
+
+impl Images<'_> {
+    /// Each image's view into `bytes`, named `what` and its index.
+    fn views<'a>(&self, bytes: &'a [u8], what: &'static str) -> Result<Vec<PixelView<'a>>, BindError> {
+        let size = self.layout.height * self.layout.stride;
+        let views = bytes.chunks_exact(size).take(self.count).enumerate().map(|(i, b)| PixelView::new(b, self.layout, what, i));
+        Ok(views.collect::<Result<_, _>>().map_err(FactorError::from)?)
+    }
+
+    /// The array's bytes in its layout: uint8 borrowed as they are, a bool mask's as 0 / 255.
+    fn bytes(&self, what: &'static str) -> Result<Bytes<'_>, BindError> {
+        if self.bool_mask {
+            let values = values::<bool>(&self.array, what)?;
+            let data = values.as_slice().map_err(|_| not_contiguous(what))?;
+            return Ok(Bytes::Mapped(data.iter().map(|&m| if m { 255 } else { 0 }).collect()));
+        }
+        Ok(Bytes::Borrowed(values::<u8>(&self.array, what)?, what))
+    }
+}
+
+/// An array's bytes: borrowed from NumPy (read-only while held), or mapped from bools.
+enum Bytes<'py> {
+    Borrowed(PyReadonlyArrayDyn<'py, u8>, &'static str),
+    Mapped(Vec<u8>),
+}
+
+impl Bytes<'_> {
+    fn as_slice(&self) -> Result<&[u8], BindError> {
+        match self {
+            Bytes::Borrowed(values, what) => values.as_slice().map_err(|_| not_contiguous(what)),
+            Bytes::Mapped(bytes) => Ok(bytes),
+        }
+    }
+}
+
+/// Frames: uint8 `[T, H, W, C]` or `[H, W, C]`, C the encoding's channels, sizes checked.
+fn frame_array<'py>(obj: &Bound<'py, PyAny>, what: &'static str, batched: bool, encoding: PixelEncoding) -> Result<Images<'py>, BindError> {
+    let channels = encoding.bytes_per_pixel();
+    let shape = match (batched, encoding) {
+        (true, PixelEncoding::Rgb8) => "uint8 [T, H, W, 3] (RGB)".to_string(),
+        (false, PixelEncoding::Rgb8) => "uint8 [H, W, 3] (RGB)".to_string(),
+        (true, e) => format!("uint8 [T, H, W, {channels}] ({})", e.name()),
+        (false, e) => format!("uint8 [H, W, {channels}] ({})", e.name()),
+    };
+    let a = array(obj, what, &shape, if batched { 4 } else { 3 })?;
     if !a.dtype().is_equiv_to(&numpy::dtype::<u8>(obj.py())) {
         return Err(BindError::Value(format!("{what}: expected {shape}, got dtype {}", dtype_name(a))));
     }
     let dims = a.shape();
     let (h, w, c) = (dims[dims.len() - 3], dims[dims.len() - 2], dims[dims.len() - 1]);
-    if c != 3 {
+    if c != channels {
         return Err(BindError::Value(format!("{what}: expected {shape}, got {c} channels (shape {dims:?})")));
     }
-    check_size(what, dims, batched, (h, w), 1)?;
-    let values = values::<u8>(a, what)?;
-    let data = values.as_slice().map_err(|_| BindError::Value(format!("{what}: the array is not C-contiguous")))?;
-    Ok(data.chunks_exact(h * w * 3).map(|f| Rgb8 { width: w, height: h, data: f.to_vec() }).collect())
+    check_size(what, dims, batched, (h, w))?;
+    let layout = PixelLayout::packed(w, h, encoding);
+    Ok(Images { array: a.clone(), layout, count: if batched { dims[0] } else { 1 }, bool_mask: false })
 }
 
-/// Masks: uint8 (> 10 = agent, as a mask PNG's values) or bool (True = agent), `[T, H, W]` or
-/// `[H, W]`; as the library's masks (grey in all three channels, True as 255), sizes checked, then
-/// copied once.
-pub fn masks(obj: &Bound<'_, PyAny>, what: &'static str, batched: bool) -> Result<Vec<Rgb8>, BindError> {
+/// Masks: uint8 or bool `[T, H, W]` or `[H, W]`, sizes checked.
+fn mask_array<'py>(obj: &Bound<'py, PyAny>, what: &'static str, batched: bool) -> Result<Images<'py>, BindError> {
     let shape = if batched { "uint8 or bool [T, H, W]" } else { "uint8 or bool [H, W]" };
     let a = array(obj, what, shape, if batched { 3 } else { 2 })?;
     let py = obj.py();
+    let bool_mask = a.dtype().is_equiv_to(&numpy::dtype::<bool>(py));
+    if !bool_mask && !a.dtype().is_equiv_to(&numpy::dtype::<u8>(py)) {
+        return Err(BindError::Value(format!("{what}: expected {shape}, got dtype {}", dtype_name(a))));
+    }
     let dims = a.shape();
     let (h, w) = (dims[dims.len() - 2], dims[dims.len() - 1]);
-    // Each mask straight into its RGB copy.
-    fn rgb<T: numpy::Element + Copy>(
-        a: &Bound<'_, PyUntypedArray>,
-        what: &str,
-        (h, w): (usize, usize),
-        grey: fn(T) -> u8,
-    ) -> Result<Vec<Rgb8>, BindError> {
-        let values = values::<T>(a, what)?;
-        let data = values.as_slice().map_err(|_| BindError::Value(format!("{what}: the array is not C-contiguous")))?;
-        Ok(data.chunks_exact(h * w).map(|m| Rgb8 { width: w, height: h, data: m.iter().flat_map(|&v| [grey(v); 3]).collect() }).collect())
-    }
-    if a.dtype().is_equiv_to(&numpy::dtype::<u8>(py)) {
-        check_size(what, dims, batched, (h, w), 3)?;
-        rgb::<u8>(a, what, (h, w), |g| g)
-    } else if a.dtype().is_equiv_to(&numpy::dtype::<bool>(py)) {
-        check_size(what, dims, batched, (h, w), 3)?;
-        rgb::<bool>(a, what, (h, w), |m| if m { 255 } else { 0 })
-    } else {
-        Err(BindError::Value(format!("{what}: expected {shape}, got dtype {}", dtype_name(a))))
-    }
+    check_size(what, dims, batched, (h, w))?;
+    Ok(Images {
+        array: a.clone(),
+        layout: PixelLayout::packed(w, h, PixelEncoding::Mono8),
+        count: if batched { dims[0] } else { 1 },
+        bool_mask,
+    })
 }
 
 /// An `[h, w, 3]` array owning `rgb`'s bytes.

@@ -1,9 +1,12 @@
-//! Errors as Python sees them: bad arguments and inputs are `ValueError` with the library's words,
-//! failures of the engine (files, adapter, GPU) are `vidm.VidmError`.
+//! Errors as Python sees them, by the library's kind: bad arguments and inputs are `ValueError`,
+//! failures of the engine (files, adapter, GPU) `vidm.VidmError`; settings named in Python's words.
 
 use pyo3::exceptions::{PyException, PyValueError};
 use pyo3::prelude::*;
-use vidm::pipeline::factor::FactorError;
+use vidm::limits::LimitError;
+use vidm::pipeline::factor::settings::SettingsError;
+use vidm::pipeline::factor::{ErrorKind, FactorError};
+use vidm::setting::FrontEnd;
 
 pyo3::create_exception!(vidm, VidmError, PyException, "A failure of the engine: weights or config unreadable, no adapter, a GPU error.");
 
@@ -25,35 +28,37 @@ impl From<BindError> for PyErr {
     }
 }
 
-/// Whether `e` is the caller's input or arguments (rather than the engine's failure).
-fn is_input(e: &FactorError) -> bool {
-    match e {
-        FactorError::Frame { source, .. } | FactorError::StreamFrame { source, .. } => is_input(source),
-        FactorError::Image { .. }
-        | FactorError::SizeMismatch { .. }
-        | FactorError::Pairing { .. }
-        | FactorError::TooFewFrames { .. }
-        | FactorError::Target { .. }
-        | FactorError::Fps(_)
-        | FactorError::FrameSize { .. }
-        | FactorError::Order { .. }
-        | FactorError::MasksAndSegmenter
-        | FactorError::NoSegmenter => true,
-        _ => false,
+impl BindError {
+    /// `e`'s message in Python's words (`steps=0`), as the exception its kind raises.
+    fn of_kind(kind: ErrorKind, e: &dyn std::fmt::Display) -> BindError {
+        let message = FrontEnd::Python.words(|| e.to_string());
+        match kind {
+            ErrorKind::Argument | ErrorKind::Image => BindError::Value(message),
+            ErrorKind::Engine => BindError::Engine(message),
+        }
     }
 }
 
 impl From<FactorError> for BindError {
     fn from(e: FactorError) -> BindError {
-        if is_input(&e) {
-            BindError::Value(e.to_string())
-        } else {
-            BindError::Engine(e.to_string())
-        }
+        BindError::of_kind(e.kind(), &e)
+    }
+}
+
+impl From<SettingsError> for BindError {
+    fn from(e: SettingsError) -> BindError {
+        BindError::of_kind(e.kind(), &e)
+    }
+}
+
+impl From<LimitError> for BindError {
+    /// A bound a call's argument exceeds.
+    fn from(e: LimitError) -> BindError {
+        BindError::of_kind(ErrorKind::Argument, &e)
     }
 }
 
 /// An engine failure with its message.
 pub fn engine_err(e: impl std::fmt::Display) -> BindError {
-    BindError::Engine(e.to_string())
+    BindError::Engine(FrontEnd::Python.words(|| e.to_string()))
 }

@@ -1,19 +1,19 @@
 //! `vidm.Factorizer` and `vidm.Factored`.
 
 use crate::arrays;
-use crate::errors::{self, BindError};
-use crate::shared::{lock, ms, Shared, SharedFactorizer, Timings, MASKS_REQUIRED};
+use crate::errors::BindError;
+use crate::shared::{lock, Shared, SharedFactorizer, MASKS_REQUIRED};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
 use vidm::gpu::AdapterRequest;
+use vidm::pipeline::factor::inputs::{CallTimes, FrameInputs, Timed};
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
-use vidm::pipeline::factor::{DotStyle, Factored, Factorizer};
-use vidm::pipeline::image::Rgb8;
+use vidm::pipeline::factor::{DotStyle, Factored};
 use vidm::pipeline::segment::SegmentSize;
-use vidm::pipeline::{Clip, Precision};
+use vidm::pipeline::Precision;
+use vidm::setting::Setting;
 
 /// A loaded model (weights uploaded, GPU programs recorded) and its settings, reused by every call.
 /// Loading is slow: make one and reuse it. It may be shared between threads; calls on it (and on
@@ -21,6 +21,9 @@ use vidm::pipeline::{Clip, Precision};
 #[pyclass(name = "Factorizer", module = "vidm", frozen)]
 pub struct PyFactorizer {
     pub shared: Shared,
+    /// Whether calls may leave out the masks.
+    pub has_segmenter: bool,
+    settings: FactorizerSettings,
     image_size: usize,
     frames_per_sample: usize,
     description: String,
@@ -39,37 +42,60 @@ fn agent_classes(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<usize>> {
     }
 }
 
-/// The clip of `frames` and `masks` (None: the factorizer's segmenter's) as the factorizer prepares it.
-fn clip(f: &mut Factorizer, frames: Vec<Rgb8>, masks: Option<Vec<Rgb8>>, timings: &mut Timings) -> Result<Clip, BindError> {
-    let started = Instant::now();
-    let names = (0..frames.len()).map(|i| format!("frame {i}")).collect();
-    let clip = match masks {
-        Some(masks) => f.clip_from_images(names, &frames, &masks)?,
-        None if f.segmenter().is_some() => f.clip_from_frames(names, &frames)?,
-        None => return Err(BindError::Value(MASKS_REQUIRED.into())),
-    };
-    // The segmenter's share is its own stage.
-    timings.take_stages(f);
-    timings.preprocess += (ms(started.elapsed()) - timings.segment).max(0.0);
-    Ok(clip)
+/// `s` as a dict: each setting by its Python name, steps and eta as the inpainter's model resolves them.
+pub fn settings_dict<'py>(py: Python<'py>, s: &FactorizerSettings) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let sampling = s.inpainter.model().map(|m| s.sampling(m));
+    let path = |p: &std::path::Path| p.display().to_string();
+    d.set_item("inpainter", s.inpainter.name())?;
+    d.set_item(
+        "weights",
+        match &s.weights {
+            ModelWeights::Bundled => None,
+            ModelWeights::File(w) => Some(path(w)),
+        },
+    )?;
+    d.set_item("config", s.config.as_deref().map(path))?;
+    d.set_item("adapter", s.adapter.name.clone())?;
+    d.set_item("precision", s.precision.name())?;
+    d.set_item("steps", sampling.as_ref().map(|x| x.steps))?;
+    d.set_item("eta", sampling.as_ref().map(|x| x.eta))?;
+    d.set_item("seed", s.seed)?;
+    d.set_item("batch", s.batch)?;
+    d.set_item("size", s.size)?;
+    d.set_item("dilation", s.dilation)?;
+    d.set_item("dot_radius", s.dot.radius)?;
+    d.set_item("dot_colour", s.dot.colour.to_vec())?;
+    d.set_item("full_frame", s.full_frame)?;
+    d.set_item("fps", s.clip_fps())?;
+    let segmenter = s.segmenter.as_ref().map(|seg| -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("weights", path(&seg.weights))?;
+        d.set_item("seg_size", seg.size.side)?;
+        d.set_item("agent_class", seg.agent_classes.clone())?;
+        Ok(d)
+    });
+    d.set_item("segmenter", segmenter.transpose()?)?;
+    Ok(d)
 }
 
-/// The frames and masks of a call, copied in (the copies are timed as pre-processing).
-fn inputs(
-    frames: &Bound<'_, PyAny>,
-    masks: Option<&Bound<'_, PyAny>>,
-    timings: &mut Timings,
-) -> Result<(Vec<Rgb8>, Option<Vec<Rgb8>>), BindError> {
-    let started = Instant::now();
-    let frames = arrays::frames(frames, "frames", true)?;
-    let masks = masks.map(|m| arrays::masks(m, "masks", true)).transpose()?;
-    timings.preprocess = ms(started.elapsed());
-    Ok((frames, masks))
+/// The library's default settings (what `vidm factor`, `vidm_options_default()` and
+/// `vidm.Factorizer()` start from), as `Factorizer.settings` gives them.
+#[pyfunction]
+pub fn default_settings(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    settings_dict(py, &FactorizerSettings::default())
+}
+
+/// Masks None need a segmenter (said before anything is copied).
+pub fn check_masks(masks: Option<&Bound<'_, PyAny>>, has_segmenter: bool) -> Result<(), BindError> {
+    match (masks, has_segmenter) {
+        (None, false) => Err(BindError::Value(MASKS_REQUIRED.into())),
+        _ => Ok(()),
+    }
 }
 
 pub fn fps_checked(fps: f64) -> Result<f64, BindError> {
-    vidm::limits::fps(fps).map_err(|e| BindError::Value(e.to_string()))?;
-    Ok(fps)
+    Ok(vidm::limits::fps(fps)?)
 }
 
 #[pymethods]
@@ -99,14 +125,8 @@ impl PyFactorizer {
         dot_colour: [u8; 3],
         full_frame: bool,
     ) -> PyResult<PyFactorizer> {
-        let value = |m: String| PyErr::from(BindError::Value(m));
-        let precision = match precision {
-            "f32" => Precision::F32,
-            "f16" => Precision::F16,
-            other => return Err(value(format!("precision {other:?}: expected \"f32\" or \"f16\""))),
-        };
-        let inpainter = InpainterKind::from_name(inpainter)
-            .ok_or_else(|| value(format!("inpainter {inpainter:?}: expected \"vidm\", \"temporal\" or \"ldm\"")))?;
+        let precision = Precision::parse(precision).map_err(BindError::from)?;
+        let inpainter = InpainterKind::parse(inpainter).map_err(BindError::from)?;
         let agent_classes = agent_classes(agent_class)?;
         let settings = FactorizerSettings {
             inpainter,
@@ -125,19 +145,15 @@ impl PyFactorizer {
             fps: None,
             segmenter: segmenter.map(|weights| SegmenterSettings {
                 weights,
-                size: SegmentSize { side: seg_size, setting: "seg_size" },
+                size: SegmentSize { side: seg_size, setting: Setting::SegmenterSize },
                 agent_classes,
             }),
         };
-        let shared = py.detach(|| -> Result<SharedFactorizer, BindError> {
-            let factorizer =
-                settings.build().map_err(|e| if e.is_argument() { BindError::Value(e.to_string()) } else { errors::engine_err(e) })?;
-            Ok(SharedFactorizer { factorizer })
-        })?;
+        let shared = py.detach(|| -> Result<SharedFactorizer, BindError> { Ok(SharedFactorizer { factorizer: settings.build()? }) })?;
         let f = &shared.factorizer;
         let (image_size, frames_per_sample) = (f.inpainter().image_size(), f.frames_per_sample());
-        let description = f.inpainter().describe();
-        Ok(PyFactorizer { shared: Arc::new(Mutex::new(shared)), image_size, frames_per_sample, description })
+        let (description, has_segmenter) = (f.inpainter().describe(), f.segmenter().is_some());
+        Ok(PyFactorizer { shared: Arc::new(Mutex::new(shared)), has_segmenter, settings, image_size, frames_per_sample, description })
     }
 
     /// The model's frame side in pixels: every result plane is image_size x image_size.
@@ -156,11 +172,19 @@ impl PyFactorizer {
         format!("vidm.Factorizer({})", self.description)
     }
 
+    /// The library's settings this factorizer was built from, steps and eta resolved (see
+    /// `vidm.default_settings`).
+    #[getter]
+    fn settings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        settings_dict(py, &self.settings)
+    }
+
     /// Factorizes frame `target` (negative counts from the end) of a clip. frames: uint8
-    /// [T, H, W, 3] RGB; masks: uint8 [T, H, W] (> 10 = agent) or bool, or None to segment the
-    /// frames (needs `segmenter`). The arrays are copied in once and the GIL is released while it
-    /// computes; the result's arrays are new. Bad inputs raise ValueError, engine failures VidmError.
-    #[pyo3(signature = (frames, masks=None, target=-1, *, fps=30.0))]
+    /// [T, H, W, 3] RGB (or BGR, or [T, H, W, 4] RGBA, as `encoding` says); masks: uint8 [T, H, W]
+    /// (> 10 = agent) or bool, or None to segment the frames (needs `segmenter`). The arrays are
+    /// copied in once and the GIL is released while it computes; the result's arrays are new. Bad
+    /// inputs raise ValueError, engine failures VidmError.
+    #[pyo3(signature = (frames, masks=None, target=-1, *, fps=30.0, encoding="rgb8"))]
     fn factorize(
         &self,
         py: Python<'_>,
@@ -168,85 +192,88 @@ impl PyFactorizer {
         masks: Option<&Bound<'_, PyAny>>,
         target: i64,
         fps: f64,
+        encoding: &str,
     ) -> PyResult<PyFactored> {
-        let mut timings = Timings::default();
         let fps = fps_checked(fps)?;
-        let (frames, masks) = inputs(frames, masks, &mut timings)?;
-        let count = frames.len();
+        let inputs = self.inputs(frames, masks, encoding)?;
+        let count = inputs.len();
         let index = if target < 0 { target + count as i64 } else { target };
         if index < 0 {
             return Err(BindError::Value(format!("target frame {target}: the clip has {count} frames")).into());
         }
-        let factored = py.detach(|| -> Result<Factored, BindError> {
-            lock(&self.shared)?.interruptible(|f| {
-                let clip = clip(f, frames, masks, &mut timings)?;
-                let factored = f.factorize(&clip, index as usize, fps)?;
-                let segment = timings.segment;
-                timings.take_stages(f);
-                timings.segment = segment;
-                Ok(factored)
-            })
-        })?;
-        Ok(PyFactored::new(py, factored, timings))
+        let Timed { value, times } =
+            py.detach(|| lock(&self.shared)?.interruptible(|f| Ok(f.factorize_inputs(inputs, index as usize, fps)?)))?;
+        Ok(PyFactored::new(py, value, times))
     }
 
     /// Factorizes every frame of a clip, as `vidm factor` does (batched; each frame encoded once):
     /// a list of results in frame order. Arguments, copies and the GIL as `factorize`.
-    #[pyo3(signature = (frames, masks=None, *, fps=30.0))]
+    #[pyo3(signature = (frames, masks=None, *, fps=30.0, encoding="rgb8"))]
     fn factorize_clip(
         &self,
         py: Python<'_>,
         frames: &Bound<'_, PyAny>,
         masks: Option<&Bound<'_, PyAny>>,
         fps: f64,
+        encoding: &str,
     ) -> PyResult<Vec<PyFactored>> {
-        let mut timings = Timings::default();
         let fps = fps_checked(fps)?;
-        let (frames, masks) = inputs(frames, masks, &mut timings)?;
-        let factored = py.detach(|| -> Result<Vec<Factored>, BindError> {
-            lock(&self.shared)?.interruptible(|f| {
-                let clip = clip(f, frames, masks, &mut timings)?;
-                let factored = f.factorize_clip(&clip, fps, &mut |_, _| {})?;
-                let segment = timings.segment;
-                timings.take_stages(f);
-                timings.segment = segment;
-                Ok(factored)
-            })
-        })?;
-        Ok(factored.into_iter().map(|f| PyFactored::new(py, f, timings)).collect())
+        let inputs = self.inputs(frames, masks, encoding)?;
+        let Timed { value, times } = py.detach(|| lock(&self.shared)?.interruptible(|f| Ok(f.factorize_clip_inputs(inputs, fps)?)))?;
+        Ok(value.into_iter().map(|f| PyFactored::new(py, f, times)).collect())
+    }
+}
+
+impl PyFactorizer {
+    /// A call's frames and masks, checked and copied in (with the GIL: the arrays are borrowed).
+    fn inputs(&self, frames: &Bound<'_, PyAny>, masks: Option<&Bound<'_, PyAny>>, encoding: &str) -> Result<FrameInputs, BindError> {
+        let encoding = arrays::frame_encoding(encoding)?;
+        check_masks(masks, self.has_segmenter)?;
+        arrays::inputs(frames, masks, true, encoding)
     }
 }
 
 /// One frame's factorization, at the model's size; its arrays are new, owned by this result.
 #[pyclass(name = "Factored", module = "vidm", frozen)]
 pub struct PyFactored {
+    raw: Py<PyAny>,
     env: Py<PyAny>,
     agent: Py<PyAny>,
     alpha: Py<PyAny>,
     mask: Py<PyAny>,
+    abstraction: Py<PyAny>,
     point: Option<(usize, usize)>,
     order: Vec<usize>,
-    timings: Timings,
+    times: CallTimes,
 }
 
 impl PyFactored {
-    pub fn new(py: Python<'_>, f: Factored, timings: Timings) -> PyFactored {
+    pub fn new(py: Python<'_>, f: Factored, times: CallTimes) -> PyFactored {
         let (w, h) = (f.env.width, f.env.height);
         let mask = f.mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect();
         PyFactored {
             point: f.point.map(|p| (p.x, p.y)),
             order: f.order,
+            raw: arrays::rgb_array(py, f.raw).unbind(),
             env: arrays::rgb_array(py, f.env).unbind(),
             alpha: arrays::plane_array(py, w, h, f.agent.alpha).unbind(),
             agent: arrays::rgb_array(py, f.agent.rgb).unbind(),
             mask: arrays::plane_array(py, w, h, mask).unbind(),
-            timings,
+            abstraction: arrays::rgb_array(py, f.abstraction).unbind(),
+            times,
         }
     }
 }
 
 #[pymethods]
 impl PyFactored {
+    /// The frame as the inpainter saw it (centre-cropped and resized, or whole with full_frame),
+    /// uint8 [h, w, 3] RGB.
+    #[getter]
+    fn raw(&self, py: Python<'_>) -> Py<PyAny> {
+        self.raw.clone_ref(py)
+    }
+
     /// I_env: the frame with the agent inpainted away, uint8 [h, w, 3].
     #[getter]
     fn env(&self, py: Python<'_>) -> Py<PyAny> {
@@ -271,6 +298,12 @@ impl PyFactored {
         self.mask.clone_ref(py)
     }
 
+    /// The agent-agnostic abstraction: env with a dot at the agent's top-most point, uint8 [h, w, 3].
+    #[getter]
+    fn abstraction(&self, py: Python<'_>) -> Py<PyAny> {
+        self.abstraction.clone_ref(py)
+    }
+
     /// The agent's top-most point (x, y), or None when the mask is empty.
     #[getter]
     fn point(&self) -> Option<(usize, usize)> {
@@ -292,14 +325,20 @@ impl PyFactored {
     /// Per-stage wall-clock milliseconds of the call that made this result.
     #[getter]
     fn timings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let t = &self.timings;
+        let t = &self.times;
         let d = PyDict::new(py);
         for (k, v) in
             [("preprocess", t.preprocess), ("segment", t.segment), ("encode", t.encode), ("sample", t.sample), ("decode", t.decode)]
         {
-            d.set_item(k, v)?;
+            d.set_item(k, v.as_secs_f64() * 1e3)?;
         }
         Ok(d)
+    }
+
+    /// Frames the VQ encoder ran on in the call that made this result.
+    #[getter]
+    fn encoded_frames(&self) -> usize {
+        self.times.encoded_frames
     }
 
     fn __repr__(&self) -> String {

@@ -68,5 +68,6 @@ fn _vidm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<stream::PyStream>()?;
     m.add_function(wrap_pyfunction!(adapter_info, m)?)?;
     m.add_function(wrap_pyfunction!(bundled_example, m)?)?;
+    m.add_function(wrap_pyfunction!(factorizer::default_settings, m)?)?;
     Ok(())
 }

@@ -4,7 +4,6 @@
 use crate::errors::{engine_err, BindError};
 use pyo3::prelude::*;
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Duration;
 use vidm::pipeline::cancel::Cancel;
 use vidm::pipeline::factor::Factorizer;
 
@@ -40,31 +39,6 @@ impl SharedFactorizer {
         match raised {
             Some(e) => Err(BindError::Raised(e)),
             None => result,
-        }
-    }
-}
-
-/// Per-stage wall-clock milliseconds of one call.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Timings {
-    pub preprocess: f64,
-    pub segment: f64,
-    pub encode: f64,
-    pub sample: f64,
-    pub decode: f64,
-}
-
-pub fn ms(d: Duration) -> f64 {
-    d.as_secs_f64() * 1e3
-}
-
-impl Timings {
-    /// Reads the stage times since the factorizer's last report: the engine's (VIDM only; the
-    /// baseline leaves them 0) and the segmenter's when it made the masks.
-    pub fn take_stages(&mut self, factorizer: &mut Factorizer) {
-        if let Some(report) = factorizer.take_report() {
-            (self.encode, self.sample, self.decode) = (ms(report.times.encode), ms(report.times.sample), ms(report.times.decode));
-            self.segment = ms(report.times.segment);
         }
     }
 }

@@ -2,11 +2,11 @@
 
 use crate::arrays;
 use crate::errors::BindError;
-use crate::factorizer::{fps_checked, PyFactored, PyFactorizer};
-use crate::shared::{lock, ms, Shared, Timings, MASKS_REQUIRED};
+use crate::factorizer::{check_masks, fps_checked, PyFactored, PyFactorizer};
+use crate::shared::{lock, Shared};
 use pyo3::prelude::*;
 use std::sync::Mutex;
-use std::time::Instant;
+use vidm::pipeline::factor::inputs::Timed;
 use vidm::pipeline::factor::stream::StreamRing;
 use vidm::pipeline::factor::Factored;
 
@@ -15,6 +15,7 @@ use vidm::pipeline::factor::Factored;
 #[pyclass(name = "Stream", module = "vidm", frozen)]
 pub struct PyStream {
     shared: Shared,
+    has_segmenter: bool,
     ring: Mutex<StreamRing>,
 }
 
@@ -26,36 +27,24 @@ impl PyStream {
         let fps = fps_checked(fps)?;
         let shared = factorizer.shared.clone();
         let ring = py.detach(|| -> Result<StreamRing, BindError> { Ok(StreamRing::new(&lock(&shared)?.factorizer, fps)?) })?;
-        Ok(PyStream { shared, ring: Mutex::new(ring) })
+        Ok(PyStream { shared, has_segmenter: factorizer.has_segmenter, ring: Mutex::new(ring) })
     }
 
-    /// Adds the next frame (uint8 [H, W, 3] RGB) and its mask (uint8 or bool [H, W], or None to
-    /// segment it) and factorizes it with context from the ring buffer. Copied in once; the GIL is
-    /// released while it computes; the result's arrays are new and its timings this push's.
-    #[pyo3(signature = (frame, mask=None))]
-    fn push(&self, py: Python<'_>, frame: &Bound<'_, PyAny>, mask: Option<&Bound<'_, PyAny>>) -> PyResult<PyFactored> {
-        let started = Instant::now();
-        let frames = arrays::frames(frame, "frame", false)?;
-        let masks = mask.map(|m| arrays::masks(m, "mask", false)).transpose()?;
-        let mut timings = Timings { preprocess: ms(started.elapsed()), ..Timings::default() };
-        let factored = py.detach(|| -> Result<Factored, BindError> {
+    /// Adds the next frame (uint8 [H, W, 3] RGB, or BGR, or [H, W, 4] RGBA, as `encoding` says) and
+    /// its mask (uint8 or bool [H, W], or None to segment it) and factorizes it with context from the
+    /// ring buffer. Copied in once; the GIL is released while it computes; the result's arrays are
+    /// new and its timings this push's.
+    #[pyo3(signature = (frame, mask=None, *, encoding="rgb8"))]
+    fn push(&self, py: Python<'_>, frame: &Bound<'_, PyAny>, mask: Option<&Bound<'_, PyAny>>, encoding: &str) -> PyResult<PyFactored> {
+        let encoding = arrays::frame_encoding(encoding)?;
+        check_masks(mask, self.has_segmenter)?;
+        let inputs = arrays::inputs(frame, mask, false, encoding)?;
+        let Timed { value, times } = py.detach(|| -> Result<Timed<Factored>, BindError> {
             let mut ring =
                 self.ring.lock().map_err(|_| crate::errors::engine_err("internal error (a bug in vidm): an earlier push panicked"))?;
-            lock(&self.shared)?.interruptible(|f| {
-                let started = Instant::now();
-                let factored = match &masks {
-                    Some(masks) => ring.push(f, &frames[0], &masks[0])?,
-                    None if f.segmenter().is_some() => ring.push_frame(f, &frames[0])?,
-                    None => return Err(BindError::Value(MASKS_REQUIRED.into())),
-                };
-                let pushed = ms(started.elapsed());
-                timings.take_stages(f);
-                // The push's own pre-processing: what its stages leave of it.
-                timings.preprocess += (pushed - timings.segment - timings.encode - timings.sample - timings.decode).max(0.0);
-                Ok(factored)
-            })
+            lock(&self.shared)?.interruptible(|f| Ok(ring.push_inputs(f, inputs)?))
         })?;
-        Ok(PyFactored::new(py, factored, timings))
+        Ok(PyFactored::new(py, value, times))
     }
 
     /// Frames pushed so far.

@@ -1,4 +1,5 @@
-"""Bad inputs and settings: ValueError with the library's (the CLI's) words; engine failures VidmError."""
+"""Bad inputs and settings: ValueError with the library's messages in Python's words (steps=0); engine
+failures VidmError."""
 
 import subprocess
 import sys
@@ -50,7 +51,7 @@ def test_bad_targets_and_fps(factorizer, inputs):
         with pytest.raises(ValueError, match=f"target frame {target}: the clip has 4 frames"):
             factorizer.factorize(frames, masks, target=target)
     for fps in (-1.0, 0.0, float("nan")):
-        words = rf"--fps {fps:g}: must be a finite number in \(0, 10000\]".replace("nan", "NaN")
+        words = rf"fps={fps:g}: must be a finite number in \(0, 10000\]".replace("nan", "NaN")
         with pytest.raises(ValueError, match=words):
             factorizer.factorize_clip(frames, masks, fps=fps)
         with pytest.raises(ValueError, match=words):
@@ -74,7 +75,7 @@ def test_bad_settings():
         vidm.Factorizer(precision="f8")
     with pytest.raises(ValueError, match='inpainter "gan": expected "vidm", "temporal" or "ldm"'):
         vidm.Factorizer(inpainter="gan")
-    with pytest.raises(ValueError, match="--steps 0: must be at least 1"):
+    with pytest.raises(ValueError, match="steps=0: must be at least 1"):
         vidm.Factorizer(steps=0)
     with pytest.raises(ValueError, match="weights are for VIDM; the temporal inpainter uses no weights"):
         vidm.Factorizer(inpainter="temporal", weights="model.safetensors")
@@ -111,7 +112,7 @@ def test_ldm_runs_its_own_sampling_and_its_weights_need_the_ldm_inpainter(tmp_pa
     assert "3 DDIM steps, eta 0.5," in repr(told), repr(told)
     assert "200 DDIM steps, eta 1," in repr(vidm.Factorizer()), "VIDM's own: the paper's 200 steps at eta 1"
     for config in (None, fixture / "config.yaml"):
-        with pytest.raises(ValueError, match="use the ldm inpainter"):
+        with pytest.raises(ValueError, match="use inpainter=ldm for the single-frame baseline"):
             vidm.Factorizer(weights=weights, config=config)
 
 

@@ -26,7 +26,7 @@ def test_segmented_clip_matches_the_cli(vidm_bin, example, clip, tmp_path):
 def test_segmenter_errors():
     with pytest.raises(vidm.VidmError, match="whole-module.pth"):
         vidm.Factorizer(segmenter=REPO / "tests/fixtures/deeplab/whole-module.pth")
-    with pytest.raises(ValueError, match="--agent-class 5: .*resnet101-reduced.pth has classes 0..1"):
+    with pytest.raises(ValueError, match="agent_class=5: .*resnet101-reduced.pth has classes 0..1"):
         vidm.Factorizer(segmenter=SEGMENTER, agent_class=[5])
-    with pytest.raises(ValueError, match="seg_size 0"):
+    with pytest.raises(ValueError, match="seg_size=0"):
         vidm.Factorizer(segmenter=SEGMENTER, seg_size=0)

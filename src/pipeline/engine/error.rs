@@ -3,6 +3,7 @@
 use crate::gpu::GpuError;
 use crate::model::config::ConfigError;
 use crate::model::weights::WeightsError;
+use crate::setting::Setting;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
@@ -14,7 +15,7 @@ pub enum EngineError {
     Config(#[from] ConfigError),
     #[error("{origin}: alphas_cumprod has shape {shape:?}, the config has {timesteps} timesteps")]
     ScheduleBuffer { origin: String, shape: Vec<usize>, timesteps: usize },
-    #[error("--precision f16 needs an adapter with SHADER_F16; {adapter} has none (use f32)")]
+    #[error("{} needs an adapter with SHADER_F16; {adapter} has none (use f32)", Setting::Precision.given("f16"))]
     NoShaderF16 { adapter: String },
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
@@ -28,7 +29,7 @@ pub enum EngineError {
          padding changes what the model sees, so it is not done silently)"
     )]
     SideMultiple { what: String, width: usize, height: usize, multiple: usize },
-    #[error("--size {size}: the LDM model takes frame sides that are multiples of {multiple} (e.g. {below} or {above})")]
+    #[error("{}: the LDM model takes frame sides that are multiples of {multiple} (e.g. {below} or {above})", Setting::Size.given(size))]
     SizeMultiple { size: usize, multiple: usize, below: usize, above: usize },
     #[error("frame {frame} is {width}x{height}, frame 0 {width0}x{height0}: one request takes images of one size")]
     MixedSizes { frame: usize, width: usize, height: usize, width0: usize, height0: usize },
@@ -51,6 +52,9 @@ pub enum EngineError {
     /// encodings and DDIM steps; the temporal baseline's batches).
     #[error("cancelled by the caller ({done} of {total} {unit} done)")]
     Cancelled { done: usize, total: usize, unit: &'static str },
-    #[error("the sampled latent has non-finite values: {hint}")]
-    NonFinite { hint: &'static str },
+    #[error("the sampled latent has non-finite values: {}", match precision {
+        super::Precision::F16 => format!("an f16 activation overflowed (|x| > 65504); run with {}", Setting::Precision.given("f32")),
+        super::Precision::F32 => "check the weights file".to_string(),
+    })]
+    NonFinite { precision: super::Precision },
 }

@@ -32,6 +32,9 @@ pub enum Precision {
 }
 
 impl Precision {
+    /// The names every front end takes (see `Precision::parse` and `Precision::name`).
+    pub const NAMES: [(&'static str, Precision); 2] = [("f32", Precision::F32), ("f16", Precision::F16)];
+
     pub fn activations(self) -> DType {
         match self {
             Precision::F32 => DType::F32,

@@ -4,7 +4,7 @@
 //! readback: the chain encoder -> cond -> sampler -> decoder never passes through the host.
 
 use super::request::{InpaintRequest, Inpainted, Intermediates, Noise, RunReport, Transfers};
-use super::{Engine, EngineError, Precision};
+use super::{Engine, EngineError};
 use crate::gpu::{Program, Tensor};
 use crate::model::config::ModelKind;
 use crate::pipeline::cancel::Cancel;
@@ -295,11 +295,7 @@ impl Engine {
         count_readback(transfers, out.numel());
         let values = out.read_f32(&self.gpu)?;
         if values.chunks_exact(row).any(|r| r[image..].iter().any(|v| !v.is_finite())) {
-            let hint = match self.precision {
-                Precision::F16 => "an f16 activation overflowed (|x| > 65504); run with --precision f32",
-                Precision::F32 => "check the weights file",
-            };
-            return Err(EngineError::NonFinite { hint });
+            return Err(EngineError::NonFinite { precision: self.precision });
         }
         let codes_row = codes;
         let codes = match &kept_codes {

@@ -287,8 +287,8 @@ pub fn run_batch(
                 ClipOutcome::Done { frames: done.frames, notices: done.notices.clone() }
             }
             Err(error) => {
-                summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: error.clone() });
-                ClipOutcome::Failed(error.clone())
+                summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: error.to_string() });
+                ClipOutcome::Failed(error.to_string())
             }
         };
         on_clip(entry, &outcome);

@@ -5,6 +5,7 @@ use crate::pipeline::clip::ClipError;
 use crate::pipeline::eval::EvalError;
 use crate::pipeline::image::ImageShapeError;
 use crate::pipeline::output::WriteError;
+use crate::setting::Setting;
 
 #[derive(Debug, thiserror::Error)]
 pub enum FactorError {
@@ -30,6 +31,15 @@ pub enum FactorError {
     MasksAndSegmenter,
     #[error("frames without masks need a segmenter: give each frame's mask, or make the factorizer with_segmenter")]
     NoSegmenter,
+    #[error(transparent)]
+    Pixels(#[from] crate::pipeline::pixels::PixelError),
+    #[error("{} is 0: give the clip's frames", Setting::Frames)]
+    NoFrames,
+    /// The copies of a call's images would not fit in the machine's memory.
+    #[error(transparent)]
+    InputsTooLarge(crate::limits::LimitError),
+    #[error("a stream push takes one frame, got {given}")]
+    StreamTakesOne { given: usize },
     #[error("{names} names, {frames} frames and {masks} masks: they must pair up")]
     Pairing { names: usize, frames: usize, masks: usize },
     /// The segmenter could not make a frame's mask.
@@ -55,10 +65,11 @@ pub enum FactorError {
     TooFewResults(&'static str),
     /// Full-frame windows pair up across a sample's frames only when the frames share a size.
     #[error(
-        "frame {frame} is {width}x{height}, frame {first} {first_width}x{first_height}: whole frames (--full-frame) must share a size"
+        "frame {frame} is {width}x{height}, frame {first} {first_width}x{first_height}: whole frames ({}) must share a size",
+        Setting::FullFrame
     )]
     FrameSizes { frame: usize, width: usize, height: usize, first: usize, first_width: usize, first_height: usize },
-    #[error("a stream takes the centre crop of each frame; full-frame mode is for clips (factorize_clip, vidm factor --full-frame)")]
+    #[error("a stream takes the centre crop of each frame; whole frames ({}) are for clips", Setting::FullFrame)]
     StreamFullFrame,
     #[error(
         "{0}: whole frames (--full-frame) are read from frame folders, not videos (--video, a manifest's video line); \
@@ -77,4 +88,53 @@ pub enum FactorError {
     MasksShort { masks: String, video: String, frame: usize },
     #[error("{masks}: more masks than the {frames} decoded frames of {video}")]
     MasksLong { masks: String, video: String, frames: usize },
+}
+
+/// Whose fault an error is, as every front end reports it (C's statuses, Python's exceptions).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// A setting or argument out of range or in a combination that cannot run.
+    Argument,
+    /// An image's size, layout or content.
+    Image,
+    /// The files, the adapter, the GPU, the machine's memory, or a cancelled run.
+    Engine,
+}
+
+impl FactorError {
+    pub fn kind(&self) -> ErrorKind {
+        use FactorError::*;
+        match self {
+            Frame { source, .. } | StreamFrame { source, .. } => source.kind(),
+            Image { .. } | SizeMismatch { .. } | Pixels(_) | InputsTooLarge(_) | FrameSize { .. } | FrameSizes { .. } => ErrorKind::Image,
+            Pairing { .. }
+            | NoFrames
+            | StreamTakesOne { .. }
+            | TooFewFrames { .. }
+            | Target { .. }
+            | Fps(_)
+            | Order { .. }
+            | MasksAndSegmenter
+            | NoSegmenter
+            | StreamFullFrame
+            | WholeFramesFromFolders(_)
+            | PipelineFullFrame(_)
+            | WholeFrameVideoOptions
+            | NoMasks(_) => ErrorKind::Argument,
+            // A whole frame's windows are the frame's shape.
+            Limit(crate::limits::LimitError::OutOfRange { setting: Setting::FullFrame, .. }) => ErrorKind::Image,
+            Limit(crate::limits::LimitError::OutOfRange { .. }) => ErrorKind::Argument,
+            Clip(_)
+            | Inpaint(_)
+            | Write(_)
+            | Overlap(_)
+            | Limit(_)
+            | Eval(_)
+            | Segment(_)
+            | TooFewResults(_)
+            | Video(_)
+            | MasksShort { .. }
+            | MasksLong { .. } => ErrorKind::Engine,
+        }
+    }
 }

@@ -70,6 +70,7 @@ pub mod export;
 mod factored;
 mod full;
 pub mod inpainter;
+pub mod inputs;
 pub mod label;
 pub mod ldm;
 pub mod pipeline;
@@ -84,6 +85,7 @@ pub mod window;
 pub use crate::pipeline::image::{Mask, Point};
 pub use context::{clip_order, context_gap, video_order, CONTEXT_SPACING_S};
 pub use draw::{draw_dot, AgentLayer, DotStyle};
+pub use error::ErrorKind;
 pub use error::FactorError;
 pub use factored::Factored;
 
@@ -151,11 +153,19 @@ impl Factorizer {
         self.inpainter.frames_per_sample()
     }
 
-    /// Crops, resizes and dilates a frame and its mask for the inpainter; they must share a size.
-    /// A factorizer with a segmenter takes no masks (see [`Self::prepare_frame`]).
-    pub fn prepare(&self, rgb: &Rgb8, mask: &Rgb8) -> Result<PreparedFrame, FactorError> {
-        self.no_segmenter()?;
-        self.prepare_pair(rgb, mask)
+    /// Crops, resizes and dilates a frame and its mask (of its size) for the inpainter; None: the
+    /// segmenter's mask (a factorizer with a segmenter takes no masks, one without needs them).
+    pub fn prepare(&mut self, rgb: &Rgb8, mask: Option<&Rgb8>) -> Result<PreparedFrame, FactorError> {
+        match mask {
+            Some(mask) => {
+                self.no_segmenter()?;
+                self.prepare_pair(rgb, mask)
+            }
+            None => {
+                let mask = self.segment(rgb)?;
+                self.prepare_pair(rgb, &mask)
+            }
+        }
     }
 
     /// Masks come from the caller or the segmenter, never both.

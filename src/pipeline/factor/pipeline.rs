@@ -144,7 +144,7 @@ enum ToWrite {
     Start { job: usize, fps: f64 },
     Frames { names: Vec<String>, factored: Vec<Factored> },
     End,
-    Failed { job: usize, error: String },
+    Failed { job: usize, error: FactorError },
 }
 
 /// The decode stage: every job's frames in order, each clip opened by [`FrameSource`].
@@ -202,7 +202,7 @@ struct ClipOutput {
     notices: Vec<String>,
     /// env.mp4 and grid.mp4, opened at the first frame.
     videos: Option<[VideoWriter; 2]>,
-    error: Option<String>,
+    error: Option<FactorError>,
 }
 
 struct Writer<'a> {
@@ -213,22 +213,22 @@ struct Writer<'a> {
 }
 
 impl Writer<'_> {
-    fn frames(&self, clip: &mut ClipOutput, factored: &[Factored]) -> Result<(), String> {
+    fn frames(&self, clip: &mut ClipOutput, factored: &[Factored]) -> Result<(), FactorError> {
         let out = &self.jobs[clip.job].out;
+        let video = |e| FactorError::Video(Box::new(e));
         for f in factored {
             let name = &clip.names[f.target()];
             let grid = factor_grid(f, name, &self.description);
-            write_frame(out, name, f, &grid, &self.description).map_err(|e| e.to_string())?;
+            write_frame(out, name, f, &grid, &self.description)?;
             if self.out_video {
                 if clip.videos.is_none() {
                     let open = |file: &str, img: &Rgb8| VideoWriter::create(&out.join(file), img.width, img.height, clip.fps);
                     let [env, grid_video] = VIDEO_FILES;
-                    clip.videos =
-                        Some([open(env, &f.env).map_err(|e| e.to_string())?, open(grid_video, &grid).map_err(|e| e.to_string())?]);
+                    clip.videos = Some([open(env, &f.env).map_err(video)?, open(grid_video, &grid).map_err(video)?]);
                 }
                 let [env, grid_video] = clip.videos.as_mut().expect("opened above");
-                env.write(&f.env).map_err(|e| e.to_string())?;
-                grid_video.write(&grid).map_err(|e| e.to_string())?;
+                env.write(&f.env).map_err(video)?;
+                grid_video.write(&grid).map_err(video)?;
             }
             clip.rows.push((f.order.clone(), f.point));
             if let Some(n) = f.notice() {
@@ -238,21 +238,21 @@ impl Writer<'_> {
         Ok(())
     }
 
-    fn finish(&self, clip: ClipOutput) -> Result<ClipDone, String> {
+    fn finish(&self, clip: ClipOutput) -> Result<ClipDone, FactorError> {
         if let Some(e) = clip.error {
             return Err(e);
         }
         let mut videos = Vec::new();
         for v in clip.videos.into_iter().flatten() {
-            videos.push(v.finish().map_err(|e| e.to_string())?);
+            videos.push(v.finish().map_err(|e| FactorError::Video(Box::new(e)))?);
         }
         let out = &self.jobs[clip.job].out;
-        write_points(out, &clip.names, clip.rows.iter().map(|(o, p)| (o.as_slice(), *p)), &self.inpainter).map_err(|e| e.to_string())?;
+        write_points(out, &clip.names, clip.rows.iter().map(|(o, p)| (o.as_slice(), *p)), &self.inpainter)?;
         Ok(ClipDone { frames: clip.rows.len(), fps: clip.fps, notices: clip.notices, videos })
     }
 
     /// The write stage: outcomes go to `done` as each clip ends.
-    fn run(&self, rx: Receiver<ToWrite>, done: Sender<(usize, Result<ClipDone, String>)>) -> Duration {
+    fn run(&self, rx: Receiver<ToWrite>, done: Sender<(usize, Result<ClipDone, FactorError>)>) -> Duration {
         let mut busy = Duration::ZERO;
         let mut clip: Option<ClipOutput> = None;
         for message in rx {
@@ -307,11 +307,11 @@ pub fn run_pipeline(
     jobs: &[ClipJob],
     opts: &PipelineOptions,
     on_frames: &mut dyn FnMut(usize),
-    on_clip: &mut dyn FnMut(usize, &Result<ClipDone, String>),
+    on_clip: &mut dyn FnMut(usize, &Result<ClipDone, FactorError>),
 ) -> Throughput {
     if factorizer.full_frame {
         for (job, clip) in jobs.iter().enumerate() {
-            on_clip(job, &Err(FactorError::PipelineFullFrame(clip.input.frames.display().to_string()).to_string()));
+            on_clip(job, &Err(FactorError::PipelineFullFrame(clip.input.frames.display().to_string())));
         }
         return Throughput::default();
     }
@@ -331,7 +331,7 @@ pub fn run_pipeline(
     let (write_tx, write_rx) = sync_channel(WRITE_BEHIND);
     let (done_tx, done_rx) = channel();
     let mut throughput = Throughput::default();
-    let mut report = |job: usize, outcome: Result<ClipDone, String>| {
+    let mut report = |job: usize, outcome: Result<ClipDone, FactorError>| {
         if let Ok(done) = &outcome {
             throughput.clips += 1;
             throughput.frames += done.frames;
@@ -348,7 +348,7 @@ pub fn run_pipeline(
             let send = |m: ToWrite| write_tx.send(m).is_ok();
             let fail = |c: &mut Current, e: FactorError| {
                 c.failed = true;
-                send(ToWrite::Failed { job: c.job, error: e.to_string() });
+                send(ToWrite::Failed { job: c.job, error: e });
             };
             match message {
                 Decoded::Start { fps } => match Window::new(per_sample, fps) {
@@ -358,14 +358,14 @@ pub fn run_pipeline(
                     }
                     Err(e) => {
                         current = None;
-                        send(ToWrite::Failed { job, error: e.to_string() });
+                        send(ToWrite::Failed { job, error: e });
                     }
                 },
                 Decoded::Failed(e) => match current.as_mut().filter(|c| c.job == job) {
                     Some(c) if c.failed => {}
                     Some(c) => fail(c, e),
                     None => {
-                        send(ToWrite::Failed { job, error: e.to_string() });
+                        send(ToWrite::Failed { job, error: e });
                     }
                 },
                 message @ (Decoded::Frame { .. } | Decoded::End) => {

@@ -6,7 +6,7 @@
 use super::{FactorError, Factorizer};
 use crate::pipeline::clip::{list_images, FRAME, FRAME_EXTENSIONS};
 use crate::pipeline::image::Rgb8;
-use crate::pipeline::preprocess::{load_frame, PreparedFrame};
+use crate::pipeline::preprocess::load_frame;
 use crate::pipeline::run_files::RunFile;
 use crate::pipeline::segment::Segmenter;
 use crate::pipeline::{Clip, ClipError};
@@ -15,9 +15,9 @@ use std::time::Instant;
 
 impl Factorizer {
     /// This factorizer with `segmenter` making the masks: the mask-taking entry points
-    /// ([`Self::load_clip`], [`Self::clip_from_images`], [`Self::prepare`]) then refuse masks, and the
-    /// frames-only ones ([`Self::load_frames`], [`Self::clip_from_frames`], [`Self::prepare_frame`])
-    /// take their place.
+    /// ([`Self::load_clip`], [`Self::clip_from_images`], [`Self::prepare`] with a mask) then refuse
+    /// masks, and the frames-only ones ([`Self::load_frames`], [`Self::clip_from_frames`],
+    /// [`Self::prepare`] without) take their place.
     pub fn with_segmenter(mut self, segmenter: Segmenter) -> Factorizer {
         self.segmenter = Some(segmenter);
         self
@@ -36,12 +36,6 @@ impl Factorizer {
         self.segmented.0 += 1;
         self.segmented.1 += started.elapsed();
         Ok(mask)
-    }
-
-    /// [`Self::prepare`] with the segmenter's mask.
-    pub fn prepare_frame(&mut self, rgb: &Rgb8) -> Result<PreparedFrame, FactorError> {
-        let mask = self.segment(rgb)?;
-        self.prepare_pair(rgb, &mask)
     }
 
     /// A clip from frames in memory (any sizes), masked by the segmenter; as [`Self::clip_from_images`].

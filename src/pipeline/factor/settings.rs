@@ -12,10 +12,12 @@ use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use crate::pipeline::factor::ldm::LdmInpainter;
 use crate::pipeline::factor::temporal::TemporalInpainter;
 use crate::pipeline::factor::vidm::{Sampling, VidmInpainter};
-use crate::pipeline::factor::{DotStyle, Factorizer};
+use crate::pipeline::factor::{DotStyle, ErrorKind, Factorizer};
 use crate::pipeline::preprocess::DEFAULT_DILATION;
+use crate::pipeline::run_files::RunFiles;
 use crate::pipeline::segment::{SegmentError, SegmentSize, Segmenter};
 use crate::pipeline::{Engine, EngineOptions, Precision};
+use crate::setting::{FrontEnd, Setting};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -40,8 +42,13 @@ impl InpainterKind {
     pub const NAMES: [(&'static str, InpainterKind); 3] =
         [("vidm", InpainterKind::Vidm), ("temporal", InpainterKind::Temporal), ("ldm", InpainterKind::Ldm)];
 
-    pub fn from_name(name: &str) -> Option<InpainterKind> {
-        Self::NAMES.iter().find(|(n, _)| *n == name).map(|&(_, k)| k)
+    /// The inpainter named `name`, an unknown name an error naming the setting and the names.
+    pub fn parse(name: &str) -> Result<InpainterKind, SettingsError> {
+        parse_name(Setting::Inpainter, name, &Self::NAMES)
+    }
+
+    pub fn name(self) -> &'static str {
+        name_of(self, &Self::NAMES)
     }
 
     /// The diffusion model this inpainter runs; None for the weight-free baseline.
@@ -161,18 +168,59 @@ pub enum SettingsError {
     /// The config or the weights hold another model than the inpainter runs.
     #[error("{origin} holds the {found} model, but the {inpainter} inpainter runs {wanted}{hint}",
         found = found.describe(), wanted = wanted.describe(),
-        hint = match found { ModelKind::Ldm => "; use the ldm inpainter for the single-frame baseline", ModelKind::Vidm => "; use the vidm inpainter" })]
+        hint = match found {
+            ModelKind::Ldm => format!("; use {} for the single-frame baseline", Setting::Inpainter.given("ldm")),
+            ModelKind::Vidm => format!(
+                "; use {} ({} needs an LDM config, cond_stage_key: masked_image)",
+                Setting::Inpainter.given("vidm"),
+                Setting::Inpainter.given("ldm")
+            ),
+        })]
     WrongModel { origin: String, inpainter: &'static str, found: ModelKind, wanted: ModelKind },
     #[error("segmenter: {0}")]
     Segment(#[from] SegmentError),
+    /// A name that is none of the setting's (an inpainter, a precision).
+    #[error("{setting} {given:?}: expected {}", quoted(expected))]
+    UnknownName { setting: Setting, given: String, expected: Vec<&'static str> },
+}
+
+/// `"a"`, `"a" or "b"`, `"a", "b" or "c"`.
+fn quoted(names: &[&str]) -> String {
+    let quoted: Vec<String> = names.iter().map(|n| format!("{n:?}")).collect();
+    match quoted.split_last() {
+        Some((last, rest)) if !rest.is_empty() => format!("{} or {last}", rest.join(", ")),
+        _ => quoted.concat(),
+    }
+}
+
+fn name_of<T: PartialEq>(value: T, names: &[(&'static str, T)]) -> &'static str {
+    names.iter().find(|(_, v)| *v == value).map(|&(n, _)| n).expect("every value has a name")
+}
+
+/// The value named `given` of `setting`, whose names are `names`.
+pub fn parse_name<T: Copy>(setting: Setting, given: &str, names: &[(&'static str, T)]) -> Result<T, SettingsError> {
+    names.iter().find(|(n, _)| *n == given).map(|&(_, v)| v).ok_or_else(|| SettingsError::UnknownName {
+        setting,
+        given: given.to_string(),
+        expected: names.iter().map(|&(n, _)| n).collect(),
+    })
 }
 
 impl SettingsError {
-    /// Whether the settings themselves are wrong (rather than the files, the adapter or the GPU).
-    pub fn is_argument(&self) -> bool {
+    /// Whose fault it is: the settings' (an argument), or the files', the adapter's or the GPU's.
+    pub fn kind(&self) -> ErrorKind {
+        if self.is_argument() {
+            ErrorKind::Argument
+        } else {
+            ErrorKind::Engine
+        }
+    }
+
+    fn is_argument(&self) -> bool {
         matches!(
             self,
             SettingsError::Limit(_)
+                | SettingsError::UnknownName { .. }
                 | SettingsError::WeightsForTemporal
                 | SettingsError::Schedule(_)
                 | SettingsError::LdmNeedsFiles
@@ -181,6 +229,17 @@ impl SettingsError {
                     SegmentError::AgentClassRequired { .. } | SegmentError::AgentClassOutOfRange { .. } | SegmentError::Size(_)
                 )
         )
+    }
+}
+
+impl Precision {
+    /// The precision named `name` ("f32", "f16"), an unknown name an error naming the setting.
+    pub fn parse(name: &str) -> Result<Precision, SettingsError> {
+        parse_name(Setting::Precision, name, &Precision::NAMES)
+    }
+
+    pub fn name(self) -> &'static str {
+        name_of(self, &Precision::NAMES)
     }
 }
 
@@ -196,6 +255,22 @@ impl ModelKind {
 }
 
 impl FactorizerSettings {
+    /// The files the models are read from (weights, config, the segmenter's), as a run's inputs.
+    pub fn model_files(&self) -> RunFiles {
+        let mut files = RunFiles::new();
+        let role = |s: Setting| s.word(FrontEnd::speaking());
+        if let ModelWeights::File(w) = &self.weights {
+            files.input(role(Setting::Weights), w);
+        }
+        if let Some(c) = &self.config {
+            files.input(role(Setting::Config), c);
+        }
+        if let Some(seg) = &self.segmenter {
+            files.input(role(Setting::Segmenter), &seg.weights);
+        }
+        files
+    }
+
     /// The DDIM settings for `model`: the given steps and eta, else the model's own.
     pub fn sampling(&self, model: ModelKind) -> Sampling {
         let (steps, eta) = model.default_sampling();

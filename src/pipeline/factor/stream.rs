@@ -25,6 +25,7 @@
 //!
 //! With a segmenter on the factorizer, [`Stream::push_frame`] takes the frame alone.
 
+use crate::pipeline::factor::inputs::{FrameInputs, Timed};
 use crate::pipeline::factor::{context_gap, video_order, FactorError, Factored, Factorizer};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
@@ -83,6 +84,11 @@ impl<'f> Stream<'f> {
     pub fn push_prepared(&mut self, frame: PreparedFrame) -> Result<Factored, FactorError> {
         self.ring.push_prepared(self.factorizer, frame)
     }
+
+    /// [`StreamRing::push_inputs`]: the next frame as a front end hands it over, with the push's times.
+    pub fn push_inputs(&mut self, inputs: FrameInputs) -> Result<Timed<Factored>, FactorError> {
+        self.ring.push_inputs(self.factorizer, inputs)
+    }
 }
 
 /// A stream's state: the ring buffer of the last frames that are context, and the frame count.
@@ -131,23 +137,27 @@ impl StreamRing {
 
     /// Adds the next frame and its mask (any size, the same for both) and factorizes it on `factorizer`.
     pub fn push(&mut self, factorizer: &mut Factorizer, frame: &Rgb8, mask: &Rgb8) -> Result<Factored, FactorError> {
-        let prepared = factorizer.prepare(frame, mask).map_err(|e| FactorError::StreamFrame { index: self.next, source: Box::new(e) })?;
+        let prepared = factorizer.prepare(frame, Some(mask)).map_err(|e| self.at_frame(e))?;
         self.push_prepared(factorizer, prepared)
     }
 
     /// Adds the next frame alone (any size) and factorizes it on `factorizer`; its mask is the
     /// factorizer's segmenter's (see [`Factorizer::with_segmenter`]).
     pub fn push_frame(&mut self, factorizer: &mut Factorizer, frame: &Rgb8) -> Result<Factored, FactorError> {
-        let prepared = factorizer.prepare_frame(frame).map_err(|e| FactorError::StreamFrame { index: self.next, source: Box::new(e) })?;
+        let prepared = factorizer.prepare(frame, None).map_err(|e| self.at_frame(e))?;
         self.push_prepared(factorizer, prepared)
+    }
+
+    /// `e` named by the frame being pushed.
+    pub(super) fn at_frame(&self, e: FactorError) -> FactorError {
+        FactorError::StreamFrame { index: self.next, source: Box::new(e) }
     }
 
     /// [`Self::push`] for a frame already prepared at the inpainter's size.
     pub fn push_prepared(&mut self, factorizer: &mut Factorizer, frame: PreparedFrame) -> Result<Factored, FactorError> {
         let size = factorizer.inpainter().image_size();
         if (frame.rgb.width, frame.rgb.height) != (size, size) {
-            let source = FactorError::FrameSize { frame: self.next, width: frame.rgb.width, height: frame.rgb.height, size };
-            return Err(FactorError::StreamFrame { index: self.next, source: Box::new(source) });
+            return Err(self.at_frame(FactorError::FrameSize { frame: self.next, width: frame.rgb.width, height: frame.rgb.height, size }));
         }
         let evicted = if self.ring.len() == self.capacity() { self.ring.pop_front() } else { None };
         self.ring.push_back(frame);

@@ -30,13 +30,13 @@ impl VideoRange {
     /// `start` >= 0, `end` after it, `every` >= 1; the error names the flag.
     pub fn check(&self) -> Result<(), VideoError> {
         if !(self.start.is_finite() && self.start >= 0.0) {
-            return Err(VideoError::Range(format!("--start {}: expected seconds, 0 or more", self.start)));
+            return Err(VideoError::Start { start: self.start });
         }
         if let Some(end) = self.end.filter(|&e| !(e.is_finite() && e > self.start)) {
-            return Err(VideoError::Range(format!("--end {end}: expected seconds after --start ({})", self.start)));
+            return Err(VideoError::End { start: self.start, end });
         }
         if self.every == 0 {
-            return Err(VideoError::Range("--every 0: expected 1 or more (1 keeps every frame)".into()));
+            return Err(VideoError::Every);
         }
         Ok(())
     }

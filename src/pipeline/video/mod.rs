@@ -9,6 +9,7 @@ pub mod encode;
 pub use decode::{VideoInfo, VideoRange, VideoReader};
 pub use encode::VideoWriter;
 
+use crate::setting::Setting;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
@@ -36,8 +37,12 @@ pub enum VideoError {
     FrameSize { path: PathBuf, index: usize, width: usize, height: usize, first_width: usize, first_height: usize },
     #[error("{}: writing the video failed: {message}", path.display())]
     Encode { path: PathBuf, message: String },
-    #[error("{0}")]
-    Range(String),
+    #[error("{}: expected seconds, 0 or more", Setting::Start.given(start))]
+    Start { start: f64 },
+    #[error("{}: expected seconds after {}", Setting::End.given(end), Setting::Start.given(start))]
+    End { start: f64, end: f64 },
+    #[error("{}: expected 1 or more (1 keeps every frame)", Setting::Every.given(0))]
+    Every,
     #[error(transparent)]
     Write(#[from] crate::pipeline::output::WriteError),
 }

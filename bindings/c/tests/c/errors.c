@@ -41,7 +41,7 @@ int main(void) {
     uint32_t classes[] = {1, 2};
     opts.agent_classes = classes;
     opts.agent_class_count = 2;
-    expect("agent class out of range", vidm_factorizer_new(&opts, &f), VIDM_ERR_INVALID_ARGUMENT, "--agent-class 2");
+    expect("agent class out of range", vidm_factorizer_new(&opts, &f), VIDM_ERR_INVALID_ARGUMENT, "options.agent_classes = 2");
     opts.agent_classes = NULL;
     expect("agent classes NULL", vidm_factorizer_new(&opts, &f), VIDM_ERR_INVALID_ARGUMENT, "options.agent_classes is NULL");
     opts.agent_class_count = 0;

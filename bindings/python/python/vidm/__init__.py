@@ -5,7 +5,8 @@ The library's own ``Factorizer`` and ``Stream`` (Rust), with NumPy arrays in and
     import numpy as np, vidm
     f = vidm.Factorizer(steps=10)                       # weights=None: the bundled tiny example model
     r = f.factorize(frames, masks)                      # frames uint8 [T,H,W,3], masks uint8/bool [T,H,W]
-    r.env, r.agent, r.alpha, r.mask, r.point, r.timings
+    r.env, r.agent, r.alpha, r.mask, r.point, r.abstraction, r.raw, r.timings
+    f.factorize(bgr_frames, masks, encoding="bgr8")    # OpenCV's order; "rgba8" for [T,H,W,4]
 
 Threads and reuse: a ``Factorizer`` loads its weights, uploads them and records its GPU programs
 once, and every call reuses them. It and its ``Stream`` objects may be shared between threads: calls
@@ -16,6 +17,6 @@ is new and owned by its result. After the first call of a given batch size and s
 allocates only host memory: its input copies, noise and latents, and the result arrays.
 """
 
-from ._vidm import Factored, Factorizer, Stream, VidmError, __version__, adapter_info, bundled_example
+from ._vidm import Factored, Factorizer, Stream, VidmError, __version__, adapter_info, bundled_example, default_settings
 
-__all__ = ["Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example"]
+__all__ = ["Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example", "default_settings"]

@@ -6,19 +6,20 @@ from typing import Literal, Optional, Sequence, TypedDict, Union, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example"]
+__all__ = ["Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example", "default_settings"]
 
 __version__: str
 
 _Path = Union[str, os.PathLike[str]]
 _U8 = npt.NDArray[np.uint8]
 _Mask = Union[npt.NDArray[np.uint8], npt.NDArray[np.bool_]]
+_Encoding = Literal["rgb8", "bgr8", "rgba8", "RGB8", "BGR8", "RGBA8"]
 
 class VidmError(Exception):
     """A failure of the engine: weights or config unreadable, no adapter, a GPU error.
 
     Bad arguments and inputs (dtype, shape, C order, lengths, sizes, target, fps) raise ValueError
-    instead, with the words the CLI uses."""
+    instead; messages name settings as Python spells them (steps=0)."""
 
 class _Timings(TypedDict):
     """Per-stage wall-clock milliseconds of one call (0 for a stage that did not run)."""
@@ -29,12 +30,40 @@ class _Timings(TypedDict):
     sample: float
     decode: float
 
+class _Segmenter(TypedDict):
+    weights: str
+    seg_size: int
+    agent_class: list[int]
+
+class _Settings(TypedDict):
+    """A factorizer's settings by their Python names (steps and eta None for the temporal baseline)."""
+
+    inpainter: str
+    weights: Optional[str]
+    config: Optional[str]
+    adapter: Optional[str]
+    precision: str
+    steps: Optional[int]
+    eta: Optional[float]
+    seed: int
+    batch: int
+    size: int
+    dilation: int
+    dot_radius: int
+    dot_colour: list[int]
+    full_frame: bool
+    fps: float
+    segmenter: Optional[_Segmenter]
+
 @final
 class Factored:
     """One frame's factorization at the model's size (h = w = Factorizer.image_size).
 
     Every array is new and owned by this result (writable; nothing else refers to it)."""
 
+    @property
+    def raw(self) -> _U8:
+        """The frame as the inpainter saw it (centre-cropped and resized, or whole with full_frame), uint8 [h, w, 3] RGB."""
     @property
     def env(self) -> _U8:
         """I_env: the frame with the agent inpainted away, uint8 [h, w, 3]."""
@@ -48,6 +77,9 @@ class Factored:
     def mask(self) -> _U8:
         """M_agent, the dilated mask that was inpainted, uint8 [h, w]: 255 = agent."""
     @property
+    def abstraction(self) -> _U8:
+        """The agent-agnostic abstraction: env with a dot (dot_radius, dot_colour) at the agent's top-most point, uint8 [h, w, 3]."""
+    @property
     def point(self) -> Optional[tuple[int, int]]:
         """The agent's top-most point (x, y): its first mask row, the median column there; None when the mask is empty."""
     @property
@@ -56,6 +88,9 @@ class Factored:
     @property
     def order(self) -> list[int]:
         """The sample's frame indices: the context frames oldest first, then this frame."""
+    @property
+    def encoded_frames(self) -> int:
+        """Frames the VQ encoder ran on in the call that made this result."""
     @property
     def timings(self) -> _Timings:
         """Per-stage milliseconds of the call that made this result (a clip's results share the whole call's)."""
@@ -116,16 +151,24 @@ class Factorizer:
     @property
     def frames_per_sample(self) -> int:
         """Frames per sample: the context frames plus the target (4 for VIDM)."""
-    def factorize(self, frames: _U8, masks: Optional[_Mask] = None, target: int = -1, *, fps: float = 30.0) -> Factored:
+    @property
+    def settings(self) -> _Settings:
+        """The library's settings it was built from, steps and eta resolved (see default_settings)."""
+    def factorize(
+        self, frames: _U8, masks: Optional[_Mask] = None, target: int = -1, *, fps: float = 30.0, encoding: _Encoding = "rgb8"
+    ) -> Factored:
         """Factorizes frame `target` (negative counts from the end) of a clip.
 
-        frames: uint8 [T, H, W, 3] RGB, C-contiguous, any size; masks: uint8 [T, H, W] (> 10 = agent,
+        frames: uint8 [T, H, W, 3] RGB (BGR with encoding="bgr8"; [T, H, W, 4] RGBA with
+        encoding="rgba8"), C-contiguous, any size; masks: uint8 [T, H, W] (> 10 = agent,
         as mask PNGs) or bool (True = agent) of the frames' size, or None to segment the frames
         (needs `segmenter`). Both are copied once; the GIL is released while it computes. The
         context frames are chosen as `vidm factor` chooses them: a clip of exactly
         frames_per_sample frames is one sample, a longer one a video at `fps`.
         """
-    def factorize_clip(self, frames: _U8, masks: Optional[_Mask] = None, *, fps: float = 30.0) -> list[Factored]:
+    def factorize_clip(
+        self, frames: _U8, masks: Optional[_Mask] = None, *, fps: float = 30.0, encoding: _Encoding = "rgb8"
+    ) -> list[Factored]:
         """Factorizes every frame of a clip, as `vidm factor` does (batched; each frame encoded once).
 
         Arguments as `factorize`; the results are in frame order and share the call's timings."""
@@ -141,8 +184,8 @@ class Stream:
     """
 
     def __new__(cls, factorizer: Factorizer, fps: float = 30.0) -> Stream: ...
-    def push(self, frame: _U8, mask: Optional[_Mask] = None) -> Factored:
-        """Adds the next frame (uint8 [H, W, 3] RGB) and its mask (uint8 or bool [H, W], or None to
+    def push(self, frame: _U8, mask: Optional[_Mask] = None, *, encoding: _Encoding = "rgb8") -> Factored:
+        """Adds the next frame (uint8 [H, W, 3] RGB, or as `encoding` says) and its mask (uint8 or bool [H, W], or None to
         segment it) and factorizes it. Copied once; the GIL is released while it computes; the
         result's timings are this push's."""
     @property
@@ -190,3 +233,7 @@ class _BundledExample(TypedDict):
 def bundled_example() -> _BundledExample:
     """The bundled tiny example's files (unpacked into the cache folder on first use): its weights,
     config, and the frames and masks folders of its 4-frame clip."""
+
+def default_settings() -> _Settings:
+    """The library's default settings, which `vidm factor`, the C ABI's vidm_options_default() and
+    Factorizer() all start from (steps and eta as VIDM's own: 200 at eta 1)."""
