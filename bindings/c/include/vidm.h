@@ -3,6 +3,13 @@
  *
  * Build: cargo build --release -p vidm-c   ->  target/release/libvidm_c.so
  * Link:  cc app.c -Ibindings/c/include -Ltarget/release -lvidm_c -Wl,-rpath,$PWD/target/release
+ * Or install: tools/install-c.sh PREFIX, then `pkg-config --cflags --libs vidm`, or CMake's
+ *        find_package(vidm) and target_link_libraries(app PRIVATE vidm::vidm).
+ *
+ * Compatibility. The installed library's SONAME is libvidm_c.so.VIDM_ABI_MAJOR; a program built
+ * against this header runs with any library of the same VIDM_ABI_MAJOR and a VIDM_ABI_MINOR at
+ * least this header's (vidm_abi_version() says which is loaded). What bumps each is stated at
+ * VIDM_ABI_MAJOR below.
  *
  * Conventions. Handles are opaque, made by vidm_*_new(..., &out) and released by vidm_*_free
  * (NULL is a no-op). Every call returns a vidm_status (VIDM_OK = 0); after any other status,
@@ -36,6 +43,22 @@
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
+
+/**
+ * The ABI's major version: the N of the installed library's SONAME `libvidm_c.so.N`. It is bumped
+ * (and the SONAME with it) by any change that can break a program built against an older header:
+ * a function removed or renamed, a signature or a struct's layout changed (a field added to
+ * `vidm_options`, `vidm_image` or `vidm_timings` included: they are passed by value or filled by
+ * the library), an enum value renumbered, or a documented behaviour changed.
+ */
+#define VIDM_ABI_MAJOR 1
+
+/**
+ * The ABI's minor version: bumped by additions only (a new function, a new `vidm_encoding` value
+ * at the end), which a program built against an older header does not use. A new status that
+ * existing calls may return is a major change.
+ */
+#define VIDM_ABI_MINOR 0
 
 /**
  * What a call returned. `VIDM_OK` is 0; on anything else `vidm_last_error()` says why.
@@ -442,6 +465,13 @@ vidm_status vidm_stream_push(vidm_stream *s,
  * `s` is NULL or a live `vidm_stream`, not used again.
  */
 vidm_status vidm_stream_free(vidm_stream *s);
+
+/**
+ * The ABI of the library loaded at run time: `VIDM_ABI_MAJOR << 16 | VIDM_ABI_MINOR`. A program
+ * built against this header runs with it when `vidm_abi_version() >> 16 == VIDM_ABI_MAJOR` and
+ * `(vidm_abi_version() & 0xffff) >= VIDM_ABI_MINOR`.
+ */
+uint32_t vidm_abi_version(void);
 
 /**
  * The library's defaults (those of `vidm factor`, with the bundled model when `weights` is NULL).

@@ -657,6 +657,25 @@ pub unsafe extern "C" fn vidm_stream_free(s: *mut VidmStream) -> VidmStatus {
     })
 }
 
+/// The ABI's major version: the N of the installed library's SONAME `libvidm_c.so.N`. It is bumped
+/// (and the SONAME with it) by any change that can break a program built against an older header:
+/// a function removed or renamed, a signature or a struct's layout changed (a field added to
+/// `vidm_options`, `vidm_image` or `vidm_timings` included: they are passed by value or filled by
+/// the library), an enum value renumbered, or a documented behaviour changed.
+pub const VIDM_ABI_MAJOR: u32 = 1;
+/// The ABI's minor version: bumped by additions only (a new function, a new `vidm_encoding` value
+/// at the end), which a program built against an older header does not use. A new status that
+/// existing calls may return is a major change.
+pub const VIDM_ABI_MINOR: u32 = 0;
+
+/// The ABI of the library loaded at run time: `VIDM_ABI_MAJOR << 16 | VIDM_ABI_MINOR`. A program
+/// built against this header runs with it when `vidm_abi_version() >> 16 == VIDM_ABI_MAJOR` and
+/// `(vidm_abi_version() & 0xffff) >= VIDM_ABI_MINOR`.
+#[no_mangle]
+pub extern "C" fn vidm_abi_version() -> u32 {
+    (VIDM_ABI_MAJOR << 16) | VIDM_ABI_MINOR
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

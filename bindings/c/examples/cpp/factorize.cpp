@@ -1,9 +1,11 @@
-// C++ over the C ABI: RAII owners of vidm's handles, errors as exceptions. Factorizes a synthetic
-// clip with the bundled tiny model (a square agent moving across a gradient), then streams it.
+// C++ over the C ABI: RAII owners of vidm's handles, errors as exceptions. Checks that the library
+// loaded has this header's ABI, factorizes a synthetic clip with the bundled tiny model (a square
+// agent moving across a gradient), then streams it.
 //
 //   cargo build --release -p vidm-c
 //   c++ -std=c++17 bindings/c/examples/cpp/factorize.cpp -Ibindings/c/include -Ltarget/release
 //       -lvidm_c -Wl,-rpath,$PWD/target/release -o factorize && ./factorize     (one command line)
+// or against the installed library (tools/install-c.sh PREFIX) with CMakeLists.txt beside it.
 #include "vidm.h"
 
 #include <cstdio>
@@ -27,6 +29,15 @@ using Factorizer = std::unique_ptr<vidm_factorizer, Deleter<vidm_factorizer, vid
 using Result = std::unique_ptr<vidm_result, Deleter<vidm_result, vidm_result_free>>;
 using Results = std::unique_ptr<vidm_results, Deleter<vidm_results, vidm_results_free>>;
 using Stream = std::unique_ptr<vidm_stream, Deleter<vidm_stream, vidm_stream_free>>;
+
+// The library loaded at run time can run a program built against this header.
+inline void check_abi() {
+    const uint32_t abi = vidm_abi_version();
+    if (abi >> 16 != VIDM_ABI_MAJOR || (abi & 0xffff) < VIDM_ABI_MINOR)
+        throw std::runtime_error("vidm: the library's ABI is " + std::to_string(abi >> 16) + "." +
+                                 std::to_string(abi & 0xffff) + ", this program needs " +
+                                 std::to_string(VIDM_ABI_MAJOR) + "." + std::to_string(VIDM_ABI_MINOR) + " or a later minor");
+}
 
 inline Factorizer make_factorizer(const vidm_options &options) {
     vidm_factorizer *f = nullptr;
@@ -62,11 +73,12 @@ int main() try {
         mask_images.push_back({masks[i].data(), w, h, w, VIDM_MONO8});
     }
 
+    vidm::check_abi();
     vidm_options options = vidm_options_default();  // weights NULL: the bundled tiny model
     options.steps = 5;
     options.seed = 1;
     vidm::Factorizer factorizer = vidm::make_factorizer(options);
-    std::printf("vidm %s\n", vidm_version());
+    std::printf("vidm %s, ABI %u.%u\n", vidm_version(), vidm_abi_version() >> 16, vidm_abi_version() & 0xffff);
 
     vidm_results *raw = nullptr;
     vidm::check(vidm_factorize_clip(factorizer.get(), frame_images.data(), mask_images.data(), count, &raw));
