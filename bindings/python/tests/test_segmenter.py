@@ -17,7 +17,8 @@ def test_segmented_clip_matches_the_cli(vidm_bin, example, clip, tmp_path):
     assert results[0].timings["segment"] > 0
     segmenter = ["--segmenter", SEGMENTER, "--seg-size", str(SEG_SIZE)]
     cli = run_factor(vidm_bin, example, tmp_path / "out", "--frames", example["frames"], *segmenter)
-    for r, c in zip(results, cli, strict=True):
+    assert len(results) == len(cli), f"{len(results)} results vs the CLI's {len(cli)} frames"
+    for r, c in zip(results, cli):  # zip(strict=True) is Python >= 3.10; the package supports 3.9
         assert_same(r, c, f"segmented frame {r.frame}")
     stream = vidm.Stream(f, fps=30.0)
     assert stream.push(frames[0]).timings["segment"] > 0
