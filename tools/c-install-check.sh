@@ -33,8 +33,8 @@ done
 
 mkdir "$WORK/run" && cd "$WORK/run"
 # CMake's imported target gives the executable a RUNPATH to the prefix; pkg-config gives no run
-# path, so the quickstart finds the library as an installed one is found: LD_LIBRARY_PATH here,
-# ldconfig's folders under /usr/local.
+# path, so the quickstart finds the library through LD_LIBRARY_PATH (in a system prefix such as
+# /usr/local, through ldconfig's cache instead).
 env -i HOME="$WORK" PATH=/usr/bin:/bin WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" "$WORK/cpp/factorize" > cpp.out \
   || { cat cpp.out; fail "the C++ example failed"; }
 [ "$(grep -c '^frame ' cpp.out)" = 4 ] && [ "$(grep -c '^push ' cpp.out)" = 4 ] && grep -q '^vidm .*, ABI ' cpp.out \

@@ -23,8 +23,9 @@ python3 -m venv "$WORK/audit"
 tag=$(basename "$WHEEL" .whl | cut -d- -f5)
 grep -q "consistent with the following platform tag: \"$tag\"" <(tr -s ' \n' ' ' < "$WORK/auditwheel.txt") \
   || fail "auditwheel does not confirm the wheel's tag $tag"
+unzip -Z1 "$WHEEL" > "$WORK/files"
 for f in vidm/__init__.pyi vidm/py.typed vidm/_vidm.abi3.so; do
-  unzip -l "$WHEEL" | grep -q " $f\$" || fail "the wheel has no $f"
+  grep -qx "$f" "$WORK/files" || fail "the wheel has no $f"
 done
 log "$(basename "$WHEEL"): $(du -h "$WHEEL" | cut -f1), abi3audit and auditwheel ok, stubs and py.typed inside"
 

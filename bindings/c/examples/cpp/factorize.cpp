@@ -33,7 +33,8 @@ using Stream = std::unique_ptr<vidm_stream, Deleter<vidm_stream, vidm_stream_fre
 // The library loaded at run time can run a program built against this header.
 inline void check_abi() {
     const uint32_t abi = vidm_abi_version();
-    if (abi >> 16 != VIDM_ABI_MAJOR || (abi & 0xffff) < VIDM_ABI_MINOR)
+    // Same major, and (so compared as one number) a minor at least the header's.
+    if (abi >> 16 != VIDM_ABI_MAJOR || abi < (uint32_t(VIDM_ABI_MAJOR) << 16 | VIDM_ABI_MINOR))
         throw std::runtime_error("vidm: the library's ABI is " + std::to_string(abi >> 16) + "." +
                                  std::to_string(abi & 0xffff) + ", this program needs " +
                                  std::to_string(VIDM_ABI_MAJOR) + "." + std::to_string(VIDM_ABI_MINOR) + " or a later minor");
