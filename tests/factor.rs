@@ -6,6 +6,7 @@ use common::{fixture, tiny_config};
 use std::sync::{Mutex, MutexGuard, OnceLock};
 use vidm::gpu::AdapterRequest;
 use vidm::ops::temporal::temporal_fill_ref;
+use vidm::pipeline::cancel::Cancel;
 use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
 use vidm::pipeline::eval::{evaluate_frame, psnr, ssim};
 use vidm::pipeline::factor::inpainter::{InpaintError, Inpainter};
@@ -95,6 +96,36 @@ fn vidm_stream_matches_the_whole_clip_call() {
         assert!(max_diff(&got.env, &want.env) <= 2, "frame {t}");
     }
     assert_eq!(whole[4].order, [0, 0, 2, 4]);
+}
+
+#[test]
+fn a_stream_push_encodes_its_own_frame_and_a_failed_push_keeps_no_latent() {
+    // Batches of one, so the clip call's rows and the stream's pushes are the same runs, bit for bit.
+    let engine = Engine::from_file(&fixture("model.safetensors"), Some(tiny_config()), &EngineOptions::default()).unwrap();
+    let sampling = Sampling { steps: 2, batch: 1, ..Sampling::default() };
+    let mut f = Factorizer::new(Box::new(VidmInpainter::new(engine, sampling)));
+    let (synth, clip) = synth_clip(&f, 64, 7);
+    let whole = f.factorize_clip(&clip, 2.8, &mut |_, _| {}).unwrap();
+    assert_eq!(f.take_report().unwrap().encoded_frames, 7, "a clip call encodes each frame once");
+    let other = SynthClip::generate(&SynthOptions { size: 64, frames: 4, seed: 8 });
+    let mut stream = Stream::new(&mut f, 2.8).unwrap();
+    for (t, want) in whole.iter().enumerate() {
+        if t == 3 {
+            // Another frame pushed as frame 3 is encoded, then the run is cancelled: the stream and
+            // its kept latents stay as they were, so the real frame 3 is encoded afresh below.
+            stream.factorizer().cancel = Some(Cancel::when(|| true));
+            let e = stream.push(&other.raw[3], &other.masks[3]).err().expect("cancelled").to_string();
+            assert!(e.contains("cancelled by the caller (1 of 1 frame encodings done)"), "{e}");
+            stream.factorizer().cancel = None;
+            assert_eq!(stream.frames_seen(), 3);
+        }
+        let got = stream.push(&synth.raw[t], &synth.masks[t]).unwrap();
+        let report = stream.factorizer().take_report().unwrap();
+        let distinct = std::collections::BTreeSet::from_iter(&got.order).len();
+        assert_eq!((report.encoded_frames, report.kept_latents), (1, distinct - 1), "push {t}, order {:?}", got.order);
+        assert_eq!((&got.order, &got.env), (&want.order, &want.env), "frame {t}: the stream's result is the clip call's");
+    }
+    assert_eq!(whole[6].order, [0, 2, 4, 6]);
 }
 
 /// Records what it is asked to inpaint; fills with grey.

@@ -181,10 +181,11 @@ pub fn measure_factor(planned: Planned, case: &FactorCase, opts: &BenchOptions, 
     if let Some(report) = stream.factorizer().take_report() {
         let frames = samples.wall.len() as f64;
         log(&format!(
-            "{}: per frame segment {:.0} ms, encode {:.0} ms, sample {:.0} ms, decode {:.0} ms ({} of {} frames inpainted)",
+            "{}: per frame segment {:.0} ms, encode {:.0} ms ({:.1} encodes per push), sample {:.0} ms, decode {:.0} ms ({} of {} frames inpainted)",
             planned.name,
             ms(report.times.segment) / frames,
             ms(report.times.encode) / frames,
+            report.encoded_frames as f64 / frames,
             ms(report.times.sample) / frames,
             ms(report.times.decode) / frames,
             report.rows(),

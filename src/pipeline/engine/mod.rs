@@ -3,10 +3,12 @@
 //! [`InpaintRequest`] (`request.rs`) run through the device by [`Engine::run`] (`run.rs`).
 
 mod error;
+mod latents;
 mod request;
 mod run;
 
 pub use error::EngineError;
+pub use latents::FrameKeys;
 pub use request::{frame_order, InpaintRequest, Inpainted, Intermediates, Noise, RunReport, StageTimes, Transfers};
 
 use super::preprocess::PreparedFrame;
@@ -16,6 +18,7 @@ use crate::model::parts::{UNET_EMA, UNET_RAW};
 use crate::model::weights::{open_weights, DeviceWeights, Param, RandomWeights, TensorSource};
 use crate::model::{ModelConfig, ModelParts};
 use crate::sampler::{linear_alphas_cumprod, DdimSampler, DdimSchedule};
+use latents::LatentRing;
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
@@ -72,6 +75,8 @@ pub struct Engine {
     encoder: Recorded,
     decoder: Recorded,
     samplers: HashMap<(usize, usize), DdimSampler>,
+    /// Latents of the frames of the last keyed request's sequence ([`InpaintRequest::keys`]).
+    latents: LatentRing,
     tap_every_op: bool,
     pub precision: Precision,
 }
@@ -150,6 +155,7 @@ impl Engine {
             encoder,
             decoder,
             samplers: HashMap::new(),
+            latents: LatentRing::default(),
             tap_every_op: opts.tap_every_op,
             precision: opts.precision,
         })

@@ -2,6 +2,7 @@
 //! row, one [`RunReport`] per call). Every route (the CLI's `inpaint`, the factorizer behind
 //! `factor`, `batch`, `demo` and streams, the library) builds one of these.
 
+use super::FrameKeys;
 use crate::pipeline::cancel::Cancel;
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
@@ -41,6 +42,9 @@ pub struct InpaintRequest<'a> {
     pub keep_intermediates: bool,
     /// Polled after each DDIM step; when requested the run stops with `EngineError::Cancelled`.
     pub cancel: Option<Cancel>,
+    /// The frames as frames of a sequence that later requests take again (a stream's ring): the
+    /// engine keeps their latents while the sequence holds them, and encodes only new frames.
+    pub keys: Option<FrameKeys>,
 }
 
 impl<'a> InpaintRequest<'a> {
@@ -55,6 +59,7 @@ impl<'a> InpaintRequest<'a> {
             max_batch: None,
             keep_intermediates: false,
             cancel: None,
+            keys: None,
         }
     }
 
@@ -107,7 +112,7 @@ pub struct Transfers {
 pub struct StageTimes {
     /// The segmenter's masks of frames given without one (the factorizer's, not the engine's).
     pub segment: Duration,
-    /// VQ encoder, every frame the orders use, once.
+    /// VQ encoder: every frame the orders use, once (none whose latent was kept, see [`RunReport::kept_latents`]).
     pub encode: Duration,
     /// The DDIM loops (cond assembly and noise upload included).
     pub sample: Duration,
@@ -128,6 +133,9 @@ pub struct RunReport {
     pub plan_bytes: u64,
     /// Frames run through the VQ encoder.
     pub encoded_frames: usize,
+    /// Frames whose latent an earlier call of their sequence kept ([`InpaintRequest::keys`]), not
+    /// encoded again.
+    pub kept_latents: usize,
     /// Frames the factorizer's segmenter masked.
     pub segmented_frames: usize,
     pub transfers: Transfers,
@@ -149,6 +157,7 @@ impl RunReport {
         self.dispatches_per_step = self.dispatches_per_step.max(other.dispatches_per_step);
         self.plan_bytes = self.plan_bytes.max(other.plan_bytes);
         self.encoded_frames += other.encoded_frames;
+        self.kept_latents += other.kept_latents;
         self.segmented_frames += other.segmented_frames;
         let (t, o) = (&mut self.transfers, &other.transfers);
         t.uploads += o.uploads;
@@ -196,9 +205,13 @@ impl std::fmt::Display for RunReport {
             t.readback_bytes as f64 / 1e6,
             t.step_writes
         )?;
+        let kept = match self.kept_latents {
+            0 => String::new(),
+            n => format!(", {n} latents kept from earlier calls"),
+        };
         writeln!(
             f,
-            "times: encode {:.2} s ({} frames), sample {:.2} s, decode {:.2} s",
+            "times: encode {:.2} s ({} frames{kept}), sample {:.2} s, decode {:.2} s",
             s(self.times.encode),
             self.encoded_frames,
             s(self.times.sample),

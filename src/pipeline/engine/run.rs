@@ -1,5 +1,5 @@
 //! One request through the device. Each frame the orders use is uploaded and encoded once into a
-//! device store; each batch's cond is assembled from the store and the downsampled masks by buffer
+//! device store (or copied there from the latent an earlier call of its sequence kept, `latents.rs`); each batch's cond is assembled from the store and the downsampled masks by buffer
 //! copies, sampled, decoded row by row into one output buffer, and that buffer comes back in one
 //! readback: the chain encoder -> cond -> sampler -> decoder never passes through the host.
 
@@ -169,7 +169,7 @@ impl Engine {
             return Ok((Vec::new(), report));
         }
         let started = Instant::now();
-        let store = self.encode_frames(req, &mut report)?;
+        let (store, fresh) = self.encode_frames(req, &mut report)?;
         report.times.encode = started.elapsed();
         let mut out = Vec::with_capacity(rows);
         let mut first = 0;
@@ -207,11 +207,16 @@ impl Engine {
             report.times.decode += started.elapsed();
             first += batch;
         }
+        if let Some(keys) = req.keys {
+            self.latents.keep(keys, self.frame, fresh);
+        }
         Ok((out, report))
     }
 
-    /// Uploads and encodes every frame some order uses, once, into a device store.
-    fn encode_frames(&self, req: &InpaintRequest, report: &mut RunReport) -> Result<FrameStore, EngineError> {
+    /// Uploads and encodes every frame some order uses, once, into a device store; a keyed
+    /// request's frames whose latent was kept are copied there instead. Also returns, for a keyed
+    /// request, a copy of each fresh latent by frame, for [`super::latents::LatentRing::keep`] once the run succeeds.
+    fn encode_frames(&self, req: &InpaintRequest, report: &mut RunReport) -> Result<(FrameStore, Vec<(usize, Tensor)>), EngineError> {
         let mut used = vec![false; req.frames.len()];
         req.orders.iter().flatten().for_each(|&f| used[f] = true);
         let mut slot = vec![None; req.frames.len()];
@@ -227,22 +232,40 @@ impl Engine {
         count_upload(&mut report.transfers, masks.len());
         let masks = Tensor::from_f32(&self.gpu, &masks, &[next, h, w], "frame masks")?;
         let enc = self.encoder.tap("encoded").expect("recorded");
-        for (f, s) in slot.iter().enumerate().filter_map(|(f, s)| s.map(|s| (f, s))) {
+        let latent = e * h * w;
+        let kept = |f: usize| req.keys.and_then(|keys| self.latents.get(keys, self.frame, f));
+        let slots: Vec<(usize, usize)> = slot.iter().enumerate().filter_map(|(f, s)| s.map(|s| (f, s))).collect();
+        let to_encode = slots.iter().filter(|(f, _)| kept(*f).is_none()).count();
+        let mut fresh = Vec::new();
+        for (f, s) in slots {
+            if let Some(kept) = kept(f) {
+                submit(self, |encoder| kept.copy_to(encoder, 0, &encoded, s * latent, latent));
+                report.kept_latents += 1;
+                continue;
+            }
             let hand = self.encoder_input(&req.frames[f]);
             count_upload(&mut report.transfers, hand.len());
             self.encoder.input.write_f32(&self.gpu, &hand);
+            let keep = match req.keys {
+                Some(_) => Some(Tensor::zeros(&self.gpu, &[e, h, w], "kept latent")?),
+                None => None,
+            };
             submit(self, |encoder| {
                 pass(encoder, &self.encoder.program);
-                enc.copy_to(encoder, 0, &encoded, s * e * h * w, e * h * w);
+                enc.copy_to(encoder, 0, &encoded, s * latent, latent);
+                if let Some(k) = &keep {
+                    enc.copy_to(encoder, 0, k, 0, latent);
+                }
             });
+            fresh.extend(keep.map(|k| (f, k)));
+            report.encoded_frames += 1;
             // Bounds the queued uploads to one frame.
             self.gpu.wait()?;
             if req.cancel.as_ref().is_some_and(Cancel::requested) {
-                return Err(EngineError::Cancelled { done: s + 1, total: next, unit: "frame encodings" });
+                return Err(EngineError::Cancelled { done: report.encoded_frames, total: to_encode, unit: "frame encodings" });
             }
         }
-        report.encoded_frames = next;
-        Ok(FrameStore { slot, encoded, masks })
+        Ok((FrameStore { slot, encoded, masks }, fresh))
     }
 
     /// cond (B, T, embed + 1, h, w) of a batch: per row and slot, the frame's encoded latent then

@@ -3,7 +3,7 @@
 
 use crate::gpu::GpuError;
 use crate::pipeline::cancel::Cancel;
-use crate::pipeline::engine::{EngineError, RunReport};
+use crate::pipeline::engine::{EngineError, FrameKeys, RunReport};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
 
@@ -38,6 +38,20 @@ pub trait Inpainter: Send {
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError>;
+    /// [`Self::inpaint`] of frames that later calls take again, named by `keys` (a stream's ring, a
+    /// clip's window): an inpainter that encodes frames keeps their latents between calls, so each
+    /// frame is encoded once. The results are [`Self::inpaint`]'s, bit for bit.
+    fn inpaint_keyed(
+        &mut self,
+        frames: &[PreparedFrame],
+        keys: FrameKeys,
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&Cancel>,
+    ) -> Result<Vec<Rgb8>, InpaintError> {
+        let _ = keys;
+        self.inpaint(frames, orders, progress, cancel)
+    }
     /// How the calls since the last `take_report` ran, for inpainters that run the engine.
     fn take_report(&mut self) -> Option<RunReport> {
         None

@@ -4,7 +4,7 @@
 
 use crate::model::config::ModelKind;
 use crate::pipeline::cancel::Cancel;
-use crate::pipeline::engine::{EngineError, RunReport};
+use crate::pipeline::engine::{EngineError, FrameKeys, RunReport};
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use crate::pipeline::factor::vidm::{sample_rows, Sampling};
 use crate::pipeline::image::Rgb8;
@@ -71,7 +71,18 @@ impl Inpainter for LdmInpainter {
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, orders, progress, cancel)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, None, orders, progress, cancel)
+    }
+
+    fn inpaint_keyed(
+        &mut self,
+        frames: &[PreparedFrame],
+        keys: FrameKeys,
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&Cancel>,
+    ) -> Result<Vec<Rgb8>, InpaintError> {
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, Some(keys), orders, progress, cancel)
     }
 
     fn take_report(&mut self) -> Option<RunReport> {

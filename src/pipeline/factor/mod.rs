@@ -92,6 +92,7 @@ use super::clip::{list_images, FRAME_EXTENSIONS};
 use super::image::Rgb8;
 use super::preprocess::{prepare_frame, FullFrame, PreparedFrame, DEFAULT_DILATION};
 use super::segment::Segmenter;
+use super::engine::FrameKeys;
 use super::{Clip, RunReport};
 use inpainter::Inpainter;
 use std::path::Path;
@@ -287,6 +288,18 @@ impl Factorizer {
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Vec<Factored>, FactorError> {
+        self.factorize_keyed(frames, None, orders, progress)
+    }
+
+    /// [`Self::factorize_orders`] of frames that later calls take again, named by `keys` (see
+    /// [`Inpainter::inpaint_keyed`]): a stream's ring, a clip's window.
+    pub(crate) fn factorize_keyed(
+        &mut self,
+        frames: &[PreparedFrame],
+        keys: Option<FrameKeys>,
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Vec<Factored>, FactorError> {
         let size = self.inpainter.image_size();
         if let Some(f) = frames.iter().position(|f| f.size() != size || f.rgb.height != size) {
             return Err(FactorError::FrameSize { frame: f, width: frames[f].rgb.width, height: frames[f].rgb.height, size });
@@ -294,7 +307,12 @@ impl Factorizer {
         self.check_orders(frames.len(), orders)?;
         let masks: Vec<Mask> = orders.iter().map(|o| Mask::from_image(&frames[*o.last().expect("checked length")].mask)).collect();
         let to_inpaint: Vec<Vec<usize>> = orders.iter().zip(&masks).filter(|(_, m)| m.count() > 0).map(|(o, _)| o.clone()).collect();
-        let mut inpainted = self.inpainter.inpaint(frames, &to_inpaint, progress, self.cancel.as_ref())?.into_iter();
+        let cancel = self.cancel.as_ref();
+        let inpainted = match keys {
+            Some(keys) => self.inpainter.inpaint_keyed(frames, keys, &to_inpaint, progress, cancel)?,
+            None => self.inpainter.inpaint(frames, &to_inpaint, progress, cancel)?,
+        };
+        let mut inpainted = inpainted.into_iter();
         let mut out = Vec::with_capacity(orders.len());
         for (order, mask) in orders.iter().zip(masks) {
             let raw = frames[*order.last().expect("checked length")].rgb.clone();

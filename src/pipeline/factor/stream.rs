@@ -25,6 +25,7 @@
 //!
 //! With a segmenter on the factorizer, [`Stream::push_frame`] takes the frame alone.
 
+use crate::pipeline::engine::FrameKeys;
 use crate::pipeline::factor::{context_gap, video_order, FactorError, Factored, Factorizer};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
@@ -86,13 +87,17 @@ impl<'f> Stream<'f> {
 }
 
 /// A stream's state: the ring buffer of the last frames that are context, and the frame count.
-/// Each push takes the factorizer the ring was made for (its frames per sample and size).
+/// Each push takes the factorizer the ring was made for (its frames per sample and size). The
+/// ring's frames are a keyed sequence ([`FrameKeys`]): the inpainter keeps their latents while the
+/// ring holds them, so a push encodes its own frame only.
 pub struct StreamRing {
     gap: usize,
     per_sample: usize,
     ring: VecDeque<PreparedFrame>,
     /// Index of the next frame pushed.
     next: usize,
+    /// The ring's [`FrameKeys::sequence`]: frame indices are the stream's.
+    sequence: u64,
 }
 
 impl StreamRing {
@@ -106,7 +111,7 @@ impl StreamRing {
         }
         let (gap, per_sample) = (context_gap(fps), factorizer.frames_per_sample());
         let capacity = (per_sample - 1) * gap + 1;
-        Ok(StreamRing { gap, per_sample, ring: VecDeque::with_capacity(capacity), next: 0 })
+        Ok(StreamRing { gap, per_sample, ring: VecDeque::with_capacity(capacity), next: 0, sequence: FrameKeys::new_sequence() })
     }
 
     /// Frames between context frames.
@@ -155,15 +160,17 @@ impl StreamRing {
         let order = video_order(target, self.gap, self.per_sample);
         let oldest = target + 1 - self.ring.len();
         let local: Vec<usize> = order.iter().map(|&f| f - oldest).collect();
+        let keys = FrameKeys { sequence: self.sequence, first: oldest };
         // A factorizer of another frames-per-sample than the ring's is refused there (FactorError::Order).
-        match factorizer.factorize_orders(self.ring.make_contiguous(), &[local], &mut |_, _| {}) {
+        match factorizer.factorize_keyed(self.ring.make_contiguous(), Some(keys), &[local], &mut |_, _| {}) {
             Ok(mut results) => {
                 self.next += 1;
                 let mut factored = results.remove(0);
                 factored.order = order;
                 Ok(factored)
             }
-            // A failed (or cancelled) push leaves the stream as it was: the frame was not seen.
+            // A failed (or cancelled) push leaves the stream as it was: the frame was not seen (and
+            // the inpainter kept no latent of it).
             Err(e) => {
                 self.ring.pop_back();
                 if let Some(oldest) = evicted {

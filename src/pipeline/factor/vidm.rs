@@ -1,7 +1,7 @@
 //! VIDM as an [`Inpainter`]: the engine with its DDIM settings.
 
 use crate::pipeline::cancel::Cancel;
-use crate::pipeline::engine::{InpaintRequest, Noise, RunReport};
+use crate::pipeline::engine::{FrameKeys, InpaintRequest, Noise, RunReport};
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
@@ -19,12 +19,13 @@ pub struct Sampling {
 
 /// One engine request for all `orders` with `sampling`; each row's noise is the seed's one-row
 /// draw, so a frame's result does not depend on its batch. The run's report is added to `report`;
-/// `cancel` is polled between steps.
+/// `cancel` is polled between steps; `keys` name the frames for the engine's kept latents.
 pub(super) fn sample_rows(
     engine: &mut Engine,
     sampling: &Sampling,
     report: &mut Option<RunReport>,
     frames: &[PreparedFrame],
+    keys: Option<FrameKeys>,
     orders: &[Vec<usize>],
     progress: &mut dyn FnMut(usize, usize),
     cancel: Option<&Cancel>,
@@ -36,6 +37,7 @@ pub(super) fn sample_rows(
         noise: Noise::SharedSeed(seed),
         max_batch: Some(batch.max(1)),
         cancel: cancel.cloned(),
+        keys,
         ..InpaintRequest::new(frames, orders.to_vec())
     };
     let (rows, run) = engine.run(&request, progress)?;
@@ -97,7 +99,18 @@ impl Inpainter for VidmInpainter {
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, orders, progress, cancel)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, None, orders, progress, cancel)
+    }
+
+    fn inpaint_keyed(
+        &mut self,
+        frames: &[PreparedFrame],
+        keys: FrameKeys,
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&Cancel>,
+    ) -> Result<Vec<Rgb8>, InpaintError> {
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, Some(keys), orders, progress, cancel)
     }
 
     fn take_report(&mut self) -> Option<RunReport> {

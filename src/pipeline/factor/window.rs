@@ -3,10 +3,10 @@
 //! (`reach = (frames_per_sample - 1) * gap`), however long the clip. The targets and their context
 //! are those [`Factorizer::factorize_clip`] chooses ([`clip_order`]), so the results are the same.
 //!
-//! An inpainter call encodes each frame it uses once (VIDM's VQ encoder), so a call's context frames
-//! are encoded again by the next call that uses them: with at least `reach` targets per call, a
-//! frame is encoded at most twice.
+//! The window's frames are a keyed sequence ([`FrameKeys`]): the inpainter keeps the latents of the
+//! frames the window holds between calls, so each frame is encoded once (VIDM's VQ encoder).
 
+use crate::pipeline::engine::FrameKeys;
 use crate::pipeline::factor::{clip_order, context_gap, FactorError, Factored, Factorizer};
 use crate::pipeline::preprocess::PreparedFrame;
 use std::collections::VecDeque;
@@ -29,6 +29,8 @@ pub struct Window {
     seen: usize,
     /// The first frame not yet factorized.
     next_target: usize,
+    /// The window's [`FrameKeys::sequence`]: frame indices are the clip's.
+    sequence: u64,
 }
 
 impl Window {
@@ -38,7 +40,8 @@ impl Window {
         }
         let reach = (per_sample - 1) * context_gap(fps);
         let targets = TARGETS_PER_CALL.max(reach);
-        Ok(Window { per_sample, fps, reach, targets, frames: VecDeque::new(), first: 0, seen: 0, next_target: 0 })
+        let sequence = FrameKeys::new_sequence();
+        Ok(Window { per_sample, fps, reach, targets, frames: VecDeque::new(), first: 0, seen: 0, next_target: 0, sequence })
     }
 
     pub fn push(&mut self, frame: PreparedFrame) {
@@ -72,7 +75,8 @@ impl Window {
         let len = if last { self.seen } else { usize::MAX };
         let orders: Vec<Vec<usize>> = (self.next_target..self.seen).map(|t| clip_order(len, t, self.fps, self.per_sample)).collect();
         let local: Vec<Vec<usize>> = orders.iter().map(|o| o.iter().map(|&i| i - self.first).collect()).collect();
-        let mut factored = factorizer.factorize_orders(self.frames.make_contiguous(), &local, &mut |_, _| {})?;
+        let keys = FrameKeys { sequence: self.sequence, first: self.first };
+        let mut factored = factorizer.factorize_keyed(self.frames.make_contiguous(), Some(keys), &local, &mut |_, _| {})?;
         for (f, order) in factored.iter_mut().zip(orders) {
             f.order = order;
         }
