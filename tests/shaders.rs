@@ -74,6 +74,8 @@ fn untyped() -> Vec<Kernel> {
             }
         }
     }
+    all.push(Kernel::new("peak", "fma_peak"));
+    all.push(Kernel::new("peak", "copy_peak"));
     all.push(Kernel::new("quantize", "quantize"));
     all.push(Kernel::new("quantize", "argmax_channels"));
     for entry in ["avg_pool2x2", "upsample_nearest2x", "max_pool3x3s2", "global_avg_pool", "resize_bilinear"] {

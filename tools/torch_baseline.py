@@ -327,6 +327,10 @@ def kernel_fn(case, device, seed):
         a = random(case["a"], seed, device)
         b = random([case["a"][0], case["b_channels"], *case["a"][2:]], seed + 1, device)
         return lambda: torch.cat([a, b], 1)
+    if op == "copy_peak":
+        x = torch.ones(4 * case["vec4s"], device=device)
+        y = torch.empty_like(x)
+        return lambda: y.copy_(x)
     raise ValueError(f"unknown op {op}")
 
 
@@ -477,6 +481,9 @@ def main():
     rows = []
     for i, p in enumerate(planned):
         case = p["case"]
+        if p["kind"] == "fma_peak":
+            print(f"{p['name']}: skipped (the adapter's register-only FMA peak has no PyTorch op)", file=sys.stderr)
+            continue
         make = {"unet": unet_fn, "segmenter": deeplab_fn, "factor": factor_fn}.get(p["kind"])
         fn = make(case, args.device, args.seed) if make else kernel_fn(case, args.device, args.seed + i)
         g = best(rows, GEMM_KINDS, "gflops")

@@ -8,6 +8,7 @@ use crate::ops::attention::attention;
 use crate::ops::concat::concat_channels;
 use crate::ops::conv::{conv2d, ConvFusion, ConvGeometry, ConvWeights};
 use crate::ops::group_norm::{group_norm, GroupNormWeights};
+use crate::ops::peak::{copy_peak, fma_peak, CHAINS};
 use crate::ops::quantize::quantize;
 use crate::pipeline::plan::PartPlans;
 use crate::pipeline::Precision;
@@ -51,7 +52,25 @@ pub enum Kernel {
         a: [usize; 5],
         b_channels: usize,
     },
+    /// The adapter's arithmetic peak: `rounds` rounds of `ops::peak::CHAINS` register-only vec4
+    /// FMA chains in each of `invocations` (shaders/peak.wgsl).
+    FmaPeak {
+        invocations: usize,
+        rounds: usize,
+    },
+    /// The adapter's streaming peak: a copy of `vec4s` f32 vec4s, larger than the caches.
+    CopyPeak {
+        vec4s: usize,
+    },
 }
+
+/// Invocations of the FMA peak: a full wave of a large GPU (132 SMs x 2048 threads is 270k), many
+/// times a CPU adapter's SIMD lanes.
+const PEAK_INVOCATIONS: usize = 1 << 18;
+/// Rounds of each FMA chain: 8.6 GFLOP in all, ~0.3 s on lavapipe's 2 threads.
+const PEAK_ROUNDS: usize = 512;
+/// 64 MiB each way: past any CPU's last-level cache (32 MiB here) and a GPU's L2 (50 MB on an H100).
+const PEAK_COPY_VEC4S: usize = 1 << 22;
 
 /// A whole DDIM step of a preset; `model_yaml` is its config in the authors' layout.
 #[derive(Clone, Debug, Serialize)]
@@ -74,7 +93,8 @@ pub enum Case {
 #[derive(Clone, Debug, Serialize)]
 pub struct Planned {
     pub name: String,
-    /// conv3x3, conv1x1, group_norm, attention, quantize, concat, unet, segmenter or factor.
+    /// conv3x3, conv1x1, group_norm, attention, quantize, concat, fma_peak, copy_peak, unet, segmenter
+    /// or factor.
     pub kind: String,
     pub shape: String,
     pub case: Case,
@@ -100,7 +120,7 @@ impl Kernel {
     /// The storage type the row runs at under `precision`.
     fn dtype(&self, precision: DType) -> DType {
         match self {
-            Kernel::Quantize { .. } => DType::F32,
+            Kernel::Quantize { .. } | Kernel::FmaPeak { .. } | Kernel::CopyPeak { .. } => DType::F32,
             _ => precision,
         }
     }
@@ -112,6 +132,8 @@ impl Kernel {
             Kernel::Attention { .. } => "attention".into(),
             Kernel::Quantize { .. } => "quantize".into(),
             Kernel::Concat { .. } => "concat".into(),
+            Kernel::FmaPeak { .. } => "fma_peak".into(),
+            Kernel::CopyPeak { .. } => "copy_peak".into(),
         }
     }
 
@@ -129,6 +151,8 @@ impl Kernel {
                 b[1] = *b_channels;
                 format!("{} + {}", dims(a), dims(&b))
             }
+            Kernel::FmaPeak { invocations, rounds } => format!("{invocations} x {CHAINS} vec4 chains x {rounds} rounds, no loads"),
+            Kernel::CopyPeak { vec4s } => format!("{} MiB -> {} MiB as vec4", vec4s * 16 >> 20, vec4s * 16 >> 20),
         }
     }
 
@@ -172,6 +196,14 @@ impl Kernel {
                 bs[1] = *b_channels;
                 let (at, bt) = (inputs.random(a, dtype, 1.0)?, inputs.random(&bs, dtype, 1.0)?);
                 concat_channels(rec, &at, &bt, "concat")?;
+            }
+            Kernel::FmaPeak { invocations, rounds } => {
+                fma_peak(rec, *invocations, *rounds, "fma_peak")?;
+            }
+            Kernel::CopyPeak { vec4s } => {
+                // What is copied does not matter; a constant is cheaper to make than 16M draws.
+                let x = inputs.constant(&[4 * vec4s], 1.0)?;
+                copy_peak(rec, &x, "copy_peak")?;
             }
         }
         Ok(())
@@ -226,8 +258,8 @@ fn planned(name: String, kernel: Kernel, probe: bool) -> Planned {
 
 /// The kernel rows at the layer shapes of `cfg` (B = 1): per U-Net level and VQ level the 3x3 conv
 /// and GroupNorm+SiLU, the widest output-block inputs, the 1x1s (skips, qkv, time join, nin), every
-/// attention shape, quantisation, and the probes: two large 1x1s and the widest-level 3x3 (GEMM),
-/// two concats (streaming).
+/// attention shape, quantisation, and the probes: the adapter's arithmetic and streaming peaks, two
+/// large 1x1s and the widest-level 3x3 (GEMM), two concats (streaming).
 pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
     let (u, v) = (&cfg.unet, &cfg.vq);
     let (t, mc, s0) = (u.frames, u.model_channels, u.image_size);
@@ -246,7 +278,10 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
     };
     let gn = |x: [usize; 5]| Kernel::GroupNorm { x, groups: 32, silu: true };
     let (pw, same) = (ConvGeometry::POINTWISE, ConvGeometry::SAME3);
-    let mut rows = Vec::new();
+    let mut rows = vec![
+        planned("peak fma (register-only)".into(), Kernel::FmaPeak { invocations: PEAK_INVOCATIONS, rounds: PEAK_ROUNDS }, true),
+        planned("peak copy (vec4 stream)".into(), Kernel::CopyPeak { vec4s: PEAK_COPY_VEC4S }, true),
+    ];
 
     for l in [0, 1.min(last)] {
         let (c, s) = (2 * width(l), side(l));

@@ -1,5 +1,6 @@
 //! Timing the rows: warm-up and timed runs within a budget, GPU timestamps where the adapter has
-//! them, the best GEMM and streaming rates the rows are compared with.
+//! them, the rates the rows are compared with: the adapter's arithmetic and streaming peaks, and
+//! the engine's best GEMM and streaming rates.
 
 use super::report::{num, utc, Report, Row};
 use super::timing::{ms, row, sample, Samples};
@@ -34,18 +35,35 @@ fn best<'a>(rows: &'a [Row], kinds: &[&str], rate: impl Fn(&Row) -> f64) -> Opti
 /// Convs are GEMMs (M = pixels, N = cout, K = cin * k²): the best of them is the GEMM yardstick.
 const GEMM_KINDS: &[&str] = &["conv1x1", "conv3x3"];
 
-/// Fills the ratios once the best rates are known.
-fn finish_rows(rows: &mut [Row]) -> (f64, String, f64, String) {
-    let pick = |r: Option<&Row>, rate: fn(&Row) -> f64| r.map_or((f64::NAN, String::new()), |r| (rate(r), r.planned.name.clone()));
-    let (gemm, gemm_row) = pick(best(rows, GEMM_KINDS, |r| r.gflops), |r| r.gflops);
-    let (stream, stream_row) = pick(best(rows, &["concat"], |r| r.gbps), |r| r.gbps);
+/// The yardsticks of a run: the adapter's peaks and the engine's best rates, each with its row.
+pub(super) struct Yardsticks {
+    pub(super) gemm: (f64, String),
+    pub(super) stream: (f64, String),
+    pub(super) arith_peak: (f64, String),
+    pub(super) stream_peak: (f64, String),
+}
+
+/// Fills the ratios once the yardsticks are known.
+fn finish_rows(rows: &mut [Row]) -> Yardsticks {
+    let pick = |kinds: &[&str], rate: fn(&Row) -> f64| best(rows, kinds, rate).map_or((f64::NAN, String::new()), |r| (rate(r), r.planned.name.clone()));
+    let (gflops, gbps): (fn(&Row) -> f64, fn(&Row) -> f64) = (|r| r.gflops, |r| r.gbps);
+    let y = Yardsticks {
+        gemm: pick(GEMM_KINDS, gflops),
+        stream: pick(&["concat"], gbps),
+        arith_peak: pick(&["fma_peak"], gflops),
+        stream_peak: pick(&["copy_peak"], gbps),
+    };
+    let (gemm, stream, arith_peak, stream_peak) = (y.gemm.0, y.stream.0, y.arith_peak.0, y.stream_peak.0);
     for r in rows.iter_mut() {
         let (flop_floor, byte_floor) = (r.planned.gflop / gemm, r.planned.gbytes / stream);
         r.of_best_gemm = r.gflops / gemm;
         r.bound = if flop_floor >= byte_floor { "flops" } else { "bytes" }.into();
         r.of_floor = flop_floor.max(byte_floor) * 1e3 / r.time_ms;
+        r.of_arith_peak = r.gflops / arith_peak;
+        r.of_stream_peak = r.gbps / stream_peak;
+        r.of_roofline = (r.planned.gflop / arith_peak).max(r.planned.gbytes / stream_peak) * 1e3 / r.time_ms;
     }
-    (gemm, gemm_row, stream, stream_row)
+    y
 }
 
 fn measure_unet(
@@ -118,7 +136,7 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
         ));
         rows.push(r);
     }
-    let (best_gemm_gflops, best_gemm_row, best_stream_gbps, best_stream_row) = finish_rows(&mut rows);
+    let Yardsticks { gemm, stream, arith_peak, stream_peak } = finish_rows(&mut rows);
     let info = &gpu.device.info;
     let timing = if has_timestamps(&gpu) {
         "GPU timestamps (sum of per-dispatch times, Program::profile)"
@@ -139,10 +157,14 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
         cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
         load_before,
         load_after: load_average(),
-        best_gemm_gflops,
-        best_gemm_row,
-        best_stream_gbps,
-        best_stream_row,
+        best_gemm_gflops: gemm.0,
+        best_gemm_row: gemm.1,
+        best_stream_gbps: stream.0,
+        best_stream_row: stream.1,
+        arith_peak_gflops: arith_peak.0,
+        arith_peak_row: arith_peak.1,
+        stream_peak_gbps: stream_peak.0,
+        stream_peak_row: stream_peak.1,
         rows,
     })
 }
@@ -161,8 +183,9 @@ mod tests {
         let opts = BenchOptions { short: true, shapes: Some("tiny".into()), config: vec!["tiny".into()], ..BenchOptions::default() };
         let report = run(&opts, &mut |_| {}).unwrap();
         assert!(report.best_gemm_gflops > 0.0 && report.best_stream_gbps > 0.0);
+        assert!(report.arith_peak_gflops > 0.0 && report.stream_peak_gbps > 0.0);
         let kinds: std::collections::HashSet<&str> = report.rows.iter().map(|r| r.planned.kind.as_str()).collect();
-        for k in ["conv3x3", "conv1x1", "group_norm", "attention", "quantize", "concat", "unet"] {
+        for k in ["conv3x3", "conv1x1", "group_norm", "attention", "quantize", "concat", "fma_peak", "copy_peak", "unet"] {
             assert!(kinds.contains(k), "no {k} row");
         }
         for r in &report.rows {
@@ -170,6 +193,7 @@ mod tests {
             assert!(r.runs == 1 && r.warmup <= 1 && r.dispatches >= 1, "{what}");
             assert!(r.time_ms > 0.0 && r.wall_ms > 0.0 && r.gflops >= 0.0 && r.gbps > 0.0, "{what}: {r:?}");
             assert!(r.of_best_gemm.is_finite() && r.of_floor > 0.0 && ["flops", "bytes"].contains(&r.bound.as_str()), "{what}: {r:?}");
+            assert!(r.of_arith_peak.is_finite() && r.of_stream_peak > 0.0 && r.of_roofline > 0.0, "{what}: {r:?}");
             assert_eq!(r.host_submit_ms.is_some(), r.planned.kind == "unet", "{what}");
         }
         let json = serde_json::to_value(&report).unwrap();

@@ -1,4 +1,5 @@
-//! The report: rows with their rates against the best GEMM and streaming rows, as a table and JSON.
+//! The report: rows with their rates against the adapter's peaks and the best GEMM and streaming
+//! rows, as a table and JSON.
 
 use super::Planned;
 use serde::Serialize;
@@ -21,6 +22,13 @@ pub struct Row {
     pub bound: String,
     /// The higher floor over time_ms: 1 = at the floor.
     pub of_floor: f64,
+    /// GFLOP/s over the adapter's arithmetic peak (the register-only FMA row of the run).
+    pub of_arith_peak: f64,
+    /// GB/s over the adapter's streaming peak (the vec4 copy row of the run).
+    pub of_stream_peak: f64,
+    /// The roofline's floor over time_ms: max(gflop / arithmetic peak, gbytes / streaming peak),
+    /// so 1 = as fast as the adapter can go, whatever the engine's own kernels reach.
+    pub of_roofline: f64,
     pub dispatches: usize,
     /// U-Net rows: median host time for one evaluation's encode + submit (the step call's return).
     pub host_submit_ms: Option<f64>,
@@ -46,6 +54,12 @@ pub struct Report {
     pub best_gemm_row: String,
     pub best_stream_gbps: f64,
     pub best_stream_row: String,
+    /// The adapter's arithmetic peak: the register-only FMA row (shaders/peak.wgsl).
+    pub arith_peak_gflops: f64,
+    pub arith_peak_row: String,
+    /// The adapter's streaming peak: the vec4 copy row, larger than the caches.
+    pub stream_peak_gbps: f64,
+    pub stream_peak_row: String,
     pub rows: Vec<Row>,
 }
 /// ISO 8601 UTC of a Unix time, to the second.
@@ -103,11 +117,20 @@ impl Report {
             load(&self.load_after)
         );
         out += &format!(
-            "best GEMM {} GFLOP/s ({}); best streaming {} GB/s ({})\n\n",
+            "adapter peaks: arithmetic {} GFLOP/s ({}), streaming {} GB/s ({})\n",
+            num(self.arith_peak_gflops),
+            self.arith_peak_row,
+            num(self.stream_peak_gbps),
+            self.stream_peak_row
+        );
+        out += &format!(
+            "best GEMM {} GFLOP/s ({}, {} of the arithmetic peak); best streaming {} GB/s ({}, {} of the streaming peak)\n\n",
             num(self.best_gemm_gflops),
             self.best_gemm_row,
+            pct(self.best_gemm_gflops / self.arith_peak_gflops),
             num(self.best_stream_gbps),
-            self.best_stream_row
+            self.best_stream_row,
+            pct(self.best_stream_gbps / self.stream_peak_gbps)
         );
         let cells: Vec<Vec<String>> = self
             .rows
@@ -124,10 +147,14 @@ impl Report {
                     pct(r.of_best_gemm),
                     r.bound.clone(),
                     pct(r.of_floor),
+                    pct(r.of_arith_peak),
+                    pct(r.of_stream_peak),
+                    pct(r.of_roofline),
                 ]
             })
             .collect();
-        out += &render(&["row", "shape", "runs", "ms", "GFLOP/s", "GB/s", "of GEMM", "bound", "of floor"], &cells);
+        let header = ["row", "shape", "runs", "ms", "GFLOP/s", "GB/s", "of GEMM", "bound", "of floor", "of FMA peak", "of copy peak", "of roofline"];
+        out += &render(&header, &cells);
         let unets: Vec<Vec<String>> = self
             .rows
             .iter()

@@ -18,6 +18,7 @@ pub const SHADER_FAMILIES: &[(&str, &str)] = &[
     ("concat", include_str!("../../shaders/concat.wgsl")),
     ("group_norm", include_str!("../../shaders/group_norm.wgsl")),
     ("linear", include_str!("../../shaders/linear.wgsl")),
+    ("peak", include_str!("../../shaders/peak.wgsl")),
     ("quantize", include_str!("../../shaders/quantize.wgsl")),
     ("resample", include_str!("../../shaders/resample.wgsl")),
     ("sampler", include_str!("../../shaders/sampler.wgsl")),

@@ -9,6 +9,7 @@ pub mod concat;
 pub mod conv;
 pub mod group_norm;
 pub mod linear;
+pub mod peak;
 pub mod quantize;
 pub mod resample;
 pub mod sampler;
@@ -37,6 +38,7 @@ pub const LAYOUTS: &[FamilyLayout] = &[
     conv::LAYOUT,
     group_norm::LAYOUT,
     linear::LAYOUT,
+    peak::LAYOUT,
     quantize::LAYOUT,
     resample::LAYOUT,
     sampler::LAYOUT,
