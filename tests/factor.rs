@@ -114,7 +114,7 @@ fn a_stream_push_encodes_its_own_frame_and_a_failed_push_keeps_no_latent() {
             // Another frame pushed as frame 3 is encoded, then the run is cancelled: the stream and
             // its kept latents stay as they were, so the real frame 3 is encoded afresh below.
             stream.factorizer().cancel = Some(Cancel::when(|| true));
-            let e = stream.push(&other.raw[3], &other.masks[3]).err().expect("cancelled").to_string();
+            let e = stream.push(&other.raw[3], &other.masks[3]).expect_err("cancelled").to_string();
             assert!(e.contains("cancelled by the caller (1 of 1 frame encodings done)"), "{e}");
             stream.factorizer().cancel = None;
             assert_eq!(stream.frames_seen(), 3);

@@ -4,8 +4,9 @@
     python tools/compare_bench.py A.json B.json [--markdown]
 
 prints each side's header, then per row both times, their ratio (B time / A time: > 1 means A is
-faster), both GFLOP/s or GB/s, what bounds A (FLOPs or bytes), and each side's fraction of its own
-floor. Standard library only.
+faster), both GFLOP/s or GB/s, what bounds A (FLOPs or bytes), each side's fraction of its own
+floor, and A's fraction of the roofline at its adapter's peaks (vidm's JSON only; the PyTorch
+baseline has no register-only FMA). Standard library only.
 """
 
 import argparse
@@ -23,9 +24,11 @@ def fmt(v, pct=False):
 
 
 def header(tag, r):
+    peaks = (f"; adapter peaks: arithmetic {fmt(r['arith_peak_gflops'])} GFLOP/s, streaming {fmt(r['stream_peak_gbps'])} GB/s"
+             if "arith_peak_gflops" in r else "")
     return (f"{tag}: {r['tool']} on {r['adapter']} ({r['backend']}, {r['driver']}); {r['timing']}; {r['date']}, "
             f"{'short' if r.get('short') else 'full'}, load {r.get('load_before')} -> {r.get('load_after')}; "
-            f"best GEMM {fmt(r['best_gemm_gflops'])} GFLOP/s, best streaming {fmt(r['best_stream_gbps'])} GB/s")
+            f"best GEMM {fmt(r['best_gemm_gflops'])} GFLOP/s, best streaming {fmt(r['best_stream_gbps'])} GB/s{peaks}")
 
 
 def rate(r):
@@ -58,12 +61,13 @@ def main():
     out = []
     for n in names:
         ra, rb = rows_a.get(n), by_name.get(n)
-        get = lambda r, k: r[k] if r else None
+        get = lambda r, k: r.get(k) if r else None
         ratio = rb["time_ms"] / ra["time_ms"] if ra and rb else None
         out.append([n, fmt(get(ra, "time_ms")), fmt(get(rb, "time_ms")), fmt(ratio),
                     rate(ra) if ra else "-", rate(rb) if rb else "-", get(ra, "bound") or "-",
-                    fmt(get(ra, "of_floor"), True), fmt(get(rb, "of_floor"), True)])
-    print(table(["row", "A ms", "B ms", "B/A time", "A rate", "B rate", "A bound", "A of floor", "B of floor"], out, args.markdown))
+                    fmt(get(ra, "of_floor"), True), fmt(get(rb, "of_floor"), True), fmt(get(ra, "of_roofline"), True)])
+    head = ["row", "A ms", "B ms", "B/A time", "A rate", "B rate", "A bound", "A of floor", "B of floor", "A of roofline"]
+    print(table(head, out, args.markdown))
 
 
 if __name__ == "__main__":

@@ -102,6 +102,14 @@ fi
 if [[ -n $vidm && -x $vidm ]]; then
   "$vidm" info >> "$results" 2>&1
   step bench 180 "$vidm" bench --budget-s 5 --json "$out/vidm-bench.json"
+  # The card's own ceilings (the register-only FMA and vec4 copy rows) and the best GEMM against them.
+  [[ -f $out/vidm-bench.json ]] && python3 - "$out/vidm-bench.json" <<'PY' | tee -a "$results"
+import json, sys
+r = json.load(open(sys.argv[1]))
+print(f"adapter peaks: arithmetic {r['arith_peak_gflops']:.1f} GFLOP/s, streaming {r['stream_peak_gbps']:.1f} GB/s; "
+      f"best GEMM {r['best_gemm_gflops']:.1f} GFLOP/s ({r['best_gemm_gflops'] / r['arith_peak_gflops']:.2f} of the arithmetic peak), "
+      f"best concat {r['best_stream_gbps']:.1f} GB/s ({r['best_stream_gbps'] / r['stream_peak_gbps']:.2f} of the streaming peak)")
+PY
   step bench-f16 60 "$vidm" bench --unet --precision f16 --budget-s 5 --json "$out/vidm-bench-f16.json"
 fi
 

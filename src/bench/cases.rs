@@ -152,7 +152,10 @@ impl Kernel {
                 format!("{} + {}", dims(a), dims(&b))
             }
             Kernel::FmaPeak { invocations, rounds } => format!("{invocations} x {CHAINS} vec4 chains x {rounds} rounds, no loads"),
-            Kernel::CopyPeak { vec4s } => format!("{} MiB -> {} MiB as vec4", vec4s * 16 >> 20, vec4s * 16 >> 20),
+            Kernel::CopyPeak { vec4s } => {
+                let mib = (vec4s * 16) >> 20;
+                format!("{mib} MiB -> {mib} MiB as vec4")
+            }
         }
     }
 

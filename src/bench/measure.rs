@@ -45,13 +45,14 @@ pub(super) struct Yardsticks {
 
 /// Fills the ratios once the yardsticks are known.
 fn finish_rows(rows: &mut [Row]) -> Yardsticks {
-    let pick = |kinds: &[&str], rate: fn(&Row) -> f64| best(rows, kinds, rate).map_or((f64::NAN, String::new()), |r| (rate(r), r.planned.name.clone()));
-    let (gflops, gbps): (fn(&Row) -> f64, fn(&Row) -> f64) = (|r| r.gflops, |r| r.gbps);
+    let pick = |kinds: &[&str], rate: fn(&Row) -> f64| {
+        best(rows, kinds, rate).map_or((f64::NAN, String::new()), |r| (rate(r), r.planned.name.clone()))
+    };
     let y = Yardsticks {
-        gemm: pick(GEMM_KINDS, gflops),
-        stream: pick(&["concat"], gbps),
-        arith_peak: pick(&["fma_peak"], gflops),
-        stream_peak: pick(&["copy_peak"], gbps),
+        gemm: pick(GEMM_KINDS, |r| r.gflops),
+        stream: pick(&["concat"], |r| r.gbps),
+        arith_peak: pick(&["fma_peak"], |r| r.gflops),
+        stream_peak: pick(&["copy_peak"], |r| r.gbps),
     };
     let (gemm, stream, arith_peak, stream_peak) = (y.gemm.0, y.stream.0, y.arith_peak.0, y.stream_peak.0);
     for r in rows.iter_mut() {

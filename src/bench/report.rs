@@ -153,7 +153,8 @@ impl Report {
                 ]
             })
             .collect();
-        let header = ["row", "shape", "runs", "ms", "GFLOP/s", "GB/s", "of GEMM", "bound", "of floor", "of FMA peak", "of copy peak", "of roofline"];
+        let header =
+            ["row", "shape", "runs", "ms", "GFLOP/s", "GB/s", "of GEMM", "bound", "of floor", "of FMA peak", "of copy peak", "of roofline"];
         out += &render(&header, &cells);
         let unets: Vec<Vec<String>> = self
             .rows

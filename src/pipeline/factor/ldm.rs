@@ -6,7 +6,7 @@ use crate::model::config::ModelKind;
 use crate::pipeline::cancel::Cancel;
 use crate::pipeline::engine::{EngineError, FrameKeys, RunReport};
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
-use crate::pipeline::factor::vidm::{sample_rows, Sampling};
+use crate::pipeline::factor::vidm::{rows_request, sample_rows, Sampling};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
 use crate::pipeline::Engine;
@@ -71,7 +71,7 @@ impl Inpainter for LdmInpainter {
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, None, orders, progress, cancel)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, rows_request(frames, None, orders, cancel), progress)
     }
 
     fn inpaint_keyed(
@@ -82,7 +82,7 @@ impl Inpainter for LdmInpainter {
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, Some(keys), orders, progress, cancel)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, rows_request(frames, Some(keys), orders, cancel), progress)
     }
 
     fn take_report(&mut self) -> Option<RunReport> {

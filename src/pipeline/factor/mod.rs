@@ -89,10 +89,10 @@ pub use factored::Factored;
 
 use super::cancel::Cancel;
 use super::clip::{list_images, FRAME_EXTENSIONS};
+use super::engine::FrameKeys;
 use super::image::Rgb8;
 use super::preprocess::{prepare_frame, FullFrame, PreparedFrame, DEFAULT_DILATION};
 use super::segment::Segmenter;
-use super::engine::FrameKeys;
 use super::{Clip, RunReport};
 use inpainter::Inpainter;
 use std::path::Path;

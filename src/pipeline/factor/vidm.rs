@@ -17,29 +17,29 @@ pub struct Sampling {
     pub batch: usize,
 }
 
-/// One engine request for all `orders` with `sampling`; each row's noise is the seed's one-row
-/// draw, so a frame's result does not depend on its batch. The run's report is added to `report`;
-/// `cancel` is polled between steps; `keys` name the frames for the engine's kept latents.
+/// The engine request of `orders` of `frames` (named by `keys` for the engine's kept latents), with
+/// `cancel` polled between steps; [`sample_rows`] gives it its sampling.
+pub(super) fn rows_request<'a>(
+    frames: &'a [PreparedFrame],
+    keys: Option<FrameKeys>,
+    orders: &[Vec<usize>],
+    cancel: Option<&Cancel>,
+) -> InpaintRequest<'a> {
+    InpaintRequest { cancel: cancel.cloned(), keys, ..InpaintRequest::new(frames, orders.to_vec()) }
+}
+
+/// One engine request for all rows of `request` with `sampling`; each row's noise is the seed's
+/// one-row draw, so a frame's result does not depend on its batch. The run's report is added to
+/// `report`.
 pub(super) fn sample_rows(
     engine: &mut Engine,
     sampling: &Sampling,
     report: &mut Option<RunReport>,
-    frames: &[PreparedFrame],
-    keys: Option<FrameKeys>,
-    orders: &[Vec<usize>],
+    request: InpaintRequest,
     progress: &mut dyn FnMut(usize, usize),
-    cancel: Option<&Cancel>,
 ) -> Result<Vec<Rgb8>, InpaintError> {
     let Sampling { steps, eta, seed, batch } = *sampling;
-    let request = InpaintRequest {
-        steps,
-        eta,
-        noise: Noise::SharedSeed(seed),
-        max_batch: Some(batch.max(1)),
-        cancel: cancel.cloned(),
-        keys,
-        ..InpaintRequest::new(frames, orders.to_vec())
-    };
+    let request = InpaintRequest { steps, eta, noise: Noise::SharedSeed(seed), max_batch: Some(batch.max(1)), ..request };
     let (rows, run) = engine.run(&request, progress)?;
     report.get_or_insert_with(RunReport::default).absorb(&run);
     Ok(rows.into_iter().map(|r| r.result).collect())
@@ -99,7 +99,7 @@ impl Inpainter for VidmInpainter {
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, None, orders, progress, cancel)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, rows_request(frames, None, orders, cancel), progress)
     }
 
     fn inpaint_keyed(
@@ -110,7 +110,7 @@ impl Inpainter for VidmInpainter {
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, Some(keys), orders, progress, cancel)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, rows_request(frames, Some(keys), orders, cancel), progress)
     }
 
     fn take_report(&mut self) -> Option<RunReport> {
