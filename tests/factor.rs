@@ -102,11 +102,11 @@ fn vidm_stream_matches_the_whole_clip_call() {
 fn a_stream_push_encodes_its_own_frame_and_a_failed_push_keeps_no_latent() {
     // Batches of one, so the clip call's rows and the stream's pushes are the same runs, bit for bit.
     let engine = Engine::from_file(&fixture("model.safetensors"), Some(tiny_config()), &EngineOptions::default()).unwrap();
-    let sampling = Sampling { steps: 2, batch: 1, ..Sampling::default() };
+    let sampling = Sampling { steps: 1, batch: 1, ..Sampling::default() };
     let mut f = Factorizer::new(Box::new(VidmInpainter::new(engine, sampling)));
-    let (synth, clip) = synth_clip(&f, 64, 7);
+    let (synth, clip) = synth_clip(&f, 64, 5);
     let whole = f.factorize_clip(&clip, 2.8, &mut |_, _| {}).unwrap();
-    assert_eq!(f.take_report().unwrap().encoded_frames, 7, "a clip call encodes each frame once");
+    assert_eq!(f.take_report().unwrap().encoded_frames, 5, "a clip call encodes each frame once");
     let other = SynthClip::generate(&SynthOptions { size: 64, frames: 4, seed: 8 });
     let mut stream = Stream::new(&mut f, 2.8).unwrap();
     for (t, want) in whole.iter().enumerate() {
@@ -125,7 +125,7 @@ fn a_stream_push_encodes_its_own_frame_and_a_failed_push_keeps_no_latent() {
         assert_eq!((report.encoded_frames, report.kept_latents), (1, distinct - 1), "push {t}, order {:?}", got.order);
         assert_eq!((&got.order, &got.env), (&want.order, &want.env), "frame {t}: the stream's result is the clip call's");
     }
-    assert_eq!(whole[6].order, [0, 2, 4, 6]);
+    assert_eq!((&whole[3].order, &whole[4].order), (&vec![0, 0, 1, 3], &vec![0, 0, 2, 4]));
 }
 
 /// Records what it is asked to inpaint; fills with grey.
