@@ -1,6 +1,6 @@
 //! One request through the device. Each frame the orders use is uploaded and encoded once into a
-//! device store (or copied there from the latent an earlier call of its sequence kept, `latents.rs`); each batch's cond is assembled from the store and the downsampled masks by buffer
-//! copies, sampled, decoded row by row into one output buffer, and that buffer comes back in one
+//! device store (or copied there from the latent an earlier call of its sequence kept, `latents.rs`);
+//! each batch's cond is assembled from the store and the downsampled masks by buffer copies, sampled, decoded row by row into one output buffer, and that buffer comes back in one
 //! readback: the chain encoder -> cond -> sampler -> decoder never passes through the host.
 
 use super::request::{InpaintRequest, Inpainted, Intermediates, Noise, RunReport, Transfers};
@@ -215,7 +215,8 @@ impl Engine {
 
     /// Uploads and encodes every frame some order uses, once, into a device store; a keyed
     /// request's frames whose latent was kept are copied there instead. Also returns, for a keyed
-    /// request, a copy of each fresh latent by frame, for [`super::latents::LatentRing::keep`] once the run succeeds.
+    /// request, a copy of each fresh latent by frame, for [`super::latents::LatentRing::keep`] once
+    /// the run succeeds.
     fn encode_frames(&self, req: &InpaintRequest, report: &mut RunReport) -> Result<(FrameStore, Vec<(usize, Tensor)>), EngineError> {
         let mut used = vec![false; req.frames.len()];
         req.orders.iter().flatten().for_each(|&f| used[f] = true);
@@ -234,15 +235,18 @@ impl Engine {
         let enc = self.encoder.tap("encoded").expect("recorded");
         let latent = e * h * w;
         let kept = |f: usize| req.keys.and_then(|keys| self.latents.get(keys, self.frame, f));
-        let slots: Vec<(usize, usize)> = slot.iter().enumerate().filter_map(|(f, s)| s.map(|s| (f, s))).collect();
-        let to_encode = slots.iter().filter(|(f, _)| kept(*f).is_none()).count();
+        let slots = slot.iter().enumerate().filter_map(|(f, s)| s.map(|s| (f, s)));
+        let (from_kept, to_encode): (Vec<_>, Vec<_>) = slots.partition(|&(f, _)| kept(f).is_some());
+        if !from_kept.is_empty() {
+            submit(self, |encoder| {
+                for &(f, s) in &from_kept {
+                    kept(f).expect("partitioned").copy_to(encoder, 0, &encoded, s * latent, latent);
+                }
+            });
+        }
+        report.kept_latents = from_kept.len();
         let mut fresh = Vec::new();
-        for (f, s) in slots {
-            if let Some(kept) = kept(f) {
-                submit(self, |encoder| kept.copy_to(encoder, 0, &encoded, s * latent, latent));
-                report.kept_latents += 1;
-                continue;
-            }
+        for &(f, s) in &to_encode {
             let hand = self.encoder_input(&req.frames[f]);
             count_upload(&mut report.transfers, hand.len());
             self.encoder.input.write_f32(&self.gpu, &hand);
@@ -262,7 +266,7 @@ impl Engine {
             // Bounds the queued uploads to one frame.
             self.gpu.wait()?;
             if req.cancel.as_ref().is_some_and(Cancel::requested) {
-                return Err(EngineError::Cancelled { done: report.encoded_frames, total: to_encode, unit: "frame encodings" });
+                return Err(EngineError::Cancelled { done: report.encoded_frames, total: to_encode.len(), unit: "frame encodings" });
             }
         }
         Ok((FrameStore { slot, encoded, masks }, fresh))

@@ -44,12 +44,11 @@ pub trait Inpainter: Send {
     fn inpaint_keyed(
         &mut self,
         frames: &[PreparedFrame],
-        keys: FrameKeys,
+        _keys: FrameKeys,
         orders: &[Vec<usize>],
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        let _ = keys;
         self.inpaint(frames, orders, progress, cancel)
     }
     /// How the calls since the last `take_report` ran, for inpainters that run the engine.
