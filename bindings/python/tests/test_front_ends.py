@@ -162,3 +162,13 @@ def test_bgr_and_rgba_frames_equal_rgb(factorizer, clip, encoding):
         factorizer.factorize(frames, masks, encoding="rgba8")
     with pytest.raises(ValueError, match='encoding="yuv": expected "rgb8", "bgr8" or "rgba8"'):
         factorizer.factorize(frames, masks, encoding="yuv")
+
+
+def test_a_stream_push_encodes_its_own_frame(factorizer, clip):
+    """Issue 22: the stream keeps its frames' latents on the device, so each push runs the VQ encoder
+    on its new frame alone (the library's CallTimes, as C's vidm_result_encoded_frames)."""
+    frames, masks = clip
+    stream = vidm.Stream(factorizer, fps=2.8)
+    pushed = [stream.push(frames[i], masks[i]) for i in (0, 1, 2, 3, 2)]
+    assert [r.encoded_frames for r in pushed] == [1, 1, 1, 1, 1]
+    assert factorizer.factorize_clip(frames, masks)[0].encoded_frames == 4, "a clip call encodes each of its frames"

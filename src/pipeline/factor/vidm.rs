@@ -1,7 +1,7 @@
 //! VIDM as an [`Inpainter`]: the engine with its DDIM settings.
 
 use crate::pipeline::cancel::Cancel;
-use crate::pipeline::engine::{InpaintRequest, Noise, RunReport};
+use crate::pipeline::engine::{FrameKeys, InpaintRequest, Noise, RunReport};
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
@@ -17,27 +17,29 @@ pub struct Sampling {
     pub batch: usize,
 }
 
-/// One engine request for all `orders` with `sampling`; each row's noise is the seed's one-row
-/// draw, so a frame's result does not depend on its batch. The run's report is added to `report`;
-/// `cancel` is polled between steps.
+/// The engine request of `orders` of `frames` (named by `keys` for the engine's kept latents), with
+/// `cancel` polled between steps; [`sample_rows`] gives it its sampling.
+pub(super) fn rows_request<'a>(
+    frames: &'a [PreparedFrame],
+    keys: Option<FrameKeys>,
+    orders: &[Vec<usize>],
+    cancel: Option<&Cancel>,
+) -> InpaintRequest<'a> {
+    InpaintRequest { cancel: cancel.cloned(), keys, ..InpaintRequest::new(frames, orders.to_vec()) }
+}
+
+/// One engine request for all rows of `request` with `sampling`; each row's noise is the seed's
+/// one-row draw, so a frame's result does not depend on its batch. The run's report is added to
+/// `report`.
 pub(super) fn sample_rows(
     engine: &mut Engine,
     sampling: &Sampling,
     report: &mut Option<RunReport>,
-    frames: &[PreparedFrame],
-    orders: &[Vec<usize>],
+    request: InpaintRequest,
     progress: &mut dyn FnMut(usize, usize),
-    cancel: Option<&Cancel>,
 ) -> Result<Vec<Rgb8>, InpaintError> {
     let Sampling { steps, eta, seed, batch } = *sampling;
-    let request = InpaintRequest {
-        steps,
-        eta,
-        noise: Noise::SharedSeed(seed),
-        max_batch: Some(batch.max(1)),
-        cancel: cancel.cloned(),
-        ..InpaintRequest::new(frames, orders.to_vec())
-    };
+    let request = InpaintRequest { steps, eta, noise: Noise::SharedSeed(seed), max_batch: Some(batch.max(1)), ..request };
     let (rows, run) = engine.run(&request, progress)?;
     report.get_or_insert_with(RunReport::default).absorb(&run);
     Ok(rows.into_iter().map(|r| r.result).collect())
@@ -97,7 +99,18 @@ impl Inpainter for VidmInpainter {
         progress: &mut dyn FnMut(usize, usize),
         cancel: Option<&Cancel>,
     ) -> Result<Vec<Rgb8>, InpaintError> {
-        sample_rows(&mut self.engine, &self.sampling, &mut self.report, frames, orders, progress, cancel)
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, rows_request(frames, None, orders, cancel), progress)
+    }
+
+    fn inpaint_keyed(
+        &mut self,
+        frames: &[PreparedFrame],
+        keys: FrameKeys,
+        orders: &[Vec<usize>],
+        progress: &mut dyn FnMut(usize, usize),
+        cancel: Option<&Cancel>,
+    ) -> Result<Vec<Rgb8>, InpaintError> {
+        sample_rows(&mut self.engine, &self.sampling, &mut self.report, rows_request(frames, Some(keys), orders, cancel), progress)
     }
 
     fn take_report(&mut self) -> Option<RunReport> {
