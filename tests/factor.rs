@@ -9,10 +9,10 @@ use vidm::ops::temporal::temporal_fill_ref;
 use vidm::pipeline::cancel::Cancel;
 use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
 use vidm::pipeline::eval::{evaluate_frame, psnr, ssim};
+use vidm::pipeline::factor::diffusion::{DiffusionInpainter, Sampling};
 use vidm::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use vidm::pipeline::factor::stream::Stream;
 use vidm::pipeline::factor::temporal::TemporalInpainter;
-use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
 use vidm::pipeline::factor::{Factored, Factorizer};
 use vidm::pipeline::image::{Mask, Rgb8};
 use vidm::pipeline::preprocess::PreparedFrame;
@@ -24,7 +24,7 @@ fn vidm() -> MutexGuard<'static, Factorizer> {
     F.get_or_init(|| {
         let engine = Engine::from_file(&fixture("model.safetensors"), Some(tiny_config()), &EngineOptions::default())
             .unwrap_or_else(|e| panic!("{e}"));
-        Mutex::new(Factorizer::new(Box::new(VidmInpainter::new(engine, Sampling { steps: 2, ..Sampling::default() }))))
+        Mutex::new(Factorizer::new(Box::new(DiffusionInpainter::vidm(engine, Sampling { steps: 2, ..Sampling::default() }))))
     })
     .lock()
     .unwrap_or_else(|p| p.into_inner())
@@ -103,7 +103,7 @@ fn a_stream_push_encodes_its_own_frame_and_a_failed_push_keeps_no_latent() {
     // Batches of one, so the clip call's rows and the stream's pushes are the same runs, bit for bit.
     let engine = Engine::from_file(&fixture("model.safetensors"), Some(tiny_config()), &EngineOptions::default()).unwrap();
     let sampling = Sampling { steps: 1, batch: 1, ..Sampling::default() };
-    let mut f = Factorizer::new(Box::new(VidmInpainter::new(engine, sampling)));
+    let mut f = Factorizer::new(Box::new(DiffusionInpainter::vidm(engine, sampling)));
     let (synth, clip) = synth_clip(&f, 64, 5);
     let whole = f.factorize_clip(&clip, 2.8, &mut |_, _| {}).unwrap();
     assert_eq!(f.take_report().unwrap().encoded_frames, 5, "a clip call encodes each frame once");

@@ -9,9 +9,9 @@ use std::sync::{Arc, Mutex};
 use vidm::gpu::AdapterRequest;
 use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
 use vidm::pipeline::eval::{evaluate_frame, psnr, EvalReport};
+use vidm::pipeline::factor::diffusion::{DiffusionInpainter, Sampling};
 use vidm::pipeline::factor::inpainter::{InpaintError, Inpainter};
 use vidm::pipeline::factor::temporal::TemporalInpainter;
-use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
 use vidm::pipeline::factor::{Factored, Factorizer};
 use vidm::pipeline::image::{Mask, Rgb8};
 use vidm::pipeline::output::save_png;
@@ -157,7 +157,7 @@ fn full_frame_with_vidm_keeps_the_frame() {
             engine.lock().unwrap().take().unwrap_or_else(|| {
                 Engine::from_file(&fixture("model.safetensors"), Some(tiny_config()), &EngineOptions::default()).unwrap()
             });
-        Box::new(VidmInpainter::new(engine, Sampling { steps: 2, ..Sampling::default() }))
+        Box::new(DiffusionInpainter::vidm(engine, Sampling { steps: 2, ..Sampling::default() }))
     };
     // 4 frames (one sample), 16:9 at the model's height: two windows at the model's own scale.
     let width = (size * 16).div_ceil(9);

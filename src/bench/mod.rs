@@ -90,7 +90,7 @@ impl Default for BenchOptions {
             segmenter: false,
             seg_architectures: Vec::new(),
             seg_size: crate::model::deeplab::preset::DEFAULT_SIZE,
-            factor_steps: crate::pipeline::factor::vidm::Sampling::default().steps,
+            factor_steps: crate::pipeline::factor::diffusion::Sampling::default().steps,
             config: Vec::new(),
             shapes: None,
             runs: None,

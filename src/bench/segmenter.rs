@@ -12,8 +12,8 @@ use crate::model::deeplab::preset::preprocess;
 use crate::model::deeplab::shapes::Architecture;
 use crate::model::deeplab::DeepLabV3;
 use crate::model::ModelConfig;
+use crate::pipeline::factor::diffusion::{DiffusionInpainter, Sampling};
 use crate::pipeline::factor::stream::Stream;
-use crate::pipeline::factor::vidm::{Sampling, VidmInpainter};
 use crate::pipeline::factor::Factorizer;
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::plan::PartPlans;
@@ -166,7 +166,7 @@ pub fn measure_factor(planned: Planned, case: &FactorCase, opts: &BenchOptions, 
     let agents: Vec<usize> = (1..s.classes).collect();
     let segmenter = Segmenter::new(engine.gpu.clone(), s.model(opts.seed), Path::new(&s.architecture), s.frame[0], &agents)?;
     let sampling = Sampling { steps: case.steps, seed: opts.seed, ..Sampling::default() };
-    let mut factorizer = Factorizer::new(Box::new(VidmInpainter::new(engine, sampling))).with_segmenter(segmenter);
+    let mut factorizer = Factorizer::new(Box::new(DiffusionInpainter::vidm(engine, sampling))).with_segmenter(segmenter);
     let image = frame(s.frame[0]);
     let mut stream = Stream::new(&mut factorizer, 30.0)?;
     stream.push_frame(&image)?;

@@ -178,7 +178,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = vidm::model::deeplab::preset::DEFAULT_SIZE)]
     seg_size: usize,
     /// DDIM steps of the factorized-frame rows.
-    #[arg(long, default_value_t = vidm::pipeline::factor::vidm::Sampling::default().steps)]
+    #[arg(long, default_value_t = vidm::pipeline::factor::diffusion::Sampling::default().steps)]
     factor_steps: usize,
     /// U-Net presets to evaluate, comma-separated [default: tiny,medium,full,ldm-tiny,ldm-full (the
     /// single-frame LDM baseline at 256²); short: tiny,medium].

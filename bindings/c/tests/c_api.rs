@@ -8,7 +8,7 @@ use common::{compile, run, scratch};
 use vidm::model::config::ModelConfig;
 use vidm::pipeline::bundled::Example;
 use vidm::pipeline::clip::{list_images, FRAME_EXTENSIONS};
-use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
+use vidm::pipeline::factor::diffusion::{DiffusionInpainter, Sampling};
 use vidm::pipeline::factor::Factorizer;
 use vidm::pipeline::preprocess::{load_frame, load_mask};
 use vidm::pipeline::{Engine, EngineOptions};
@@ -40,7 +40,7 @@ fn c_program_matches_the_library_bit_for_bit() {
     let cfg = ModelConfig::from_file(&example.config).unwrap();
     let engine = Engine::from_file(&example.weights, Some(cfg), &EngineOptions::default()).unwrap();
     let sampling = Sampling { steps: STEPS, seed: SEED, ..Sampling::default() };
-    let mut factorizer = Factorizer::new(Box::new(VidmInpainter::new(engine, sampling)));
+    let mut factorizer = Factorizer::new(Box::new(DiffusionInpainter::vidm(engine, sampling)));
     let clip = factorizer.load_clip(&example.frames, &example.masks).unwrap();
     let factored = factorizer.factorize_clip(&clip, 30.0, &mut |_, _| {}).unwrap();
     let from_rust: Vec<u8> = factored.iter().flat_map(|f| f.env.data.clone()).collect();
@@ -111,7 +111,7 @@ fn c_program_with_a_segmenter_and_no_masks_matches_the_library() {
     let engine = Engine::from_file(&example.weights, Some(cfg), &EngineOptions::default()).unwrap();
     let sampling = Sampling { steps: STEPS, seed: SEED, ..Sampling::default() };
     let segmenter = Segmenter::open(engine.gpu.clone(), &weights, SEG_SIZE, &[]).unwrap();
-    let mut factorizer = Factorizer::new(Box::new(VidmInpainter::new(engine, sampling))).with_segmenter(segmenter);
+    let mut factorizer = Factorizer::new(Box::new(DiffusionInpainter::vidm(engine, sampling))).with_segmenter(segmenter);
     let clip = factorizer.clip_from_frames(synth.names.clone(), &synth.raw).unwrap();
     let factored = factorizer.factorize_clip(&clip, 30.0, &mut |_, _| {}).unwrap();
     let env: Vec<u8> = factored.iter().flat_map(|f| f.env.data.clone()).collect();

@@ -1,5 +1,5 @@
-//! What fills the agent's pixels: the trait that VIDM (`vidm.rs`) and the weight-free temporal
-//! baseline (`temporal.rs`) implement.
+//! What fills the agent's pixels: the trait that the diffusion models (`diffusion.rs`) and the
+//! weight-free temporal baseline (`temporal.rs`) implement.
 
 use crate::gpu::GpuError;
 use crate::pipeline::cancel::Cancel;

@@ -31,13 +31,13 @@
 //!
 //! ```no_run
 //! use vidm::pipeline::factor::Factorizer;
-//! use vidm::pipeline::factor::vidm::{Sampling, VidmInpainter};
+//! use vidm::pipeline::factor::diffusion::{DiffusionInpainter, Sampling};
 //! use vidm::pipeline::{Engine, EngineOptions};
 //! use std::path::Path;
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let engine = Engine::from_file(Path::new("nohands_weights.ckpt"), None, &EngineOptions::default())?;
-//! let mut factorizer = Factorizer::new(Box::new(VidmInpainter::new(engine, Sampling::default())));
+//! let mut factorizer = Factorizer::new(Box::new(DiffusionInpainter::vidm(engine, Sampling::default())));
 //! let clip = factorizer.load_clip(Path::new("clip/raw"), Path::new("clip/masks"))?;
 //! let frame = factorizer.factorize(&clip, clip.frames.len() - 1, 30.0)?;
 //! # Ok(())
@@ -64,6 +64,7 @@
 
 pub mod batch;
 pub mod context;
+pub mod diffusion;
 pub mod draw;
 mod error;
 pub mod export;
@@ -72,14 +73,12 @@ mod full;
 pub mod inpainter;
 pub mod inputs;
 pub mod label;
-pub mod ldm;
 pub mod pipeline;
 mod segmented;
 pub mod settings;
 pub mod source;
 pub mod stream;
 pub mod temporal;
-pub mod vidm;
 pub mod window;
 
 pub use crate::pipeline::image::{Mask, Point};

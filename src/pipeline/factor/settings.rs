@@ -8,10 +8,9 @@ use crate::model::parts::unet_kind;
 use crate::model::weights::{open_weights, TensorSource, WeightsError};
 use crate::pipeline::bundled::{BundledError, Example};
 use crate::pipeline::engine::EngineError;
+use crate::pipeline::factor::diffusion::{DiffusionInpainter, Sampling};
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
-use crate::pipeline::factor::ldm::LdmInpainter;
 use crate::pipeline::factor::temporal::TemporalInpainter;
-use crate::pipeline::factor::vidm::{Sampling, VidmInpainter};
 use crate::pipeline::factor::{DotStyle, ErrorKind, Factorizer};
 use crate::pipeline::preprocess::DEFAULT_DILATION;
 use crate::pipeline::run_files::RunFiles;
@@ -348,9 +347,11 @@ impl FactorizerSettings {
                 let engine = engine(model)?;
                 let sampling = self.sampling(ModelKind::Vidm);
                 engine.schedule(sampling.steps, sampling.eta).map_err(SettingsError::Schedule)?;
-                Box::new(VidmInpainter::new(engine, sampling))
+                Box::new(DiffusionInpainter::vidm(engine, sampling))
             }
-            (InpainterKind::Ldm, Some(model)) => Box::new(LdmInpainter::new(engine(model)?, self.sampling(ModelKind::Ldm), self.size)?),
+            (InpainterKind::Ldm, Some(model)) => {
+                Box::new(DiffusionInpainter::ldm(engine(model)?, self.sampling(ModelKind::Ldm), self.size)?)
+            }
             _ => Box::new(TemporalInpainter::with_gpu(gpu.clone(), self.size)?),
         };
         let mut factorizer = Factorizer::new(inpainter);
