@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use vidm::pipeline::output::{write_atomically, WriteError};
 
 fn write_text(path: &Path, text: &str) -> Result<(), WriteError> {
-    write_atomically(path, |tmp| std::fs::write(tmp, text).map_err(|e| e.to_string()))
+    write_atomically(path, |tmp| Ok(std::fs::write(tmp, text)?))
 }
 
 fn mkfifo(path: &Path) {
@@ -92,7 +92,7 @@ fn concurrent_writers_of_one_path_all_succeed() {
                 let text = format!("writer {w} ").repeat(10_000);
                 for _ in 0..25 {
                     write_atomically(&path, |tmp| {
-                        std::fs::write(tmp, &text).map_err(|e| e.to_string())?;
+                        std::fs::write(tmp, &text)?;
                         std::thread::sleep(std::time::Duration::from_millis(1));
                         Ok(())
                     })

@@ -6,6 +6,9 @@
 # built, as before).
 #
 #   tools/wheel-check.sh WHEEL PYTHON...     e.g. ~/.pyenv/versions/3.9.18/bin/python3
+#
+# RAY_PYTHON=X.Y: the venv of CPython X.Y also gets Ray Data (pinned below) and runs the Ray route's
+# test with VIDM_REQUIRE_RAY=1 (it fails rather than skips without Ray); the other venvs skip it.
 set -euo pipefail
 REPO=$(cd "$(dirname "$0")/.." && pwd)
 WHEEL=$(realpath "$1"); shift
@@ -31,15 +34,21 @@ log "$(basename "$WHEEL"): $(du -h "$WHEEL" | cut -f1), abi3audit and auditwheel
 
 # No Rust: PATH without cargo's and rustup's folders (pip would need them to build from source).
 NO_RUST_PATH=$(printf '%s' "$PATH" | tr ':' '\n' | grep -v -e '/\.cargo' -e '/\.rustup' | paste -sd: -)
+RAY_VERSION=2.61.0
 for python in "$@"; do
   version=$("$python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
   venv="$WORK/py$version"
   "$python" -m venv "$venv"
   PATH="$NO_RUST_PATH" "$venv/bin/pip" install -q --only-binary vidm "$WHEEL" pytest pillow mypy
+  require_ray=0
+  if [ "$version" = "${RAY_PYTHON:-}" ]; then
+    PATH="$NO_RUST_PATH" "$venv/bin/pip" install -q "ray[data]==$RAY_VERSION"
+    require_ray=1
+  fi
   PATH="$NO_RUST_PATH" "$venv/bin/python" -c 'import shutil, sys; sys.exit(shutil.which("cargo") is not None)' \
     || fail "cargo is on PATH"
   log "CPython $version: installed, running pytest"
-  (cd "$REPO" && PATH="$NO_RUST_PATH" "$venv/bin/python" -m pytest -q -p no:cacheprovider bindings/python/tests) \
+  (cd "$REPO" && PATH="$NO_RUST_PATH" VIDM_REQUIRE_RAY=$require_ray "$venv/bin/python" -m pytest -q -p no:cacheprovider bindings/python/tests) \
     || fail "pytest under CPython $version"
 done
 log "pytest passed under every CPython given"

@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use vidm::gpu::AdapterRequest;
 use vidm::pipeline::factor::pipeline::PipelineOptions;
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings, DEFAULT_FPS};
-use vidm::pipeline::factor::source::ReadOptions;
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
@@ -175,9 +174,7 @@ impl VideoArgs {
 
     /// `run_files`: the whole run's own files, checked with each clip's.
     pub fn pipeline(&self, factorizer: &Factorizer, run_files: RunFiles) -> PipelineOptions {
-        let (size, dilation) = (factorizer.inpainter().image_size(), factorizer.dilation);
-        let read = ReadOptions { range: self.range(), fps: self.fps, folder_fps: DEFAULT_FPS, size, dilation };
-        PipelineOptions { read, out_video: self.out_video, run_files }
+        PipelineOptions::of(factorizer, self.range(), self.fps, self.out_video, run_files)
     }
 }
 

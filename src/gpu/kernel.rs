@@ -36,6 +36,23 @@ pub enum Define {
     Type(DType),
 }
 
+/// Why a kernel's WGSL could not be assembled from its family's source and defines.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum SourceError {
+    #[error("no such shader family")]
+    NoFamily,
+    #[error("#if {0}: not a boolean define")]
+    NotBoolean(String),
+    #[error("#if {0}: define not given")]
+    Undefined(String),
+    #[error("#else without #if")]
+    Else,
+    #[error("#endif without #if")]
+    Endif,
+    #[error("#if without #endif")]
+    Unclosed,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Kernel {
     pub family: &'static str,
@@ -78,11 +95,11 @@ impl Kernel {
         format!("{}::{}{:?}", self.family, self.entry, self.defines)
     }
 
-    fn flag_value(&self, name: &str) -> Result<bool, String> {
+    fn flag_value(&self, name: &str) -> Result<bool, SourceError> {
         match self.defines.iter().find(|(n, _)| *n == name) {
             Some((_, Define::Bool(b))) => Ok(*b),
-            Some(_) => Err(format!("#if {name}: not a boolean define")),
-            None => Err(format!("#if {name}: define not given")),
+            Some(_) => Err(SourceError::NotBoolean(name.to_string())),
+            None => Err(SourceError::Undefined(name.to_string())),
         }
     }
 
@@ -92,7 +109,7 @@ impl Kernel {
             .iter()
             .find(|(n, _)| *n == self.family)
             .map(|(_, s)| *s)
-            .ok_or_else(|| self.error(format!("no shader family '{}'", self.family)))?;
+            .ok_or_else(|| self.source_error(SourceError::NoFamily))?;
         let mut out = String::new();
         if self.uses_f16() {
             out.push_str("enable f16;\n");
@@ -105,12 +122,12 @@ impl Kernel {
                 Define::Type(t) => writeln!(out, "alias {name} = {};", t.wgsl()),
             };
         }
-        self.preprocess(COMMON, &mut out).map_err(|m| self.error(m))?;
-        self.preprocess(family, &mut out).map_err(|m| self.error(m))?;
+        self.preprocess(COMMON, &mut out).map_err(|e| self.source_error(e))?;
+        self.preprocess(family, &mut out).map_err(|e| self.source_error(e))?;
         Ok(out)
     }
 
-    fn preprocess(&self, text: &str, out: &mut String) -> Result<(), String> {
+    fn preprocess(&self, text: &str, out: &mut String) -> Result<(), SourceError> {
         // Each entry: (this branch is live, some enclosing branch is dead).
         let mut stack: Vec<(bool, bool)> = Vec::new();
         let live = |stack: &[(bool, bool)]| stack.iter().all(|(on, _)| *on);
@@ -120,10 +137,10 @@ impl Kernel {
                 let on = self.flag_value(name.trim())?;
                 stack.push((on, !live(&stack)));
             } else if t == "#else" {
-                let top = stack.last_mut().ok_or("#else without #if")?;
+                let top = stack.last_mut().ok_or(SourceError::Else)?;
                 top.0 = !top.0;
             } else if t == "#endif" {
-                stack.pop().ok_or("#endif without #if")?;
+                stack.pop().ok_or(SourceError::Endif)?;
             } else if live(&stack) {
                 out.push_str(line);
                 out.push('\n');
@@ -132,10 +149,15 @@ impl Kernel {
         if stack.is_empty() {
             Ok(())
         } else {
-            Err("#if without #endif".into())
+            Err(SourceError::Unclosed)
         }
     }
 
+    fn source_error(&self, source: SourceError) -> GpuError {
+        GpuError::Source { family: format!("{}::{}", self.family, self.entry), source }
+    }
+
+    /// naga's diagnostic (rendered against the source) or a missing entry point.
     fn error(&self, message: String) -> GpuError {
         GpuError::Shader { family: format!("{}::{}", self.family, self.entry), message }
     }

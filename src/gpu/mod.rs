@@ -9,7 +9,7 @@ mod program;
 mod tensor;
 
 pub use device::{adapters_report, choose, AdapterRequest, AdapterSummary, Device};
-pub use kernel::{Define, Kernel, KernelCache, KernelNeeds, SHADER_FAMILIES};
+pub use kernel::{Define, Kernel, KernelCache, KernelNeeds, SourceError, SHADER_FAMILIES};
 pub use params::{FamilyLayout, Field, KernelParams, StructLayout, WgslScalar};
 pub use plan::{Lifetime, MemoryPlan};
 pub use program::{grid_1d, Cost, Op, Program, Recorder, Recording};
@@ -30,6 +30,8 @@ pub enum GpuError {
     Device(String),
     #[error("shader {family} does not compile: {message}")]
     Shader { family: String, message: String },
+    #[error("shader {family}: {source}")]
+    Source { family: String, source: SourceError },
     #[error("{what} needs {needed} but the adapter allows {allowed}")]
     Limit { what: String, needed: u64, allowed: u64 },
     #[error("reading back a buffer failed: {0}")]

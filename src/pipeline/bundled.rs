@@ -79,9 +79,9 @@ impl Example {
                     }
                     None => (*name, bytes.to_vec()),
                 };
-                write_atomically(&dir.join(target), |tmp| std::fs::write(tmp, &contents).map_err(|e| e.to_string()))?;
+                write_atomically(&dir.join(target), |tmp| Ok(std::fs::write(tmp, &contents)?))?;
             }
-            write_atomically(&done, |tmp| std::fs::write(tmp, b"").map_err(|e| e.to_string()))?;
+            write_atomically(&done, |tmp| Ok(std::fs::write(tmp, b"")?))?;
         }
         Ok(Example {
             weights: dir.join("model.safetensors"),

@@ -8,7 +8,7 @@
 //! for the full model). The input's pages that were read stay mapped: they count in the RSS but
 //! are page cache, not heap.
 
-use super::output::{write_atomically, WriteError};
+use super::output::{write_atomically, WriteError, WriteFailure};
 use crate::model::weights::{open_weights, Mismatch, TensorSource, WeightsError, CONFIG_METADATA_KEY};
 use crate::model::{ModelConfig, ModelParts, SCHEDULE_BUFFERS};
 use safetensors::{Dtype, View};
@@ -84,11 +84,11 @@ pub fn convert(
     };
     let written = write_atomically(output, |tmp| {
         let views = plan.iter().map(|p| (p.name.as_str(), Lazy { plan: p, stream: &stream }));
-        safetensors::serialize_to_file(views, Some(metadata), tmp).map_err(|e| e.to_string())?;
-        if let Some(e) = stream.failure.borrow().as_ref() {
-            return Err(e.to_string());
+        safetensors::serialize_to_file(views, Some(metadata), tmp)?;
+        if stream.failure.borrow().is_some() {
+            return Err(WriteFailure::Abandoned);
         }
-        sort_header(tmp).map_err(|e| format!("sorting the header: {e}"))
+        Ok(sort_header(tmp)?)
     });
     if let Some(e) = stream.failure.take() {
         return Err(e.into());

@@ -233,7 +233,7 @@ impl EvalReport {
 
     pub fn write_json(&self, path: &Path) -> Result<(), WriteError> {
         let json = serde_json::to_string_pretty(self).expect("metrics serialise");
-        write_atomically(path, |tmp| std::fs::write(tmp, json + "\n").map_err(|e| e.to_string()))
+        write_atomically(path, |tmp| Ok(std::fs::write(tmp, json + "\n")?))
     }
 }
 

@@ -11,16 +11,34 @@ use std::sync::Mutex;
 
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
-    #[error("cannot write {path}: {message}")]
-    Io { path: String, message: String },
+    #[error("cannot write {path}: {source}")]
+    Io { path: String, source: WriteFailure },
+    #[error("cannot write {path}: it is not a folder")]
+    NotAFolder { path: String },
     #[error("cannot write {path}: it is {kind}, not a regular file, and is left as it is")]
     NotARegularFile { path: String, kind: &'static str },
     #[error("cannot write {path}: it is a symlink to a missing file ({message})")]
     DanglingSymlink { path: String, message: String },
 }
 
-fn write_error(path: &Path, e: impl std::fmt::Display) -> WriteError {
-    WriteError::Io { path: path.display().to_string(), message: e.to_string() }
+/// What failed while a file's contents were written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteFailure {
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Png(#[from] png::EncodingError),
+    #[error(transparent)]
+    Image(#[from] image::ImageError),
+    #[error(transparent)]
+    Safetensors(#[from] safetensors::SafeTensorError),
+    /// The writer stopped on an error of its own, which its caller reports instead.
+    #[error("the contents could not be made")]
+    Abandoned,
+}
+
+fn write_error(path: &Path, e: impl Into<WriteFailure>) -> WriteError {
+    WriteError::Io { path: path.display().to_string(), source: e.into() }
 }
 
 /// What a non-regular file is, for errors.
@@ -115,7 +133,7 @@ fn remove_stale_temporaries(dest: &Path) {
 /// error ([`WriteError::NotARegularFile`]) and stays untouched. A symlink is followed: its final
 /// target is replaced (the temporary is written beside the target, so the rename stays on one
 /// filesystem) and the link itself is kept; a symlink to nothing is an error.
-pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<(), String>) -> Result<(), WriteError> {
+pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<(), WriteFailure>) -> Result<(), WriteError> {
     let pending = PendingFile::begin(path)?;
     write(pending.temporary()).map_err(|e| write_error(path, e))?;
     pending.commit()
@@ -177,7 +195,7 @@ pub fn check_writable(path: &Path) -> Result<(), WriteError> {
 /// or an ancestor exists as something other than a folder, or is not writable. Creates nothing.
 pub fn check_writable_dir(dir: &Path) -> Result<(), WriteError> {
     match fs::metadata(dir) {
-        Ok(meta) if !meta.is_dir() => Err(WriteError::Io { path: dir.display().to_string(), message: "it is not a folder".into() }),
+        Ok(meta) if !meta.is_dir() => Err(WriteError::NotAFolder { path: dir.display().to_string() }),
         _ => probe_dir(dir).map_err(|e| write_error(dir, e)),
     }
 }
@@ -211,7 +229,7 @@ pub fn save_png(path: &Path, img: &Rgb8) -> Result<(), WriteError> {
             image::ExtendedColorType::Rgb8,
             image::ImageFormat::Png,
         )
-        .map_err(|e| e.to_string())
+        .map_err(WriteFailure::from)
     })
 }
 
@@ -255,7 +273,7 @@ pub fn save_safetensors(path: &Path, tensors: &[(String, DumpTensor)]) -> Result
         .map(|(n, d, s, b)| TensorView::new(*d, s.clone(), b).map(|v| (n.clone(), v)))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| write_error(path, e))?;
-    write_atomically(path, |tmp| safetensors::serialize_to_file(views, None, tmp).map_err(|e| e.to_string()))
+    write_atomically(path, |tmp| Ok(safetensors::serialize_to_file(views, None, tmp)?))
 }
 
 /// Why tapped tensors could not be dumped.

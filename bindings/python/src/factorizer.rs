@@ -23,7 +23,7 @@ pub struct PyFactorizer {
     pub shared: Shared,
     /// Whether calls may leave out the masks.
     pub has_segmenter: bool,
-    settings: FactorizerSettings,
+    pub settings: FactorizerSettings,
     image_size: usize,
     frames_per_sample: usize,
     description: String,
@@ -204,6 +204,23 @@ impl PyFactorizer {
         let Timed { value, times } =
             py.detach(|| lock(&self.shared)?.interruptible(|f| Ok(f.factorize_inputs(inputs, index as usize, fps)?)))?;
         Ok(PyFactored::new(py, value, times))
+    }
+
+    /// Factorizes the clips of `manifest` on `lines` (None: every clip) into `out/<name>/`, as
+    /// `vidm batch` does: the same files (env/, agent/, mask/, grid/, points.csv), each written
+    /// atomically; a clip whose points.csv exists is skipped; a clip that fails is reported and the
+    /// others run. fps: in place of each clip's own (a frame folder's is 30). Returns {done,
+    /// skipped, failed: [{clip, line, error}], frames}; the GIL is released while it runs.
+    #[pyo3(signature = (manifest, out, *, lines=None, fps=None))]
+    fn factorize_batch<'py>(
+        &self,
+        py: Python<'py>,
+        manifest: PathBuf,
+        out: PathBuf,
+        lines: Option<Vec<usize>>,
+        fps: Option<f64>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        crate::batch::factorize_batch(self, py, manifest, out, lines, fps)
     }
 
     /// Factorizes every frame of a clip, as `vidm factor` does (batched; each frame encoded once):

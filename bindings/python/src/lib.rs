@@ -3,6 +3,7 @@
 //! it with type stubs.
 
 mod arrays;
+mod batch;
 mod errors;
 mod factorizer;
 mod shared;
@@ -69,5 +70,6 @@ fn _vidm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(adapter_info, m)?)?;
     m.add_function(wrap_pyfunction!(bundled_example, m)?)?;
     m.add_function(wrap_pyfunction!(factorizer::default_settings, m)?)?;
+    m.add_function(wrap_pyfunction!(batch::read_manifest, m)?)?;
     Ok(())
 }

@@ -81,8 +81,11 @@ def from_settings(example, raw, masks, out, size) -> list:
 
 
 def from_c(example, frames, masks, work: pathlib.Path, size) -> list:
-    lib = next((d for d in (target_dir(), target_dir() / "deps") if (d / "libvidm_c.so").exists()), None)
-    if lib is None:
+    # The newest libvidm_c.so cargo left: `cargo test -p vidm-c` writes deps/, `cargo build` the folder.
+    built_libs = [d for d in (target_dir(), target_dir() / "deps") if (d / "libvidm_c.so").exists()]
+    if built_libs:
+        lib = max(built_libs, key=lambda d: (d / "libvidm_c.so").stat().st_mtime)
+    else:
         lib = built(target_dir() / "libvidm_c.so", "-p", "vidm-c").parent
     c = REPO / "bindings" / "c"
     work.mkdir()
@@ -98,10 +101,11 @@ def from_c(example, frames, masks, work: pathlib.Path, size) -> list:
         (work / f"frame_{i}.rgb").write_bytes(f.tobytes())
         (work / f"mask_{i}.rgb").write_bytes(np.repeat(m[..., None], 3, axis=2).tobytes())
     (work / "out").mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "LD_LIBRARY_PATH"}  # the rpath's library, not another
     subprocess.run(
         [exe, work, str(len(frames)), example["weights"], example["config"], str(STEPS), str(SEED), str(BATCH),
          str(DILATION), str(DOT_RADIUS), ",".join(map(str, DOT_COLOUR)), str(FPS)],
-        check=True,
+        check=True, env=env,
     )
     return read_planes(work / "out", len(frames), size)
 

@@ -77,6 +77,12 @@ pub enum ManifestError {
     Empty { path: PathBuf },
 }
 
+/// The manifest's clips as `factorizer` runs them: `FRAMES [NAME]` lines when its segmenter makes
+/// the masks, else `FRAMES MASKS [NAME]`.
+pub fn read_manifest_for(factorizer: &Factorizer, path: &Path) -> Result<Vec<ManifestEntry>, ManifestError> {
+    parse_manifest(path, factorizer.segmenter().is_none())
+}
+
 /// A manifest of `FRAMES MASKS [NAME]` lines.
 pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>, ManifestError> {
     parse_manifest(path, true)
@@ -253,7 +259,7 @@ pub struct BatchSummary {
 impl BatchSummary {
     pub fn write_json(&self, path: &Path) -> Result<(), WriteError> {
         let json = serde_json::to_string_pretty(self).expect("summary serialises");
-        write_atomically(path, |tmp| std::fs::write(tmp, json + "\n").map_err(|e| e.to_string()))
+        write_atomically(path, |tmp| Ok(std::fs::write(tmp, json + "\n")?))
     }
 }
 

@@ -61,18 +61,18 @@ pub fn save_labelled_png(
     description: &str,
 ) -> Result<(), WriteError> {
     write_atomically(path, |tmp| {
-        let file = std::fs::File::create(tmp).map_err(|e| e.to_string())?;
+        let file = std::fs::File::create(tmp)?;
         let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
         encoder.set_color(color);
         encoder.set_depth(png::BitDepth::Eight);
         // fdeflate: several times faster than zlib level 6 for a slightly larger file; writing four
         // PNGs per frame is otherwise the slowest stage of a batch.
         encoder.set_compression(png::Compression::Fast);
-        encoder.add_text_chunk("Software".into(), format!("vidm {}", env!("CARGO_PKG_VERSION"))).map_err(|e| e.to_string())?;
-        encoder.add_text_chunk("Description".into(), description.into()).map_err(|e| e.to_string())?;
-        let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
-        writer.write_image_data(data).map_err(|e| e.to_string())?;
-        writer.finish().map_err(|e| e.to_string())
+        encoder.add_text_chunk("Software".into(), format!("vidm {}", env!("CARGO_PKG_VERSION")))?;
+        encoder.add_text_chunk("Description".into(), description.into())?;
+        let mut writer = encoder.write_header()?;
+        writer.write_image_data(data)?;
+        Ok(writer.finish()?)
     })
 }
 
@@ -125,7 +125,7 @@ pub fn write_points<'a>(
     inpainter: &str,
 ) -> Result<(), WriteError> {
     let csv = points_csv(names, rows, inpainter);
-    write_atomically(&out.join(POINTS_FILE), |tmp| std::fs::write(tmp, csv).map_err(|e| e.to_string()))
+    write_atomically(&out.join(POINTS_FILE), |tmp| Ok(std::fs::write(tmp, csv)?))
 }
 
 /// Writes the layout above under `out` for frames `factored` of `clip`; `inpainter` is the short

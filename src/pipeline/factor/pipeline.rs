@@ -6,13 +6,14 @@
 
 use crate::pipeline::clip::{list_images, paired_files, stem, FRAME, FRAME_EXTENSIONS, MASK};
 use crate::pipeline::factor::export::{self, factor_grid, write_frame, write_points, VIDEO_FILES};
+use crate::pipeline::factor::settings::DEFAULT_FPS;
 use crate::pipeline::factor::source::{segmenter_masks, video_frame_name, ClipInput, FrameSource, MaskMaker, ReadOptions};
 use crate::pipeline::factor::window::{Window, TARGETS_PER_CALL};
 use crate::pipeline::factor::{FactorError, Factored, Factorizer};
 use crate::pipeline::image::{Point, Rgb8};
 use crate::pipeline::preprocess::PreparedFrame;
 use crate::pipeline::run_files::RunFiles;
-use crate::pipeline::video::VideoWriter;
+use crate::pipeline::video::{VideoRange, VideoWriter};
 use std::path::PathBuf;
 use std::sync::mpsc::{channel, sync_channel, Receiver, Sender, SyncSender};
 use std::time::{Duration, Instant};
@@ -75,6 +76,15 @@ pub struct PipelineOptions {
     /// The whole run's own files (the weights, a manifest, the batch's summary): checked with each
     /// clip's [`ClipJob::files`] before the clip is read.
     pub run_files: RunFiles,
+}
+
+impl PipelineOptions {
+    /// What `factorizer` reads and writes: frames at its size and dilation, `range` of each video,
+    /// `fps` in place of a clip's own (a frame folder's is [`DEFAULT_FPS`] without it).
+    pub fn of(factorizer: &Factorizer, range: VideoRange, fps: Option<f64>, out_video: bool, run_files: RunFiles) -> PipelineOptions {
+        let (size, dilation) = (factorizer.inpainter().image_size(), factorizer.dilation);
+        PipelineOptions { read: ReadOptions { range, fps, folder_fps: DEFAULT_FPS, size, dilation }, out_video, run_files }
+    }
 }
 
 /// A clip factorized and written.

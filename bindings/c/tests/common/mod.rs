@@ -46,9 +46,12 @@ pub fn compile(compiler: &str, source: &str, extra: &[&str], dir: &Path) -> Path
     exe
 }
 
-/// Runs `exe` with `args`; its stdout, after asserting it succeeded.
+/// Runs `exe` with `args`; its stdout, after asserting it succeeded. The library is the one the
+/// program was linked against (its rpath): cargo's LD_LIBRARY_PATH, which would win over the rpath,
+/// may name a folder holding an older libvidm_c.so (`target/release`, from an earlier build).
 pub fn run(exe: &Path, args: &[&str]) -> String {
-    let output = Command::new(exe).args(args).output().unwrap_or_else(|e| panic!("running {}: {e}", exe.display()));
+    let output =
+        Command::new(exe).args(args).env_remove("LD_LIBRARY_PATH").output().unwrap_or_else(|e| panic!("running {}: {e}", exe.display()));
     let (stdout, stderr) = (String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr));
     assert!(output.status.success(), "{} failed:\n{stdout}\n{stderr}", exe.display());
     stdout.into_owned()

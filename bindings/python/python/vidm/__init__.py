@@ -17,6 +17,18 @@ is new and owned by its result. After the first call of a given batch size and s
 allocates only host memory: its input copies, noise and latents, and the result arrays.
 """
 
-from ._vidm import Factored, Factorizer, Stream, VidmError, __version__, adapter_info, bundled_example, default_settings
+from ._vidm import (
+    Factored,
+    Factorizer,
+    Stream,
+    VidmError,
+    __version__,
+    adapter_info,
+    bundled_example,
+    default_settings,
+    read_manifest,
+)
 
-__all__ = ["Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example", "default_settings"]
+__all__ = [
+    "Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example", "default_settings", "read_manifest",
+]

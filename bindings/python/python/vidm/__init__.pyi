@@ -6,7 +6,9 @@ from typing import Literal, Optional, Sequence, TypedDict, Union, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example", "default_settings"]
+__all__ = [
+    "Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example", "default_settings", "read_manifest",
+]
 
 __version__: str
 
@@ -29,6 +31,23 @@ class _Timings(TypedDict):
     encode: float
     sample: float
     decode: float
+
+class _ClipFailure(TypedDict):
+    clip: str
+    line: int
+    error: str
+
+class _BatchSummary(TypedDict):
+    done: list[str]
+    skipped: list[str]
+    failed: list[_ClipFailure]
+    frames: int
+
+class _ManifestClip(TypedDict):
+    line: int
+    frames: str
+    masks: Optional[str]
+    name: str
 
 class _Segmenter(TypedDict):
     weights: str
@@ -166,6 +185,14 @@ class Factorizer:
         context frames are chosen as `vidm factor` chooses them: a clip of exactly
         frames_per_sample frames is one sample, a longer one a video at `fps`.
         """
+    def factorize_batch(
+        self, manifest: _Path, out: _Path, *, lines: Optional[Sequence[int]] = None, fps: Optional[float] = None
+    ) -> _BatchSummary:
+        """Factorizes the clips of `manifest` on `lines` (None: every clip) into out/<name>/, as `vidm batch` does.
+
+        The same files (env/, agent/, mask/, grid/, points.csv), each written atomically; a clip
+        whose points.csv exists is skipped; a clip that fails is reported and the others run. fps:
+        in place of each clip's own (a frame folder's is 30). The GIL is released while it runs."""
     def factorize_clip(
         self, frames: _U8, masks: Optional[_Mask] = None, *, fps: float = 30.0, encoding: _Encoding = "rgb8"
     ) -> list[Factored]:
@@ -237,3 +264,7 @@ def bundled_example() -> _BundledExample:
 def default_settings() -> _Settings:
     """The library's default settings, which `vidm factor`, the C ABI's vidm_options_default() and
     Factorizer() all start from (steps and eta as VIDM's own: 200 at eta 1)."""
+
+def read_manifest(manifest: _Path, *, frames_only: bool = False) -> list[_ManifestClip]:
+    """The clips of a `vidm batch` manifest (FRAMES MASKS [NAME] lines; frames_only: FRAMES [NAME]
+    lines, for a factorizer with a segmenter), with their manifest line numbers."""
