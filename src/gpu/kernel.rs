@@ -39,8 +39,8 @@ pub enum Define {
 /// Why a kernel's WGSL could not be assembled from its family's source and defines.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum SourceError {
-    #[error("no such shader family")]
-    NoFamily,
+    #[error("no shader family '{0}'")]
+    NoFamily(String),
     #[error("#if {0}: not a boolean define")]
     NotBoolean(String),
     #[error("#if {0}: define not given")]
@@ -109,7 +109,7 @@ impl Kernel {
             .iter()
             .find(|(n, _)| *n == self.family)
             .map(|(_, s)| *s)
-            .ok_or_else(|| self.source_error(SourceError::NoFamily))?;
+            .ok_or_else(|| self.source_error(SourceError::NoFamily(self.family.to_string())))?;
         let mut out = String::new();
         if self.uses_f16() {
             out.push_str("enable f16;\n");

@@ -102,6 +102,7 @@ impl Factorizer {
         inputs: FrameInputs,
         work: impl FnOnce(&mut Self, &Clip) -> Result<T, FactorError>,
     ) -> Result<Timed<T>, FactorError> {
+        // A call's times are its own: what ran before it is not counted.
         self.take_report();
         let started = Instant::now();
         let names = (0..inputs.len()).map(|i| format!("frame {i}")).collect();
@@ -137,7 +138,7 @@ impl StreamRing {
         if inputs.len() != 1 {
             return Err(FactorError::StreamTakesOne { given: inputs.len() });
         }
-        factorizer.take_report();
+        factorizer.take_report(); // the push's times are its own
         let started = Instant::now();
         let mask = inputs.masks.as_ref().map(|m| &m[0]);
         let prepared = factorizer.prepare(&inputs.frames[0], mask).map_err(|e| self.at_frame(e))?;
