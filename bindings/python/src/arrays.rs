@@ -2,6 +2,7 @@
 //! library's packed RGB; result planes become new arrays that own their bytes (no second copy).
 
 use crate::errors::BindError;
+use crate::shared::MASKS_REQUIRED;
 use numpy::ndarray::{Array2, Array3};
 use numpy::prelude::*;
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArray};
@@ -57,23 +58,28 @@ fn dtype_name(a: &Bound<'_, PyUntypedArray>) -> String {
 }
 
 /// The encodings frames may come in: `[..., 3]` RGB (the default) or BGR (OpenCV's), `[..., 4]` RGBA.
-pub fn frame_encoding(name: &str) -> Result<PixelEncoding, BindError> {
+fn frame_encoding(name: &str) -> Result<PixelEncoding, BindError> {
     match PixelEncoding::from_name(name) {
         Some(e @ (PixelEncoding::Rgb8 | PixelEncoding::Bgr8 | PixelEncoding::Rgba8)) => Ok(e),
         _ => Err(BindError::Value(format!("encoding={name:?}: expected \"rgb8\", \"bgr8\" or \"rgba8\""))),
     }
 }
 
-/// Frames and their masks (None: the segmenter makes them) as a call hands them over, checked and
-/// copied into the library once: frames uint8 `[T, H, W, C]` (`batched`) or `[H, W, C]` with C the
-/// `encoding`'s bytes a pixel; masks uint8 (> 10 = agent, as a mask PNG's values) or bool (True =
-/// agent), `[T, H, W]` or `[H, W]`.
+/// Frames and their masks (None: the segmenter makes them, so a factorizer without one needs them)
+/// as a call hands them over, checked and copied into the library once: frames uint8
+/// `[T, H, W, C]` (`batched`) or `[H, W, C]` with C the `encoding`'s bytes a pixel; masks uint8
+/// (> 10 = agent, as a mask PNG's values) or bool (True = agent), `[T, H, W]` or `[H, W]`.
 pub fn inputs(
     frames: &Bound<'_, PyAny>,
     masks: Option<&Bound<'_, PyAny>>,
     batched: bool,
-    encoding: PixelEncoding,
+    encoding: &str,
+    has_segmenter: bool,
 ) -> Result<FrameInputs, BindError> {
+    let encoding = frame_encoding(encoding)?;
+    if masks.is_none() && !has_segmenter {
+        return Err(BindError::Value(MASKS_REQUIRED.into()));
+    }
     let (what_frames, what_masks) = if batched { ("frames", "masks") } else { ("frame", "mask") };
     let frames = frame_array(frames, what_frames, batched, encoding)?;
     let masks = masks.map(|m| mask_array(m, what_masks, batched)).transpose()?;
@@ -133,12 +139,8 @@ impl Bytes<'_> {
 /// Frames: uint8 `[T, H, W, C]` or `[H, W, C]`, C the encoding's channels, sizes checked.
 fn frame_array<'py>(obj: &Bound<'py, PyAny>, what: &'static str, batched: bool, encoding: PixelEncoding) -> Result<Images<'py>, BindError> {
     let channels = encoding.bytes_per_pixel();
-    let shape = match (batched, encoding) {
-        (true, PixelEncoding::Rgb8) => "uint8 [T, H, W, 3] (RGB)".to_string(),
-        (false, PixelEncoding::Rgb8) => "uint8 [H, W, 3] (RGB)".to_string(),
-        (true, e) => format!("uint8 [T, H, W, {channels}] ({})", e.name()),
-        (false, e) => format!("uint8 [H, W, {channels}] ({})", e.name()),
-    };
+    let label = if encoding == PixelEncoding::Rgb8 { "RGB" } else { encoding.name() };
+    let shape = format!("uint8 [{}H, W, {channels}] ({label})", if batched { "T, " } else { "" });
     let a = array(obj, what, &shape, if batched { 4 } else { 3 })?;
     if !a.dtype().is_equiv_to(&numpy::dtype::<u8>(obj.py())) {
         return Err(BindError::Value(format!("{what}: expected {shape}, got dtype {}", dtype_name(a))));

@@ -2,13 +2,13 @@
 
 use crate::arrays;
 use crate::errors::BindError;
-use crate::shared::{lock, Shared, SharedFactorizer, MASKS_REQUIRED};
+use crate::shared::{lock, Shared, SharedFactorizer};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use vidm::gpu::AdapterRequest;
-use vidm::pipeline::factor::inputs::{CallTimes, FrameInputs, Timed};
+use vidm::pipeline::factor::inputs::{CallTimes, Timed};
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
 use vidm::pipeline::factor::{DotStyle, Factored};
 use vidm::pipeline::segment::SegmentSize;
@@ -84,14 +84,6 @@ pub fn settings_dict<'py>(py: Python<'py>, s: &FactorizerSettings) -> PyResult<B
 #[pyfunction]
 pub fn default_settings(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     settings_dict(py, &FactorizerSettings::default())
-}
-
-/// Masks None need a segmenter (said before anything is copied).
-pub fn check_masks(masks: Option<&Bound<'_, PyAny>>, has_segmenter: bool) -> Result<(), BindError> {
-    match (masks, has_segmenter) {
-        (None, false) => Err(BindError::Value(MASKS_REQUIRED.into())),
-        _ => Ok(()),
-    }
 }
 
 pub fn fps_checked(fps: f64) -> Result<f64, BindError> {
@@ -195,7 +187,7 @@ impl PyFactorizer {
         encoding: &str,
     ) -> PyResult<PyFactored> {
         let fps = fps_checked(fps)?;
-        let inputs = self.inputs(frames, masks, encoding)?;
+        let inputs = arrays::inputs(frames, masks, true, encoding, self.has_segmenter)?;
         let count = inputs.len();
         let index = if target < 0 { target + count as i64 } else { target };
         if index < 0 {
@@ -235,18 +227,9 @@ impl PyFactorizer {
         encoding: &str,
     ) -> PyResult<Vec<PyFactored>> {
         let fps = fps_checked(fps)?;
-        let inputs = self.inputs(frames, masks, encoding)?;
+        let inputs = arrays::inputs(frames, masks, true, encoding, self.has_segmenter)?;
         let Timed { value, times } = py.detach(|| lock(&self.shared)?.interruptible(|f| Ok(f.factorize_clip_inputs(inputs, fps)?)))?;
         Ok(value.into_iter().map(|f| PyFactored::new(py, f, times)).collect())
-    }
-}
-
-impl PyFactorizer {
-    /// A call's frames and masks, checked and copied in (with the GIL: the arrays are borrowed).
-    fn inputs(&self, frames: &Bound<'_, PyAny>, masks: Option<&Bound<'_, PyAny>>, encoding: &str) -> Result<FrameInputs, BindError> {
-        let encoding = arrays::frame_encoding(encoding)?;
-        check_masks(masks, self.has_segmenter)?;
-        arrays::inputs(frames, masks, true, encoding)
     }
 }
 

@@ -2,7 +2,7 @@
 
 use crate::arrays;
 use crate::errors::BindError;
-use crate::factorizer::{check_masks, fps_checked, PyFactored, PyFactorizer};
+use crate::factorizer::{fps_checked, PyFactored, PyFactorizer};
 use crate::shared::{lock, Shared};
 use pyo3::prelude::*;
 use std::sync::Mutex;
@@ -36,9 +36,7 @@ impl PyStream {
     /// new and its timings this push's.
     #[pyo3(signature = (frame, mask=None, *, encoding="rgb8"))]
     fn push(&self, py: Python<'_>, frame: &Bound<'_, PyAny>, mask: Option<&Bound<'_, PyAny>>, encoding: &str) -> PyResult<PyFactored> {
-        let encoding = arrays::frame_encoding(encoding)?;
-        check_masks(mask, self.has_segmenter)?;
-        let inputs = arrays::inputs(frame, mask, false, encoding)?;
+        let inputs = arrays::inputs(frame, mask, false, encoding, self.has_segmenter)?;
         let Timed { value, times } = py.detach(|| -> Result<Timed<Factored>, BindError> {
             let mut ring =
                 self.ring.lock().map_err(|_| crate::errors::engine_err("internal error (a bug in vidm): an earlier push panicked"))?;
