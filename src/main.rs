@@ -10,7 +10,7 @@ use cli::factor::{batch, demo, factor, factor_video};
 use cli::progress::Progress;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use vidm::gpu::{AdapterRequest, Device};
+use vidm::gpu::AdapterRequest;
 use vidm::model::ModelConfig;
 use vidm::pipeline::factor::FactorError;
 use vidm::pipeline::run_files::RunFiles;
@@ -151,7 +151,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
         Command::Info { adapter, all, plan: false, .. } => {
             let request = AdapterRequest::from_arg_or_env(adapter);
-            let report = if all { vidm::gpu::adapters_report(&request)? } else { Device::new(&request)?.report() };
+            let report = if all { vidm::gpu::adapters_report(&request)? } else { vidm::gpu::Gpu::new(&request)?.report() };
             print!("{report}");
             Ok(())
         }

@@ -5,7 +5,7 @@
 use super::report::{num, utc, Report, Row};
 use super::timing::{ms, row, sample, Samples};
 use super::{plan, BenchError, BenchOptions, Case, Planned, UnetCase};
-use crate::gpu::{AdapterRequest, Gpu, Program};
+use crate::gpu::{Gpu, Program};
 use crate::model::ModelConfig;
 use crate::pipeline::{Engine, EngineError, EngineOptions};
 use crate::sampler::NoiseInput;
@@ -78,8 +78,7 @@ fn measure_unet(
     let u = &cfg.unet;
     let cond_len = case.batch * u.frames * (u.in_channels - u.out_channels) * u.image_size * u.image_size;
     let started = Instant::now();
-    let engine_opts =
-        EngineOptions { adapter: AdapterRequest::from_arg_or_env(opts.adapter.clone()), tap_every_op: false, precision: opts.precision };
+    let engine_opts = EngineOptions { adapter: opts.adapter_request(), tap_every_op: false, precision: opts.precision };
     let mut engine = Engine::random(cfg, opts.seed, &engine_opts)?;
     let gpu = engine.gpu.clone();
     let scalars = engine.schedule(1, 1.0)?.step(0);
@@ -110,6 +109,9 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
     let date = utc(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()));
     let load_before = load_average();
     let gpu = opts.gpu()?;
+    if opts.tune {
+        gpu.tuner.retune(f64::INFINITY)?;
+    }
     let planned = plan(opts, &gpu)?;
     let budget = Duration::from_secs_f64(opts.budget_s);
     let mut rows: Vec<Row> = Vec::with_capacity(planned.len());
@@ -166,6 +168,7 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
         arith_peak_row: arith_peak.1,
         stream_peak_gbps: stream_peak.0,
         stream_peak_row: stream_peak.1,
+        schedules: gpu.tuner.choices(),
         rows,
     })
 }

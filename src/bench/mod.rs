@@ -79,6 +79,10 @@ pub struct BenchOptions {
     /// Storage of the kernel rows' tensors and the U-Nets' weights and activations (quantisation
     /// stays f32, as in the engine); bytes are counted at that width.
     pub precision: Precision,
+    /// Forget the adapter's measured schedules first and measure without the tuner's time bound.
+    pub tune: bool,
+    /// A `gpu::SchedulePolicy` spec; None: `VIDM_SCHEDULE`, else measure.
+    pub schedule: Option<String>,
 }
 
 impl Default for BenchOptions {
@@ -100,6 +104,8 @@ impl Default for BenchOptions {
             adapter: None,
             seed: 1,
             precision: Precision::F32,
+            tune: false,
+            schedule: None,
         }
     }
 }
@@ -127,8 +133,13 @@ impl BenchOptions {
         (self.kernels || none, self.unet || none, self.segmenter)
     }
 
+    /// The adapter and schedule policy every device of the run is opened with.
+    fn adapter_request(&self) -> AdapterRequest {
+        AdapterRequest { schedule: self.schedule.clone(), ..AdapterRequest::from_arg_or_env(self.adapter.clone()) }
+    }
+
     fn gpu(&self) -> Result<std::sync::Arc<Gpu>, GpuError> {
-        Gpu::new(&AdapterRequest::from_arg_or_env(self.adapter.clone()))
+        Gpu::new(&self.adapter_request())
     }
 }
 
@@ -141,6 +152,9 @@ pub fn main(opts: &BenchOptions) -> Result<(), BenchError> {
     } else {
         let report = run(opts, &mut |line| eprintln!("{line}"))?;
         print!("{}", report.table());
+        if opts.tune {
+            print!("schedules measured on {}:\n{}", report.adapter, crate::gpu::tune::choices_report(&report.schedules));
+        }
         serde_json::to_string_pretty(&report)?
     };
     match &opts.json {

@@ -60,6 +60,8 @@ pub struct Report {
     /// The adapter's streaming peak: the vec4 copy row, larger than the caches.
     pub stream_peak_gbps: f64,
     pub stream_peak_row: String,
+    /// The schedules the adapter's tuner knows after the run (measured now or read from its cache).
+    pub schedules: crate::gpu::tune::Choices,
     pub rows: Vec<Row>,
 }
 /// ISO 8601 UTC of a Unix time, to the second.

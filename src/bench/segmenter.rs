@@ -6,7 +6,7 @@
 use super::report::Row;
 use super::timing::{ms, row, sample};
 use super::{cost, BenchError, BenchOptions, Case, Planned};
-use crate::gpu::{AdapterRequest, Gpu};
+use crate::gpu::Gpu;
 use crate::model::deeplab::gpu::DeviceDeepLab;
 use crate::model::deeplab::preset::preprocess;
 use crate::model::deeplab::shapes::Architecture;
@@ -159,8 +159,7 @@ pub fn measure_segmenter(
 /// agent, so every frame is inpainted), after a first push that records and uploads everything.
 pub fn measure_factor(planned: Planned, case: &FactorCase, opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Row, BenchError> {
     let started = Instant::now();
-    let engine_opts =
-        EngineOptions { adapter: AdapterRequest::from_arg_or_env(opts.adapter.clone()), tap_every_op: false, precision: opts.precision };
+    let engine_opts = EngineOptions { adapter: opts.adapter_request(), tap_every_op: false, precision: opts.precision };
     let engine = Engine::random(ModelConfig::preset(&case.config)?, opts.seed, &engine_opts)?;
     let s = &case.segmenter;
     let agents: Vec<usize> = (1..s.classes).collect();

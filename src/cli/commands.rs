@@ -207,6 +207,14 @@ pub struct BenchArgs {
     /// counted at that width.
     #[arg(long, value_enum, default_value = "f32")]
     precision: Precision,
+    /// Forget this adapter's measured schedules and measure every shape the run records anew,
+    /// without the usual time bound; prints what was chosen.
+    #[arg(long)]
+    tune: bool,
+    /// Kernel schedules: measure (default), default (the device type's, nothing timed), or
+    /// family=schedule[,...] (e.g. conv=tiled); overrides VIDM_SCHEDULE.
+    #[arg(long)]
+    schedule: Option<String>,
 }
 
 impl From<BenchArgs> for vidm::bench::BenchOptions {
@@ -228,6 +236,8 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             adapter,
             seed,
             precision,
+            tune,
+            schedule,
         } = a;
         let seg_architectures = seg_arch;
         vidm::bench::BenchOptions {
@@ -247,6 +257,8 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             adapter,
             seed,
             precision,
+            tune,
+            schedule,
         }
     }
 }

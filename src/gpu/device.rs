@@ -11,13 +11,15 @@ use super::GpuError;
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct AdapterRequest {
     pub name: Option<String>,
+    /// A `tune::SchedulePolicy` spec; None: `VIDM_SCHEDULE`, else measure.
+    pub schedule: Option<String>,
 }
 
 impl AdapterRequest {
     /// `--adapter` when given, else the `VIDM_ADAPTER` environment variable.
     pub fn from_arg_or_env(arg: Option<String>) -> Self {
         let name = arg.or_else(|| std::env::var("VIDM_ADAPTER").ok()).filter(|s| !s.is_empty());
-        AdapterRequest { name }
+        AdapterRequest { name, schedule: None }
     }
 }
 
@@ -235,7 +237,7 @@ mod tests {
     }
 
     fn pick(adapters: &[AdapterSummary], name: Option<&str>) -> Result<String, GpuError> {
-        choose(adapters, &AdapterRequest { name: name.map(String::from) }).map(|i| adapters[i].name.clone())
+        choose(adapters, &AdapterRequest { name: name.map(String::from), schedule: None }).map(|i| adapters[i].name.clone())
     }
 
     #[test]

@@ -320,8 +320,9 @@ mod tests {
         // A device whose limits are lowered through wgpu's required_limits acts as a smaller GPU:
         // without the check, wgpu's own validation of the derived layout would panic here.
         let lowered = |l| wgpu::Limits { max_storage_buffers_per_shader_stage: 6, ..l };
-        let device = Device::with_limits(&AdapterRequest::from_arg_or_env(None), lowered).unwrap_or_else(|e| panic!("{e}"));
-        let gpu = Gpu { device, kernels: KernelCache::default() };
+        let request = AdapterRequest::from_arg_or_env(None);
+        let device = Device::with_limits(&request, lowered).unwrap_or_else(|e| panic!("{e}"));
+        let gpu = Gpu::on(device, &request).unwrap();
         match gpu.pipeline(&conv("conv2d", true)) {
             Err(GpuError::Limit { what, needed: 7, allowed: 6 }) => {
                 assert_eq!(what, "kernel conv::conv2d: storage buffers per shader stage")

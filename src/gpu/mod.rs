@@ -7,6 +7,7 @@ mod params;
 mod plan;
 mod program;
 mod tensor;
+pub mod tune;
 
 pub use device::{adapters_report, choose, AdapterRequest, AdapterSummary, Device};
 pub use kernel::{Define, Kernel, KernelCache, KernelNeeds, SourceError, SHADER_FAMILIES};
@@ -14,6 +15,7 @@ pub use params::{FamilyLayout, Field, KernelParams, StructLayout, WgslScalar};
 pub use plan::{Lifetime, MemoryPlan};
 pub use program::{grid_1d, Cost, Op, Program, Recorder, Recording};
 pub use tensor::{DType, Tensor};
+pub use tune::{SchedulePolicy, Tuner};
 
 use std::sync::Arc;
 
@@ -32,6 +34,8 @@ pub enum GpuError {
     Shader { family: String, message: String },
     #[error("shader {family}: {source}")]
     Source { family: String, source: SourceError },
+    #[error(transparent)]
+    Schedule(#[from] tune::ScheduleError),
     #[error("{what} needs {needed} but the adapter allows {allowed}")]
     Limit { what: String, needed: u64, allowed: u64 },
     #[error("reading back a buffer failed: {0}")]
@@ -53,12 +57,39 @@ pub enum GpuError {
 pub struct Gpu {
     pub device: Device,
     pub kernels: KernelCache,
+    /// Which schedule each tuned family records at a shape.
+    pub tuner: Tuner,
 }
 
 impl Gpu {
     pub fn new(request: &AdapterRequest) -> Result<Arc<Gpu>, GpuError> {
-        let device = Device::new(request)?;
-        Ok(Arc::new(Gpu { device, kernels: KernelCache::default() }))
+        Ok(Arc::new(Gpu::on(Device::new(request)?, request)?))
+    }
+
+    /// The caches around an opened device; its schedules per `request.schedule` (else `VIDM_SCHEDULE`).
+    pub fn on(device: Device, request: &AdapterRequest) -> Result<Gpu, GpuError> {
+        let policy = match &request.schedule {
+            Some(spec) => SchedulePolicy::parse(spec)?,
+            None => tune::policy_from_env()?,
+        };
+        let tuner = Tuner::new(&device.info, policy, tune::default_cache_dir().as_deref());
+        Ok(Gpu { device, kernels: KernelCache::default(), tuner })
+    }
+
+    /// The adapter's report (`Device::report`), then how it picks schedules and what it has measured.
+    pub fn report(&self) -> String {
+        let t = &self.tuner;
+        let policy = match t.policy() {
+            SchedulePolicy::Measure => "measured at first use".to_string(),
+            SchedulePolicy::Defaults => "the device type's defaults (VIDM_SCHEDULE=default)".to_string(),
+            SchedulePolicy::Forced(f) => {
+                format!("forced: {} (others measured)", f.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(","))
+            }
+        };
+        let file = t.cache_file().map_or("none (no $XDG_CACHE_HOME or $HOME)".into(), |f| f.display().to_string());
+        let choices = t.choices();
+        let known = if choices.is_empty() { "  none measured yet\n".to_string() } else { tune::choices_report(&choices) };
+        format!("{}schedules: {policy}\nschedule cache: {file}\n{known}", self.device.report())
     }
 
     pub fn wgpu(&self) -> &wgpu::Device {

@@ -228,6 +228,20 @@ impl<'g> Recorder<'g> {
         self
     }
 
+    /// An empty recorder on the same device with the same activation type (the tuner's timing runs).
+    pub fn scratch(&self) -> Recorder<'g> {
+        Recorder::new(self.gpu).with_activations(self.activations_dtype)
+    }
+
+    /// `t` where it has storage (weights, inputs), else a zero-filled activation of its shape and
+    /// type: what a scratch recording binds in place of another recording's activation.
+    pub fn scratch_input(&mut self, t: &Tensor) -> Result<Tensor, GpuError> {
+        if t.has_storage() {
+            return Ok(t.clone());
+        }
+        self.alloc_typed(&t.shape, t.dtype, "scratch")
+    }
+
     /// Whether this is the bisect mode: ops that fuse away an intermediate record it instead.
     pub fn taps_every_op(&self) -> bool {
         self.tap_every_op

@@ -111,6 +111,11 @@ impl Tensor {
         Tensor { storage: self.storage.clone(), shape: shape.to_vec(), dtype: self.dtype }
     }
 
+    /// Whether a buffer is assigned (not an activation still being recorded, nor a placeholder).
+    pub(crate) fn has_storage(&self) -> bool {
+        self.storage.buffer.get().is_some()
+    }
+
     pub(crate) fn buffer(&self) -> &wgpu::Buffer {
         self.storage.get()
     }

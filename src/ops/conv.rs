@@ -5,6 +5,7 @@
 
 use super::group_norm::group_norm_apply;
 use super::{dims5, u32_of};
+use crate::gpu::tune::time_recording;
 use crate::gpu::{grid_1d, Cost, DType, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
@@ -163,30 +164,69 @@ impl ConvWeights {
 /// How the implicit GEMM is scheduled (shaders/conv.wgsl).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConvSchedule {
-    /// Register blocks, no workgroup memory: CPU adapters.
+    /// Register blocks, no workgroup memory (the default on CPU adapters).
     Register,
-    /// Workgroup-memory tiles: GPUs.
+    /// Workgroup-memory tiles (the default on GPUs).
     Tiled,
 }
 
 impl ConvSchedule {
-    /// `VIDM_CONV=register|tiled` overrides the choice by device type.
-    pub fn for_device(device_type: wgpu::DeviceType) -> ConvSchedule {
-        match std::env::var("VIDM_CONV").as_deref() {
-            Ok("register") => ConvSchedule::Register,
-            Ok("tiled") => ConvSchedule::Tiled,
-            _ if device_type == wgpu::DeviceType::Cpu => ConvSchedule::Register,
-            _ => ConvSchedule::Tiled,
+    pub const ALL: [ConvSchedule; 2] = [ConvSchedule::Register, ConvSchedule::Tiled];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ConvSchedule::Register => "register",
+            ConvSchedule::Tiled => "tiled",
         }
     }
 
-    /// Whether `conv2d` normalizes a GroupNorm'd input on load rather than writing it out first.
-    /// Not the register schedule: there an input is normalized (its SiLU exp included) by every
-    /// kernel row and block of 8 output channels that loads it, which on lavapipe costs more than
-    /// the apply pass it saves (3x3 64->64 at 4 x 32² with SiLU: 27.2 ms fused against 1.3 ms
-    /// apply + 25.3 ms conv; the 1x1 qkv 128->384: 12.9 against 0.7 + 11.1).
-    pub fn normalizes_on_load(self) -> bool {
-        self == ConvSchedule::Tiled
+    /// The choice before anything is measured (and where a shape is past the tuner's budget).
+    pub fn default_for(device_type: wgpu::DeviceType) -> ConvSchedule {
+        if device_type == wgpu::DeviceType::Cpu {
+            ConvSchedule::Register
+        } else {
+            ConvSchedule::Tiled
+        }
+    }
+}
+
+/// One candidate of a conv: its GEMM schedule and, for a GroupNorm'd input, whether the conv
+/// normalizes it on load or a separate pass writes it out first. On load is not always faster:
+/// with register blocks every kernel row and block of 8 output channels normalizes (its SiLU exp
+/// included) what it loads, which on lavapipe cost more than the apply pass it saves (3x3 64->64
+/// at 4 x 32² with SiLU: 27.2 ms fused against 1.3 ms apply + 25.3 ms conv).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvChoice {
+    pub schedule: ConvSchedule,
+    /// Only meaningful with an input norm.
+    pub norm_on_load: bool,
+}
+
+impl ConvChoice {
+    /// Every candidate for a conv with or without an input norm, the device type's default first.
+    pub fn candidates(device_type: wgpu::DeviceType, has_norm: bool) -> Vec<ConvChoice> {
+        let first = ConvSchedule::default_for(device_type);
+        let schedules = std::iter::once(first).chain(ConvSchedule::ALL.into_iter().filter(|&s| s != first));
+        let mut out = Vec::new();
+        for schedule in schedules {
+            // The default norm mode of a schedule first: on load where it tiles.
+            let modes: &[bool] = match (has_norm, schedule) {
+                (false, _) => &[false],
+                (true, ConvSchedule::Tiled) => &[true, false],
+                (true, ConvSchedule::Register) => &[false, true],
+            };
+            out.extend(modes.iter().map(|&norm_on_load| ConvChoice { schedule, norm_on_load }));
+        }
+        out
+    }
+
+    /// `register`, or `register/apply` and `register/on_load` where the input is normalized.
+    pub fn name(self, has_norm: bool) -> String {
+        match (has_norm, self.norm_on_load) {
+            (false, _) => self.schedule.name().into(),
+            (true, true) => format!("{}/on_load", self.schedule.name()),
+            (true, false) => format!("{}/apply", self.schedule.name()),
+        }
     }
 }
 
@@ -224,9 +264,9 @@ impl<'a> ConvFusion<'a> {
 }
 
 /// y = conv(x') + bias [+ emb[co]] [+ residual], x' = x or its GroupNorm(+SiLU) (`fusion.norm`),
-/// x and y (B, C, T, H, W), scheduled for the device. x' is written out first (under its own
-/// label) where the schedule does not normalize on load, and in the bisect mode, so that every
-/// op's output can still be compared there.
+/// x and y (B, C, T, H, W), in the schedule the device's tuner picks for the shape. x' is written
+/// out first (under its own label) where that choice does not normalize on load, and in the bisect
+/// mode, so that every op's output can still be compared there.
 pub fn conv2d(
     rec: &mut Recorder,
     x: &Tensor,
@@ -235,14 +275,76 @@ pub fn conv2d(
     fusion: ConvFusion,
     label: &str,
 ) -> Result<Tensor, GpuError> {
-    let schedule = ConvSchedule::for_device(rec.gpu.device.info.device_type);
+    let choice = tuned_choice(rec, x, w, geo, fusion)?;
+    conv2d_chosen(rec, x, w, geo, fusion, choice, label)
+}
+
+/// `conv2d` as `choice` says.
+pub fn conv2d_chosen(
+    rec: &mut Recorder,
+    x: &Tensor,
+    w: &ConvWeights,
+    geo: ConvGeometry,
+    fusion: ConvFusion,
+    choice: ConvChoice,
+    label: &str,
+) -> Result<Tensor, GpuError> {
     match fusion.norm {
-        Some(norm) if rec.taps_every_op() || !schedule.normalizes_on_load() => {
+        Some(norm) if rec.taps_every_op() || !choice.norm_on_load => {
             let normed = group_norm_apply(rec, x, norm.stats, norm.silu, norm.label)?;
-            conv2d_scheduled(rec, &normed, w, geo, ConvFusion { norm: None, ..fusion }, schedule, label)
+            conv2d_scheduled(rec, &normed, w, geo, ConvFusion { norm: None, ..fusion }, choice.schedule, label)
         }
-        _ => conv2d_scheduled(rec, x, w, geo, fusion, schedule, label),
+        _ => conv2d_scheduled(rec, x, w, geo, fusion, choice.schedule, label),
     }
+}
+
+/// The tuner's choice for this conv, timed (on zero-filled stand-ins of the recording's
+/// activations) the first time the adapter sees its shape. Depthwise convs have one kernel.
+fn tuned_choice(rec: &Recorder, x: &Tensor, w: &ConvWeights, geo: ConvGeometry, fusion: ConvFusion) -> Result<ConvChoice, GpuError> {
+    let has_norm = fusion.norm.is_some();
+    let candidates = ConvChoice::candidates(rec.gpu.device.info.device_type, has_norm);
+    if w.depthwise {
+        return Ok(candidates[0]);
+    }
+    let [b, cin, t, h, wd] = dims5(&x.shape);
+    let flag = |on: bool, s: &'static str| if on { s } else { "" };
+    let shape = format!(
+        "{cin}>{} k{}s{}d{}p{},{} {h}x{wd} n{} {}/{}{}{}{}{}{}",
+        w.cout,
+        geo.k,
+        geo.stride,
+        geo.dilation,
+        geo.pad_before,
+        geo.pad_after,
+        b * t,
+        x.dtype.wgsl(),
+        w.packed.dtype.wgsl(),
+        flag(has_norm, " norm"),
+        flag(fusion.norm.is_some_and(|n| n.silu), "+silu"),
+        flag(fusion.scale.is_some(), " scale"),
+        flag(fusion.emb.is_some(), " emb"),
+        flag(fusion.residual.is_some(), " residual"),
+    );
+    let flops = 2.0 * (b * t * geo.output(h) * geo.output(wd) * cin * w.cout * geo.k * geo.k) as f64;
+    let time = |choice: ConvChoice| {
+        time_recording(rec, |s| {
+            let x = s.scratch_input(x)?;
+            let w = ConvWeights { packed: s.scratch_input(&w.packed)?, bias: s.scratch_input(&w.bias)?, ..*w };
+            let stats = fusion.norm.map(|n| s.scratch_input(n.stats)).transpose()?;
+            let scale = fusion.scale.map(|t| s.scratch_input(t)).transpose()?;
+            let emb = fusion.emb.map(|t| s.scratch_input(t)).transpose()?;
+            let residual = fusion.residual.map(|t| s.scratch_input(t)).transpose()?;
+            let fusion = ConvFusion {
+                norm: fusion.norm.zip(stats.as_ref()).map(|(n, stats)| InputNorm { stats, ..n }),
+                scale: scale.as_ref(),
+                emb: emb.as_ref(),
+                residual: residual.as_ref(),
+                act: fusion.act,
+            };
+            conv2d_chosen(s, &x, &w, geo, fusion, choice, "tuning").map(|_| ())
+        })
+    };
+    rec.gpu.tuner.choose("conv", &shape, &candidates, |c| c.name(has_norm), flops, time)
 }
 
 /// `conv2d` with the given schedule, every fusion in the kernel.
@@ -370,6 +472,7 @@ pub fn conv2d_grouped_ref(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gpu::{AdapterRequest, Gpu};
     use crate::ops::group_norm::{group_norm_ref, group_norm_stats, GroupNormWeights};
     use crate::ops::testing::{assert_close, dtypes, gpu, random, stored, tolerance, upload};
 
@@ -390,30 +493,46 @@ mod tests {
 
     const EPS: f32 = 1e-5;
 
+    /// Every candidate the tuner may pick for the case (both norm modes where the input is normalized).
     fn check(shape: [usize; 5], cout: usize, geo: ConvGeometry, fused: Fused, seed: u64) {
-        for dtype in dtypes(&gpu()) {
-            for schedule in [ConvSchedule::Register, ConvSchedule::Tiled] {
-                check_scheduled(shape, cout, geo, fused, seed, schedule, dtype);
+        let gpu = gpu();
+        for dtype in dtypes(&gpu) {
+            for choice in ConvChoice::candidates(gpu.device.info.device_type, fused.norm.is_some()) {
+                check_scheduled(&gpu, shape, cout, geo, fused, seed, choice, dtype);
             }
         }
     }
 
-    fn check_scheduled(shape: [usize; 5], cout: usize, geo: ConvGeometry, fused: Fused, seed: u64, schedule: ConvSchedule, dtype: DType) {
-        let gpu = gpu();
-        let mut rec = Recorder::new(&gpu).with_activations(dtype);
+    /// Runs the case as `choice` (None: as the device's tuner picks) and returns the kernels it recorded.
+    #[allow(clippy::too_many_arguments)]
+    fn check_scheduled(
+        gpu: &Gpu,
+        shape: [usize; 5],
+        cout: usize,
+        geo: ConvGeometry,
+        fused: Fused,
+        seed: u64,
+        choice: impl Into<Option<ConvChoice>>,
+        dtype: DType,
+    ) -> Vec<&'static str> {
+        let choice = choice.into();
+        let mut rec = Recorder::new(gpu).with_activations(dtype);
         let [b, cin, t, h, wd] = shape;
         let out_shape = [b, cout, t, geo.output(h), geo.output(wd)];
         // Off-centre inputs, so that a missing normalization shows.
         let x: Vec<f32> = random(shape.iter().product(), seed).iter().map(|v| 2.0 * v + 0.5).collect();
-        let (xt, x) = upload(&gpu, &x, &shape, dtype).unwrap();
+        let (xt, x) = upload(gpu, &x, &shape, dtype).unwrap();
         let cin_g = if fused.depthwise { 1 } else { cin };
         let w = random(cout * cin_g * geo.k * geo.k, seed + 1);
         let bias = random(cout, seed + 2);
-        let (et, emb) = upload(&gpu, &random(cout, seed + 3), &[cout], dtype).unwrap();
-        let (rt, res) = upload(&gpu, &random(out_shape.iter().product(), seed + 4), &out_shape, dtype).unwrap();
+        let (et, emb) = upload(gpu, &random(cout, seed + 3), &[cout], dtype).unwrap();
+        let (rt, res) = upload(gpu, &random(out_shape.iter().product(), seed + 4), &out_shape, dtype).unwrap();
         let (gamma, beta) = (random(cin, seed + 5), random(cin, seed + 6));
         let scale: Vec<f32> = random(b * cin, seed + 7).iter().map(|v| v + 1.0).collect();
+        // An applied norm is stored (rounded to f16) before the conv reads it; on load it is not.
+        let applied = fused.norm.is_some() && choice.is_none_or(|c| !c.norm_on_load);
         let conv_input = match fused.norm {
+            Some(groups) if applied => stored(&group_norm_ref(&x, b, cin, groups, &gamma, &beta, EPS, fused.silu), dtype),
             Some(groups) => group_norm_ref(&x, b, cin, groups, &gamma, &beta, EPS, fused.silu),
             None if fused.scale => x.iter().enumerate().map(|(i, v)| v * scale[i / (t * h * wd)]).collect(),
             None => x.clone(),
@@ -435,13 +554,13 @@ mod tests {
         } else {
             ConvWeights::upload(&rec, &w, &bias, cout, cin, geo.k, dtype, "w").unwrap()
         };
-        let st = Tensor::from_f32(&gpu, &scale, &[b, cin], "scale").unwrap();
+        let st = Tensor::from_f32(gpu, &scale, &[b, cin], "scale").unwrap();
         let stats = fused.norm.map(|groups| {
             let gn = GroupNormWeights {
                 groups,
                 eps: EPS,
-                gamma: Tensor::from_f32(&gpu, &gamma, &[cin], "gamma").unwrap(),
-                beta: Tensor::from_f32(&gpu, &beta, &[cin], "beta").unwrap(),
+                gamma: Tensor::from_f32(gpu, &gamma, &[cin], "gamma").unwrap(),
+                beta: Tensor::from_f32(gpu, &beta, &[cin], "beta").unwrap(),
             };
             group_norm_stats(&mut rec, &xt, &gn, "gn").unwrap()
         });
@@ -452,16 +571,44 @@ mod tests {
             residual: fused.residual.then_some(&rt),
             act: fused.act,
         };
-        let y = conv2d_scheduled(&mut rec, &xt, &wt, geo, fusion, schedule, "conv").unwrap();
+        let y = match choice {
+            Some(choice) => conv2d_chosen(&mut rec, &xt, &wt, geo, fusion, choice, "conv").unwrap(),
+            None => conv2d(&mut rec, &xt, &wt, geo, fusion, "conv").unwrap(),
+        };
         let (program, _) = rec.finish().unwrap();
-        program.run(&gpu).unwrap();
+        program.run(gpu).unwrap();
         assert_eq!(y.shape, out_shape);
         let what = format!(
-            "{schedule:?} {dtype:?} conv {shape:?}->{cout} {geo:?} norm {:?} silu {} scale {} {:?} depthwise {}",
+            "{choice:?} {dtype:?} conv {shape:?}->{cout} {geo:?} norm {:?} silu {} scale {} {:?} depthwise {}",
             fused.norm, fused.silu, fused.scale, fused.act, fused.depthwise
         );
         let (atol, rtol) = tolerance(dtype, (1e-4, 1e-5));
-        assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &what);
+        assert_close(&y.read_f32(gpu).unwrap(), &want, atol, rtol, &what);
+        program.recording.ops.iter().map(|op| op.kernel.entry).collect()
+    }
+
+    #[test]
+    fn a_forced_schedule_runs_and_a_measured_one_is_kept() {
+        let fused = Fused { norm: Some(3), silu: true, residual: true, ..Fused::default() };
+        let shape = [1, 6, 2, 7, 9];
+        let forced = [("conv=register/apply", vec!["group_norm_apply", "conv2d"]), ("conv=tiled/on_load", vec!["conv2d_tiled"])];
+        for (spec, kernels) in forced {
+            let gpu = Gpu::new(&AdapterRequest { schedule: Some(spec.into()), ..AdapterRequest::from_arg_or_env(None) }).unwrap();
+            let recorded = check_scheduled(&gpu, shape, 5, ConvGeometry::SAME3, fused, 40, None, DType::F32);
+            assert_eq!(&recorded[recorded.len() - kernels.len()..], kernels, "{spec}");
+        }
+        // Measured: the tuner timed every candidate at this shape and the recording used its pick.
+        let gpu = Gpu::new(&AdapterRequest { schedule: Some("measure".into()), ..AdapterRequest::from_arg_or_env(None) }).unwrap();
+        let recorded = check_scheduled(&gpu, [1, 6, 1, 9, 5], 3, ConvGeometry::SAME3, fused, 41, None, DType::F32);
+        let (shape, choice) = gpu.tuner.choices()["conv"]
+            .iter()
+            .find(|(s, _)| s.starts_with("6>3 k3s1d1p1,1 9x5 n1"))
+            .map(|(s, c)| (s.clone(), c.clone()))
+            .unwrap();
+        assert_eq!(choice.times_ms.len(), 4, "{shape}: {choice:?}");
+        let entry = if choice.schedule.starts_with("tiled") { "conv2d_tiled" } else { "conv2d" };
+        assert_eq!(recorded.last(), Some(&entry), "{shape}: {choice:?}");
+        assert_eq!(recorded.contains(&"group_norm_apply"), choice.schedule.ends_with("/apply"), "{shape}: {choice:?}");
     }
 
     #[test]
