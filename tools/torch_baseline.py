@@ -345,6 +345,22 @@ def unet_fn(case, device, seed):
     return lambda: unet(xc, t, P, u)
 
 
+def vq_fn(case, device, seed):
+    """A `vq_encode` / `vq_decode` row: the preset's VQ autoencoder (random weights) on one frame."""
+    cfg = load_config(case["model_yaml"])
+    u, v = cfg["unet"], cfg["vq"]
+    P = Params(seed=seed, device=device)
+    if case["part"] == "encode":
+        x = random([1, v["in_channels"], v["resolution"], v["resolution"]], seed, device)
+        fn = lambda: vq_encode(x, P, v)
+    else:
+        z = random([1, v["embed_dim"], u["size"], u["size"]], seed, device)
+        fn = lambda: vq_decode(z, P, v)
+    with torch.inference_mode():
+        fn()  # materialises the random weights outside the timed runs
+    return fn
+
+
 def deeplab_fn(case, device, seed):
     """A `segmenter` row: torchvision's own DeepLabV3 (random weights) on a uint8 frame, as vidm's
     row runs it: the weights' preset (already at its size, so no resize), the forward, the per-pixel
@@ -484,7 +500,7 @@ def main():
         if p["kind"] == "fma_peak":
             print(f"{p['name']}: skipped (the adapter's register-only FMA peak has no PyTorch op)", file=sys.stderr)
             continue
-        make = {"unet": unet_fn, "segmenter": deeplab_fn, "factor": factor_fn}.get(p["kind"])
+        make = {"unet": unet_fn, "vq_encode": vq_fn, "vq_decode": vq_fn, "segmenter": deeplab_fn, "factor": factor_fn}.get(p["kind"])
         fn = make(case, args.device, args.seed) if make else kernel_fn(case, args.device, args.seed + i)
         g = best(rows, GEMM_KINDS, "gflops")
         # As vidm: no warm-up for rows expected to take longer than the budget.

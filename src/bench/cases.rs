@@ -80,11 +80,21 @@ pub struct UnetCase {
     pub model_yaml: String,
 }
 
+/// The VQ autoencoder of a preset on one frame: `part` is "encode" (image -> quant_conv output,
+/// the conditioning path) or "decode" (latent -> quantise -> image).
+#[derive(Clone, Debug, Serialize)]
+pub struct VqCase {
+    pub config: String,
+    pub part: String,
+    pub model_yaml: String,
+}
+
 #[derive(Clone, Debug, Serialize)]
 #[serde(untagged)]
 pub enum Case {
     Kernel(Kernel),
     Unet(UnetCase),
+    Vq(VqCase),
     Segmenter(SegmenterCase),
     Factor(FactorCase),
 }
@@ -93,8 +103,8 @@ pub enum Case {
 #[derive(Clone, Debug, Serialize)]
 pub struct Planned {
     pub name: String,
-    /// conv3x3, conv1x1, group_norm, attention, quantize, concat, fma_peak, copy_peak, unet, segmenter
-    /// or factor.
+    /// conv3x3, conv1x1, group_norm, attention, quantize, concat, fma_peak, copy_peak, unet,
+    /// vq_encode, vq_decode, segmenter or factor.
     pub kind: String,
     pub shape: String,
     pub case: Case,
@@ -368,20 +378,29 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
     rows
 }
 
-/// A whole DDIM step of `preset`, counted from its recording (placeholder weights).
-fn unet_row(preset: &str, gpu: &Gpu, precision: Precision) -> Result<Planned, BenchError> {
+/// A whole DDIM step of `preset`, then its VQ encode and decode of one frame, each counted from
+/// its recording (placeholder weights).
+fn model_rows(preset: &str, gpu: &Gpu, precision: Precision) -> Result<Vec<Planned>, BenchError> {
     let cfg = ModelConfig::preset(preset)?;
-    let u = &cfg.unet;
-    let (flops, bytes) = cost::total(&PartPlans::record(gpu, &cfg, 1, precision)?.step);
-    Ok(Planned {
-        name: format!("unet {preset}"),
-        kind: "unet".into(),
-        shape: format!("B1 T{} {}x{} latent, mc {} x{:?}", u.frames, u.image_size, u.image_size, u.model_channels, u.channel_mult),
-        case: Case::Unet(UnetCase { config: preset.into(), batch: 1, model_yaml: cfg.to_yaml() }),
-        gflop: flops / 1e9,
-        gbytes: bytes / 1e9,
-        probe: false,
-    })
+    let (u, v) = (&cfg.unet, &cfg.vq);
+    let plans = PartPlans::record(gpu, &cfg, 1, precision)?;
+    let row = |name: String, kind: &str, shape: String, case: Case, recording| {
+        let (flops, bytes) = cost::total(recording);
+        Planned { name, kind: kind.into(), shape, case, gflop: flops / 1e9, gbytes: bytes / 1e9, probe: false }
+    };
+    let vq = |part: &str| Case::Vq(VqCase { config: preset.into(), part: part.into(), model_yaml: cfg.to_yaml() });
+    let (image, latent) = (format!("{0}x{0} image", v.resolution), format!("{0}x{0} latent", u.image_size));
+    Ok(vec![
+        row(
+            format!("unet {preset}"),
+            "unet",
+            format!("B1 T{} {}x{} latent, mc {} x{:?}", u.frames, u.image_size, u.image_size, u.model_channels, u.channel_mult),
+            Case::Unet(UnetCase { config: preset.into(), batch: 1, model_yaml: cfg.to_yaml() }),
+            &plans.step,
+        ),
+        row(format!("vq encode {preset}"), "vq_encode", format!("{image} -> {latent}"), vq("encode"), &plans.encoder),
+        row(format!("vq decode {preset}"), "vq_decode", format!("{latent} -> {image}"), vq("decode"), &plans.decoder),
+    ])
 }
 
 /// The rows `opts` selects, in run order (probes first: the U-Net rows' warm-up choice uses them),
@@ -398,7 +417,7 @@ pub fn plan(opts: &BenchOptions, gpu: &std::sync::Arc<Gpu>) -> Result<Vec<Planne
     }
     if unets {
         for preset in opts.configs() {
-            rows.push(unet_row(&preset, gpu, opts.precision)?);
+            rows.extend(model_rows(&preset, gpu, opts.precision)?);
         }
     }
     if segmenter {
@@ -446,7 +465,7 @@ mod tests {
         let opts = BenchOptions { unet: true, config: vec!["tiny".into()], ..BenchOptions::default() };
         let unet_only = plan(&opts, &gpu()).unwrap();
         assert!(
-            unet_only.iter().all(|p| p.probe || p.kind == "unet")
+            unet_only.iter().all(|p| p.probe || ["unet", "vq_encode", "vq_decode"].contains(&p.kind.as_str()))
                 && unet_only.iter().any(|p| p.kind == "conv1x1")
                 && unet_only.iter().any(|p| p.kind == "concat")
         );

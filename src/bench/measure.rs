@@ -4,7 +4,7 @@
 
 use super::report::{num, utc, Report, Row};
 use super::timing::{ms, row, sample, Samples};
-use super::{plan, BenchError, BenchOptions, Case, Planned, UnetCase};
+use super::{plan, BenchError, BenchOptions, Case, Planned, UnetCase, VqCase};
 use crate::gpu::{Gpu, Program};
 use crate::model::ModelConfig;
 use crate::pipeline::{Engine, EngineError, EngineOptions};
@@ -104,6 +104,15 @@ fn measure_unet(
     Ok(row(planned, warmup, &s, sampler.dispatches()))
 }
 
+/// The engine's recorded VQ encoder or decoder of one frame, on random weights.
+fn measure_vq(planned: Planned, case: &VqCase, opts: &BenchOptions) -> Result<Row, BenchError> {
+    let engine_opts = EngineOptions { adapter: opts.adapter_request(), tap_every_op: false, precision: opts.precision };
+    let engine = Engine::random(ModelConfig::preset(&case.config)?, opts.seed, &engine_opts)?;
+    let recorded = if case.part == "encode" { engine.encoder() } else { engine.decoder() };
+    let s = sample(1, opts.runs(), Duration::from_secs_f64(opts.budget_s), |s| time_program(&engine.gpu, &recorded.program, s))?;
+    Ok(row(planned, 1, &s, recorded.program.len()))
+}
+
 /// Runs the rows `opts` selects; `log` gets a line per finished row.
 pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, BenchError> {
     let date = utc(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()));
@@ -126,6 +135,7 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
                 let best_gemm = best(&rows, GEMM_KINDS, |r| r.gflops).map_or(f64::NAN, |r| r.gflops);
                 measure_unet(p, &u, opts, best_gemm, log)?
             }
+            Case::Vq(v) => measure_vq(p, &v, opts)?,
             Case::Segmenter(c) => super::segmenter::measure_segmenter(p, &c, opts, &gpu, log)?,
             Case::Factor(c) => super::segmenter::measure_factor(p, &c, opts, log)?,
         };
@@ -189,7 +199,19 @@ mod tests {
         assert!(report.best_gemm_gflops > 0.0 && report.best_stream_gbps > 0.0);
         assert!(report.arith_peak_gflops > 0.0 && report.stream_peak_gbps > 0.0);
         let kinds: std::collections::HashSet<&str> = report.rows.iter().map(|r| r.planned.kind.as_str()).collect();
-        for k in ["conv3x3", "conv1x1", "group_norm", "attention", "quantize", "concat", "fma_peak", "copy_peak", "unet"] {
+        for k in [
+            "conv3x3",
+            "conv1x1",
+            "group_norm",
+            "attention",
+            "quantize",
+            "concat",
+            "fma_peak",
+            "copy_peak",
+            "unet",
+            "vq_encode",
+            "vq_decode",
+        ] {
             assert!(kinds.contains(k), "no {k} row");
         }
         for r in &report.rows {

@@ -14,7 +14,7 @@ pub mod report;
 pub mod segmenter;
 mod timing;
 
-pub use cases::{plan, Case, Kernel, Planned, UnetCase};
+pub use cases::{plan, Case, Kernel, Planned, UnetCase, VqCase};
 pub use cost::{step_costs, OpCost, OpKind};
 pub use measure::run;
 pub use report::{Report, Row};
