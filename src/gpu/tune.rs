@@ -239,9 +239,11 @@ impl Tuner {
             SchedulePolicy::Defaults => return Ok(candidates[0]),
             SchedulePolicy::Forced(forced) if forced.contains_key(family) => {
                 let given = &forced[family];
-                // `tiled` picks `tiled/on_load` where a shape's candidates are refined by a second part.
-                let refined = candidates.iter().copied().find(|&c| name(c).split('/').next() == Some(given.as_str()));
-                return named(given).or(refined).ok_or_else(|| {
+                // A second part refines a schedule where a shape has it: `tiled` picks the first
+                // `tiled/...` (its default mode), `tiled/on_load` picks `tiled` where nothing refines it.
+                let head = given.split('/').next().unwrap_or(given);
+                let refined = || candidates.iter().copied().find(|&c| name(c).split('/').next() == Some(given.as_str()));
+                return named(given).or_else(|| named(head)).or_else(refined).ok_or_else(|| {
                     GpuError::Schedule(ScheduleError::Unknown {
                         family: family.into(),
                         shape: shape.into(),
@@ -440,6 +442,13 @@ mod tests {
         let mut calls = 0;
         assert_eq!(measure(&tuner, "a", &[(0, 1e-3), (1, 1e-3), (2, 5e-3)], &mut calls), 2);
         assert_eq!(calls, 0);
+        let refine = |spec: &str, names: &[&'static str]| -> &'static str {
+            let tuner = Tuner::for_key(key("forced"), SchedulePolicy::parse(spec).unwrap(), None, 1e12);
+            names[tuner.choose("conv", "b", &(0..names.len()).collect::<Vec<_>>(), |c| names[c].to_string(), 1.0, |_| Ok(1.0)).unwrap()]
+        };
+        assert_eq!(refine("conv=tiled", &["register/apply", "tiled/on_load", "tiled/apply"]), "tiled/on_load");
+        assert_eq!(refine("conv=tiled/apply", &["register", "tiled"]), "tiled");
+        assert_eq!(refine("conv=tiled/apply", &["tiled/on_load", "tiled/apply"]), "tiled/apply");
         let defaults = Tuner::for_key(key("defaults"), SchedulePolicy::parse("default").unwrap(), None, 1e12);
         assert_eq!(measure(&defaults, "a", &[(3, 5e-3), (1, 1e-3)], &mut calls), 3);
         assert_eq!(calls, 0);
