@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The GPU check of issue 4, in one call that ends within 8 minutes: build, the test suite on the GPU
-# adapter, `vidm bench` (full mode), the PyTorch baseline on CUDA, and the two side by side. Every
+# adapter, the schedule tuner (`vidm bench --tune`), `vidm bench` (full mode), the PyTorch baseline
+# on CUDA, and the two side by side. Every
 # step's output goes to one results file, $OUT/gpu-check.txt ($OUT: the device tool's output folder;
 # ./gpu-check-results when unset), with the bench JSONs beside it.
 #
@@ -100,6 +101,9 @@ else
 fi
 
 if [[ -n $vidm && -x $vidm ]]; then
+  # The tuner first: every schedule candidate timed at the U-Nets' shapes on this card (unbounded,
+  # cached), so the bench below runs the card's own choices; `vidm info` lists them.
+  step tune 120 "$vidm" bench --tune --unet --config tiny,medium,full,ldm-full --runs 1 --budget-s 2
   "$vidm" info >> "$results" 2>&1
   step bench 180 "$vidm" bench --budget-s 5 --json "$out/vidm-bench.json"
   # The card's own ceilings (the register-only FMA and vec4 copy rows) and the best GEMM against them.
