@@ -9,7 +9,7 @@
 //   conv2d_tiled: 64 pixels x 64 channels per workgroup through workgroup-memory tiles of K = 16
 //     (for GPUs), 4 x 4 per invocation.
 //   conv2d_depthwise: groups = channels (MobileNetV3), weights packed as [ky][kx][c4] vec4s, one
-//     invocation per pixel and 4 channels.
+//     invocation per 4 adjacent columns and 4 channels, each input loaded once per kernel row.
 // Prologue: NORM_INPUT normalizes each loaded input with its channel's GroupNorm (then SiLU under
 // SILU), so the normalized activation is never written; the padding stays zero, as the reference
 // pads the normalized activation. SCALE_INPUT multiplies it by scale[b, ci] (squeeze-excitation).
@@ -53,6 +53,26 @@ struct Params {
 const WG: u32 = 64u;
 // Input columns the 4 adjacent outputs of the register schedule read per kernel row.
 const SPAN: u32 = 3u * STRIDE + (KSIZE - 1u) * DILATION + 1u;
+// Where the span is wider than its 4 x KSIZE taps (dilated 3x3s from dilation 5 on: ASPP's 12/24/36
+// read 28/52/76 columns for 12 taps), only the taps are loaded, as tap (kx, j) at kx * 4 + j.
+const DENSE: bool = SPAN <= 4u * KSIZE;
+const LOADS: u32 = min(SPAN, 4u * KSIZE);
+
+// Column offset (from ox0 * STRIDE) of load s of a kernel row.
+fn load_offset(s: u32) -> u32 {
+    if (DENSE) {
+        return s;
+    }
+    return (s % 4u) * STRIDE + (s / 4u) * DILATION;
+}
+
+// The load that output column j of the 4 takes at kernel column kx.
+fn load_index(j: u32, kx: u32) -> u32 {
+    if (DENSE) {
+        return j * STRIDE + kx * DILATION;
+    }
+    return kx * 4u + j;
+}
 
 // What `input_value` takes for input channel ci of batch row b: the GroupNorm parameters, or the
 // scale as (0, 1, scale, 0).
@@ -103,16 +123,16 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let in_base = b * p.cin * channel_stride + f * plane_in;
     // The 4 outputs of a row read SPAN adjacent inputs per kernel row: load each once. Columns
     // outside the image read a clamped address and are zeroed by `keep`.
-    var col: array<u32, SPAN>;
-    var keep: array<f32, SPAN>;
-    for (var s = 0u; s < SPAN; s++) {
-        let ix = i32(ox0 * STRIDE + s) - i32(p.pad);
+    var col: array<u32, LOADS>;
+    var keep: array<f32, LOADS>;
+    for (var s = 0u; s < LOADS; s++) {
+        let ix = i32(ox0 * STRIDE + load_offset(s)) - i32(p.pad);
         keep[s] = select(0.0, 1.0, ix >= 0 && ix < i32(p.win));
         col[s] = u32(clamp(ix, 0, i32(p.win) - 1));
     }
     var lo = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
     var hi = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
-    var xv: array<f32, SPAN>;
+    var xv: array<f32, LOADS>;
     for (var ci = 0u; ci < p.cin; ci++) {
         let c_base = in_base + ci * channel_stride;
         let n = input_norm(b, ci);
@@ -122,7 +142,7 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
                 continue;
             }
             let row = c_base + u32(iy) * p.win;
-            for (var s = 0u; s < SPAN; s++) {
+            for (var s = 0u; s < LOADS; s++) {
                 xv[s] = input_value(f32(x[row + col[s]]), n) * keep[s];
             }
             let w_row = (ci * KSIZE + ky) * KSIZE * p.cout4;
@@ -130,7 +150,7 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
                 let w_lo = vec4<f32>(w[w_row + kx * p.cout4 + cq]);
                 let w_hi = vec4<f32>(w[w_row + kx * p.cout4 + cq_hi]);
                 for (var j = 0u; j < 4u; j++) {
-                    let v = vec4<f32>(xv[j * STRIDE + kx * DILATION]);
+                    let v = vec4<f32>(xv[load_index(j, kx)]);
                     lo[j] = fma(v, w_lo, lo[j]);
                     hi[j] = fma(v, w_hi, hi[j]);
                 }
@@ -230,21 +250,24 @@ fn conv2d_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     }
 }
 
-// Grid: one invocation per (image, vec4 of channels, output pixel); cin == cout.
+// Grid: one invocation per (image, vec4 of channels, output row, 4 adjacent output columns);
+// cin == cout. As in the register schedule, the 4 outputs of a kernel row read SPAN adjacent inputs
+// of each channel, loaded once: KSIZE x SPAN loads per 4 outputs rather than KSIZE² per output
+// (3x3: 1.5 loads per output and kernel row instead of 3; 5x5 stride 2: 2.75 instead of 5). Columns
+// outside the image read a clamped address and are zeroed by `keep`.
 @compute @workgroup_size(WG)
 fn conv2d_depthwise(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let id = flat_id(gid, nwg, WG);
-    let pixels = p.hout * p.wout;
-    if (id >= pixels * p.cout4 * p.batch * p.frames) {
+    let xq_count = (p.wout + 3u) / 4u;
+    if (id >= xq_count * p.hout * p.cout4 * p.batch * p.frames) {
         return;
     }
-    let pixel = id % pixels;
-    let cq = (id / pixels) % p.cout4;
-    let image = id / (pixels * p.cout4);
+    let ox0 = (id % xq_count) * 4u;
+    let oy = (id / xq_count) % p.hout;
+    let cq = (id / (xq_count * p.hout)) % p.cout4;
+    let image = id / (xq_count * p.hout * p.cout4);
     let b = image / p.frames;
     let f = image % p.frames;
-    let oy = pixel / p.wout;
-    let ox = pixel % p.wout;
     let plane_in = p.hin * p.win;
     let channel_stride = p.frames * plane_in;
     // Channels past cin read the last one; their results are dropped by `store`.
@@ -255,24 +278,38 @@ fn conv2d_depthwise(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
         base[c] = (b * p.cin + ci) * channel_stride + f * plane_in;
         n[c] = input_norm(b, ci);
     }
-    var acc = vec4<f32>(0.0);
+    var col: array<u32, LOADS>;
+    var keep: array<f32, LOADS>;
+    for (var s = 0u; s < LOADS; s++) {
+        let ix = i32(ox0 * STRIDE + load_offset(s)) - i32(p.pad);
+        keep[s] = select(0.0, 1.0, ix >= 0 && ix < i32(p.win));
+        col[s] = u32(clamp(ix, 0, i32(p.win) - 1));
+    }
+    var acc = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    var xv: array<vec4<f32>, LOADS>;
     for (var ky = 0u; ky < KSIZE; ky++) {
         let iy = i32(oy * STRIDE + ky * DILATION) - i32(p.pad);
         if (iy < 0 || iy >= i32(p.hin)) {
             continue;
         }
+        let row = u32(iy) * p.win;
+        for (var s = 0u; s < LOADS; s++) {
+            let at = row + col[s];
+            xv[s] = vec4<f32>(input_value(f32(x[base[0] + at]), n[0]), input_value(f32(x[base[1] + at]), n[1]),
+                              input_value(f32(x[base[2] + at]), n[2]), input_value(f32(x[base[3] + at]), n[3])) * keep[s];
+        }
         for (var kx = 0u; kx < KSIZE; kx++) {
-            let ix = i32(ox * STRIDE + kx * DILATION) - i32(p.pad);
-            if (ix < 0 || ix >= i32(p.win)) {
-                continue;
+            let wv = vec4<f32>(w[(ky * KSIZE + kx) * p.cout4 + cq]);
+            for (var j = 0u; j < 4u; j++) {
+                acc[j] = fma(xv[load_index(j, kx)], wv, acc[j]);
             }
-            let at = u32(iy) * p.win + u32(ix);
-            let v = vec4<f32>(input_value(f32(x[base[0] + at]), n[0]), input_value(f32(x[base[1] + at]), n[1]),
-                              input_value(f32(x[base[2] + at]), n[2]), input_value(f32(x[base[3] + at]), n[3]));
-            acc = fma(v, vec4<f32>(w[(ky * KSIZE + kx) * p.cout4 + cq]), acc);
         }
     }
-    for (var c = 0u; c < 4u; c++) {
-        store(b, f, cq * 4u + c, pixel, acc[c]);
+    for (var j = 0u; j < 4u; j++) {
+        if (ox0 + j < p.wout) {
+            for (var c = 0u; c < 4u; c++) {
+                store(b, f, cq * 4u + c, oy * p.wout + ox0 + j, acc[j][c]);
+            }
+        }
     }
 }

@@ -305,6 +305,14 @@ def kernel_fn(case, device, seed):
         x = random(case["x"], seed, device)
         cin, cout, k, s = case["x"][1], case["cout"], case["k"], case["stride"]
         P = Params(seed=seed, device=device)
+        d, depthwise = case.get("dilation", 1), case.get("depthwise", False)
+        if d > 1 or depthwise or (s > 1 and case["pad_before"] == case["pad_after"]):
+            # The segmenter's convs (torchvision's DeepLabV3): symmetric padding, dilated, strided
+            # or depthwise (groups = channels).
+            groups = cin if depthwise else 1
+            w, b = P("w.weight", [cout, cin // groups, k, k]), P("w.bias", [cout])
+            x2 = x[:, :, 0]
+            return lambda: F.conv2d(x2, w, b, stride=s, padding=case["pad_before"], dilation=d, groups=groups)
         if case["x"][2] > 1:  # U-Net: per-frame Conv3d
             return lambda: conv3(x, P, "w", cin, cout, k)
         x2 = x[:, :, 0]
@@ -327,6 +335,12 @@ def kernel_fn(case, device, seed):
         a = random(case["a"], seed, device)
         b = random([case["a"][0], case["b_channels"], *case["a"][2:]], seed + 1, device)
         return lambda: torch.cat([a, b], 1)
+    if op == "avg_pool":  # the ASPP image pooling, the SE squeeze
+        x = random(case["x"], seed, device)[:, :, 0]
+        return lambda: F.adaptive_avg_pool2d(x, 1)
+    if op == "resize_argmax":  # the segmenter's logits to the frame, then the classes
+        x = random(case["x"], seed, device)[:, :, 0]
+        return lambda: F.interpolate(x, size=tuple(case["out"]), mode="bilinear", align_corners=False).argmax(1)
     if op == "copy_peak":
         x = torch.ones(4 * case["vec4s"], device=device)
         y = torch.empty_like(x)
@@ -425,9 +439,12 @@ def finish_rows(rows):
     """The same ratios as `vidm bench`: to the best conv (GEMM) rate and to the best concat rate."""
     g, s = best(rows, GEMM_KINDS, "gflops"), best(rows, ("concat",), "gbps")
     gemm, stream = (g["gflops"] if g else math.nan), (s["gbps"] if s else math.nan)
+    c3 = best(rows, ("conv3x3",), "gflops")  # the segmenter rows' yardstick, as vidm's of_best_conv3x3
+    conv3x3 = c3["gflops"] if c3 else math.nan
     for r in rows:
         flop_floor, byte_floor = r["gflop"] / gemm, r["gbytes"] / stream
         r["of_best_gemm"] = r["gflops"] / gemm
+        r["of_best_conv3x3"] = r["gflops"] / conv3x3
         r["bound"] = "flops" if flop_floor >= byte_floor else "bytes"
         r["of_floor"] = max(flop_floor, byte_floor) * 1e3 / r["time_ms"]
     return gemm, (g["name"] if g else ""), stream, (s["name"] if s else "")

@@ -9,7 +9,8 @@ use crate::ops::concat::concat_channels;
 use crate::ops::conv::{conv2d, ConvFusion, ConvGeometry, ConvWeights};
 use crate::ops::group_norm::{group_norm, GroupNormWeights};
 use crate::ops::peak::{copy_peak, fma_peak, CHAINS};
-use crate::ops::quantize::quantize;
+use crate::ops::quantize::{argmax_channels, quantize};
+use crate::ops::resample::{global_avg_pool, resize_bilinear};
 use crate::pipeline::plan::PartPlans;
 use crate::pipeline::Precision;
 use crate::rng::Normal;
@@ -19,14 +20,16 @@ use serde::Serialize;
 #[derive(Clone, Debug, Serialize)]
 #[serde(tag = "op", rename_all = "snake_case")]
 pub enum Kernel {
-    /// x (B, C, T, H, W) -> cout channels.
+    /// x (B, C, T, H, W) -> cout channels; `depthwise`: groups = cin = cout.
     Conv {
         x: [usize; 5],
         cout: usize,
         k: usize,
         stride: usize,
+        dilation: usize,
         pad_before: usize,
         pad_after: usize,
+        depthwise: bool,
     },
     GroupNorm {
         x: [usize; 5],
@@ -51,6 +54,16 @@ pub enum Kernel {
     Concat {
         a: [usize; 5],
         b_channels: usize,
+    },
+    /// `F.adaptive_avg_pool2d(x, 1)` on x (B, C, T, H, W) (the ASPP image pooling, the SE squeeze).
+    AvgPool {
+        x: [usize; 5],
+    },
+    /// The segmenter's last step: f32 logits x (B, classes, T, H, W) resized bilinearly
+    /// (align_corners=False) to `out` (height, width), then the argmax over the classes per pixel.
+    ResizeArgmax {
+        x: [usize; 5],
+        out: [usize; 2],
     },
     /// The adapter's arithmetic peak: `rounds` rounds of `ops::peak::CHAINS` register-only vec4
     /// FMA chains in each of `invocations` (shaders/peak.wgsl).
@@ -93,8 +106,8 @@ pub enum Case {
 #[derive(Clone, Debug, Serialize)]
 pub struct Planned {
     pub name: String,
-    /// conv3x3, conv1x1, group_norm, attention, quantize, concat, fma_peak, copy_peak, unet, segmenter
-    /// or factor.
+    /// conv3x3, conv1x1, conv7x7, conv3x3_dilated, depthwise3x3, depthwise5x5, group_norm, attention,
+    /// quantize, concat, avg_pool, resize_argmax, fma_peak, copy_peak, unet, segmenter or factor.
     pub kind: String,
     pub shape: String,
     pub case: Case,
@@ -110,9 +123,17 @@ fn dims(x: &[usize]) -> String {
 }
 
 impl Kernel {
+    /// A conv row of `geo`'s kernel size, stride, dilation and padding.
+    pub fn conv(x: [usize; 5], cout: usize, geo: ConvGeometry, depthwise: bool) -> Kernel {
+        let (k, stride, dilation, pad_before, pad_after) = (geo.k, geo.stride, geo.dilation, geo.pad_before, geo.pad_after);
+        Kernel::Conv { x, cout, k, stride, dilation, pad_before, pad_after, depthwise }
+    }
+
     fn geometry(&self) -> Option<ConvGeometry> {
         match *self {
-            Kernel::Conv { k, stride, pad_before, pad_after, .. } => Some(ConvGeometry { k, stride, dilation: 1, pad_before, pad_after }),
+            Kernel::Conv { k, stride, dilation, pad_before, pad_after, .. } => {
+                Some(ConvGeometry { k, stride, dilation, pad_before, pad_after })
+            }
             _ => None,
         }
     }
@@ -120,14 +141,18 @@ impl Kernel {
     /// The storage type the row runs at under `precision`.
     fn dtype(&self, precision: DType) -> DType {
         match self {
-            Kernel::Quantize { .. } | Kernel::FmaPeak { .. } | Kernel::CopyPeak { .. } => DType::F32,
+            Kernel::Quantize { .. } | Kernel::ResizeArgmax { .. } | Kernel::FmaPeak { .. } | Kernel::CopyPeak { .. } => DType::F32,
             _ => precision,
         }
     }
 
     fn kind(&self) -> String {
         match self {
+            Kernel::Conv { k, depthwise: true, .. } => format!("depthwise{k}x{k}"),
+            Kernel::Conv { k, dilation, .. } if *dilation > 1 => format!("conv{k}x{k}_dilated"),
             Kernel::Conv { k, .. } => format!("conv{k}x{k}"),
+            Kernel::AvgPool { .. } => "avg_pool".into(),
+            Kernel::ResizeArgmax { .. } => "resize_argmax".into(),
             Kernel::GroupNorm { .. } => "group_norm".into(),
             Kernel::Attention { .. } => "attention".into(),
             Kernel::Quantize { .. } => "quantize".into(),
@@ -139,10 +164,15 @@ impl Kernel {
 
     fn shape(&self) -> String {
         match self {
-            Kernel::Conv { x, cout, k, stride, .. } => {
+            Kernel::Conv { x, cout, k, stride, dilation, depthwise, .. } => {
                 let s = if *stride > 1 { format!(" stride {stride}") } else { String::new() };
-                format!("x {} w {cout}x{}x{k}x{k}{s}", dims(x), x[1])
+                let d = if *dilation > 1 { format!(" dilation {dilation}") } else { String::new() };
+                let cin_g = if *depthwise { 1 } else { x[1] };
+                let g = if *depthwise { format!(" groups {cout}") } else { String::new() };
+                format!("x {} w {cout}x{cin_g}x{k}x{k}{s}{d}{g}", dims(x))
             }
+            Kernel::AvgPool { x } => format!("x {} -> 1x1", dims(x)),
+            Kernel::ResizeArgmax { x, out } => format!("x {} -> {}x{} bilinear, argmax", dims(x), out[0], out[1]),
             Kernel::GroupNorm { x, groups, silu } => format!("x {} {groups} groups{}", dims(x), if *silu { " +SiLU" } else { "" }),
             Kernel::Attention { batch, heads, head_dim, tokens } => format!("{batch}x{heads} heads x {tokens} tokens x d{head_dim}"),
             Kernel::Quantize { batch, channels, side, codes } => format!("{} vectors of {channels} vs {codes} codes", batch * side * side),
@@ -164,19 +194,30 @@ impl Kernel {
     fn record(&self, rec: &mut Recorder, inputs: &mut Inputs, precision: DType) -> Result<(), GpuError> {
         let dtype = self.dtype(precision);
         match self {
-            Kernel::Conv { x, cout, k, .. } => {
+            Kernel::Conv { x, cout, k, depthwise, .. } => {
                 let cin = x[1];
                 let xt = inputs.random(x, dtype, 1.0)?;
-                let scale = 1.0 / ((cin * k * k) as f32).sqrt();
+                // A depthwise conv's packed taps are one input channel's over the cout outputs.
+                let cin_g = if *depthwise { 1 } else { cin };
+                let scale = 1.0 / ((cin_g * k * k) as f32).sqrt();
                 let weights = ConvWeights {
                     cin,
                     cout: *cout,
                     k: *k,
-                    depthwise: false,
-                    packed: inputs.random(&[cin * k * k, cout.div_ceil(4) * 4], dtype, scale)?,
+                    depthwise: *depthwise,
+                    packed: inputs.random(&[cin_g * k * k, cout.div_ceil(4) * 4], dtype, scale)?,
                     bias: inputs.constant(&[*cout], 0.0)?,
                 };
                 conv2d(rec, &xt, &weights, self.geometry().expect("a conv"), ConvFusion::default(), "conv")?;
+            }
+            Kernel::AvgPool { x } => {
+                let xt = inputs.random(x, dtype, 1.0)?;
+                global_avg_pool(rec, &xt, "avg_pool")?;
+            }
+            Kernel::ResizeArgmax { x, out } => {
+                let xt = inputs.random(x, dtype, 1.0)?;
+                let resized = resize_bilinear(rec, &xt, out[0], out[1], "resize")?;
+                argmax_channels(rec, &resized, "argmax")?;
             }
             Kernel::GroupNorm { x, groups, silu } => {
                 let xt = inputs.random(x, dtype, 1.0)?;
@@ -255,7 +296,7 @@ impl Inputs<'_> {
 }
 
 /// A kernel row; its counts are filled in by `plan`.
-fn planned(name: String, kernel: Kernel, probe: bool) -> Planned {
+pub(super) fn planned(name: String, kernel: Kernel, probe: bool) -> Planned {
     Planned { name, kind: kernel.kind(), shape: kernel.shape(), case: Case::Kernel(kernel), gflop: 0.0, gbytes: 0.0, probe }
 }
 
@@ -271,14 +312,7 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
     let side = |l: usize| s0 >> l;
     let last = levels - 1;
     let x = |c: usize, frames: usize, s: usize| [1, c, frames, s, s];
-    let conv = |x: [usize; 5], cout: usize, geo: ConvGeometry| Kernel::Conv {
-        x,
-        cout,
-        k: geo.k,
-        stride: geo.stride,
-        pad_before: geo.pad_before,
-        pad_after: geo.pad_after,
-    };
+    let conv = |x: [usize; 5], cout: usize, geo: ConvGeometry| Kernel::conv(x, cout, geo, false);
     let gn = |x: [usize; 5]| Kernel::GroupNorm { x, groups: 32, silu: true };
     let (pw, same) = (ConvGeometry::POINTWISE, ConvGeometry::SAME3);
     let mut rows = vec![
@@ -390,6 +424,9 @@ pub fn plan(opts: &BenchOptions, gpu: &std::sync::Arc<Gpu>) -> Result<Vec<Planne
     let (kernels, unets, segmenter) = opts.wants();
     let mut rows: Vec<Planned> = kernel_rows(&ModelConfig::preset(&opts.shapes())?).into_iter().filter(|r| kernels || r.probe).collect();
     rows.sort_by_key(|r| !r.probe);
+    if segmenter {
+        rows.extend(super::segmenter::layer_rows(opts.seg_size));
+    }
     for r in &mut rows {
         if let Case::Kernel(k) = &r.case {
             let (flops, bytes) = k.cost(gpu, opts.precision.activations())?;
@@ -456,7 +493,7 @@ mod tests {
     /// of everything but the f32 bias.
     #[test]
     fn kernel_rows_count_what_the_op_records() {
-        let conv = Kernel::Conv { x: [1, 8, 2, 5, 6], cout: 12, k: 3, stride: 1, pad_before: 1, pad_after: 1 };
+        let conv = Kernel::conv([1, 8, 2, 5, 6], 12, ConvGeometry::SAME3, false);
         let (flops, bytes) = conv.cost(&gpu(), DType::F32).unwrap();
         assert_eq!(flops, 2.0 * (2 * 5 * 6 * 8 * 12 * 9) as f64);
         let elements = 8 * 60 + 8 * 9 * 12 + 12 * 60;

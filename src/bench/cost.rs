@@ -49,6 +49,33 @@ fn ksize(op: &Op) -> u32 {
         .expect("a conv kernel has KSIZE")
 }
 
+/// A define of an op's kernel.
+fn define(op: &Op, name: &str) -> Option<u32> {
+    op.kernel.defines.iter().find_map(|(n, d)| match d {
+        Define::U32(v) if *n == name => Some(*v),
+        _ => None,
+    })
+}
+
+/// The layer kind of a segmenter op (the `vidm bench --segmenter` breakdown): convs by kernel size,
+/// stride, dilation (ASPP's rates apart) and grouping; the rest by kernel entry.
+pub fn layer_kind(op: &Op) -> String {
+    if op.kernel.family != "conv" {
+        return op.kernel.entry.to_string();
+    }
+    let (k, stride, dilation) = (ksize(op), define(op, "STRIDE").unwrap_or(1), define(op, "DILATION").unwrap_or(1));
+    let mut kind = if op.kernel.entry == "conv2d_depthwise" { format!("depthwise{k}x{k}") } else { format!("conv{k}x{k}") };
+    if stride > 1 {
+        kind += &format!("/{stride}");
+    }
+    if dilation >= 12 {
+        kind += " dilated (ASPP)";
+    } else if dilation > 1 {
+        kind += " dilated";
+    }
+    kind
+}
+
 /// The §8.2 category of a U-Net conv, by the module it is (the labels are the reference's names).
 fn conv_kind(op: &Op) -> OpKind {
     match op.label.as_str() {

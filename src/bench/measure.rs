@@ -38,6 +38,7 @@ const GEMM_KINDS: &[&str] = &["conv1x1", "conv3x3"];
 /// The yardsticks of a run: the adapter's peaks and the engine's best rates, each with its row.
 pub(super) struct Yardsticks {
     pub(super) gemm: (f64, String),
+    pub(super) conv3x3: (f64, String),
     pub(super) stream: (f64, String),
     pub(super) arith_peak: (f64, String),
     pub(super) stream_peak: (f64, String),
@@ -50,6 +51,7 @@ fn finish_rows(rows: &mut [Row]) -> Yardsticks {
     };
     let y = Yardsticks {
         gemm: pick(GEMM_KINDS, |r| r.gflops),
+        conv3x3: pick(&["conv3x3"], |r| r.gflops),
         stream: pick(&["concat"], |r| r.gbps),
         arith_peak: pick(&["fma_peak"], |r| r.gflops),
         stream_peak: pick(&["copy_peak"], |r| r.gbps),
@@ -58,6 +60,7 @@ fn finish_rows(rows: &mut [Row]) -> Yardsticks {
     for r in rows.iter_mut() {
         let (flop_floor, byte_floor) = (r.planned.gflop / gemm, r.planned.gbytes / stream);
         r.of_best_gemm = r.gflops / gemm;
+        r.of_best_conv3x3 = r.gflops / y.conv3x3.0;
         r.bound = if flop_floor >= byte_floor { "flops" } else { "bytes" }.into();
         r.of_floor = flop_floor.max(byte_floor) * 1e3 / r.time_ms;
         r.of_arith_peak = r.gflops / arith_peak;
@@ -137,7 +140,7 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
         ));
         rows.push(r);
     }
-    let Yardsticks { gemm, stream, arith_peak, stream_peak } = finish_rows(&mut rows);
+    let Yardsticks { gemm, conv3x3, stream, arith_peak, stream_peak } = finish_rows(&mut rows);
     let info = &gpu.device.info;
     let timing = if has_timestamps(&gpu) {
         "GPU timestamps (sum of per-dispatch times, Program::profile)"
@@ -160,6 +163,8 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
         load_after: load_average(),
         best_gemm_gflops: gemm.0,
         best_gemm_row: gemm.1,
+        best_conv3x3_gflops: conv3x3.0,
+        best_conv3x3_row: conv3x3.1,
         best_stream_gbps: stream.0,
         best_stream_row: stream.1,
         arith_peak_gflops: arith_peak.0,
@@ -216,12 +221,31 @@ mod tests {
             ..BenchOptions::default()
         };
         let report = run(&opts, &mut |_| {}).unwrap();
-        let rows: Vec<&Row> = report.rows.iter().filter(|r| !r.planned.probe).collect();
-        let names: Vec<&str> = rows.iter().map(|r| r.planned.name.as_str()).collect();
+        let frames: Vec<&Row> = report.rows.iter().filter(|r| ["segmenter", "factor"].contains(&r.planned.kind.as_str())).collect();
+        let names: Vec<&str> = frames.iter().map(|r| r.planned.name.as_str()).collect();
         assert_eq!(names, ["segment deeplabv3_mobilenet_v3_large @33", "factor frame: deeplabv3_mobilenet_v3_large @33 + vidm tiny"]);
-        for r in rows {
+        for r in frames {
             assert!(r.runs == 1 && r.time_ms > 0.0 && r.planned.gflop > 0.0 && r.planned.gbytes > 0.0, "{r:?}");
+            assert!(r.of_best_conv3x3 > 0.0, "{r:?}");
         }
+        // The per-layer-kind rows, each against the best 3x3 conv and the streaming peak.
+        let layers: Vec<&Row> = report.rows.iter().filter(|r| r.planned.name.starts_with("seg ")).collect();
+        let kinds: std::collections::HashSet<&str> = layers.iter().map(|r| r.planned.kind.as_str()).collect();
+        for k in ["conv3x3", "conv3x3_dilated", "conv7x7", "conv1x1", "depthwise3x3", "depthwise5x5", "avg_pool", "resize_argmax"] {
+            assert!(kinds.contains(k), "no segmenter {k} row: {kinds:?}");
+        }
+        for r in &layers {
+            assert!(r.runs == 1 && r.time_ms > 0.0 && r.planned.gbytes > 0.0 && r.dispatches >= 1, "{r:?}");
+            assert!(r.of_best_conv3x3.is_finite() && r.of_stream_peak > 0.0, "{r:?}");
+        }
+        assert!(report.best_conv3x3_gflops > 0.0 && !report.best_conv3x3_row.is_empty());
+        // The frame's breakdown by layer kind covers every dispatch.
+        let segment = report.rows.iter().find(|r| r.planned.kind == "segmenter").unwrap();
+        assert_eq!(segment.layers.iter().map(|l| l.ops).sum::<usize>(), segment.dispatches);
+        assert!(segment.layers.iter().any(|l| l.kind == "depthwise5x5"), "{:?}", segment.layers);
+        let flops: f64 = segment.layers.iter().map(|l| l.gflop).sum();
+        assert!((flops - segment.planned.gflop).abs() <= 1e-9 * flops.max(1.0), "{flops} vs {}", segment.planned.gflop);
+        assert!(report.table().contains("by layer kind"));
         let segment = &report.rows.iter().find(|r| r.planned.kind == "segmenter").unwrap().planned;
         assert!(segment.shape.starts_with("frame 33x44"), "{}", segment.shape);
         let json = serde_json::to_value(&report).unwrap();

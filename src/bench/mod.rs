@@ -60,7 +60,7 @@ pub struct BenchOptions {
     pub seg_architectures: Vec<String>,
     /// The segmenter rows' frame: its shorter side, the preset's size (torchvision's 520).
     pub seg_size: usize,
-    /// DDIM steps of the factorized-frame rows (the paper's 200).
+    /// DDIM steps of the factorized-frame rows (the paper's 200); 0: no factorized-frame rows.
     pub factor_steps: usize,
     /// U-Net presets to evaluate [empty: tiny, medium, full, ldm-tiny, ldm-full; short: tiny, medium].
     pub config: Vec<String>,

@@ -18,6 +18,8 @@ pub struct Row {
     pub gbps: f64,
     /// GFLOP/s over the run's best GEMM GFLOP/s.
     pub of_best_gemm: f64,
+    /// GFLOP/s over the run's best 3x3 conv GFLOP/s (the rows of kind conv3x3: undilated, any stride).
+    pub of_best_conv3x3: f64,
     /// Which floor is higher: "flops" (gflop / best GEMM rate) or "bytes" (gbytes / best streaming rate).
     pub bound: String,
     /// The higher floor over time_ms: 1 = at the floor.
@@ -32,6 +34,20 @@ pub struct Row {
     pub dispatches: usize,
     /// U-Net rows: median host time for one evaluation's encode + submit (the step call's return).
     pub host_submit_ms: Option<f64>,
+    /// Segmenter rows: the frame's ops by layer kind.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub layers: Vec<LayerShare>,
+}
+
+/// One layer kind's part of a segmenter frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct LayerShare {
+    pub kind: String,
+    pub ops: usize,
+    pub gflop: f64,
+    pub gbytes: f64,
+    /// Summed per-dispatch GPU time of one profiled run; None without timestamps.
+    pub time_ms: Option<f64>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -52,6 +68,9 @@ pub struct Report {
     pub load_after: Option<String>,
     pub best_gemm_gflops: f64,
     pub best_gemm_row: String,
+    /// The best 3x3 conv row (kind conv3x3): the yardstick of the segmenter's convs and frames.
+    pub best_conv3x3_gflops: f64,
+    pub best_conv3x3_row: String,
     pub best_stream_gbps: f64,
     pub best_stream_row: String,
     /// The adapter's arithmetic peak: the register-only FMA row (shaders/peak.wgsl).
@@ -132,6 +151,9 @@ impl Report {
             self.best_stream_row,
             pct(self.best_stream_gbps / self.stream_peak_gbps)
         );
+        if self.best_conv3x3_gflops.is_finite() {
+            out += &format!("best 3x3 conv {} GFLOP/s ({})\n\n", num(self.best_conv3x3_gflops), self.best_conv3x3_row);
+        }
         let cells: Vec<Vec<String>> = self
             .rows
             .iter()
@@ -145,6 +167,7 @@ impl Report {
                     num(r.gflops),
                     num(r.gbps),
                     pct(r.of_best_gemm),
+                    pct(r.of_best_conv3x3),
                     r.bound.clone(),
                     pct(r.of_floor),
                     pct(r.of_arith_peak),
@@ -153,8 +176,21 @@ impl Report {
                 ]
             })
             .collect();
-        let header =
-            ["row", "shape", "runs", "ms", "GFLOP/s", "GB/s", "of GEMM", "bound", "of floor", "of FMA peak", "of copy peak", "of roofline"];
+        let header = [
+            "row",
+            "shape",
+            "runs",
+            "ms",
+            "GFLOP/s",
+            "GB/s",
+            "of GEMM",
+            "of 3x3",
+            "bound",
+            "of floor",
+            "of FMA peak",
+            "of copy peak",
+            "of roofline",
+        ];
         out += &render(&header, &cells);
         let unets: Vec<Vec<String>> = self
             .rows
@@ -174,6 +210,25 @@ impl Report {
                 ]
             })
             .collect();
+        for r in self.rows.iter().filter(|r| !r.layers.is_empty()) {
+            let total_ms: f64 = r.layers.iter().filter_map(|l| l.time_ms).sum();
+            let cells: Vec<Vec<String>> = r
+                .layers
+                .iter()
+                .map(|l| {
+                    let (time, share, rate, of3) = match l.time_ms {
+                        Some(t) => {
+                            let gflops = l.gflop / (t / 1e3);
+                            (num(t), pct(t / total_ms), num(gflops), pct(gflops / self.best_conv3x3_gflops))
+                        }
+                        None => ("-".into(), "-".into(), "-".into(), "-".into()),
+                    };
+                    vec![l.kind.clone(), l.ops.to_string(), num(l.gflop), pct(l.gflop / r.planned.gflop), time, share, rate, of3]
+                })
+                .collect();
+            out += &format!("\n{} by layer kind (one profiled run, {} ms of dispatches)\n", r.planned.name, num(total_ms));
+            out += &render(&["layer kind", "ops", "GFLOP", "of FLOPs", "ms", "of time", "GFLOP/s", "of 3x3"], &cells);
+        }
         if !unets.is_empty() {
             out += "\n";
             out += &render(

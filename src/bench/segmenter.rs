@@ -3,15 +3,18 @@
 //! mask, then a random-weight VIDM of a preset inpainting it) as a stream factorizes a live video.
 //! A frame's time is the host's too: pre-processing, upload, the forward and the classes' readback.
 
-use super::report::Row;
+use super::cases::{planned, Kernel};
+use super::report::{LayerShare, Row};
 use super::timing::{ms, row, sample};
 use super::{cost, BenchError, BenchOptions, Case, Planned};
-use crate::gpu::{AdapterRequest, Gpu};
+use crate::gpu::{AdapterRequest, Gpu, Recording};
+use crate::model::deeplab::deeplabv3::RATES;
 use crate::model::deeplab::gpu::DeviceDeepLab;
 use crate::model::deeplab::preset::preprocess;
 use crate::model::deeplab::shapes::Architecture;
 use crate::model::deeplab::DeepLabV3;
 use crate::model::ModelConfig;
+use crate::ops::conv::ConvGeometry;
 use crate::pipeline::factor::diffusion::{DiffusionInpainter, Sampling};
 use crate::pipeline::factor::stream::Stream;
 use crate::pipeline::factor::Factorizer;
@@ -80,14 +83,75 @@ impl SegmenterCase {
 
     /// (FLOPs, bytes, dispatches) of the recorded forward, counted on `device`.
     fn cost(&self, device: &mut DeviceDeepLab, model: &DeepLabV3) -> Result<(f64, f64, usize), BenchError> {
-        let [h, w] = self.frame;
-        let recording = device.plan(model, h, w, (h, w))?;
+        let recording = self.recording(device, model)?;
         let (flops, bytes) = cost::total(&recording);
         Ok((flops, bytes, recording.ops.len()))
     }
+
+    fn recording(&self, device: &mut DeviceDeepLab, model: &DeepLabV3) -> Result<Recording, BenchError> {
+        let [h, w] = self.frame;
+        Ok(device.plan(model, h, w, (h, w))?)
+    }
 }
 
-/// Per architecture, a segmenter row and a factorized-frame row, counted (which builds each model
+/// The per-layer-kind rows at the layer shapes of a `size`-px frame (4:3, as the segmenter rows):
+/// torchvision's DeepLabV3 at output stride 8 for ResNet (layer3 dilated at 2, layer4 at 4; the
+/// same shapes for ResNet50 and ResNet101), 16 for MobileNetV3-Large (its last stage dilated at 2),
+/// ASPP at rates 12/24/36, the image pooling, and the final resize of the logits + argmax.
+pub fn layer_rows(size: usize) -> Vec<Planned> {
+    let (h, w) = (size, size * 4 / 3);
+    let x = |c: usize, (h, w): (usize, usize)| [1, c, 1, h, w];
+    let geo = ConvGeometry::symmetric;
+    let out = |g: ConvGeometry, (h, w): (usize, usize)| (g.output(h), g.output(w));
+    // ResNet: the 7x7/2 stem, the 3x3/2 max pool (pad 1), layer2's 3x3/2; layer3 and layer4 stay at 1/8.
+    let r2 = out(geo(7, 2, 1), (h, w));
+    let r4 = ((r2.0 - 1) / 2 + 1, (r2.1 - 1) / 2 + 1);
+    let r8 = out(geo(3, 2, 1), r4);
+    // MobileNetV3-Large: the 3x3/2 stem, then the strided depthwise convs of blocks 1 (3x3), 3 (5x5), 6 (3x3).
+    let m2 = out(geo(3, 2, 1), (h, w));
+    let (m4, m8) = (out(geo(3, 2, 1), m2), out(geo(5, 2, 1), out(geo(3, 2, 1), m2)));
+    let m16 = out(geo(3, 2, 1), m8);
+    let at = |(h, w): (usize, usize)| format!("@{h}x{w}");
+    let conv = |name: String, c: usize, px, cout: usize, g: ConvGeometry| {
+        planned(format!("seg {name} {}", at(px)), Kernel::conv(x(c, px), cout, g, false), false)
+    };
+    let dw =
+        |name: String, c: usize, px, g: ConvGeometry| planned(format!("seg {name} {}", at(px)), Kernel::conv(x(c, px), c, g, true), false);
+    let mut rows = vec![
+        conv("resnet stem 7x7/2 3->64".into(), 3, (h, w), 64, geo(7, 2, 1)),
+        conv("resnet layer1 3x3 64->64".into(), 64, r4, 64, geo(3, 1, 1)),
+        conv("resnet layer2.0 3x3/2 128->128".into(), 128, r4, 128, geo(3, 2, 1)),
+        conv("resnet layer3 3x3 d2 256->256".into(), 256, r8, 256, geo(3, 1, 2)),
+        conv("resnet layer4 3x3 d4 512->512".into(), 512, r8, 512, geo(3, 1, 4)),
+    ];
+    for rate in RATES {
+        rows.push(conv(format!("aspp 3x3 d{rate} 2048->256"), 2048, r8, 256, geo(3, 1, rate)));
+    }
+    rows.extend([
+        conv("head 3x3 256->256".into(), 256, r8, 256, geo(3, 1, 1)),
+        conv("resnet layer4 1x1 2048->512".into(), 2048, r8, 512, ConvGeometry::POINTWISE),
+        conv("aspp project 1x1 1280->256".into(), 1280, r8, 256, ConvGeometry::POINTWISE),
+        conv("mobilenet stem 3x3/2 3->16".into(), 3, (h, w), 16, geo(3, 2, 1)),
+        conv("mobilenet 1x1 40->120".into(), 40, m8, 120, ConvGeometry::POINTWISE),
+        dw("mobilenet dw3x3 16".into(), 16, m2, geo(3, 1, 1)),
+        dw("mobilenet dw3x3/2 64".into(), 64, m2, geo(3, 2, 1)),
+        dw("mobilenet dw3x3 72".into(), 72, m4, geo(3, 1, 1)),
+        dw("mobilenet dw5x5/2 72".into(), 72, m4, geo(5, 2, 1)),
+        dw("mobilenet dw5x5 120".into(), 120, m8, geo(5, 1, 1)),
+        dw("mobilenet dw3x3 200".into(), 200, m16, geo(3, 1, 1)),
+        dw("mobilenet dw5x5 d2 960".into(), 960, m16, geo(5, 1, 2)),
+        planned(format!("seg aspp pool 2048 {}", at(r8)), Kernel::AvgPool { x: x(2048, r8) }, false),
+        planned(format!("seg mobilenet se pool 120 {}", at(m8)), Kernel::AvgPool { x: x(120, m8) }, false),
+        planned(
+            format!("seg resize+argmax {CLASSES} {} -> {h}x{w}", at(r8)),
+            Kernel::ResizeArgmax { x: x(CLASSES, r8), out: [h, w] },
+            false,
+        ),
+    ]);
+    rows
+}
+
+/// Per architecture, a segmenter row and (unless `factor_steps` is 0) a factorized-frame row, counted (which builds each model
 /// and uploads its weights once).
 pub fn rows(opts: &BenchOptions, gpu: &Arc<Gpu>) -> Result<Vec<Planned>, BenchError> {
     let mut rows = Vec::new();
@@ -110,6 +174,9 @@ pub fn rows(opts: &BenchOptions, gpu: &Arc<Gpu>) -> Result<Vec<Planned>, BenchEr
             gbytes: bytes / 1e9,
             probe: false,
         });
+        if steps == 0 {
+            continue;
+        }
         // The stream encodes each new frame once and decodes its result.
         let (f_flops, f_bytes) = (flops + enc.0 + dec.0 + steps as f64 * step_flops, bytes + enc.1 + dec.1 + steps as f64 * step_bytes);
         rows.push(Planned {
@@ -144,7 +211,7 @@ pub fn measure_segmenter(
         Ok(())
     };
     once(&mut device)?;
-    let (_, _, dispatches) = case.cost(&mut device, &model)?;
+    let recording = case.recording(&mut device, &model)?;
     log(&format!("{}: random weights, recording and a first frame in {:.1} s", planned.name, started.elapsed().as_secs_f64()));
     let s = sample(0, opts.runs(), Duration::from_secs_f64(opts.budget_s), |s| {
         let t0 = Instant::now();
@@ -152,7 +219,34 @@ pub fn measure_segmenter(
         s.wall.push(ms(t0.elapsed()));
         Ok(())
     })?;
-    Ok(row(planned, 1, &s, dispatches))
+    let mut r = row(planned, 1, &s, recording.ops.len());
+    r.layers = layer_shares(&recording, device.profile()?.as_deref());
+    Ok(r)
+}
+
+/// A frame's ops summed by layer kind (`cost::layer_kind`), largest share first: FLOPs, bytes and,
+/// from one profiled run (GPU timestamps, one pass per dispatch), time.
+fn layer_shares(recording: &Recording, profile: Option<&[(String, f64)]>) -> Vec<LayerShare> {
+    let mut shares: Vec<LayerShare> = Vec::new();
+    for (i, op) in recording.ops.iter().enumerate() {
+        let kind = cost::layer_kind(op);
+        let at = match shares.iter().position(|s| s.kind == kind) {
+            Some(at) => at,
+            None => {
+                shares.push(LayerShare { kind, ops: 0, gflop: 0.0, gbytes: 0.0, time_ms: profile.map(|_| 0.0) });
+                shares.len() - 1
+            }
+        };
+        let s = &mut shares[at];
+        s.ops += 1;
+        s.gflop += op.cost.flops / 1e9;
+        s.gbytes += op.cost.bytes() / 1e9;
+        if let (Some(t), Some(p)) = (&mut s.time_ms, profile) {
+            *t += p.get(i).map_or(0.0, |d| d.1);
+        }
+    }
+    shares.sort_by(|a, b| b.time_ms.unwrap_or(b.gflop).total_cmp(&a.time_ms.unwrap_or(a.gflop)));
+    shares
 }
 
 /// One pushed frame of a stream on a factorizer with the segmenter (every class but background an
@@ -193,4 +287,36 @@ pub fn measure_factor(planned: Planned, case: &FactorCase, opts: &BenchOptions, 
         ));
     }
     Ok(row(planned, 1, &samples, 0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The layer rows at torchvision's 520-px frame (520x693): ResNet at 1/8 (65x87), MobileNetV3 at
+    /// 1/16 (33x44), and their dilations, strides and groups.
+    #[test]
+    fn layer_rows_have_deeplabs_shapes_at_520() {
+        let rows = layer_rows(520);
+        let conv = |name: &str| match rows.iter().find(|r| r.name == name).map(|r| &r.case) {
+            Some(Case::Kernel(Kernel::Conv { x, cout, k, stride, dilation, pad_before, pad_after, depthwise })) => {
+                (*x, *cout, *k, *stride, *dilation, *pad_before, *pad_after, *depthwise)
+            }
+            _ => panic!("no conv row {name}: {:?}", rows.iter().map(|r| &r.name).collect::<Vec<_>>()),
+        };
+        assert_eq!(conv("seg resnet stem 7x7/2 3->64 @520x693"), ([1, 3, 1, 520, 693], 64, 7, 2, 1, 3, 3, false));
+        assert_eq!(conv("seg resnet layer2.0 3x3/2 128->128 @130x174"), ([1, 128, 1, 130, 174], 128, 3, 2, 1, 1, 1, false));
+        assert_eq!(conv("seg resnet layer4 3x3 d4 512->512 @65x87"), ([1, 512, 1, 65, 87], 512, 3, 1, 4, 4, 4, false));
+        for rate in RATES {
+            let name = format!("seg aspp 3x3 d{rate} 2048->256 @65x87");
+            assert_eq!(conv(&name), ([1, 2048, 1, 65, 87], 256, 3, 1, rate, rate, rate, false));
+        }
+        assert_eq!(conv("seg mobilenet dw5x5/2 72 @130x174"), ([1, 72, 1, 130, 174], 72, 5, 2, 1, 2, 2, true));
+        assert_eq!(conv("seg mobilenet dw5x5 d2 960 @33x44"), ([1, 960, 1, 33, 44], 960, 5, 1, 2, 4, 4, true));
+        assert!(rows.iter().any(|r| r.name == "seg resize+argmax 21 @65x87 -> 520x693"));
+        let mut names: Vec<&str> = rows.iter().map(|r| r.name.as_str()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), rows.len(), "row names are unique");
+    }
 }

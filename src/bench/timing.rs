@@ -61,6 +61,7 @@ pub(super) fn row(planned: Planned, warmup: usize, s: &Samples, dispatches: usiz
         gflops: planned.gflop / secs,
         gbps: planned.gbytes / secs,
         of_best_gemm: f64::NAN,
+        of_best_conv3x3: f64::NAN,
         bound: String::new(),
         of_floor: f64::NAN,
         of_arith_peak: f64::NAN,
@@ -68,6 +69,7 @@ pub(super) fn row(planned: Planned, warmup: usize, s: &Samples, dispatches: usiz
         of_roofline: f64::NAN,
         dispatches,
         host_submit_ms: median(&s.host),
+        layers: Vec::new(),
         planned,
     }
 }

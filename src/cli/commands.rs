@@ -177,7 +177,7 @@ pub struct BenchArgs {
     /// The segmenter rows' frame: its shorter side (the preset's resize size).
     #[arg(long, default_value_t = vidm::model::deeplab::preset::DEFAULT_SIZE)]
     seg_size: usize,
-    /// DDIM steps of the factorized-frame rows.
+    /// DDIM steps of the factorized-frame rows; 0: no factorized-frame rows.
     #[arg(long, default_value_t = vidm::pipeline::factor::diffusion::Sampling::default().steps)]
     factor_steps: usize,
     /// U-Net presets to evaluate, comma-separated [default: tiny,medium,full,ldm-tiny,ldm-full (the

@@ -278,7 +278,7 @@ pub fn conv2d_scheduled(
         assert_eq!(addend.dtype, y.dtype, "{label}: epilogue addends are stored like the output");
     }
     let (entry, groups) = match schedule {
-        _ if w.depthwise => ("conv2d_depthwise", grid_1d(ho * wo * w.cout.div_ceil(4) * b * t, 64)),
+        _ if w.depthwise => ("conv2d_depthwise", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(4) * b * t, 64)),
         ConvSchedule::Register => ("conv2d", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(8) * b * t, 64)),
         ConvSchedule::Tiled => ("conv2d_tiled", [(ho * wo).div_ceil(64) as u32, w.cout.div_ceil(64) as u32, (b * t) as u32]),
     };
@@ -526,6 +526,23 @@ mod tests {
         check([2, 9, 1, 12, 13], 9, ConvGeometry::symmetric(3, 2, 1), dw(Activation::Hardswish), 41);
         check([1, 6, 1, 13, 10], 6, ConvGeometry::symmetric(5, 2, 1), dw(Activation::Relu), 42);
         check([1, 5, 1, 9, 11], 5, ConvGeometry::symmetric(5, 1, 2), Fused { residual: true, ..dw(Activation::Hardswish) }, 43);
+    }
+
+    #[test]
+    fn conv_sparse_taps_and_wide_depthwise_odd_sizes() {
+        let relu = Fused { act: Activation::Relu, ..Fused::default() };
+        let dw = |act| Fused { depthwise: true, act, ..Fused::default() };
+        // Spans wider than their 4 x k taps load only the taps: dilation 5 (the first), a strided
+        // dilated 3x3, a strided 1x1 over several frames, ragged column blocks throughout.
+        check([1, 5, 1, 17, 23], 6, ConvGeometry::symmetric(3, 1, 5), Fused { residual: true, ..relu }, 50);
+        check([2, 3, 2, 19, 21], 5, ConvGeometry::symmetric(3, 2, 6), relu, 51);
+        check([1, 6, 3, 9, 15], 7, ConvGeometry { stride: 2, ..ConvGeometry::POINTWISE }, Fused { emb: true, ..Fused::default() }, 52);
+        // Depthwise: 4-column blocks over several frames and batch rows, a sparse dilated 3x3, the
+        // dilated 5x5 of MobileNetV3's last stage, an input scale (squeeze-excitation), a norm.
+        check([2, 11, 2, 7, 22], 11, ConvGeometry::symmetric(3, 1, 1), dw(Activation::Hardswish), 53);
+        check([1, 6, 1, 15, 19], 6, ConvGeometry::symmetric(3, 1, 6), dw(Activation::Relu), 54);
+        check([1, 10, 1, 13, 17], 10, ConvGeometry::symmetric(5, 1, 2), Fused { scale: true, ..dw(Activation::None) }, 55);
+        check([2, 8, 1, 9, 13], 8, ConvGeometry::symmetric(5, 2, 1), Fused { norm: Some(2), silu: true, ..dw(Activation::None) }, 56);
     }
 
     #[test]

@@ -150,6 +150,12 @@ impl DeviceDeepLab {
         Ok((x, logits, classes))
     }
 
+    /// GPU time (ms) of each dispatch of the recorded forward, in [`Self::plan`]'s op order; None
+    /// before the first forward or where the adapter has no timestamps.
+    pub fn profile(&self) -> Result<Option<Vec<(String, f64)>>, GpuError> {
+        self.recorded.as_ref().map_or(Ok(None), |r| r.program.profile(&self.gpu))
+    }
+
     /// The last [`Self::forward`]'s logits `[classes, h, w]` (after the model's upsample); empty
     /// before the first.
     pub fn logits(&self) -> Result<Vec<f32>, GpuError> {
