@@ -441,6 +441,7 @@ pub fn plan(opts: &BenchOptions, gpu: &std::sync::Arc<Gpu>) -> Result<Vec<Planne
     if segmenter {
         rows.extend(super::segmenter::rows(opts, gpu)?);
     }
+    rows.retain(|r| r.probe || opts.only.is_empty() || opts.only.iter().any(|o| r.name.contains(o.as_str())));
     Ok(rows)
 }
 

@@ -74,6 +74,8 @@ pub struct BenchOptions {
     pub json: Option<PathBuf>,
     /// Print the planned rows (cases, FLOPs, bytes) as JSON without running anything.
     pub list: bool,
+    /// Only the rows whose name contains one of these [empty: every selected row]; probes always run.
+    pub only: Vec<String>,
     pub adapter: Option<String>,
     pub seed: u64,
     /// Storage of the kernel rows' tensors and the U-Nets' weights and activations (quantisation
@@ -97,6 +99,7 @@ impl Default for BenchOptions {
             budget_s: 10.0,
             json: None,
             list: false,
+            only: Vec::new(),
             adapter: None,
             seed: 1,
             precision: Precision::F32,

@@ -199,6 +199,10 @@ pub struct BenchArgs {
     /// Print the planned rows (cases, FLOPs, bytes) as JSON without running anything.
     #[arg(long)]
     list: bool,
+    /// Only the selected rows whose name contains one of these, comma-separated (the GEMM and
+    /// streaming probes and the adapter's peaks always run).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
     #[arg(long)]
     adapter: Option<String>,
     #[arg(long, default_value_t = 1)]
@@ -225,6 +229,7 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             budget_s,
             json,
             list,
+            only,
             adapter,
             seed,
             precision,
@@ -244,6 +249,7 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             budget_s,
             json,
             list,
+            only,
             adapter,
             seed,
             precision,
