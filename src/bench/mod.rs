@@ -60,7 +60,7 @@ pub struct BenchOptions {
     pub seg_architectures: Vec<String>,
     /// The segmenter rows' frame: its shorter side, the preset's size (torchvision's 520).
     pub seg_size: usize,
-    /// DDIM steps of the factorized-frame rows (the paper's 200).
+    /// DDIM steps of the factorized-frame rows (the paper's 200); 0: no factorized-frame rows.
     pub factor_steps: usize,
     /// U-Net presets to evaluate [empty: tiny, medium, full, ldm-tiny, ldm-full; short: tiny, medium].
     pub config: Vec<String>,
@@ -74,6 +74,8 @@ pub struct BenchOptions {
     pub json: Option<PathBuf>,
     /// Print the planned rows (cases, FLOPs, bytes) as JSON without running anything.
     pub list: bool,
+    /// Only the rows whose name contains one of these [empty: every selected row]; probes always run.
+    pub only: Vec<String>,
     pub adapter: Option<String>,
     pub seed: u64,
     /// Storage of the kernel rows' tensors and the U-Nets' weights and activations (quantisation
@@ -101,6 +103,7 @@ impl Default for BenchOptions {
             budget_s: 10.0,
             json: None,
             list: false,
+            only: Vec::new(),
             adapter: None,
             seed: 1,
             precision: Precision::F32,

@@ -177,7 +177,7 @@ pub struct BenchArgs {
     /// The segmenter rows' frame: its shorter side (the preset's resize size).
     #[arg(long, default_value_t = vidm::model::deeplab::preset::DEFAULT_SIZE)]
     seg_size: usize,
-    /// DDIM steps of the factorized-frame rows.
+    /// DDIM steps of the factorized-frame rows; 0: no factorized-frame rows.
     #[arg(long, default_value_t = vidm::pipeline::factor::diffusion::Sampling::default().steps)]
     factor_steps: usize,
     /// U-Net presets to evaluate, comma-separated [default: tiny,medium,full,ldm-tiny,ldm-full (the
@@ -199,6 +199,10 @@ pub struct BenchArgs {
     /// Print the planned rows (cases, FLOPs, bytes) as JSON without running anything.
     #[arg(long)]
     list: bool,
+    /// Only the selected rows whose name contains one of these, comma-separated (the GEMM and
+    /// streaming probes and the adapter's peaks always run).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
     #[arg(long)]
     adapter: Option<String>,
     #[arg(long, default_value_t = 1)]
@@ -233,6 +237,7 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             budget_s,
             json,
             list,
+            only,
             adapter,
             seed,
             precision,
@@ -254,6 +259,7 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             budget_s,
             json,
             list,
+            only,
             adapter,
             seed,
             precision,
