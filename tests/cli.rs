@@ -200,6 +200,43 @@ fn info_prints_each_parts_memory_plan_on_one_screen() {
     assert!(!ok && out.contains("unknown preset 'nope'"), "{out}");
 }
 
+/// The schedule tuner through the CLI: `vidm info` names the cache file and lists what recording the
+/// tiny model measured; a corrupt cache file is ignored with a warning and rewritten; a bad
+/// `VIDM_SCHEDULE` is an error naming the spec or the candidates.
+#[test]
+fn info_lists_measured_schedules_and_a_corrupt_cache_is_rewritten() {
+    let cache = temp_dir("schedules");
+    let run = |args: &[&str], schedule: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_vidm"))
+            .args(args)
+            .env("XDG_CACHE_HOME", &cache)
+            .env("VIDM_SCHEDULE", schedule)
+            .output()
+            .unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (ok, out, err) = run(&["info"], "");
+    assert!(ok && out.contains("schedules: measured at first use") && out.contains("none measured yet"), "{out}{err}");
+    let file = out.lines().find_map(|l| l.strip_prefix("schedule cache: ")).expect("the cache file is named").to_string();
+    assert!(file.starts_with(&*cache.join("vidm").to_string_lossy()) && file.ends_with(".json"), "{file}");
+    std::fs::create_dir_all(Path::new(&file).parent().unwrap()).unwrap();
+    std::fs::write(&file, "not json").unwrap();
+    let (ok, out, err) = run(&["info", "--plan", "--config", "tiny"], "");
+    assert!(ok, "{out}{err}");
+    assert!(err.contains(&format!("ignoring the schedule cache {file}: not a schedule cache")), "{err}");
+    let (ok, out, err) = run(&["info"], "");
+    assert!(ok && !err.contains("ignoring"), "rewritten: {out}{err}");
+    let conv = out.lines().filter(|l| l.trim_start().starts_with("conv ")).count();
+    assert!(conv > 0, "{out}");
+    let (ok, out, err) = run(&["info"], "conv=tiled");
+    assert!(ok && out.contains("schedules: forced: conv=tiled (others measured)"), "{out}{err}");
+    let (ok, _, err) = run(&["info"], "fast");
+    assert!(!ok && err.contains("schedule 'fast': expected measure, default, or family=schedule"), "{err}");
+    let (ok, _, err) = run(&["info", "--plan", "--config", "tiny"], "conv=sideways");
+    assert!(!ok && err.contains("schedule 'sideways' for conv at ") && err.contains("the candidates are "), "{err}");
+    assert!(err.contains("register") && err.contains("tiled"), "{err}");
+}
+
 /// With lavapipe and SwiftShader both visible (SwiftShader added through the loader, as .ci/run and
 /// the README do), the default is lavapipe, and `--adapter swiftshader` picks SwiftShader.
 #[test]
