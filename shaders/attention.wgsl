@@ -1,9 +1,12 @@
 // Multi-head self-attention over all L = T*H*W tokens of a row (all frames jointly, VIDM-SPEC §3.6),
 // flash style: keys and values stream through workgroup memory in tiles of TILE_K with an online
-// softmax, so the L x L score matrix never exists. One invocation per query token, its query and
-// accumulator held as HEAD_DIM / 4 vec4s (2.4x the scalar form's rate on lavapipe).
+// softmax, so the L x L score matrix never exists. Each invocation holds QT queries (the QT define:
+// 1 is the per-query schedule, 2 and 4 register-tile queries so that each K/V vec4 read from
+// workgroup memory serves QT queries), each query and accumulator as HEAD_DIM / 4 vec4s.
+// Queries of a workgroup: wid.x * WG * QT + qi * WG + lid for qi < QT (adjacent lanes, adjacent tokens).
 // qkv (B, 3C, L) in the legacy head-major split: head n's q, k, v are rows n*3d + [0, d, 2d] + j.
 // q and k are each scaled by d^-1/4 as the reference does. out (B, C, L), channel n*d + j.
+// Defines: HEAD_DIM (a multiple of 4), QT, TILE_K, QKV_T, OUT_T.
 
 struct Params {
     batch: u32,
@@ -17,8 +20,10 @@ struct Params {
 @group(0) @binding(2) var<storage, read_write> out: array<OUT_T>;
 
 const WG: u32 = 64u;
-const TILE_K: u32 = 16u;
 const D4: u32 = HEAD_DIM / 4u;
+// Below every real score (the first tile has a live key, so a running max is always real); masked
+// keys past L score this and weigh exp(-huge) = 0.
+const NEG: f32 = -3.0e38;
 
 var<workgroup> k_tile: array<vec4<f32>, TILE_K * D4>;
 var<workgroup> v_tile: array<vec4<f32>, TILE_K * D4>;
@@ -30,9 +35,33 @@ fn load4(base: u32, j4: u32, t: u32) -> vec4<f32> {
     return vec4<f32>(f32(qkv[at]), f32(qkv[at + L]), f32(qkv[at + 2u * L]), f32(qkv[at + 3u * L]));
 }
 
+// Components 4 j4 .. 4 j4 + 3 of output token t, component j at base + j * L.
+fn store4(base: u32, j4: u32, t: u32, v: vec4<f32>) {
+    let L = p.tokens;
+    let at = base + 4u * j4 * L + t;
+    out[at] = OUT_T(v.x);
+    out[at + L] = OUT_T(v.y);
+    out[at + 2u * L] = OUT_T(v.z);
+    out[at + 3u * L] = OUT_T(v.w);
+}
+
+fn hsum(d: vec4<f32>) -> f32 {
+    return (d.x + d.y) + (d.z + d.w);
+}
+
+// Keys s0 .. s0 + TILE_K of the head into k_tile (scaled) and v_tile; keys past L repeat key L - 1
+// (their scores are masked).
+fn load_tile(k_base: u32, v_base: u32, s0: u32, lid: u32) {
+    let L = p.tokens;
+    for (var e = lid; e < TILE_K * D4; e += WG) {
+        let key = min(s0 + e / D4, L - 1u);
+        k_tile[e] = load4(k_base, e % D4, key) * p.scale;
+        v_tile[e] = load4(v_base, e % D4, key);
+    }
+}
+
 @compute @workgroup_size(WG)
 fn attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let t = wid.x * WG + lid;
     let head = wid.y;
     let row = wid.z;
     let L = p.tokens;
@@ -40,61 +69,88 @@ fn attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     let q_base = (row * 3u * channels + head * 3u * HEAD_DIM) * L;
     let k_base = q_base + HEAD_DIM * L;
     let v_base = k_base + HEAD_DIM * L;
-    let live = t < L;
-    let tq = min(t, L - 1u);
+    let t0 = wid.x * WG * QT + lid;
 
-    var q: array<vec4<f32>, D4>;
-    var acc: array<vec4<f32>, D4>;
-    for (var j = 0u; j < D4; j++) {
-        q[j] = load4(q_base, j, tq) * p.scale;
-        acc[j] = vec4<f32>(0.0);
+    // Per query: its vec4s, accumulator, running max m and sum l, and this tile's scores s
+    // (then weights).
+    var q: array<array<vec4<f32>, D4>, QT>;
+    var acc: array<array<vec4<f32>, D4>, QT>;
+    var m: array<f32, QT>;
+    var l: array<f32, QT>;
+    var s: array<array<f32, TILE_K>, QT>;
+    for (var qi = 0u; qi < QT; qi++) {
+        let tq = min(t0 + qi * WG, L - 1u);
+        for (var j = 0u; j < D4; j++) {
+            q[qi][j] = load4(q_base, j, tq) * p.scale;
+            acc[qi][j] = vec4<f32>(0.0);
+        }
+        m[qi] = NEG;
+        l[qi] = 0.0;
     }
-    var m = -3.0e38;
-    var l = 0.0;
-    var s: array<f32, TILE_K>;
 
     for (var s0 = 0u; s0 < L; s0 += TILE_K) {
         let n = min(TILE_K, L - s0);
         workgroupBarrier();
-        for (var e = lid; e < TILE_K * D4; e += WG) {
-            let key = min(s0 + e / D4, L - 1u);
-            k_tile[e] = load4(k_base, e % D4, key) * p.scale;
-            v_tile[e] = load4(v_base, e % D4, key);
-        }
+        load_tile(k_base, v_base, s0, lid);
         workgroupBarrier();
 
-        var tile_max = m;
-        for (var k = 0u; k < n; k++) {
-            var d = vec4<f32>(0.0);
-            for (var j = 0u; j < D4; j++) {
-                d = fma(q[j], k_tile[k * D4 + j], d);
+        // Scores: each key vec4 read once for all QT queries.
+        for (var k = 0u; k < TILE_K; k++) {
+            var d: array<vec4<f32>, QT>;
+            for (var qi = 0u; qi < QT; qi++) {
+                d[qi] = vec4<f32>(0.0);
             }
-            s[k] = (d.x + d.y) + (d.z + d.w);
-            tile_max = max(tile_max, s[k]);
-        }
-        let correction = exp(m - tile_max);
-        l *= correction;
-        for (var j = 0u; j < D4; j++) {
-            acc[j] *= correction;
-        }
-        for (var k = 0u; k < n; k++) {
-            let w = exp(s[k] - tile_max);
-            l += w;
             for (var j = 0u; j < D4; j++) {
-                acc[j] = fma(vec4<f32>(w), v_tile[k * D4 + j], acc[j]);
+                let kv = k_tile[k * D4 + j];
+                for (var qi = 0u; qi < QT; qi++) {
+                    d[qi] = fma(q[qi][j], kv, d[qi]);
+                }
+            }
+            let live = k < n;
+            for (var qi = 0u; qi < QT; qi++) {
+                s[qi][k] = select(NEG, hsum(d[qi]), live);
             }
         }
-        m = tile_max;
+
+        // Online softmax: the new running max, the old state rescaled, scores turned into weights.
+        for (var qi = 0u; qi < QT; qi++) {
+            var tile_max = m[qi];
+            for (var k = 0u; k < TILE_K; k++) {
+                tile_max = max(tile_max, s[qi][k]);
+            }
+            let correction = exp(m[qi] - tile_max);
+            var sum = l[qi] * correction;
+            for (var j = 0u; j < D4; j++) {
+                acc[qi][j] *= correction;
+            }
+            for (var k = 0u; k < TILE_K; k++) {
+                let w = exp(s[qi][k] - tile_max);
+                s[qi][k] = w;
+                sum += w;
+            }
+            l[qi] = sum;
+            m[qi] = tile_max;
+        }
+
+        // Weighted values: each value vec4 read once for all QT queries.
+        for (var k = 0u; k < TILE_K; k++) {
+            for (var j = 0u; j < D4; j++) {
+                let vv = v_tile[k * D4 + j];
+                for (var qi = 0u; qi < QT; qi++) {
+                    acc[qi][j] = fma(vec4<f32>(s[qi][k]), vv, acc[qi][j]);
+                }
+            }
+        }
     }
 
-    if (live) {
-        let o_base = (row * channels + head * HEAD_DIM) * L + t;
-        for (var j = 0u; j < D4; j++) {
-            let v = acc[j] / l;
-            out[o_base + (4u * j) * L] = OUT_T(v.x);
-            out[o_base + (4u * j + 1u) * L] = OUT_T(v.y);
-            out[o_base + (4u * j + 2u) * L] = OUT_T(v.z);
-            out[o_base + (4u * j + 3u) * L] = OUT_T(v.w);
+    let o_base = (row * channels + head * HEAD_DIM) * L;
+    for (var qi = 0u; qi < QT; qi++) {
+        let t = t0 + qi * WG;
+        if (t < L) {
+            let inv = 1.0 / l[qi];
+            for (var j = 0u; j < D4; j++) {
+                store4(o_base, j, t, acc[qi][j] * inv);
+            }
         }
     }
 }

@@ -4,7 +4,7 @@ use super::segmenter::{FactorCase, SegmenterCase};
 use super::{cost, BenchError, BenchOptions};
 use crate::gpu::{DType, Gpu, GpuError, Program, Recorder, Tensor};
 use crate::model::ModelConfig;
-use crate::ops::attention::attention;
+use crate::ops::attention::{attention_scheduled, AttentionSchedule};
 use crate::ops::concat::concat_channels;
 use crate::ops::conv::{conv2d, ConvFusion, ConvGeometry, ConvWeights};
 use crate::ops::group_norm::{group_norm, GroupNormWeights};
@@ -39,6 +39,9 @@ pub enum Kernel {
         heads: usize,
         head_dim: usize,
         tokens: usize,
+        /// Not in the JSON: every schedule computes the same op.
+        #[serde(skip)]
+        schedule: AttentionSchedule,
     },
     /// z (batch, channels, side, side) against `codes` codebook rows.
     Quantize {
@@ -144,7 +147,7 @@ impl Kernel {
                 format!("x {} w {cout}x{}x{k}x{k}{s}", dims(x), x[1])
             }
             Kernel::GroupNorm { x, groups, silu } => format!("x {} {groups} groups{}", dims(x), if *silu { " +SiLU" } else { "" }),
-            Kernel::Attention { batch, heads, head_dim, tokens } => format!("{batch}x{heads} heads x {tokens} tokens x d{head_dim}"),
+            Kernel::Attention { batch, heads, head_dim, tokens, .. } => format!("{batch}x{heads} heads x {tokens} tokens x d{head_dim}"),
             Kernel::Quantize { batch, channels, side, codes } => format!("{} vectors of {channels} vs {codes} codes", batch * side * side),
             Kernel::Concat { a, b_channels } => {
                 let mut b = *a;
@@ -185,9 +188,9 @@ impl Kernel {
                     GroupNormWeights { groups: *groups, eps: 1e-5, gamma: inputs.constant(&[c], 1.0)?, beta: inputs.constant(&[c], 0.0)? };
                 group_norm(rec, &xt, &gn, *silu, "group_norm")?;
             }
-            Kernel::Attention { batch, heads, head_dim, tokens } => {
+            Kernel::Attention { batch, heads, head_dim, tokens, schedule } => {
                 let qkv = inputs.random(&[*batch, 3 * heads * head_dim, *tokens], dtype, 1.0)?;
-                attention(rec, &qkv, *heads, "attention")?;
+                attention_scheduled(rec, &qkv, *heads, *schedule, "attention")?;
             }
             Kernel::Quantize { batch, channels, side, codes } => {
                 let z = inputs.random(&[*batch, *channels, *side, *side], dtype, 1.0)?;
@@ -354,11 +357,14 @@ pub fn kernel_rows(cfg: &ModelConfig) -> Vec<Planned> {
         let c = width(l);
         let heads = u.num_head_channels.map_or(u.num_heads, |d| c / d);
         let tokens = t * side(l) * side(l);
-        rows.push(planned(
-            format!("attention L{tokens} d{} h{heads}", c / heads),
-            Kernel::Attention { batch: 1, heads, head_dim: c / heads, tokens },
-            false,
-        ));
+        // A row per schedule, the schedule's name last.
+        for schedule in AttentionSchedule::ALL {
+            rows.push(planned(
+                format!("attention L{tokens} d{} h{heads} {schedule}", c / heads),
+                Kernel::Attention { batch: 1, heads, head_dim: c / heads, tokens, schedule },
+                false,
+            ));
+        }
     }
     rows.push(planned(
         format!("quantize {s0}x{s0} x {} codes", v.n_embed),
@@ -427,9 +433,10 @@ mod tests {
             "conv3x3 vq@64 512->512",
             "conv1x1 attn@32 512->1536 (qkv)",
             "gn+silu unet@64 c256",
-            "attention L4096 d64 h8",
-            "attention L1024 d96 h8",
-            "attention L256 d128 h8",
+            "attention L4096 d64 h8 per_query",
+            "attention L4096 d64 h8 query_tile4",
+            "attention L1024 d96 h8 query_tile2",
+            "attention L256 d128 h8 query_tile4",
             "quantize 64x64 x 8192 codes",
             "unet tiny",
             "unet medium",

@@ -20,8 +20,76 @@ pub mod binding {
 
 pub const LAYOUT: FamilyLayout = FamilyLayout { family: "attention", structs: &[AttentionParams::LAYOUT], bindings: binding::ALL };
 
-/// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L).
+/// How the attention kernel maps queries to invocations (shaders/attention.wgsl's QT and TILE_K).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum AttentionSchedule {
+    /// One query per invocation: every query reads each K/V vec4 from workgroup memory.
+    PerQuery,
+    /// Two queries per invocation, register-tiled: each K/V vec4 read serves both.
+    QueryTile2,
+    /// Four queries per invocation.
+    QueryTile4,
+}
+
+impl AttentionSchedule {
+    pub const ALL: [AttentionSchedule; 3] = [AttentionSchedule::PerQuery, AttentionSchedule::QueryTile2, AttentionSchedule::QueryTile4];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            AttentionSchedule::PerQuery => "per_query",
+            AttentionSchedule::QueryTile2 => "query_tile2",
+            AttentionSchedule::QueryTile4 => "query_tile4",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// The schedule `attention` uses on an adapter of this type (to be replaced by a measured choice).
+    pub fn default_for(device_type: wgpu::DeviceType) -> AttentionSchedule {
+        let _ = device_type;
+        AttentionSchedule::QueryTile4
+    }
+
+    /// Queries per invocation (QT).
+    fn queries(self) -> usize {
+        match self {
+            AttentionSchedule::PerQuery => 1,
+            AttentionSchedule::QueryTile2 => 2,
+            AttentionSchedule::QueryTile4 => 4,
+        }
+    }
+
+    /// Keys per workgroup-memory tile: K and V take 2 * TILE_K * 4 bytes per head channel.
+    fn key_tile(self) -> usize {
+        16
+    }
+}
+
+impl std::fmt::Display for AttentionSchedule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Invocations per workgroup (shaders/attention.wgsl `WG`).
+const WG: usize = 64;
+
+/// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L), with the adapter's default schedule.
 pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) -> Result<Tensor, GpuError> {
+    let schedule = AttentionSchedule::default_for(rec.gpu.device.info.device_type);
+    attention_scheduled(rec, qkv, heads, schedule, label)
+}
+
+/// `attention` with the given schedule (every schedule computes the same function).
+pub fn attention_scheduled(
+    rec: &mut Recorder,
+    qkv: &Tensor,
+    heads: usize,
+    schedule: AttentionSchedule,
+    label: &str,
+) -> Result<Tensor, GpuError> {
     let (b, c3, l) = (qkv.shape[0], qkv.shape[1], qkv.shape[2]);
     let c = c3 / 3;
     assert_eq!(c % heads, 0, "{label}: {c} channels in {heads} heads");
@@ -29,8 +97,14 @@ pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) ->
     assert_eq!(d % 4, 0, "{label}: head dim {d} is not a multiple of 4 (the config check rejects such models)");
     let y = rec.alloc(&[b, c, l], label)?;
     let params = AttentionParams { batch: u32_of(b), heads: u32_of(heads), tokens: u32_of(l), scale: 1.0 / (d as f32).sqrt().sqrt() };
-    let kernel = Kernel::new("attention", "attention").u32("HEAD_DIM", d as u32).ty("QKV_T", qkv.dtype).ty("OUT_T", y.dtype);
-    let groups = [l.div_ceil(64) as u32, heads as u32, b as u32];
+    let qt = schedule.queries();
+    let kernel = Kernel::new("attention", "attention")
+        .u32("HEAD_DIM", d as u32)
+        .u32("QT", qt as u32)
+        .u32("TILE_K", schedule.key_tile() as u32)
+        .ty("QKV_T", qkv.dtype)
+        .ty("OUT_T", y.dtype);
+    let groups = [l.div_ceil(WG * qt) as u32, heads as u32, b as u32];
     // Scores q.k and the weighted sum of values: 2 * L² * C multiply-adds each per row.
     let cost = Cost::of(4.0 * (b * l * l * c) as f64, l, &[qkv], &[&y]);
     rec.dispatch(&kernel, label, &params, &[(binding::QKV, qkv), (binding::OUT, &y)], groups, cost)?;
@@ -67,22 +141,56 @@ mod tests {
     use crate::ops::testing::{assert_close, dtypes, gpu, random, tolerance, upload};
 
     #[test]
-    fn attention_matches_softmax_reference() {
+    fn every_schedule_matches_softmax_reference() {
         let gpu = gpu();
-        // Token counts straddle the 64-query and 16-key tiles; head dims include the model's 4/8/12/16.
-        for dtype in dtypes(&gpu) {
-            for (b, heads, d, l, scale) in [(1, 8, 4, 16, 1.0), (2, 3, 12, 77, 2.0), (1, 2, 16, 130, 3.0)] {
-                let mut rec = Recorder::new(&gpu).with_activations(dtype);
-                let c = heads * d;
-                let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
-                let (t, qkv) = upload(&gpu, &qkv, &[b, 3 * c, l], dtype).unwrap();
-                let y = attention(&mut rec, &t, heads, "attn").unwrap();
-                rec.finish().unwrap().0.run(&gpu).unwrap();
-                let want = attention_ref(&qkv, b, heads, l);
-                let (atol, rtol) = tolerance(dtype, (2e-5, 1e-4));
-                assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &format!("attention {dtype:?} b{b} h{heads} d{d} l{l}"));
+        // Token counts straddle the 16-key tile and the 64/128/256-query workgroups (QT 1/2/4), odd
+        // ones included; head dims include the model's 4/8/12/16 and the full sizes' 64 and 128.
+        let shapes = [
+            (1, 8, 4, 16, 1.0),
+            (2, 3, 12, 77, 2.0),
+            (1, 2, 16, 130, 3.0),
+            (1, 1, 4, 257, 2.0),
+            (1, 2, 12, 129, 1.0),
+            (1, 1, 16, 255, 1.5),
+            (2, 1, 4, 1, 1.0),
+            (1, 1, 64, 67, 1.0),
+            (1, 1, 128, 33, 0.5),
+        ];
+        for schedule in AttentionSchedule::ALL {
+            for dtype in dtypes(&gpu) {
+                for (b, heads, d, l, scale) in shapes {
+                    let mut rec = Recorder::new(&gpu).with_activations(dtype);
+                    let c = heads * d;
+                    let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
+                    let (t, qkv) = upload(&gpu, &qkv, &[b, 3 * c, l], dtype).unwrap();
+                    let y = attention_scheduled(&mut rec, &t, heads, schedule, "attn").unwrap();
+                    rec.finish().unwrap().0.run(&gpu).unwrap();
+                    let want = attention_ref(&qkv, b, heads, l);
+                    let (atol, rtol) = tolerance(dtype, (2e-5, 1e-4));
+                    let what = format!("attention {schedule} {dtype:?} b{b} h{heads} d{d} l{l}");
+                    assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &what);
+                }
             }
         }
+    }
+
+    #[test]
+    fn the_default_schedule_matches_softmax_reference() {
+        let gpu = gpu();
+        let (b, heads, d, l) = (1, 2, 16, 131);
+        let mut rec = Recorder::new(&gpu);
+        let (t, qkv) = upload(&gpu, &random(b * 3 * heads * d * l, 7), &[b, 3 * heads * d, l], crate::gpu::DType::F32).unwrap();
+        let y = attention(&mut rec, &t, heads, "attn").unwrap();
+        rec.finish().unwrap().0.run(&gpu).unwrap();
+        assert_close(&y.read_f32(&gpu).unwrap(), &attention_ref(&qkv, b, heads, l), 2e-5, 1e-4, "attention default");
+    }
+
+    #[test]
+    fn schedules_parse_their_names() {
+        for s in AttentionSchedule::ALL {
+            assert_eq!(AttentionSchedule::parse(s.name()), Some(s));
+        }
+        assert_eq!(AttentionSchedule::parse("nope"), None);
     }
 
     #[test]
