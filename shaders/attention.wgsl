@@ -6,7 +6,9 @@
 // Queries of a workgroup: wid.x * WG * QT + qi * WG + lid for qi < QT (adjacent lanes, adjacent tokens).
 // qkv (B, 3C, L) in the legacy head-major split: head n's q, k, v are rows n*3d + [0, d, 2d] + j.
 // q and k are each scaled by d^-1/4 as the reference does. out (B, C, L), channel n*d + j.
-// Defines: HEAD_DIM (a multiple of 4), QT, TILE_K, QKV_T, OUT_T.
+// Defines: HEAD_DIM (a multiple of 4), QT, TILE_K, QKV_T, OUT_T; BLOCKED (the blocked loop orders:
+// scores in KEY_BLOCK x QT register blocks, values with the accumulators of one head vec4 held
+// across a tile's keys) else the per-query kernel's key-by-key order.
 
 struct Params {
     batch: u32,
@@ -47,6 +49,11 @@ fn store4(base: u32, j4: u32, t: u32, v: vec4<f32>) {
 
 fn hsum(d: vec4<f32>) -> f32 {
     return (d.x + d.y) + (d.z + d.w);
+}
+
+// c + a . b as a chain of scalar FMAs.
+fn dot4_add(a: vec4<f32>, b: vec4<f32>, c: f32) -> f32 {
+    return fma(a.w, b.w, fma(a.z, b.z, fma(a.y, b.y, fma(a.x, b.x, c))));
 }
 
 // Keys s0 .. s0 + TILE_K of the head into k_tile (scaled) and v_tile; keys past L repeat key L - 1
@@ -94,7 +101,33 @@ fn attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         load_tile(k_base, v_base, s0, lid);
         workgroupBarrier();
 
-        // Scores: each key vec4 read once for all QT queries.
+#if BLOCKED
+        // Scores in blocks of KEY_BLOCK keys x QT queries, scalar accumulators: per head vec4, QT
+        // query vec4s and KEY_BLOCK key vec4s feed QT * KEY_BLOCK dot products.
+        for (var k0 = 0u; k0 < TILE_K; k0 += KEY_BLOCK) {
+            var d: array<array<f32, KEY_BLOCK>, QT>;
+            for (var qi = 0u; qi < QT; qi++) {
+                for (var kk = 0u; kk < KEY_BLOCK; kk++) {
+                    d[qi][kk] = 0.0;
+                }
+            }
+            for (var j = 0u; j < D4; j++) {
+                for (var kk = 0u; kk < KEY_BLOCK; kk++) {
+                    let kv = k_tile[(k0 + kk) * D4 + j];
+                    for (var qi = 0u; qi < QT; qi++) {
+                        d[qi][kk] = dot4_add(q[qi][j], kv, d[qi][kk]);
+                    }
+                }
+            }
+            for (var kk = 0u; kk < KEY_BLOCK; kk++) {
+                let live = k0 + kk < n;
+                for (var qi = 0u; qi < QT; qi++) {
+                    s[qi][k0 + kk] = select(NEG, d[qi][kk], live);
+                }
+            }
+        }
+#else
+        // Scores key by key: each key vec4 read once for all QT queries.
         for (var k = 0u; k < TILE_K; k++) {
             var d: array<vec4<f32>, QT>;
             for (var qi = 0u; qi < QT; qi++) {
@@ -111,18 +144,18 @@ fn attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
                 s[qi][k] = select(NEG, hsum(d[qi]), live);
             }
         }
+#endif
 
-        // Online softmax: the new running max, the old state rescaled, scores turned into weights.
+        // Online softmax: the new running max, the correction of the old state, scores turned
+        // into weights.
+        var correction: array<f32, QT>;
         for (var qi = 0u; qi < QT; qi++) {
             var tile_max = m[qi];
             for (var k = 0u; k < TILE_K; k++) {
                 tile_max = max(tile_max, s[qi][k]);
             }
-            let correction = exp(m[qi] - tile_max);
-            var sum = l[qi] * correction;
-            for (var j = 0u; j < D4; j++) {
-                acc[qi][j] *= correction;
-            }
+            correction[qi] = exp(m[qi] - tile_max);
+            var sum = l[qi] * correction[qi];
             for (var k = 0u; k < TILE_K; k++) {
                 let w = exp(s[qi][k] - tile_max);
                 s[qi][k] = w;
@@ -132,7 +165,31 @@ fn attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
             m[qi] = tile_max;
         }
 
-        // Weighted values: each value vec4 read once for all QT queries.
+#if BLOCKED
+        // Weighted values head vec4 by head vec4: the QT accumulators of one vec4 stay in
+        // registers across the tile's keys, each value vec4 read once for all QT queries.
+        for (var j = 0u; j < D4; j++) {
+            var a: array<vec4<f32>, QT>;
+            for (var qi = 0u; qi < QT; qi++) {
+                a[qi] = acc[qi][j] * correction[qi];
+            }
+            for (var k = 0u; k < TILE_K; k++) {
+                let vv = v_tile[k * D4 + j];
+                for (var qi = 0u; qi < QT; qi++) {
+                    a[qi] = fma(vec4<f32>(s[qi][k]), vv, a[qi]);
+                }
+            }
+            for (var qi = 0u; qi < QT; qi++) {
+                acc[qi][j] = a[qi];
+            }
+        }
+#else
+        // Weighted values key by key.
+        for (var qi = 0u; qi < QT; qi++) {
+            for (var j = 0u; j < D4; j++) {
+                acc[qi][j] *= correction[qi];
+            }
+        }
         for (var k = 0u; k < TILE_K; k++) {
             for (var j = 0u; j < D4; j++) {
                 let vv = v_tile[k * D4 + j];
@@ -141,6 +198,7 @@ fn attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
                 }
             }
         }
+#endif
     }
 
     let o_base = (row * channels + head * HEAD_DIM) * L;

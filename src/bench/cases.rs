@@ -435,7 +435,7 @@ mod tests {
             "gn+silu unet@64 c256",
             "attention L4096 d64 h8 per_query",
             "attention L4096 d64 h8 query_tile4",
-            "attention L1024 d96 h8 query_tile2",
+            "attention L1024 d96 h8 query_tile8",
             "attention L256 d128 h8 query_tile4",
             "quantize 64x64 x 8192 codes",
             "unet tiny",

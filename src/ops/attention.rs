@@ -23,22 +23,24 @@ pub const LAYOUT: FamilyLayout = FamilyLayout { family: "attention", structs: &[
 /// How the attention kernel maps queries to invocations (shaders/attention.wgsl's QT and TILE_K).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum AttentionSchedule {
-    /// One query per invocation: every query reads each K/V vec4 from workgroup memory.
+    /// One query per invocation, key by key: every query reads each K/V vec4 from workgroup memory.
     PerQuery,
-    /// Two queries per invocation, register-tiled: each K/V vec4 read serves both.
-    QueryTile2,
-    /// Four queries per invocation.
+    /// Four queries per invocation, register-blocked: scores in 4 x 2 blocks (queries x keys),
+    /// values with one head vec4's accumulators held across a tile's keys; each K/V vec4 read from
+    /// workgroup memory serves all four.
     QueryTile4,
+    /// Eight queries per invocation, scores in 8 x 1 blocks.
+    QueryTile8,
 }
 
 impl AttentionSchedule {
-    pub const ALL: [AttentionSchedule; 3] = [AttentionSchedule::PerQuery, AttentionSchedule::QueryTile2, AttentionSchedule::QueryTile4];
+    pub const ALL: [AttentionSchedule; 3] = [AttentionSchedule::PerQuery, AttentionSchedule::QueryTile4, AttentionSchedule::QueryTile8];
 
     pub fn name(self) -> &'static str {
         match self {
             AttentionSchedule::PerQuery => "per_query",
-            AttentionSchedule::QueryTile2 => "query_tile2",
             AttentionSchedule::QueryTile4 => "query_tile4",
+            AttentionSchedule::QueryTile8 => "query_tile8",
         }
     }
 
@@ -47,17 +49,31 @@ impl AttentionSchedule {
     }
 
     /// The schedule `attention` uses on an adapter of this type (to be replaced by a measured choice).
+    /// CPU adapters: eight queries per invocation (lavapipe, L1024 d64 h8: ~2.9x per_query). GPUs:
+    /// the per-query kernel, unmeasured there against the tiled ones (8 queries x d128 hold 2048 f32
+    /// of queries and accumulators per invocation, far past a GPU thread's registers).
     pub fn default_for(device_type: wgpu::DeviceType) -> AttentionSchedule {
-        let _ = device_type;
-        AttentionSchedule::QueryTile4
+        match device_type {
+            wgpu::DeviceType::Cpu => AttentionSchedule::QueryTile8,
+            _ => AttentionSchedule::PerQuery,
+        }
     }
 
     /// Queries per invocation (QT).
     fn queries(self) -> usize {
         match self {
             AttentionSchedule::PerQuery => 1,
-            AttentionSchedule::QueryTile2 => 2,
             AttentionSchedule::QueryTile4 => 4,
+            AttentionSchedule::QueryTile8 => 8,
+        }
+    }
+
+    /// Keys per score block of the blocked loop orders (divides `key_tile`); None: key by key.
+    fn key_block(self) -> Option<usize> {
+        match self {
+            AttentionSchedule::PerQuery => None,
+            AttentionSchedule::QueryTile4 => Some(2),
+            AttentionSchedule::QueryTile8 => Some(1),
         }
     }
 
@@ -102,6 +118,8 @@ pub fn attention_scheduled(
         .u32("HEAD_DIM", d as u32)
         .u32("QT", qt as u32)
         .u32("TILE_K", schedule.key_tile() as u32)
+        .flag("BLOCKED", schedule.key_block().is_some())
+        .u32("KEY_BLOCK", schedule.key_block().unwrap_or(1) as u32)
         .ty("QKV_T", qkv.dtype)
         .ty("OUT_T", y.dtype);
     let groups = [l.div_ceil(WG * qt) as u32, heads as u32, b as u32];
@@ -143,7 +161,7 @@ mod tests {
     #[test]
     fn every_schedule_matches_softmax_reference() {
         let gpu = gpu();
-        // Token counts straddle the 16-key tile and the 64/128/256-query workgroups (QT 1/2/4), odd
+        // Token counts straddle the 16-key tile and the 64/256/512-query workgroups (QT 1/4/8), odd
         // ones included; head dims include the model's 4/8/12/16 and the full sizes' 64 and 128.
         let shapes = [
             (1, 8, 4, 16, 1.0),
@@ -152,6 +170,7 @@ mod tests {
             (1, 1, 4, 257, 2.0),
             (1, 2, 12, 129, 1.0),
             (1, 1, 16, 255, 1.5),
+            (1, 1, 4, 513, 1.0),
             (2, 1, 4, 1, 1.0),
             (1, 1, 64, 67, 1.0),
             (1, 1, 128, 33, 0.5),
@@ -183,6 +202,27 @@ mod tests {
         let y = attention(&mut rec, &t, heads, "attn").unwrap();
         rec.finish().unwrap().0.run(&gpu).unwrap();
         assert_close(&y.read_f32(&gpu).unwrap(), &attention_ref(&qkv, b, heads, l), 2e-5, 1e-4, "attention default");
+    }
+
+    #[test]
+    #[ignore = "timing probe: cargo test --release --lib attention_timing -- --ignored --nocapture"]
+    fn attention_timing() {
+        let gpu = gpu();
+        let (heads, d, l) = (8, 64, 1024);
+        let (t, _) = upload(&gpu, &random(3 * heads * d * l, 7), &[1, 3 * heads * d, l], crate::gpu::DType::F32).unwrap();
+        for schedule in AttentionSchedule::ALL {
+            let mut rec = Recorder::new(&gpu);
+            attention_scheduled(&mut rec, &t, heads, schedule, "attn").unwrap();
+            let program = rec.finish().unwrap().0;
+            program.run(&gpu).unwrap();
+            let mut s = f64::MAX;
+            for _ in 0..4 {
+                let start = std::time::Instant::now();
+                program.run(&gpu).unwrap();
+                s = s.min(start.elapsed().as_secs_f64());
+            }
+            println!("{schedule}: {:.3} s, {:.2} GFLOP/s", s, 4.0 * (l * l * heads * d) as f64 / s / 1e9);
+        }
     }
 
     #[test]
