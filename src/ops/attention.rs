@@ -208,15 +208,19 @@ mod tests {
     #[ignore = "timing probe: cargo test --release --lib attention_timing -- --ignored --nocapture"]
     fn attention_timing() {
         let gpu = gpu();
-        let (heads, d, l) = (8, 64, 1024);
+        // VIDM_ATTN_PROBE=tokens,head_dim,heads[,schedule] [default: 1024,64,8, every schedule].
+        let probe = std::env::var("VIDM_ATTN_PROBE").unwrap_or_else(|_| "1024,64,8".into());
+        let f: Vec<&str> = probe.split(',').collect();
+        let (l, d, heads): (usize, usize, usize) = (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].parse().unwrap());
+        let only = f.get(3).map(|n| AttentionSchedule::parse(n).expect("a schedule name"));
         let (t, _) = upload(&gpu, &random(3 * heads * d * l, 7), &[1, 3 * heads * d, l], crate::gpu::DType::F32).unwrap();
-        for schedule in AttentionSchedule::ALL {
+        for schedule in AttentionSchedule::ALL.into_iter().filter(|s| only.is_none_or(|o| o == *s)) {
             let mut rec = Recorder::new(&gpu);
             attention_scheduled(&mut rec, &t, heads, schedule, "attn").unwrap();
             let program = rec.finish().unwrap().0;
             program.run(&gpu).unwrap();
             let mut s = f64::MAX;
-            for _ in 0..4 {
+            for _ in 0..2 {
                 let start = std::time::Instant::now();
                 program.run(&gpu).unwrap();
                 s = s.min(start.elapsed().as_secs_f64());
