@@ -224,7 +224,7 @@ impl Tuner {
 
     /// The schedule to record at `shape` among `candidates` (the first is the family's default).
     /// `flops`: what one run of a candidate computes, to keep measurements in the budget; `time`
-    /// returns one candidate's seconds per run (`time_recording`).
+    /// returns one candidate's seconds per run (`time_recording`); one that fails is left out.
     pub fn choose<S: Copy>(
         &self,
         family: &str,
@@ -272,9 +272,17 @@ impl Tuner {
         let started = Instant::now();
         let mut times = Vec::with_capacity(candidates.len());
         for &c in candidates {
-            times.push((c, time(c)?));
+            // A candidate this device cannot run (a limit) is not a choice; the recording itself
+            // reports the error if the default fails too.
+            match time(c) {
+                Ok(s) => times.push((c, s)),
+                Err(e) => self.note(format!("{family} {shape}: {} failed: {e}", name(c))),
+            }
         }
         memo.spent_s += started.elapsed().as_secs_f64();
+        if times.is_empty() {
+            return Ok(candidates[0]);
+        }
         let (best, best_s) = times.iter().copied().fold((candidates[0], f64::INFINITY), |b, t| if t.1 < b.1 { t } else { b });
         memo.best_flops_per_s = memo.best_flops_per_s.max(flops / best_s);
         let choice = Choice { schedule: name(best), times_ms: times.iter().map(|&(c, s)| (name(c), s * 1e3)).collect() };
@@ -494,6 +502,18 @@ mod tests {
         let copied = Tuner::for_key(key("driver 2"), SchedulePolicy::Measure, Some(&dir), 1e12);
         assert!(copied.notes().iter().any(|n| n.contains("measured on Test Adapter (test driver 1")), "{:?}", copied.notes());
         assert!(copied.choices().is_empty());
+    }
+
+    #[test]
+    fn a_candidate_that_fails_is_left_out() {
+        let tuner = Tuner::for_key(key("fails"), SchedulePolicy::Measure, None, 1e12);
+        let limit = || GpuError::Limit { what: "test".into(), needed: 2, allowed: 1 };
+        let time = |c: u32| if c == 0 { Err(limit()) } else { Ok(c as f64) };
+        assert_eq!(tuner.choose("conv", "a", &[0u32, 2, 1], |c| format!("s{c}"), 1.0, time).unwrap(), 1);
+        assert!(tuner.notes().iter().any(|n| n.contains("conv a: s0 failed: test needs 2")), "{:?}", tuner.notes());
+        let none = tuner.choose("conv", "b", &[3u32, 4], |c| format!("s{c}"), 1.0, |_| Err(limit())).unwrap();
+        assert_eq!(none, 3, "the default, whose recording then reports the error");
+        assert!(!tuner.choices()["conv"].contains_key("b"));
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Joint multi-head attention over all frames' tokens (shaders/attention.wgsl), flash style.
 
 use super::u32_of;
+use crate::gpu::tune::time_recording;
 use crate::gpu::{Cost, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
@@ -48,15 +49,21 @@ impl AttentionSchedule {
         Self::ALL.into_iter().find(|s| s.name() == name)
     }
 
-    /// The schedule `attention` uses on an adapter of this type (to be replaced by a measured choice).
-    /// CPU adapters: eight queries per invocation (lavapipe, L1024 d64 h8: ~2.9x per_query). GPUs:
-    /// the per-query kernel, unmeasured there against the tiled ones (8 queries x d128 hold 2048 f32
-    /// of queries and accumulators per invocation, far past a GPU thread's registers).
+    /// The schedule before anything is measured (and past the tuner's budget). CPU adapters: eight
+    /// queries per invocation (lavapipe, L4096 d64 h8: 0.60 of the best GEMM against per_query's
+    /// 0.26). GPUs: one query, as 8 queries x d128 hold 2048 f32 of queries and accumulators per
+    /// invocation, far past a GPU thread's registers; the tuner times the others there.
     pub fn default_for(device_type: wgpu::DeviceType) -> AttentionSchedule {
         match device_type {
             wgpu::DeviceType::Cpu => AttentionSchedule::QueryTile8,
             _ => AttentionSchedule::PerQuery,
         }
+    }
+
+    /// Every schedule, the device type's default first.
+    pub fn candidates(device_type: wgpu::DeviceType) -> Vec<AttentionSchedule> {
+        let first = AttentionSchedule::default_for(device_type);
+        std::iter::once(first).chain(AttentionSchedule::ALL.into_iter().filter(|&s| s != first)).collect()
     }
 
     /// Queries per invocation (QT).
@@ -92,9 +99,20 @@ impl std::fmt::Display for AttentionSchedule {
 /// Invocations per workgroup (shaders/attention.wgsl `WG`).
 const WG: usize = 64;
 
-/// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L), with the adapter's default schedule.
+/// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L), in the schedule the device's tuner
+/// picks for the shape (timed on a zero-filled stand-in the first time the adapter sees it).
 pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) -> Result<Tensor, GpuError> {
-    let schedule = AttentionSchedule::default_for(rec.gpu.device.info.device_type);
+    let (b, c3, l) = (qkv.shape[0], qkv.shape[1], qkv.shape[2]);
+    let shape = format!("L{l} d{} h{heads} n{b} {}", c3 / 3 / heads.max(1), qkv.dtype.wgsl());
+    let flops = 4.0 * (b * l * l * c3 / 3) as f64;
+    let candidates = AttentionSchedule::candidates(rec.gpu.device.info.device_type);
+    let time = |schedule| {
+        time_recording(rec, |s| {
+            let qkv = s.scratch_input(qkv)?;
+            attention_scheduled(s, &qkv, heads, schedule, "tuning").map(|_| ())
+        })
+    };
+    let schedule = rec.gpu.tuner.choose("attention", &shape, &candidates, |s| s.name().into(), flops, time)?;
     attention_scheduled(rec, qkv, heads, schedule, label)
 }
 
@@ -177,7 +195,9 @@ mod tests {
         ];
         for schedule in AttentionSchedule::ALL {
             for dtype in dtypes(&gpu) {
-                for (b, heads, d, l, scale) in shapes {
+                // The full sizes' head dims in f32 only: their unrolled pipelines dominate the
+                // test's time on a software adapter, and f16 storage takes the same code paths at d <= 16.
+                for (b, heads, d, l, scale) in shapes.into_iter().filter(|s| s.2 <= 16 || dtype == crate::gpu::DType::F32) {
                     let mut rec = Recorder::new(&gpu).with_activations(dtype);
                     let c = heads * d;
                     let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
@@ -202,31 +222,6 @@ mod tests {
         let y = attention(&mut rec, &t, heads, "attn").unwrap();
         rec.finish().unwrap().0.run(&gpu).unwrap();
         assert_close(&y.read_f32(&gpu).unwrap(), &attention_ref(&qkv, b, heads, l), 2e-5, 1e-4, "attention default");
-    }
-
-    #[test]
-    #[ignore = "timing probe: cargo test --release --lib attention_timing -- --ignored --nocapture"]
-    fn attention_timing() {
-        let gpu = gpu();
-        // VIDM_ATTN_PROBE=tokens,head_dim,heads[,schedule] [default: 1024,64,8, every schedule].
-        let probe = std::env::var("VIDM_ATTN_PROBE").unwrap_or_else(|_| "1024,64,8".into());
-        let f: Vec<&str> = probe.split(',').collect();
-        let (l, d, heads): (usize, usize, usize) = (f[0].parse().unwrap(), f[1].parse().unwrap(), f[2].parse().unwrap());
-        let only = f.get(3).map(|n| AttentionSchedule::parse(n).expect("a schedule name"));
-        let (t, _) = upload(&gpu, &random(3 * heads * d * l, 7), &[1, 3 * heads * d, l], crate::gpu::DType::F32).unwrap();
-        for schedule in AttentionSchedule::ALL.into_iter().filter(|s| only.is_none_or(|o| o == *s)) {
-            let mut rec = Recorder::new(&gpu);
-            attention_scheduled(&mut rec, &t, heads, schedule, "attn").unwrap();
-            let program = rec.finish().unwrap().0;
-            program.run(&gpu).unwrap();
-            let mut s = f64::MAX;
-            for _ in 0..2 {
-                let start = std::time::Instant::now();
-                program.run(&gpu).unwrap();
-                s = s.min(start.elapsed().as_secs_f64());
-            }
-            println!("{schedule}: {:.3} s, {:.2} GFLOP/s", s, 4.0 * (l * l * heads * d) as f64 / s / 1e9);
-        }
     }
 
     #[test]
