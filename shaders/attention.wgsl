@@ -1,7 +1,7 @@
 // Multi-head self-attention over all L = T*H*W tokens of a row (all frames jointly, VIDM-SPEC §3.6),
 // flash style: keys and values stream through workgroup memory in tiles of TILE_K with an online
 // softmax, so the L x L score matrix never exists. Each invocation holds QT queries (the QT define:
-// 1 is the per-query schedule, 2 and 4 register-tile queries so that each K/V vec4 read from
+// 1 is the per-query schedule; 4 and 8 register-tile queries so that each K/V vec4 read from
 // workgroup memory serves QT queries), each query and accumulator as HEAD_DIM / 4 vec4s.
 // Queries of a workgroup: wid.x * WG * QT + qi * WG + lid for qi < QT (adjacent lanes, adjacent tokens).
 // qkv (B, 3C, L) in the legacy head-major split: head n's q, k, v are rows n*3d + [0, d, 2d] + j.
