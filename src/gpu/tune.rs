@@ -157,6 +157,12 @@ pub struct Tuner {
     first_guess_flops_per_s: f64,
 }
 
+/// A tuner's lock even after a panic while it was held (a C or Python host catches panics and goes
+/// on; the memo stays consistent, as it is only written after a measurement completes).
+fn locked<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 /// The process's memos, by cache file and adapter.
 type Memos = Mutex<HashMap<(Option<PathBuf>, AdapterKey), Arc<Mutex<Memo>>>>;
 
@@ -175,9 +181,7 @@ impl Tuner {
     fn for_key(key: AdapterKey, policy: SchedulePolicy, dir: Option<&Path>, first_guess_flops_per_s: f64) -> Tuner {
         let file = dir.map(|d| d.join(key.file_name()));
         let mut notes = Vec::new();
-        let memo = memos()
-            .lock()
-            .unwrap()
+        let memo = locked(memos())
             .entry((file.clone(), key.clone()))
             .or_insert_with(|| {
                 let choices = file.as_deref().map(|f| load(f, &key, &mut notes)).unwrap_or_default();
@@ -200,17 +204,17 @@ impl Tuner {
 
     /// What this tuner said: ignored cache files (also printed to stderr), measurements.
     pub fn notes(&self) -> Vec<String> {
-        self.notes.lock().unwrap().clone()
+        locked(&self.notes).clone()
     }
 
     /// Every choice known for this adapter, measured here or read from the cache.
     pub fn choices(&self) -> Choices {
-        self.memo.lock().unwrap().choices.clone()
+        locked(&self.memo).choices.clone()
     }
 
     /// Forgets every choice (in memory and in the cache file) and times from now on with `budget_s`.
     pub fn retune(&self, budget_s: f64) -> Result<(), std::io::Error> {
-        let mut memo = self.memo.lock().unwrap();
+        let mut memo = locked(&self.memo);
         *memo = Memo { budget_s, ..Memo::default() };
         match &self.file {
             Some(f) if f.exists() => std::fs::remove_file(f),
@@ -219,7 +223,7 @@ impl Tuner {
     }
 
     fn note(&self, line: String) {
-        self.notes.lock().unwrap().push(line);
+        locked(&self.notes).push(line);
     }
 
     /// The schedule to record at `shape` among `candidates` (the first is the family's default).
@@ -257,7 +261,7 @@ impl Tuner {
         if candidates.len() == 1 {
             return Ok(candidates[0]);
         }
-        let mut memo = self.memo.lock().unwrap();
+        let mut memo = locked(&self.memo);
         if let Some(known) = memo.choices.get(family).and_then(|f| f.get(shape)).and_then(|c| named(&c.schedule)) {
             return Ok(known);
         }
@@ -292,7 +296,10 @@ impl Tuner {
         if let Some(f) = &self.file {
             if let Err(e) = save(f, &self.key, &memo.choices) {
                 let line = format!("could not write the schedule cache {}: {e}", f.display());
-                eprintln!("vidm: {line}");
+                // Once per tuner: a read-only cache folder fails every shape the same way.
+                if !locked(&self.notes).contains(&line) {
+                    eprintln!("vidm: {line}");
+                }
                 self.note(line);
             }
         }
@@ -436,7 +443,7 @@ mod tests {
         assert_eq!(saved.choices["conv"]["a"].schedule, "s1");
         assert_eq!(saved.choices["conv"]["a"].times_ms["s0"], 3.0);
         // A fresh process: no memo, the file only.
-        memos().lock().unwrap().clear();
+        locked(memos()).clear();
         let later = Tuner::for_key(key("1.0"), SchedulePolicy::Measure, Some(&dir), 1e12);
         assert_eq!(measure(&later, "a", &[(0, 1e-3), (1, 5e-3)], &mut calls), 1);
         assert_eq!(calls, 3);
@@ -497,7 +504,7 @@ mod tests {
         let new = Tuner::for_key(key("driver 2"), SchedulePolicy::Measure, Some(&dir), 1e12);
         assert_eq!(measure(&new, "a", &[(0, 1e-3), (1, 2e-3)], &mut calls), 0);
         assert_eq!(calls, 4);
-        memos().lock().unwrap().clear();
+        locked(memos()).clear();
         std::fs::copy(old.cache_file().unwrap(), new.cache_file().unwrap()).unwrap();
         let copied = Tuner::for_key(key("driver 2"), SchedulePolicy::Measure, Some(&dir), 1e12);
         assert!(copied.notes().iter().any(|n| n.contains("measured on Test Adapter (test driver 1")), "{:?}", copied.notes());
