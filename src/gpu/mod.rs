@@ -34,8 +34,9 @@ pub enum GpuError {
     Shader { family: String, message: String },
     #[error("shader {family}: {source}")]
     Source { family: String, source: SourceError },
+    /// Boxed: every error that wraps a `GpuError` would otherwise carry its size.
     #[error(transparent)]
-    Schedule(#[from] tune::ScheduleError),
+    Schedule(Box<tune::ScheduleError>),
     #[error("{what} needs {needed} but the adapter allows {allowed}")]
     Limit { what: String, needed: u64, allowed: u64 },
     #[error("reading back a buffer failed: {0}")]
@@ -51,6 +52,12 @@ pub enum GpuError {
     Aliased { first: String, second: String, buffer: usize },
     #[error("memory plan: {tensor} ({bytes} B) is in pool buffer {buffer} of {size} B")]
     Undersized { tensor: String, bytes: u64, buffer: usize, size: u64 },
+}
+
+impl From<tune::ScheduleError> for GpuError {
+    fn from(e: tune::ScheduleError) -> GpuError {
+        GpuError::Schedule(Box::new(e))
+    }
 }
 
 /// The device plus the per-device caches every op draws on.

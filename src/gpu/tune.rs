@@ -248,7 +248,7 @@ impl Tuner {
                 let head = given.split('/').next().unwrap_or(given);
                 let refined = || candidates.iter().copied().find(|&c| name(c).split('/').next() == Some(given.as_str()));
                 return named(given).or_else(|| named(head)).or_else(refined).ok_or_else(|| {
-                    GpuError::Schedule(ScheduleError::Unknown {
+                    GpuError::from(ScheduleError::Unknown {
                         family: family.into(),
                         shape: shape.into(),
                         given: given.clone(),
