@@ -74,6 +74,23 @@ fn load_index(j: u32, kx: u32) -> u32 {
     return kx * 4u + j;
 }
 
+// The input columns one kernel row of 4 adjacent outputs from column ox0 loads (`load_offset`), each
+// clamped into the image, and whether it is inside (outside: the padding, zeroed by `keep`).
+struct RowLoads {
+    col: array<u32, LOADS>,
+    keep: array<f32, LOADS>,
+}
+
+fn row_loads(ox0: u32) -> RowLoads {
+    var r: RowLoads;
+    for (var s = 0u; s < LOADS; s++) {
+        let ix = i32(ox0 * STRIDE + load_offset(s)) - i32(p.pad);
+        r.keep[s] = select(0.0, 1.0, ix >= 0 && ix < i32(p.win));
+        r.col[s] = u32(clamp(ix, 0, i32(p.win) - 1));
+    }
+    return r;
+}
+
 // What `input_value` takes for input channel ci of batch row b: the GroupNorm parameters, or the
 // scale as (0, 1, scale, 0).
 fn input_norm(b: u32, ci: u32) -> vec4<f32> {
@@ -121,15 +138,8 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let plane_in = p.hin * p.win;
     let channel_stride = p.frames * plane_in;
     let in_base = b * p.cin * channel_stride + f * plane_in;
-    // The 4 outputs of a row read SPAN adjacent inputs per kernel row: load each once. Columns
-    // outside the image read a clamped address and are zeroed by `keep`.
-    var col: array<u32, LOADS>;
-    var keep: array<f32, LOADS>;
-    for (var s = 0u; s < LOADS; s++) {
-        let ix = i32(ox0 * STRIDE + load_offset(s)) - i32(p.pad);
-        keep[s] = select(0.0, 1.0, ix >= 0 && ix < i32(p.win));
-        col[s] = u32(clamp(ix, 0, i32(p.win) - 1));
-    }
+    // The 4 outputs of a row read SPAN adjacent inputs per kernel row: load each once.
+    var cols = row_loads(ox0);
     var lo = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
     var hi = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
     var xv: array<f32, LOADS>;
@@ -143,7 +153,7 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
             }
             let row = c_base + u32(iy) * p.win;
             for (var s = 0u; s < LOADS; s++) {
-                xv[s] = input_value(f32(x[row + col[s]]), n) * keep[s];
+                xv[s] = input_value(f32(x[row + cols.col[s]]), n) * cols.keep[s];
             }
             let w_row = (ci * KSIZE + ky) * KSIZE * p.cout4;
             for (var kx = 0u; kx < KSIZE; kx++) {
@@ -253,8 +263,7 @@ fn conv2d_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
 // Grid: one invocation per (image, vec4 of channels, output row, 4 adjacent output columns);
 // cin == cout. As in the register schedule, the 4 outputs of a kernel row read SPAN adjacent inputs
 // of each channel, loaded once: KSIZE x SPAN loads per 4 outputs rather than KSIZE² per output
-// (3x3: 1.5 loads per output and kernel row instead of 3; 5x5 stride 2: 2.75 instead of 5). Columns
-// outside the image read a clamped address and are zeroed by `keep`.
+// (3x3: 1.5 loads per output and kernel row instead of 3; 5x5 stride 2: 2.75 instead of 5).
 @compute @workgroup_size(WG)
 fn conv2d_depthwise(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let id = flat_id(gid, nwg, WG);
@@ -278,13 +287,7 @@ fn conv2d_depthwise(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
         base[c] = (b * p.cin + ci) * channel_stride + f * plane_in;
         n[c] = input_norm(b, ci);
     }
-    var col: array<u32, LOADS>;
-    var keep: array<f32, LOADS>;
-    for (var s = 0u; s < LOADS; s++) {
-        let ix = i32(ox0 * STRIDE + load_offset(s)) - i32(p.pad);
-        keep[s] = select(0.0, 1.0, ix >= 0 && ix < i32(p.win));
-        col[s] = u32(clamp(ix, 0, i32(p.win) - 1));
-    }
+    var cols = row_loads(ox0);
     var acc = array<vec4<f32>, 4>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
     var xv: array<vec4<f32>, LOADS>;
     for (var ky = 0u; ky < KSIZE; ky++) {
@@ -294,9 +297,9 @@ fn conv2d_depthwise(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
         }
         let row = u32(iy) * p.win;
         for (var s = 0u; s < LOADS; s++) {
-            let at = row + col[s];
+            let at = row + cols.col[s];
             xv[s] = vec4<f32>(input_value(f32(x[base[0] + at]), n[0]), input_value(f32(x[base[1] + at]), n[1]),
-                              input_value(f32(x[base[2] + at]), n[2]), input_value(f32(x[base[3] + at]), n[3])) * keep[s];
+                              input_value(f32(x[base[2] + at]), n[2]), input_value(f32(x[base[3] + at]), n[3])) * cols.keep[s];
         }
         for (var kx = 0u; kx < KSIZE; kx++) {
             let wv = vec4<f32>(w[(ky * KSIZE + kx) * p.cout4 + cq]);

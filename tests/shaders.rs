@@ -1,6 +1,7 @@
 //! Every kernel, in every specialisation the engine builds, parses and validates with naga.
 
 use vidm::gpu::{DType, Kernel, SHADER_FAMILIES};
+use vidm::ops::attention::AttentionSchedule;
 
 /// The storage-type aliases of each family's bindings that may hold f16.
 fn storage_aliases(family: &str) -> &'static [&'static str] {
@@ -54,7 +55,7 @@ fn untyped() -> Vec<Kernel> {
         all.push(Kernel::new("linear", "linear").flag("SILU_INPUT", silu));
     }
     for d in [4, 8, 12, 16, 64, 96, 128] {
-        all.push(Kernel::new("attention", "attention").u32("HEAD_DIM", d));
+        all.extend(AttentionSchedule::ALL.map(|s| s.kernel(d)));
     }
     all.push(Kernel::new("concat", "concat_channels"));
     // DeepLabV3's convs: dilated, strided, depthwise, every activation, the squeeze-excitation scale.

@@ -66,6 +66,16 @@ impl AttentionSchedule {
         std::iter::once(first).chain(AttentionSchedule::ALL.into_iter().filter(|&s| s != first)).collect()
     }
 
+    /// The kernel at head dim `d`, its storage types still to be given (`QKV_T`, `OUT_T`).
+    pub fn kernel(self, d: usize) -> Kernel {
+        Kernel::new("attention", "attention")
+            .u32("HEAD_DIM", d as u32)
+            .u32("QT", self.queries() as u32)
+            .u32("TILE_K", self.key_tile() as u32)
+            .flag("BLOCKED", self.key_block().is_some())
+            .u32("KEY_BLOCK", self.key_block().unwrap_or(1) as u32)
+    }
+
     /// Queries per invocation (QT).
     fn queries(self) -> usize {
         match self {
@@ -132,14 +142,7 @@ pub fn attention_scheduled(
     let y = rec.alloc(&[b, c, l], label)?;
     let params = AttentionParams { batch: u32_of(b), heads: u32_of(heads), tokens: u32_of(l), scale: 1.0 / (d as f32).sqrt().sqrt() };
     let qt = schedule.queries();
-    let kernel = Kernel::new("attention", "attention")
-        .u32("HEAD_DIM", d as u32)
-        .u32("QT", qt as u32)
-        .u32("TILE_K", schedule.key_tile() as u32)
-        .flag("BLOCKED", schedule.key_block().is_some())
-        .u32("KEY_BLOCK", schedule.key_block().unwrap_or(1) as u32)
-        .ty("QKV_T", qkv.dtype)
-        .ty("OUT_T", y.dtype);
+    let kernel = schedule.kernel(d).ty("QKV_T", qkv.dtype).ty("OUT_T", y.dtype);
     let groups = [l.div_ceil(WG * qt) as u32, heads as u32, b as u32];
     // Scores q.k and the weighted sum of values: 2 * L² * C multiply-adds each per row.
     let cost = Cost::of(4.0 * (b * l * l * c) as f64, l, &[qkv], &[&y]);

@@ -598,7 +598,11 @@ mod tests {
             assert_eq!(&recorded[recorded.len() - kernels.len()..], kernels, "{spec}");
         }
         // Measured: the tuner timed every candidate at this shape and the recording used its pick.
-        let gpu = Gpu::new(&AdapterRequest { schedule: Some("measure".into()), ..AdapterRequest::from_arg_or_env(None) }).unwrap();
+        // Its own cache folder gives it a memo and budget of its own, whatever this process timed before.
+        let device = crate::gpu::Device::new(&AdapterRequest::from_arg_or_env(None)).unwrap();
+        let dir = std::env::temp_dir().join(format!("vidm-conv-tuner-{}", std::process::id()));
+        let tuner = crate::gpu::Tuner::new(&device.info, crate::gpu::SchedulePolicy::Measure, Some(&dir));
+        let gpu = Gpu { device, kernels: crate::gpu::KernelCache::default(), tuner };
         let recorded = check_scheduled(&gpu, [1, 6, 1, 9, 5], 3, ConvGeometry::SAME3, fused, 41, None, DType::F32);
         let (shape, choice) = gpu.tuner.choices()["conv"]
             .iter()
