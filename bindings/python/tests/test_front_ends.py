@@ -116,11 +116,7 @@ def from_python(example, frames, masks) -> list:
     return [{p: getattr(r, p) for p in PLANES} for r in f.factorize_clip(frames, masks, fps=FPS)]
 
 
-def test_one_request_gives_the_same_bytes_through_every_front_end(vidm_bin, example, request_clip, tmp_path, monkeypatch):
-    # One schedule for all four processes: each measures within its own time budget, so without
-    # this a shape one process timed and a later one did not could run two ways (a last-bit
-    # difference). This test is about the front ends, not the tuner (tests/cli.rs, gpu::tune).
-    monkeypatch.setenv("VIDM_SCHEDULE", "default")
+def test_one_request_gives_the_same_bytes_through_every_front_end(vidm_bin, example, request_clip, tmp_path):
     frames, masks, raw, mask_dir = request_clip
     python = from_python(example, frames, masks)
     size = python[0]["env"].shape[0]
