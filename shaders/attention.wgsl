@@ -9,6 +9,10 @@
 // Defines: HEAD_DIM (a multiple of 4), QT, TILE_K, QKV_T, OUT_T; BLOCKED (the blocked loop orders:
 // scores in KEY_BLOCK x QT register blocks, values with the accumulators of one head vec4 held
 // across a tile's keys) else the per-query kernel's key-by-key order.
+// Every schedule gives the same bits: only the loop nesting differs, never the arithmetic of a
+// query. Each score is dot4_add over j = 0 .. D4 from 0; the softmax state is rescaled once per
+// tile, all TILE_K scores (masked ones included) in key order; each accumulator component is
+// acc * correction, then one fma per key in key order; the output is acc * (1 / l).
 
 struct Params {
     batch: u32,
@@ -47,11 +51,8 @@ fn store4(base: u32, j4: u32, t: u32, v: vec4<f32>) {
     out[at + 3u * L] = OUT_T(v.w);
 }
 
-fn hsum(d: vec4<f32>) -> f32 {
-    return (d.x + d.y) + (d.z + d.w);
-}
-
-// c + a . b as a chain of scalar FMAs.
+// c + a . b as a chain of scalar FMAs, x to w: every schedule computes a score as this chain over
+// the head's vec4s in order, from 0.
 fn dot4_add(a: vec4<f32>, b: vec4<f32>, c: f32) -> f32 {
     return fma(a.w, b.w, fma(a.z, b.z, fma(a.y, b.y, fma(a.x, b.x, c))));
 }
@@ -129,19 +130,19 @@ fn attention(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
 #else
         // Scores key by key: each key vec4 read once for all QT queries.
         for (var k = 0u; k < TILE_K; k++) {
-            var d: array<vec4<f32>, QT>;
+            var d: array<f32, QT>;
             for (var qi = 0u; qi < QT; qi++) {
-                d[qi] = vec4<f32>(0.0);
+                d[qi] = 0.0;
             }
             for (var j = 0u; j < D4; j++) {
                 let kv = k_tile[k * D4 + j];
                 for (var qi = 0u; qi < QT; qi++) {
-                    d[qi] = fma(q[qi][j], kv, d[qi]);
+                    d[qi] = dot4_add(q[qi][j], kv, d[qi]);
                 }
             }
             let live = k < n;
             for (var qi = 0u; qi < QT; qi++) {
-                s[qi][k] = select(NEG, hsum(d[qi]), live);
+                s[qi][k] = select(NEG, d[qi], live);
             }
         }
 #endif

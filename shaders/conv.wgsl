@@ -12,7 +12,10 @@
 //     invocation per 4 adjacent columns and 4 channels, each input loaded once per kernel row.
 // Prologue: NORM_INPUT normalizes each loaded input with its channel's GroupNorm (then SiLU under
 // SILU), so the normalized activation is never written; the padding stays zero, as the reference
-// pads the normalized activation. SCALE_INPUT multiplies it by scale[b, ci] (squeeze-excitation).
+// pads the normalized activation. With f16 activations it is rounded to f16 (NORM_F16), as the
+// separate apply pass stores it. SCALE_INPUT multiplies it by scale[b, ci] (squeeze-excitation).
+// Every schedule and norm mode gives the same bits: the GEMM's K runs (ci, ky, kx) in order, one
+// fma per tap (padding taps add an exact 0), and the epilogue is the one `store`.
 // Epilogue: + bias, + emb[co] (HAS_EMB, the ResBlock timestep projection), + residual (HAS_RESIDUAL),
 // then the activation ACT (ACT_NONE, ACT_RELU, ACT_HARDSWISH, ACT_HARDSIGMOID: common.wgsl).
 // emb and residual are stored like y (Y_T); bias and scale are f32.
@@ -105,10 +108,19 @@ fn input_norm(b: u32, ci: u32) -> vec4<f32> {
 #endif
 }
 
+// Whether the normalized input is rounded to f16 as it is loaded: where the norm is applied by a
+// pass of its own (group_norm_apply) instead, that pass stores it in the recording's activation type,
+// which is y's (both are Recorder::alloc'd), and every schedule must give the same bits.
+const NORM_F16: bool = f32(Y_T(0.1)) != 0.1;
+
 // A loaded input as the GEMM uses it.
 fn input_value(v: f32, n: vec4<f32>) -> f32 {
 #if NORM_INPUT
-    return group_normalize(v, n, SILU);
+    let normed = group_normalize(v, n, SILU);
+    if (NORM_F16) {
+        return round_to_f16(normed);
+    }
+    return normed;
 #else
 #if SCALE_INPUT
     return v * n.z;

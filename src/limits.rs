@@ -30,6 +30,8 @@ pub const MAX_DEMO_FRAMES: usize = 10_000;
 /// 2000x8 would need 250 windows of 8 px squares magnified to the model's size, minutes of work on
 /// nothing the model can inpaint.
 pub const MAX_FULL_FRAME_WINDOWS: usize = 8;
+/// Seconds a tuning phase may take (`--schedules tune:SECONDS`): a day.
+pub const MAX_TUNE_BUDGET_S: f64 = 86_400.0;
 /// Bytes of host memory per pixel of each frame a clip holds: the decoded RGB and mask, their
 /// pre-processed (cropped, resized, dilated) copies and the outputs written from them.
 pub const HOST_BYTES_PER_FRAME_PIXEL: u64 = 32;
@@ -100,6 +102,19 @@ pub fn fps(value: f64) -> Result<f64, LimitError> {
         value,
         format!("a finite number in (0, {MAX_FPS}]"),
         "context frames are round(0.72 s * fps) frames apart",
+    ))
+}
+
+/// The seconds a tuning phase may spend timing schedules.
+pub fn tune_budget(value: f64) -> Result<f64, LimitError> {
+    if value.is_finite() && (0.0..=MAX_TUNE_BUDGET_S).contains(&value) {
+        return Ok(value);
+    }
+    Err(out_of_range(
+        Setting::Schedules,
+        value,
+        format!("a finite number of seconds in 0..={MAX_TUNE_BUDGET_S}"),
+        "shapes past the budget keep their default schedule",
     ))
 }
 

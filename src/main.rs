@@ -3,7 +3,7 @@
 mod cli;
 
 use clap::Parser;
-use cli::args::{Failure, InpaintArgs};
+use cli::args::{Failure, InpaintArgs, InpainterArgs, SegmenterArgs};
 use cli::check_outputs;
 use cli::commands::{Cli, Command};
 use cli::factor::{batch, demo, factor, factor_video};
@@ -105,6 +105,21 @@ fn segment(
     Ok(())
 }
 
+fn tune(segmenter: &SegmenterArgs, inpainter: &InpainterArgs, budget_s: f64, keep: bool) -> Result<(), Failure> {
+    let settings = inpainter.tune_settings(segmenter.settings())?;
+    let factorizer = settings.tune(budget_s, !keep)?;
+    let built = factorizer.built().expect("built by the settings");
+    eprintln!("{built}");
+    if let (Some(gpu), Some(outcome)) = (factorizer.inpainter_gpu(), &built.tune) {
+        outcome.report.failures.iter().for_each(|f| eprintln!("{f}"));
+        print!("schedules on {}:\n{}", gpu.device.describe(), vidm::gpu::tune::choices_report(&gpu.tuner.choices()));
+        if let Some(file) = &outcome.saved {
+            println!("{}", file.display());
+        }
+    }
+    Ok(())
+}
+
 fn eval(pred: &Path, gt: &Path, masks: &Path, json: Option<&Path>) -> Result<(), Failure> {
     check_outputs(None, &[json])?;
     if let Some(json) = json {
@@ -144,6 +159,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
+        Command::Tune { segmenter, inpainter, tune_budget, keep } => tune(&segmenter, &inpainter, tune_budget, keep),
         Command::Bench(args) => Ok(vidm::bench::main(&args.into())?),
         Command::Info { weights: Some(weights), .. } => {
             println!("{}", vidm::model::parts::identify(vidm::model::weights::open_weights(&weights)?.as_ref()));
@@ -168,6 +184,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
 }
 
 fn main() -> ExitCode {
+    // The library's notes (`log`) on stderr as `vidm: ...`: warnings by default, RUST_LOG for more.
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn"))
+        .format(|out, record| {
+            use std::io::Write;
+            writeln!(out, "vidm: {}", record.args())
+        })
+        .init();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -51,6 +51,8 @@ pub enum Setting {
     Config,
     Segmenter,
     Precision,
+    /// How kernel schedules are picked (`gpu::SchedulePolicy`).
+    Schedules,
     Steps,
     Eta,
     Batch,
@@ -89,6 +91,7 @@ impl Setting {
             Config => ("--config", "options.config", "config"),
             Segmenter => ("--segmenter", "options.segmenter", "segmenter"),
             Precision => ("--precision", "options.precision", "precision"),
+            Schedules => ("--schedules", "options.schedules", "schedules"),
             Steps => ("--steps", "options.steps", "steps"),
             Eta => ("--eta", "options.eta", "eta"),
             Batch => ("--batch", "options.batch", "batch"),

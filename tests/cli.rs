@@ -3,7 +3,6 @@
 mod common;
 use common::*;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 /// A copy of the fixture clip that a test may damage.
 fn clip_copy(name: &str) -> (PathBuf, PathBuf) {
@@ -176,7 +175,7 @@ fn empty_target_mask_copies_the_frame() {
 
 #[test]
 fn no_adapter_says_how_to_install_one() {
-    let out = Command::new(env!("CARGO_BIN_EXE_vidm"))
+    let out = common::vidm_command()
         .arg("info")
         .env("WGPU_BACKEND", "vulkan")
         .env("VK_ICD_FILENAMES", "/nonexistent.json")
@@ -200,38 +199,39 @@ fn info_prints_each_parts_memory_plan_on_one_screen() {
     assert!(!ok && out.contains("unknown preset 'nope'"), "{out}");
 }
 
-/// The schedule tuner through the CLI: `vidm info` names the cache file and lists what recording the
-/// tiny model measured; a corrupt cache file is ignored with a warning and rewritten; a bad
-/// `VIDM_SCHEDULE` is an error naming the spec or the candidates.
+/// Schedules through the CLI: planning commands time and write nothing; `vidm tune` writes the
+/// table that `vidm info` then lists; a corrupt table is ignored with a warning and left as it is;
+/// a bad `VIDM_SCHEDULE` is an error naming the spec or the candidates.
 #[test]
-fn info_lists_measured_schedules_and_a_corrupt_cache_is_rewritten() {
+fn tune_writes_the_table_that_info_lists_and_planning_writes_nothing() {
     let cache = temp_dir("schedules");
     let run = |args: &[&str], schedule: &str| {
-        let out = Command::new(env!("CARGO_BIN_EXE_vidm"))
-            .args(args)
-            .env("XDG_CACHE_HOME", &cache)
-            .env("VIDM_SCHEDULE", schedule)
-            .output()
-            .unwrap();
+        let out = common::vidm_command().args(args).env("XDG_CACHE_HOME", &cache).env("VIDM_SCHEDULE", schedule).output().unwrap();
         (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
     };
     let (ok, out, err) = run(&["info"], "");
-    assert!(ok && out.contains("schedules: measured at first use") && out.contains("none measured yet"), "{out}{err}");
+    assert!(ok && out.contains("schedules: the cached table, else each family's default") && out.contains("none tuned"), "{out}{err}");
     let file = out.lines().find_map(|l| l.strip_prefix("schedule cache: ")).expect("the cache file is named").to_string();
     assert!(file.starts_with(&*cache.join("vidm").to_string_lossy()) && file.ends_with(".json"), "{file}");
-    std::fs::create_dir_all(Path::new(&file).parent().unwrap()).unwrap();
+    for planning in [&["info", "--plan", "--config", "tiny"][..], &["bench", "--list", "--short"]] {
+        let (ok, out, err) = run(planning, "");
+        assert!(ok && err.is_empty(), "{planning:?}: {out}{err}");
+        assert!(!cache.join("vidm").exists(), "{planning:?} wrote into the cache");
+    }
+    let (ok, out, err) = run(&["tune", "--tune-budget", "4"], "");
+    assert!(ok && err.contains("tuned ") && out.trim_end().ends_with(&file), "{out}{err}");
+    let (ok, out, err) = run(&["info"], "");
+    assert!(ok && err.is_empty(), "{out}{err}");
+    assert!(out.lines().filter(|l| l.trim_start().starts_with("conv ")).count() > 0, "{out}");
     std::fs::write(&file, "not json").unwrap();
     let (ok, out, err) = run(&["info", "--plan", "--config", "tiny"], "");
     assert!(ok, "{out}{err}");
-    assert!(err.contains(&format!("ignoring the schedule cache {file}: not a schedule cache")), "{err}");
-    let (ok, out, err) = run(&["info"], "");
-    assert!(ok && !err.contains("ignoring"), "rewritten: {out}{err}");
-    let conv = out.lines().filter(|l| l.trim_start().starts_with("conv ")).count();
-    assert!(conv > 0, "{out}");
+    assert!(err.contains(&format!("vidm: ignoring the schedule cache {file}: not a schedule cache")), "{err}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "not json", "a request leaves the table as it is");
     let (ok, out, err) = run(&["info"], "conv=tiled");
-    assert!(ok && out.contains("schedules: forced: conv=tiled (others measured)"), "{out}{err}");
+    assert!(ok && out.contains("schedules: forced: conv=tiled (others from the table)"), "{out}{err}");
     let (ok, _, err) = run(&["info"], "fast");
-    assert!(!ok && err.contains("schedule 'fast': expected measure, default, or family=schedule"), "{err}");
+    assert!(!ok && err.contains("schedules 'fast': expected cached, default, tune, tune:SECONDS"), "{err}");
     let (ok, _, err) = run(&["info", "--plan", "--config", "tiny"], "conv=sideways");
     assert!(!ok && err.contains("schedule 'sideways' for conv at ") && err.contains("the candidates are "), "{err}");
     assert!(err.contains("register") && err.contains("tiled"), "{err}");
@@ -246,7 +246,7 @@ fn with_both_software_drivers_the_default_is_lavapipe() {
         return println!("skipped: no SwiftShader ICD at {icd} (apt-get install chromium-common, or set VIDM_SWIFTSHADER_ICD)");
     }
     let info = |args: &[&str]| {
-        let out = Command::new(env!("CARGO_BIN_EXE_vidm"))
+        let out = common::vidm_command()
             .arg("info")
             .args(args)
             .env("WGPU_BACKEND", "vulkan")

@@ -194,7 +194,7 @@ fn reconverting_changes_nothing() {
 
 #[test]
 fn cli_reports_counts_and_savings() {
-    let vidm = |args: &[&str]| std::process::Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
+    let vidm = |args: &[&str]| common::vidm_command().args(args).output().unwrap();
     let out = temp("cli-f16.safetensors");
     let (ckpt, config) = (fixture("model.ckpt"), fixture("config.yaml"));
     let run = vidm(&["convert", ckpt.to_str().unwrap(), out.to_str().unwrap(), "--config", config.to_str().unwrap(), "--half"]);

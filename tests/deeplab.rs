@@ -2,6 +2,8 @@
 //! tools/make_deeplab_fixtures.py): the preset's pre-processing bit for bit, the loader on
 //! reduced-width models with torchvision's own key layout, and the CPU reference forward's logits.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 use vidm::gpu::{AdapterRequest, Gpu};
@@ -192,18 +194,7 @@ fn a_tensor_the_architecture_lacks_is_refused() {
     assert!(matches!(err, DeepLabError::Unexpected { ref keys, .. } if keys == &["classifier.0.convs.5.0.weight"]), "{text}");
 }
 
-/// Runs the `vidm` binary: (success, stderr + stdout).
-fn vidm(args: &[&str]) -> (bool, String) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
-    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("vidm-deeplab-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::{temp_dir, vidm};
 
 #[test]
 fn segment_cli_writes_masks_at_frame_size_and_dumps_torchvisions_tensors() {

@@ -3,7 +3,7 @@
 
 mod common;
 use common::{fixture, tiny_config};
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 use vidm::gpu::AdapterRequest;
 use vidm::ops::temporal::temporal_fill_ref;
 use vidm::pipeline::cancel::Cancel;
@@ -16,7 +16,7 @@ use vidm::pipeline::factor::temporal::TemporalInpainter;
 use vidm::pipeline::factor::{Factored, Factorizer};
 use vidm::pipeline::image::{Mask, Rgb8};
 use vidm::pipeline::preprocess::PreparedFrame;
-use vidm::pipeline::{Clip, Engine, EngineOptions};
+use vidm::pipeline::{Clip, Engine, EngineOptions, Precision};
 
 /// One VIDM factorizer for the binary (loading and recording is the slow part).
 fn vidm() -> MutexGuard<'static, Factorizer> {
@@ -80,7 +80,55 @@ fn vidm_factorizes_every_frame_of_a_one_sample_clip() {
     }
     // Alone, in a batch of one, frame 2 gets the same noise and so the same result.
     let alone = f.factorize(&clip, 2, 30.0).unwrap();
-    assert!(max_diff(&alone.env, &all[2].env) <= 2, "batch of 1 vs 4 differ by {}", max_diff(&alone.env, &all[2].env));
+    assert!(alone.env == all[2].env, "batch of 1 vs 4 differ by {}", max_diff(&alone.env, &all[2].env));
+}
+
+/// Whatever the schedules (each family's default, others forced, or a table tuned now), a clip
+/// gives the same bytes, in f32 and f16.
+#[test]
+fn tuned_default_and_forced_schedules_give_the_same_bytes() {
+    use vidm::gpu::{Device, Gpu, KernelCache, SchedulePolicy, Tuner};
+    let source = vidm::model::weights::open_weights(&fixture("model.safetensors")).unwrap();
+    let envs = |gpu: Arc<Gpu>, precision: Precision, tune: bool| {
+        let make = || {
+            let opts = EngineOptions { precision, ..EngineOptions::default() };
+            let engine = Engine::on(gpu.clone(), source.clone(), tiny_config(), &opts, &mut |_, _| {}).unwrap();
+            let mut f = Factorizer::new(Box::new(DiffusionInpainter::vidm(engine, Sampling { steps: 2, batch: 2, ..Sampling::default() })));
+            f.warm_up().unwrap();
+            f
+        };
+        let mut f = if tune {
+            let (f, report) = gpu.tuner.tuning(600.0, true, make);
+            assert!(report.measured > 0, "{report:?}");
+            f
+        } else {
+            make()
+        };
+        let (_, clip) = synth_clip(&f, 64, 4);
+        f.factorize_clip(&clip, 30.0, &mut |_, _| {}).unwrap().into_iter().map(|r| r.env).collect::<Vec<_>>()
+    };
+    let policy = |spec: &str| {
+        let request = AdapterRequest::from_arg_or_env(None);
+        let device = Device::new(&request).unwrap();
+        // A cache folder of its own: nothing tuned elsewhere reaches it, and nothing is written.
+        let dir = std::env::temp_dir().join(format!("vidm-factor-schedules-{}-{spec}", std::process::id()));
+        let tuner = Tuner::new(&device.info, SchedulePolicy::parse(spec).unwrap(), Some(&dir));
+        Arc::new(Gpu { device, kernels: KernelCache::default(), tuner })
+    };
+    for precision in [Precision::F32, Precision::F16] {
+        if precision == Precision::F16 && !policy("default").device.features.contains(wgpu::Features::SHADER_F16) {
+            continue;
+        }
+        let want = envs(policy("default"), precision, false);
+        for (spec, tune) in
+            [("conv=tiled,attention=per_query", false), ("conv=register/on_load,attention=query_tile4", false), ("cached", true)]
+        {
+            let got = envs(policy(spec), precision, tune);
+            for (t, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!(g == w, "{precision:?} {spec} (tuned: {tune}) frame {t}: differs by {}", max_diff(g, w));
+            }
+        }
+    }
 }
 
 #[test]
@@ -93,7 +141,7 @@ fn vidm_stream_matches_the_whole_clip_call() {
     for (t, want) in whole.iter().enumerate() {
         let got = stream.push(&synth.raw[t], &synth.masks[t]).unwrap();
         assert_eq!(got.order, want.order);
-        assert!(max_diff(&got.env, &want.env) <= 2, "frame {t}");
+        assert!(got.env == want.env, "frame {t}: a push and the clip call differ by {}", max_diff(&got.env, &want.env));
     }
     assert_eq!(whole[4].order, [0, 0, 2, 4]);
 }

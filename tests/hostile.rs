@@ -376,7 +376,7 @@ fn concurrent_processes_writing_one_output_both_succeed() {
     assert!(ok, "{log}");
     for round in 0..4 {
         let spawn = || {
-            std::process::Command::new(env!("CARGO_BIN_EXE_vidm"))
+            common::vidm_command()
                 .args(["convert", fixture_arg("model.ckpt"), s(&out), "--config", fixture_arg("config.yaml")])
                 .output()
                 .unwrap()

@@ -250,7 +250,7 @@ fn cli_factor_video_and_batch_of_videos_and_folders() {
 
 /// Runs the `vidm` binary in `dir` (so paths may be given relative, as a user types them).
 fn vidm_in(dir: &Path, args: &[&str]) -> (bool, String) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vidm")).current_dir(dir).args(args).output().unwrap();
+    let out = common::vidm_command().current_dir(dir).args(args).output().unwrap();
     (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
 }
 

@@ -121,9 +121,24 @@ pub fn run(opts: &BenchOptions, log: &mut dyn FnMut(&str)) -> Result<Report, Ben
     let date = utc(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()));
     let load_before = load_average();
     let gpu = opts.gpu()?;
-    if opts.tune {
-        gpu.tuner.retune(f64::INFINITY)?;
+    if !opts.tune {
+        return run_rows(opts, &gpu, date, load_before, log);
     }
+    crate::limits::tune_budget(opts.tune_budget_s)?;
+    let (report, _) = gpu.tuner.tuning(opts.tune_budget_s, true, || run_rows(opts, &gpu, date, load_before, log));
+    gpu.tuner.save()?;
+    report
+}
+
+/// `run`'s rows on `gpu`.
+fn run_rows(
+    opts: &BenchOptions,
+    gpu: &std::sync::Arc<crate::gpu::Gpu>,
+    date: String,
+    load_before: Option<String>,
+    log: &mut dyn FnMut(&str),
+) -> Result<Report, BenchError> {
+    let gpu = gpu.clone();
     let planned = plan(opts, &gpu)?;
     let budget = Duration::from_secs_f64(opts.budget_s);
     let mut rows: Vec<Row> = Vec::with_capacity(planned.len());

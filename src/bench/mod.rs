@@ -42,6 +42,10 @@ pub enum BenchError {
     Factor(#[from] crate::pipeline::factor::FactorError),
     #[error("{0}")]
     Option(String),
+    #[error(transparent)]
+    Limit(#[from] crate::limits::LimitError),
+    #[error(transparent)]
+    SaveSchedules(#[from] crate::gpu::tune::SaveError),
 }
 
 /// What `vidm bench` runs (the CLI maps its flags onto this).
@@ -81,10 +85,12 @@ pub struct BenchOptions {
     /// Storage of the kernel rows' tensors and the U-Nets' weights and activations (quantisation
     /// stays f32, as in the engine); bytes are counted at that width.
     pub precision: Precision,
-    /// Forget the adapter's measured schedules first and measure without the tuner's time bound.
+    /// Run the rows in a tuning phase: the adapter's table forgotten, every shape they record
+    /// timed (within `tune_budget_s`), the table saved; the rows then run the tuned schedules.
     pub tune: bool,
-    /// A `gpu::SchedulePolicy` spec; None: `VIDM_SCHEDULE`, else measure.
-    pub schedule: Option<String>,
+    pub tune_budget_s: f64,
+    /// None: `VIDM_SCHEDULE`, else the cached table.
+    pub schedules: Option<crate::gpu::SchedulePolicy>,
 }
 
 impl Default for BenchOptions {
@@ -108,7 +114,8 @@ impl Default for BenchOptions {
             seed: 1,
             precision: Precision::F32,
             tune: false,
-            schedule: None,
+            tune_budget_s: crate::gpu::tune::DEFAULT_TUNE_BUDGET_S,
+            schedules: None,
         }
     }
 }
@@ -138,7 +145,7 @@ impl BenchOptions {
 
     /// The adapter and schedule policy every device of the run is opened with.
     fn adapter_request(&self) -> AdapterRequest {
-        AdapterRequest { schedule: self.schedule.clone(), ..AdapterRequest::from_arg_or_env(self.adapter.clone()) }
+        AdapterRequest { schedules: self.schedules.clone(), ..AdapterRequest::from_arg_or_env(self.adapter.clone()) }
     }
 
     fn gpu(&self) -> Result<std::sync::Arc<Gpu>, GpuError> {
@@ -156,7 +163,7 @@ pub fn main(opts: &BenchOptions) -> Result<(), BenchError> {
         let report = run(opts, &mut |line| eprintln!("{line}"))?;
         print!("{}", report.table());
         if opts.tune {
-            print!("schedules measured on {}:\n{}", report.adapter, crate::gpu::tune::choices_report(&report.schedules));
+            print!("schedules tuned on {}:\n{}", report.adapter, crate::gpu::tune::choices_report(&report.schedules));
         }
         serde_json::to_string_pretty(&report)?
     };

@@ -2,7 +2,7 @@
 
 use clap::ValueEnum;
 use std::path::PathBuf;
-use vidm::gpu::AdapterRequest;
+use vidm::gpu::{AdapterRequest, SchedulePolicy};
 use vidm::pipeline::factor::pipeline::PipelineOptions;
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings, DEFAULT_FPS};
 use vidm::pipeline::factor::{DotStyle, Factorizer};
@@ -15,6 +15,23 @@ use vidm::pipeline::{EngineOptions, Precision};
 use vidm::setting::Setting;
 
 pub type Failure = Box<dyn std::error::Error>;
+
+/// How kernel schedules are picked (`--schedules`).
+#[derive(clap::Args, Clone, Default)]
+pub struct SchedulesArg {
+    /// Kernel schedules: cached (the table `vidm tune` wrote for this adapter, else each family's
+    /// default; nothing is timed), default, tune[:SECONDS] (time them at build, then save the
+    /// table), or family=schedule[,...] (e.g. conv=tiled) [default: VIDM_SCHEDULE, else cached].
+    #[arg(long, value_parser = |s: &str| SchedulePolicy::parse(s).map_err(|e| e.to_string()))]
+    pub schedules: Option<SchedulePolicy>,
+}
+
+impl SchedulesArg {
+    /// `--adapter` and `--schedules` as one request.
+    pub fn request(&self, adapter: Option<String>) -> AdapterRequest {
+        AdapterRequest { schedules: self.schedules.clone(), ..AdapterRequest::from_arg_or_env(adapter) }
+    }
+}
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum Target {
@@ -74,6 +91,8 @@ pub struct InpaintArgs {
     precision: Precision,
     #[arg(long)]
     adapter: Option<String>,
+    #[command(flatten)]
+    schedules: SchedulesArg,
 }
 
 impl InpaintArgs {
@@ -97,7 +116,7 @@ impl InpaintArgs {
             noise: self.noise.map(|p| (p, self.noise_prefix)),
             dump: self.dump,
             engine: EngineOptions {
-                adapter: AdapterRequest::from_arg_or_env(self.adapter),
+                adapter: self.schedules.request(self.adapter),
                 tap_every_op: self.dump_ops.is_some(),
                 precision: self.precision,
             },
@@ -256,6 +275,8 @@ pub struct InpainterArgs {
     dot_colour: [u8; 3],
     #[arg(long)]
     adapter: Option<String>,
+    #[command(flatten)]
+    schedules: SchedulesArg,
 }
 
 fn parse_colour(s: &str) -> Result<[u8; 3], String> {
@@ -267,6 +288,15 @@ fn parse_colour(s: &str) -> Result<[u8; 3], String> {
 }
 
 impl InpainterArgs {
+    /// `vidm tune`'s settings: the flags', the bundled model where neither --inpainter nor --weights is given.
+    pub fn tune_settings(&self, segmenter: Option<SegmenterSettings>) -> Result<FactorizerSettings, Failure> {
+        let settings = self.settings(true, None, segmenter)?;
+        if self.inpainter.is_some() || self.weights.is_some() {
+            return Ok(settings);
+        }
+        Ok(FactorizerSettings { inpainter: InpainterKind::Vidm, weights: ModelWeights::Bundled, ..settings })
+    }
+
     /// `--full-frame`: whole frames, read clip by clip from frame folders.
     pub fn full_frame(&self) -> bool {
         self.full_frame
@@ -308,7 +338,7 @@ impl InpainterArgs {
             inpainter,
             weights,
             config: self.config.clone(),
-            adapter: AdapterRequest::from_arg_or_env(self.adapter.clone()),
+            adapter: self.schedules.request(self.adapter.clone()),
             precision: self.precision,
             steps: self.steps,
             eta: self.eta,

@@ -122,6 +122,22 @@ pub enum Command {
         #[arg(long)]
         half: bool,
     },
+    /// Time every kernel schedule of every shape the factorizer records (its inpainter, at the
+    /// batch sizes its requests use, and the segmenter) and save the fastest of each to this
+    /// adapter's table, which later builds read (`--schedules cached`, the default). Requests never
+    /// time anything; without --weights, the bundled tiny model is tuned.
+    Tune {
+        #[command(flatten)]
+        segmenter: SegmenterArgs,
+        #[command(flatten)]
+        inpainter: InpainterArgs,
+        /// Seconds to spend timing; shapes past it keep their default.
+        #[arg(long, default_value_t = vidm::gpu::tune::DEFAULT_TUNE_BUDGET_S)]
+        tune_budget: f64,
+        /// Keep the shapes already in the table (time only new ones) instead of timing all anew.
+        #[arg(long)]
+        keep: bool,
+    },
     /// Time the kernels at the model's shapes and whole U-Net evaluations (FLOPs, bytes, the
     /// adapter's best GEMM rate); see BENCHMARKS.md.
     Bench(BenchArgs),
@@ -211,14 +227,15 @@ pub struct BenchArgs {
     /// counted at that width.
     #[arg(long, value_enum, default_value = "f32")]
     precision: Precision,
-    /// Forget this adapter's measured schedules and measure every shape the run records anew,
-    /// without the usual time bound; prints what was chosen.
+    /// Run the rows in a tuning phase (as `vidm tune`): this adapter's table forgotten, every shape
+    /// the rows record timed, the table saved and printed; the rows then run the tuned schedules.
     #[arg(long)]
     tune: bool,
-    /// Kernel schedules: measure (default), default (the device type's, nothing timed), or
-    /// family=schedule[,...] (e.g. conv=tiled); overrides VIDM_SCHEDULE.
-    #[arg(long)]
-    schedule: Option<String>,
+    /// Seconds `--tune` may spend timing; shapes past it keep their default.
+    #[arg(long, default_value_t = vidm::gpu::tune::DEFAULT_TUNE_BUDGET_S)]
+    tune_budget: f64,
+    #[command(flatten)]
+    schedules: super::args::SchedulesArg,
 }
 
 impl From<BenchArgs> for vidm::bench::BenchOptions {
@@ -242,7 +259,8 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             seed,
             precision,
             tune,
-            schedule,
+            tune_budget,
+            schedules,
         } = a;
         let seg_architectures = seg_arch;
         vidm::bench::BenchOptions {
@@ -264,7 +282,8 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             seed,
             precision,
             tune,
-            schedule,
+            tune_budget_s: tune_budget,
+            schedules: schedules.schedules,
         }
     }
 }

@@ -8,18 +8,18 @@
 use super::GpuError;
 
 /// Which adapter to use; `name` is a case-insensitive substring of the adapter's name.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct AdapterRequest {
     pub name: Option<String>,
-    /// A `tune::SchedulePolicy` spec; None: `VIDM_SCHEDULE`, else measure.
-    pub schedule: Option<String>,
+    /// How kernel schedules are picked; None: `VIDM_SCHEDULE`, else the cached table.
+    pub schedules: Option<super::SchedulePolicy>,
 }
 
 impl AdapterRequest {
     /// `--adapter` when given, else the `VIDM_ADAPTER` environment variable.
     pub fn from_arg_or_env(arg: Option<String>) -> Self {
         let name = arg.or_else(|| std::env::var("VIDM_ADAPTER").ok()).filter(|s| !s.is_empty());
-        AdapterRequest { name, schedule: None }
+        AdapterRequest { name, schedules: None }
     }
 }
 
@@ -237,7 +237,7 @@ mod tests {
     }
 
     fn pick(adapters: &[AdapterSummary], name: Option<&str>) -> Result<String, GpuError> {
-        choose(adapters, &AdapterRequest { name: name.map(String::from), schedule: None }).map(|i| adapters[i].name.clone())
+        choose(adapters, &AdapterRequest { name: name.map(String::from), schedules: None }).map(|i| adapters[i].name.clone())
     }
 
     #[test]

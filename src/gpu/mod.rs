@@ -15,7 +15,7 @@ pub use params::{FamilyLayout, Field, KernelParams, StructLayout, WgslScalar};
 pub use plan::{Lifetime, MemoryPlan};
 pub use program::{grid_1d, Cost, Op, Program, Recorder, Recording};
 pub use tensor::{DType, Tensor};
-pub use tune::{SchedulePolicy, Tuner};
+pub use tune::{SchedulePolicy, TuneReport, Tuner};
 
 use std::sync::Arc;
 
@@ -73,11 +73,11 @@ impl Gpu {
         Ok(Arc::new(Gpu::on(Device::new(request)?, request)?))
     }
 
-    /// The caches around an opened device; its schedules per `request.schedule` (else `VIDM_SCHEDULE`).
+    /// The caches around an opened device; its schedules per `request.schedules` (else `VIDM_SCHEDULE`).
     pub fn on(device: Device, request: &AdapterRequest) -> Result<Gpu, GpuError> {
-        let policy = match &request.schedule {
-            Some(spec) => SchedulePolicy::parse(spec)?,
-            None => tune::policy_from_env()?,
+        let policy = match &request.schedules {
+            Some(policy) => policy.clone(),
+            None => SchedulePolicy::from_env()?,
         };
         let tuner = Tuner::new(&device.info, policy, tune::default_cache_dir().as_deref());
         Ok(Gpu { device, kernels: KernelCache::default(), tuner })
@@ -87,15 +87,18 @@ impl Gpu {
     pub fn report(&self) -> String {
         let t = &self.tuner;
         let policy = match t.policy() {
-            SchedulePolicy::Measure => "measured at first use".to_string(),
-            SchedulePolicy::Defaults => "the device type's defaults (VIDM_SCHEDULE=default)".to_string(),
-            SchedulePolicy::Forced(f) => {
-                format!("forced: {} (others measured)", f.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(","))
-            }
+            SchedulePolicy::Cached => "the cached table, else each family's default (nothing timed)".to_string(),
+            SchedulePolicy::Defaults => "each family's default for the device type".to_string(),
+            SchedulePolicy::Tune { budget_s } => format!("tuned at build for up to {budget_s} s, then the table"),
+            SchedulePolicy::Forced(_) => format!("forced: {} (others from the table)", t.policy().spec()),
         };
-        let file = t.cache_file().map_or("none (no $XDG_CACHE_HOME or $HOME)".into(), |f| f.display().to_string());
+        let mut file = t.cache_file().map_or("none (no $XDG_CACHE_HOME or $HOME)".into(), |f| f.display().to_string());
+        if let Some(note) = t.cache_note() {
+            file = format!("{file} ({note})");
+        }
         let choices = t.choices();
-        let known = if choices.is_empty() { "  none measured yet\n".to_string() } else { tune::choices_report(&choices) };
+        let known =
+            if choices.is_empty() { "  none tuned (`vidm tune` measures them)\n".to_string() } else { tune::choices_report(&choices) };
         format!("{}schedules: {policy}\nschedule cache: {file}\n{known}", self.device.report())
     }
 

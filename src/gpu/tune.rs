@@ -1,12 +1,15 @@
-//! Schedules chosen by measurement. A kernel family with several schedules (conv, attention) asks
-//! the tuner which one to record for a shape. The first time, the tuner times every candidate on
-//! this adapter and keeps the fastest, in memory (shared by every `Gpu` of the process, so two
-//! devices never record a shape two ways) and in a cache file per adapter, driver and engine build
-//! (`$XDG_CACHE_HOME/vidm/schedules-<key>.json`), so later processes record the same choice.
+//! Schedules: which variant a kernel family with several (conv, attention) records at a shape.
 //!
-//! Measuring is bounded: a process spends at most its budget (`DEFAULT_BUDGET_S`) timing, shapes
-//! it cannot afford take the family's default and stay unmeasured, and a later process (or
-//! `vidm bench --tune`, unbounded) measures them. `VIDM_SCHEDULE` forces choices instead.
+//! Two phases, as TensorRT's builder and runtime. Recording only looks a shape up in the adapter's
+//! table (read from its cache file, `$XDG_CACHE_HOME/vidm/schedules-<key>.json`, when the file
+//! belongs to this adapter, driver and engine build): it never times, writes or prints, and a shape
+//! the table lacks records the family's default. Tuning is its own phase (`Tuner::tuning`, which
+//! `vidm tune`, `vidm bench --tune` and a factorizer built with `SchedulePolicy::Tune` open): while
+//! it is open, recordings on the adapter time every candidate of each new shape, within a budget,
+//! and keep the fastest; `Tuner::save` writes the table. Every candidate of a family gives the same
+//! bits (ops::conv and ops::attention test it), so the table changes speed, never results. Keys
+//! hold the geometry, channels, spatial size, storage types and fusion, not the batch or frame
+//! count, so a frame alone, in a batch or in a stream push records the same schedules.
 
 use super::{GpuError, Recorder, SHADER_FAMILIES};
 use serde::{Deserialize, Serialize};
@@ -15,43 +18,55 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::Instant;
 
-/// Seconds a process spends timing candidates before it takes defaults.
-pub const DEFAULT_BUDGET_S: f64 = 5.0;
+/// Seconds `vidm tune` (and `SchedulePolicy::Tune` without a budget) spends timing candidates;
+/// shapes past it keep the default, unmeasured.
+pub const DEFAULT_TUNE_BUDGET_S: f64 = 600.0;
 /// Timed runs per candidate after its warm-up run; the fastest counts.
 const TIMED_RUNS: usize = 2;
 
-/// How a `Gpu` picks schedules (`VIDM_SCHEDULE`, or `AdapterRequest::schedule`).
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+/// How a `Gpu` picks schedules (`AdapterRequest::schedules`, else `VIDM_SCHEDULE`).
+#[derive(Clone, Debug, Default, PartialEq)]
 pub enum SchedulePolicy {
-    /// Measured at first use, cached (the default; `measure`).
+    /// The cached table where it matches the adapter, driver and engine build, else each family's
+    /// default (`cached`, the default). Nothing is timed.
     #[default]
-    Measure,
-    /// Each family's built-in choice for the device type, nothing timed (`default`).
+    Cached,
+    /// Each family's default for the device type, whatever the table holds (`default`).
     Defaults,
-    /// `family=schedule,...`: the named families run the named schedule at every shape; the others are measured.
+    /// Like `Cached`, after tuning at build for at most `budget_s` seconds (`tune` or
+    /// `tune:SECONDS`); the table is saved for later processes.
+    Tune { budget_s: f64 },
+    /// `family=schedule,...`: the named families run the named schedule at every shape; the
+    /// others as `Cached`.
     Forced(BTreeMap<String, String>),
 }
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum ScheduleError {
-    #[error("schedule '{given}': expected measure, default, or family=schedule[,family=schedule] (families: {})", TUNED_FAMILIES.join(", "))]
+    #[error("schedules '{given}': expected cached, default, tune, tune:SECONDS (up to {}) or family=schedule[,family=schedule] (families: {})", crate::limits::MAX_TUNE_BUDGET_S, TUNED_FAMILIES.join(", "))]
     Spec { given: String },
     #[error("schedule '{given}' for {family} at {shape}: the candidates are {}", candidates.join(", "))]
     Unknown { family: String, shape: String, given: String, candidates: Vec<String> },
 }
 
-/// The families that ask the tuner.
+/// The families with several schedules.
 pub const TUNED_FAMILIES: &[&str] = &["attention", "conv"];
 
 impl SchedulePolicy {
     pub fn parse(spec: &str) -> Result<SchedulePolicy, ScheduleError> {
         let spec = spec.trim();
+        let bad = || ScheduleError::Spec { given: spec.into() };
         match spec {
-            "" | "measure" => return Ok(SchedulePolicy::Measure),
+            "" | "cached" => return Ok(SchedulePolicy::Cached),
             "default" => return Ok(SchedulePolicy::Defaults),
+            "tune" => return Ok(SchedulePolicy::Tune { budget_s: DEFAULT_TUNE_BUDGET_S }),
             _ => {}
         }
-        let bad = || ScheduleError::Spec { given: spec.into() };
+        if let Some(seconds) = spec.strip_prefix("tune:") {
+            let budget_s: f64 = seconds.trim().parse().map_err(|_| bad())?;
+            crate::limits::tune_budget(budget_s).map_err(|_| bad())?;
+            return Ok(SchedulePolicy::Tune { budget_s });
+        }
         let mut forced = BTreeMap::new();
         for part in spec.split(',') {
             let (family, schedule) = part.split_once('=').ok_or_else(bad)?;
@@ -62,6 +77,21 @@ impl SchedulePolicy {
             forced.insert(family.to_string(), schedule.to_string());
         }
         Ok(SchedulePolicy::Forced(forced))
+    }
+
+    /// The policy's spec, as `parse` reads it.
+    pub fn spec(&self) -> String {
+        match self {
+            SchedulePolicy::Cached => "cached".into(),
+            SchedulePolicy::Defaults => "default".into(),
+            SchedulePolicy::Tune { budget_s } => format!("tune:{budget_s}"),
+            SchedulePolicy::Forced(f) => f.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(","),
+        }
+    }
+
+    /// `VIDM_SCHEDULE`, else cached.
+    pub fn from_env() -> Result<SchedulePolicy, ScheduleError> {
+        SchedulePolicy::parse(&std::env::var("VIDM_SCHEDULE").unwrap_or_default())
     }
 }
 
@@ -134,15 +164,37 @@ pub fn default_cache_dir() -> Option<PathBuf> {
     nonempty("XDG_CACHE_HOME").or_else(|| nonempty("HOME").map(|h| h.join(".cache"))).map(|d| d.join("vidm"))
 }
 
-/// What the process knows of one adapter: shared by every tuner of that key and cache file.
+/// An open tuning phase.
+struct Tuning {
+    budget_s: f64,
+    /// Seconds spent timing so far.
+    spent_s: f64,
+    /// The best rate any measurement reached, to estimate what the next one costs.
+    best_flops_per_s: f64,
+    report: TuneReport,
+}
+
+/// What a tuning phase did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TuneReport {
+    /// Shapes timed now.
+    pub measured: usize,
+    /// Shapes already in the table.
+    pub known: usize,
+    /// Shapes left at the default: past the budget.
+    pub skipped: usize,
+    /// Seconds spent timing.
+    pub spent_s: f64,
+    /// Candidates that failed (a device limit), with why.
+    pub failures: Vec<String>,
+}
+
+/// What the process knows of one adapter: shared by every tuner of that key and cache file, so two
+/// devices on one adapter never record a shape two ways.
 #[derive(Default)]
 struct Memo {
     choices: Choices,
-    /// Seconds spent timing so far.
-    spent_s: f64,
-    budget_s: f64,
-    /// The best rate any measurement reached, to estimate what the next one costs.
-    best_flops_per_s: f64,
+    tuning: Option<Tuning>,
 }
 
 pub struct Tuner {
@@ -150,8 +202,8 @@ pub struct Tuner {
     key: AdapterKey,
     file: Option<PathBuf>,
     memo: Arc<Mutex<Memo>>,
-    /// Cache files ignored, shapes measured.
-    notes: Mutex<Vec<String>>,
+    /// Why the cache file was not used, if it was not.
+    cache_note: Option<String>,
     /// A guess of the adapter's rate before anything was measured (low: it only makes the first
     /// estimate cautious).
     first_guess_flops_per_s: f64,
@@ -172,7 +224,7 @@ fn memos() -> &'static Memos {
 }
 
 impl Tuner {
-    /// The tuner of an adapter, its cache file under `dir` (none: measured choices live only in this process).
+    /// The tuner of an adapter, its cache file under `dir` (none: tuned choices live only in this process).
     pub fn new(info: &wgpu::AdapterInfo, policy: SchedulePolicy, dir: Option<&Path>) -> Tuner {
         let guess = if info.device_type == wgpu::DeviceType::Cpu { 2e9 } else { 2e11 };
         Tuner::for_key(AdapterKey::of(info), policy, dir, guess)
@@ -180,18 +232,18 @@ impl Tuner {
 
     fn for_key(key: AdapterKey, policy: SchedulePolicy, dir: Option<&Path>, first_guess_flops_per_s: f64) -> Tuner {
         let file = dir.map(|d| d.join(key.file_name()));
-        let mut notes = Vec::new();
+        let mut cache_note = None;
         let memo = locked(memos())
             .entry((file.clone(), key.clone()))
             .or_insert_with(|| {
-                let choices = file.as_deref().map(|f| load(f, &key, &mut notes)).unwrap_or_default();
-                Arc::new(Mutex::new(Memo { choices, budget_s: DEFAULT_BUDGET_S, ..Memo::default() }))
+                let choices = file.as_deref().map(|f| load(f, &key, &mut cache_note)).unwrap_or_default();
+                Arc::new(Mutex::new(Memo { choices, tuning: None }))
             })
             .clone();
-        for n in &notes {
-            eprintln!("vidm: {n}");
+        if let Some(note) = &cache_note {
+            log::warn!("{note}");
         }
-        Tuner { policy, key, file, memo, notes: Mutex::new(notes), first_guess_flops_per_s }
+        Tuner { policy, key, file, memo, cache_note, first_guess_flops_per_s }
     }
 
     pub fn policy(&self) -> &SchedulePolicy {
@@ -202,33 +254,44 @@ impl Tuner {
         self.file.as_deref()
     }
 
-    /// What this tuner said: ignored cache files (also printed to stderr), measurements.
-    pub fn notes(&self) -> Vec<String> {
-        locked(&self.notes).clone()
+    /// Why the cache file was ignored (also logged as a warning), if it was.
+    pub fn cache_note(&self) -> Option<&str> {
+        self.cache_note.as_deref()
     }
 
-    /// Every choice known for this adapter, measured here or read from the cache.
+    /// Every choice known for this adapter, tuned here or read from the cache.
     pub fn choices(&self) -> Choices {
         locked(&self.memo).choices.clone()
     }
 
-    /// Forgets every choice (in memory and in the cache file) and times from now on with `budget_s`.
-    pub fn retune(&self, budget_s: f64) -> Result<(), std::io::Error> {
-        let mut memo = locked(&self.memo);
-        *memo = Memo { budget_s, ..Memo::default() };
-        match &self.file {
-            Some(f) if f.exists() => std::fs::remove_file(f),
-            _ => Ok(()),
+    /// Runs `f` with a tuning phase open on this adapter: shapes its recordings meet that the table
+    /// lacks are timed (all of them when `fresh`, the table forgotten first) while `budget_s`
+    /// lasts. Nothing is written; `save` writes the table.
+    pub fn tuning<T>(&self, budget_s: f64, fresh: bool, f: impl FnOnce() -> T) -> (T, TuneReport) {
+        {
+            let mut memo = locked(&self.memo);
+            if fresh {
+                memo.choices.clear();
+            }
+            memo.tuning = Some(Tuning { budget_s, spent_s: 0.0, best_flops_per_s: 0.0, report: TuneReport::default() });
         }
+        let out = f();
+        let tuning = locked(&self.memo).tuning.take().expect("the phase opened above");
+        (out, TuneReport { spent_s: tuning.spent_s, ..tuning.report })
     }
 
-    fn note(&self, line: String) {
-        locked(&self.notes).push(line);
+    /// Writes the table to the cache file (merged with what another process added) and returns its path.
+    pub fn save(&self) -> Result<PathBuf, SaveError> {
+        let file = self.file.clone().ok_or(SaveError::NoCacheDir)?;
+        let choices = self.choices();
+        save(&file, &self.key, &choices).map_err(|source| SaveError::Write { file: file.clone(), source })?;
+        Ok(file)
     }
 
     /// The schedule to record at `shape` among `candidates` (the first is the family's default).
-    /// `flops`: what one run of a candidate computes, to keep measurements in the budget; `time`
-    /// returns one candidate's seconds per run (`time_recording`); one that fails is left out.
+    /// Outside a tuning phase this only looks the shape up. In one, `flops` (what one run of a
+    /// candidate computes) keeps measurements in the budget, and `time` returns one candidate's
+    /// seconds per run (`time_recording`); one that fails is left out.
     pub fn choose<S: Copy>(
         &self,
         family: &str,
@@ -262,65 +325,66 @@ impl Tuner {
             return Ok(candidates[0]);
         }
         let mut memo = locked(&self.memo);
-        if let Some(known) = memo.choices.get(family).and_then(|f| f.get(shape)).and_then(|c| named(&c.schedule)) {
+        let known = memo.choices.get(family).and_then(|f| f.get(shape)).and_then(|c| named(&c.schedule));
+        let Some(tuning) = memo.tuning.as_mut() else { return Ok(known.unwrap_or(candidates[0])) };
+        if let Some(known) = known {
+            tuning.report.known += 1;
             return Ok(known);
         }
-        let rate = if memo.best_flops_per_s > 0.0 { memo.best_flops_per_s } else { self.first_guess_flops_per_s };
+        let rate = if tuning.best_flops_per_s > 0.0 { tuning.best_flops_per_s } else { self.first_guess_flops_per_s };
         let estimate_s = flops / rate * (1 + TIMED_RUNS) as f64 * candidates.len() as f64;
-        if memo.spent_s + estimate_s > memo.budget_s {
+        if tuning.spent_s + estimate_s > tuning.budget_s {
+            tuning.report.skipped += 1;
             return Ok(candidates[0]);
         }
-        if estimate_s > 0.25 {
-            eprintln!("vidm: timing {} {family} schedules at {shape} (about {estimate_s:.1} s)", candidates.len());
-        }
+        log::info!("timing {} {family} schedules at {shape} (about {estimate_s:.1} s)", candidates.len());
         let started = Instant::now();
         let mut times = Vec::with_capacity(candidates.len());
+        let mut failures = Vec::new();
         for &c in candidates {
             // A candidate this device cannot run (a limit) is not a choice; the recording itself
             // reports the error if the default fails too.
             match time(c) {
                 Ok(s) => times.push((c, s)),
-                Err(e) => self.note(format!("{family} {shape}: {} failed: {e}", name(c))),
+                Err(e) => failures.push(format!("{family} {shape}: {} failed: {e}", name(c))),
             }
         }
-        memo.spent_s += started.elapsed().as_secs_f64();
+        tuning.spent_s += started.elapsed().as_secs_f64();
+        tuning.report.failures.extend(failures);
         if times.is_empty() {
             return Ok(candidates[0]);
         }
         let (best, best_s) = times.iter().copied().fold((candidates[0], f64::INFINITY), |b, t| if t.1 < b.1 { t } else { b });
-        memo.best_flops_per_s = memo.best_flops_per_s.max(flops / best_s);
+        tuning.best_flops_per_s = tuning.best_flops_per_s.max(flops / best_s);
+        tuning.report.measured += 1;
         let choice = Choice { schedule: name(best), times_ms: times.iter().map(|&(c, s)| (name(c), s * 1e3)).collect() };
-        let timed: Vec<String> = times.iter().map(|&(c, s)| format!("{} {:.3} ms", name(c), s * 1e3)).collect();
-        self.note(format!("tuned {family} {shape}: {} -> {}", timed.join(", "), choice.schedule));
         memo.choices.entry(family.to_string()).or_default().insert(shape.to_string(), choice);
-        if let Some(f) = &self.file {
-            if let Err(e) = save(f, &self.key, &memo.choices) {
-                let line = format!("could not write the schedule cache {}: {e}", f.display());
-                // Once per tuner: a read-only cache folder fails every shape the same way.
-                if !locked(&self.notes).contains(&line) {
-                    eprintln!("vidm: {line}");
-                }
-                self.note(line);
-            }
-        }
         Ok(best)
     }
 }
 
+#[derive(Debug, thiserror::Error)]
+pub enum SaveError {
+    #[error("no folder for the schedule cache: set XDG_CACHE_HOME or HOME")]
+    NoCacheDir,
+    #[error("could not write the schedule cache {}: {source}", file.display())]
+    Write { file: PathBuf, source: std::io::Error },
+}
+
 /// The file's choices when it is this adapter's, else none (and a note saying why).
-fn load(file: &Path, key: &AdapterKey, notes: &mut Vec<String>) -> Choices {
+fn load(file: &Path, key: &AdapterKey, note: &mut Option<String>) -> Choices {
     let text = match std::fs::read_to_string(file) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Choices::new(),
         Err(e) => {
-            notes.push(format!("ignoring the schedule cache {}: {e}", file.display()));
+            *note = Some(format!("ignoring the schedule cache {}: {e}", file.display()));
             return Choices::new();
         }
     };
     match serde_json::from_str::<CacheFile>(&text) {
         Ok(c) if c.adapter == *key => c.choices,
         Ok(c) => {
-            notes.push(format!(
+            *note = Some(format!(
                 "ignoring the schedule cache {}: it was measured on {} ({} {}, {}), not this adapter ({} {}, {})",
                 file.display(),
                 c.adapter.name,
@@ -334,7 +398,7 @@ fn load(file: &Path, key: &AdapterKey, notes: &mut Vec<String>) -> Choices {
             Choices::new()
         }
         Err(e) => {
-            notes.push(format!("ignoring the schedule cache {}: not a schedule cache ({e}); it will be rewritten", file.display()));
+            *note = Some(format!("ignoring the schedule cache {}: not a schedule cache ({e}); `vidm tune` rewrites it", file.display()));
             Choices::new()
         }
     }
@@ -342,7 +406,7 @@ fn load(file: &Path, key: &AdapterKey, notes: &mut Vec<String>) -> Choices {
 
 /// Merges `choices` into the file (another process may have added shapes) and replaces it whole.
 fn save(file: &Path, key: &AdapterKey, choices: &Choices) -> Result<(), std::io::Error> {
-    let mut merged = load(file, key, &mut Vec::new());
+    let mut merged = load(file, key, &mut None);
     for (family, shapes) in choices {
         merged.entry(family.clone()).or_default().extend(shapes.iter().map(|(s, c)| (s.clone(), c.clone())));
     }
@@ -371,12 +435,7 @@ pub fn time_recording(like: &Recorder, record: impl FnOnce(&mut Recorder) -> Res
     Ok(best)
 }
 
-/// The process's schedule policy: `VIDM_SCHEDULE`, else measure.
-pub fn policy_from_env() -> Result<SchedulePolicy, ScheduleError> {
-    SchedulePolicy::parse(&std::env::var("VIDM_SCHEDULE").unwrap_or_default())
-}
-
-/// One line per choice, for `vidm info` and `vidm bench --tune`.
+/// One line per choice, for `vidm info` and `vidm tune`.
 pub fn choices_report(choices: &Choices) -> String {
     let mut out = String::new();
     for (family, shapes) in choices {
@@ -412,7 +471,7 @@ mod tests {
     }
 
     /// Times from a table; counts the calls.
-    fn measure(tuner: &Tuner, shape: &str, table: &[(u32, f64)], calls: &mut usize) -> u32 {
+    fn pick(tuner: &Tuner, shape: &str, table: &[(u32, f64)], calls: &mut usize) -> u32 {
         let candidates: Vec<u32> = table.iter().map(|t| t.0).collect();
         tuner
             .choose(
@@ -430,24 +489,41 @@ mod tests {
     }
 
     #[test]
-    fn the_fastest_is_kept_and_a_later_process_reads_it() {
-        let dir = temp_dir("kept");
-        let tuner = Tuner::for_key(key("1.0"), SchedulePolicy::Measure, Some(&dir), 1e12);
+    fn recording_outside_a_tuning_phase_times_nothing_and_writes_nothing() {
+        let dir = temp_dir("pure");
+        let tuner = Tuner::for_key(key("pure"), SchedulePolicy::Cached, Some(&dir), 1e12);
         let mut calls = 0;
-        assert_eq!(measure(&tuner, "a", &[(0, 3e-3), (1, 1e-3), (2, 2e-3)], &mut calls), 1);
+        assert_eq!(pick(&tuner, "a", &[(0, 3e-3), (1, 1e-3)], &mut calls), 0, "the default");
+        assert_eq!(calls, 0);
+        assert!(tuner.choices().is_empty());
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn a_tuning_phase_keeps_the_fastest_and_a_later_process_reads_what_was_saved() {
+        let dir = temp_dir("kept");
+        let tuner = Tuner::for_key(key("1.0"), SchedulePolicy::Cached, Some(&dir), 1e12);
+        let mut calls = 0;
+        let (picked, report) = tuner.tuning(60.0, false, || pick(&tuner, "a", &[(0, 3e-3), (1, 1e-3), (2, 2e-3)], &mut calls));
+        assert_eq!(picked, 1);
+        assert_eq!((calls, report.measured, report.skipped), (3, 1, 0));
+        assert_eq!(pick(&tuner, "a", &[(0, 3e-3), (1, 9.0), (2, 2e-3)], &mut calls), 1, "looked up, not re-timed");
         assert_eq!(calls, 3);
-        assert_eq!(measure(&tuner, "a", &[(0, 3e-3), (1, 9.0), (2, 2e-3)], &mut calls), 1, "remembered, not re-timed");
-        assert_eq!(calls, 3);
-        let file = tuner.cache_file().unwrap().to_path_buf();
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "a phase writes nothing");
+        let file = tuner.save().unwrap();
         let saved: CacheFile = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
         assert_eq!(saved.choices["conv"]["a"].schedule, "s1");
         assert_eq!(saved.choices["conv"]["a"].times_ms["s0"], 3.0);
         // A fresh process: no memo, the file only.
         locked(memos()).clear();
-        let later = Tuner::for_key(key("1.0"), SchedulePolicy::Measure, Some(&dir), 1e12);
-        assert_eq!(measure(&later, "a", &[(0, 1e-3), (1, 5e-3)], &mut calls), 1);
+        let later = Tuner::for_key(key("1.0"), SchedulePolicy::Cached, Some(&dir), 1e12);
+        assert_eq!(pick(&later, "a", &[(0, 1e-3), (1, 5e-3)], &mut calls), 1);
         assert_eq!(calls, 3);
-        assert!(later.notes().is_empty(), "{:?}", later.notes());
+        assert_eq!(later.cache_note(), None);
+        let defaults = Tuner::for_key(key("1.0"), SchedulePolicy::Defaults, Some(&dir), 1e12);
+        assert_eq!(pick(&defaults, "a", &[(0, 1e-3), (1, 5e-3)], &mut calls), 0, "defaults ignore the table");
+        let (_, again) = later.tuning(60.0, true, || pick(&later, "a", &[(0, 1e-3), (1, 5e-3)], &mut calls));
+        assert_eq!((calls, again.measured), (5, 1), "a fresh phase times known shapes again");
     }
 
     #[test]
@@ -455,8 +531,8 @@ mod tests {
         let forced = SchedulePolicy::parse("conv=s2").unwrap();
         let tuner = Tuner::for_key(key("forced"), forced, None, 1e12);
         let mut calls = 0;
-        assert_eq!(measure(&tuner, "a", &[(0, 1e-3), (1, 1e-3), (2, 5e-3)], &mut calls), 2);
-        assert_eq!(calls, 0);
+        let (picked, _) = tuner.tuning(60.0, false, || pick(&tuner, "a", &[(0, 1e-3), (1, 1e-3), (2, 5e-3)], &mut calls));
+        assert_eq!((picked, calls), (2, 0));
         let refine = |spec: &str, names: &[&'static str]| -> &'static str {
             let tuner = Tuner::for_key(key("forced"), SchedulePolicy::parse(spec).unwrap(), None, 1e12);
             names[tuner.choose("conv", "b", &(0..names.len()).collect::<Vec<_>>(), |c| names[c].to_string(), 1.0, |_| Ok(1.0)).unwrap()]
@@ -464,31 +540,40 @@ mod tests {
         assert_eq!(refine("conv=tiled", &["register/apply", "tiled/on_load", "tiled/apply"]), "tiled/on_load");
         assert_eq!(refine("conv=tiled/apply", &["register", "tiled"]), "tiled");
         assert_eq!(refine("conv=tiled/apply", &["tiled/on_load", "tiled/apply"]), "tiled/apply");
-        let defaults = Tuner::for_key(key("defaults"), SchedulePolicy::parse("default").unwrap(), None, 1e12);
-        assert_eq!(measure(&defaults, "a", &[(3, 5e-3), (1, 1e-3)], &mut calls), 3);
-        assert_eq!(calls, 0);
         let unknown = Tuner::for_key(key("forced"), SchedulePolicy::parse("conv=s9").unwrap(), None, 1e12);
         let err = unknown.choose("conv", "a", &[0u32, 1], |c| format!("s{c}"), 1.0, |_| Ok(1.0)).unwrap_err();
         assert!(err.to_string().contains("schedule 's9' for conv at a: the candidates are s0, s1"), "{err}");
-        for bad in ["tiled", "conv=", "gemm=tiled", "conv=tiled,"] {
+    }
+
+    #[test]
+    fn specs_parse_and_print_back() {
+        for (spec, policy) in [
+            ("", SchedulePolicy::Cached),
+            ("cached", SchedulePolicy::Cached),
+            ("default", SchedulePolicy::Defaults),
+            ("tune", SchedulePolicy::Tune { budget_s: DEFAULT_TUNE_BUDGET_S }),
+            ("tune:2.5", SchedulePolicy::Tune { budget_s: 2.5 }),
+        ] {
+            assert_eq!(SchedulePolicy::parse(spec), Ok(policy.clone()), "{spec}");
+            assert_eq!(SchedulePolicy::parse(&policy.spec()), Ok(policy));
+        }
+        for bad in ["tiled", "conv=", "gemm=tiled", "conv=tiled,", "tune:", "tune:-1", "tune:nan", "tune:1e300", "measure"] {
             assert_eq!(SchedulePolicy::parse(bad), Err(ScheduleError::Spec { given: bad.into() }), "{bad}");
         }
     }
 
     #[test]
-    fn a_corrupt_cache_is_ignored_with_a_warning_and_rewritten() {
+    fn a_corrupt_cache_is_ignored_with_a_note_and_rewritten_by_save() {
         let dir = temp_dir("corrupt");
         let file = dir.join(key("corrupt").file_name());
         std::fs::write(&file, "{\"adapter\": 7").unwrap();
-        let tuner = Tuner::for_key(key("corrupt"), SchedulePolicy::Measure, Some(&dir), 1e12);
-        assert!(
-            tuner.notes().iter().any(|n| n.contains("not a schedule cache") && n.contains(&*file.to_string_lossy())),
-            "{:?}",
-            tuner.notes()
-        );
+        let tuner = Tuner::for_key(key("corrupt"), SchedulePolicy::Cached, Some(&dir), 1e12);
+        let note = tuner.cache_note().unwrap();
+        assert!(note.contains("not a schedule cache") && note.contains(&*file.to_string_lossy()), "{note}");
         let mut calls = 0;
-        assert_eq!(measure(&tuner, "a", &[(0, 2e-3), (1, 1e-3)], &mut calls), 1);
-        assert_eq!(calls, 2);
+        assert_eq!(tuner.tuning(60.0, false, || pick(&tuner, "a", &[(0, 2e-3), (1, 1e-3)], &mut calls)).0, 1);
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "{\"adapter\": 7", "untouched until saved");
+        tuner.save().unwrap();
         let saved: CacheFile = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
         assert_eq!(saved.choices["conv"]["a"].schedule, "s1");
     }
@@ -496,29 +581,31 @@ mod tests {
     #[test]
     fn a_cache_from_another_driver_is_not_used() {
         let dir = temp_dir("driver");
-        let old = Tuner::for_key(key("driver 1"), SchedulePolicy::Measure, Some(&dir), 1e12);
+        let old = Tuner::for_key(key("driver 1"), SchedulePolicy::Cached, Some(&dir), 1e12);
         let mut calls = 0;
-        assert_eq!(measure(&old, "a", &[(0, 2e-3), (1, 1e-3)], &mut calls), 1);
-        // The new driver has a file name of its own, so it measures; and a file copied over its
-        // name is refused by the key it holds.
-        let new = Tuner::for_key(key("driver 2"), SchedulePolicy::Measure, Some(&dir), 1e12);
-        assert_eq!(measure(&new, "a", &[(0, 1e-3), (1, 2e-3)], &mut calls), 0);
-        assert_eq!(calls, 4);
+        assert_eq!(old.tuning(60.0, false, || pick(&old, "a", &[(0, 2e-3), (1, 1e-3)], &mut calls)).0, 1);
+        let saved = old.save().unwrap();
+        // The new driver has a file name of its own; a file copied over its name is refused by the key it holds.
+        let new = Tuner::for_key(key("driver 2"), SchedulePolicy::Cached, Some(&dir), 1e12);
+        assert_eq!(pick(&new, "a", &[(0, 1e-3), (1, 2e-3)], &mut calls), 0);
         locked(memos()).clear();
-        std::fs::copy(old.cache_file().unwrap(), new.cache_file().unwrap()).unwrap();
-        let copied = Tuner::for_key(key("driver 2"), SchedulePolicy::Measure, Some(&dir), 1e12);
-        assert!(copied.notes().iter().any(|n| n.contains("measured on Test Adapter (test driver 1")), "{:?}", copied.notes());
+        std::fs::copy(saved, new.cache_file().unwrap()).unwrap();
+        let copied = Tuner::for_key(key("driver 2"), SchedulePolicy::Cached, Some(&dir), 1e12);
+        assert!(copied.cache_note().unwrap().contains("measured on Test Adapter (test driver 1"), "{:?}", copied.cache_note());
         assert!(copied.choices().is_empty());
     }
 
     #[test]
     fn a_candidate_that_fails_is_left_out() {
-        let tuner = Tuner::for_key(key("fails"), SchedulePolicy::Measure, None, 1e12);
+        let tuner = Tuner::for_key(key("fails"), SchedulePolicy::Cached, None, 1e12);
         let limit = || GpuError::Limit { what: "test".into(), needed: 2, allowed: 1 };
         let time = |c: u32| if c == 0 { Err(limit()) } else { Ok(c as f64) };
-        assert_eq!(tuner.choose("conv", "a", &[0u32, 2, 1], |c| format!("s{c}"), 1.0, time).unwrap(), 1);
-        assert!(tuner.notes().iter().any(|n| n.contains("conv a: s0 failed: test needs 2")), "{:?}", tuner.notes());
-        let none = tuner.choose("conv", "b", &[3u32, 4], |c| format!("s{c}"), 1.0, |_| Err(limit())).unwrap();
+        let ((picked, none), report) = tuner.tuning(60.0, false, || {
+            let picked = tuner.choose("conv", "a", &[0u32, 2, 1], |c| format!("s{c}"), 1.0, time).unwrap();
+            (picked, tuner.choose("conv", "b", &[3u32, 4], |c| format!("s{c}"), 1.0, |_| Err(limit())).unwrap())
+        });
+        assert_eq!(picked, 1);
+        assert!(report.failures.iter().any(|n| n.contains("conv a: s0 failed: test needs 2")), "{:?}", report.failures);
         assert_eq!(none, 3, "the default, whose recording then reports the error");
         assert!(!tuner.choices()["conv"].contains_key("b"));
     }
@@ -526,9 +613,11 @@ mod tests {
     #[test]
     fn shapes_past_the_budget_take_the_default_unmeasured() {
         // 1e12 FLOPs at a first guess of 1e9/s: far past 5 s.
-        let tuner = Tuner::for_key(key("budget"), SchedulePolicy::Measure, None, 1e9);
-        let picked = tuner.choose("conv", "big", &[4u32, 1], |c| format!("s{c}"), 1e12, |_| panic!("timed past the budget")).unwrap();
-        assert_eq!(picked, 4);
+        let tuner = Tuner::for_key(key("budget"), SchedulePolicy::Cached, None, 1e9);
+        let (picked, report) = tuner.tuning(5.0, false, || {
+            tuner.choose("conv", "big", &[4u32, 1], |c| format!("s{c}"), 1e12, |_| panic!("timed past the budget")).unwrap()
+        });
+        assert_eq!((picked, report.skipped), (4, 1));
         assert!(tuner.choices().is_empty());
     }
 }

@@ -109,11 +109,11 @@ impl std::fmt::Display for AttentionSchedule {
 /// Invocations per workgroup (shaders/attention.wgsl `WG`).
 const WG: usize = 64;
 
-/// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L), in the schedule the device's tuner
-/// picks for the shape (timed on a zero-filled stand-in the first time the adapter sees it).
+/// qkv (B, 3C, L) in the legacy head-major layout -> (B, C, L), in the schedule the device's table
+/// holds for the shape (in a tuning phase, timed on a zero-filled stand-in the first time it is seen).
 pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) -> Result<Tensor, GpuError> {
     let (b, c3, l) = (qkv.shape[0], qkv.shape[1], qkv.shape[2]);
-    let shape = format!("L{l} d{} h{heads} n{b} {}", c3 / 3 / heads.max(1), qkv.dtype.wgsl());
+    let shape = format!("L{l} d{} h{heads} {}", c3 / 3 / heads.max(1), qkv.dtype.wgsl());
     let flops = 4.0 * (b * l * l * c3 / 3) as f64;
     let candidates = AttentionSchedule::candidates(rec.gpu.device.info.device_type);
     let time = |schedule| {
@@ -126,7 +126,8 @@ pub fn attention(rec: &mut Recorder, qkv: &Tensor, heads: usize, label: &str) ->
     attention_scheduled(rec, qkv, heads, schedule, label)
 }
 
-/// `attention` with the given schedule (every schedule computes the same function).
+/// `attention` with the given schedule (every schedule gives the same bits: only their loop
+/// nesting differs, not the operations of a query, shaders/attention.wgsl).
 pub fn attention_scheduled(
     rec: &mut Recorder,
     qkv: &Tensor,
@@ -177,7 +178,7 @@ pub fn attention_ref(qkv: &[f32], batch: usize, heads: usize, tokens: usize) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ops::testing::{assert_close, dtypes, gpu, random, tolerance, upload};
+    use crate::ops::testing::{assert_close, assert_same_bits, dtypes, gpu, random, read_bits, tolerance, upload};
 
     #[test]
     fn every_schedule_matches_softmax_reference() {
@@ -196,21 +197,28 @@ mod tests {
             (1, 1, 64, 67, 1.0),
             (1, 1, 128, 33, 0.5),
         ];
-        for schedule in AttentionSchedule::ALL {
-            for dtype in dtypes(&gpu) {
-                // The full sizes' head dims in f32 only: their unrolled pipelines dominate the
-                // test's time on a software adapter, and f16 storage takes the same code paths at d <= 16.
-                for (b, heads, d, l, scale) in shapes.into_iter().filter(|s| s.2 <= 16 || dtype == crate::gpu::DType::F32) {
+        let candidates = AttentionSchedule::candidates(gpu.device.info.device_type);
+        assert_eq!(candidates.len(), AttentionSchedule::ALL.len());
+        for dtype in dtypes(&gpu) {
+            // The full sizes' head dims in f32 only: their unrolled pipelines dominate the
+            // test's time on a software adapter, and f16 storage takes the same code paths at d <= 16.
+            for (b, heads, d, l, scale) in shapes.into_iter().filter(|s| s.2 <= 16 || dtype == crate::gpu::DType::F32) {
+                let c = heads * d;
+                let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
+                let (t, qkv) = upload(&gpu, &qkv, &[b, 3 * c, l], dtype).unwrap();
+                let want = attention_ref(&qkv, b, heads, l);
+                // Each schedule against the reference, and bit for bit against the device type's default.
+                let mut default_bits = None;
+                for &schedule in &candidates {
                     let mut rec = Recorder::new(&gpu).with_activations(dtype);
-                    let c = heads * d;
-                    let qkv: Vec<f32> = random(b * 3 * c * l, 61).iter().map(|v| v * scale).collect();
-                    let (t, qkv) = upload(&gpu, &qkv, &[b, 3 * c, l], dtype).unwrap();
                     let y = attention_scheduled(&mut rec, &t, heads, schedule, "attn").unwrap();
                     rec.finish().unwrap().0.run(&gpu).unwrap();
-                    let want = attention_ref(&qkv, b, heads, l);
                     let (atol, rtol) = tolerance(dtype, (2e-5, 1e-4));
                     let what = format!("attention {schedule} {dtype:?} b{b} h{heads} d{d} l{l}");
                     assert_close(&y.read_f32(&gpu).unwrap(), &want, atol, rtol, &what);
+                    let bits = read_bits(&gpu, &y);
+                    let default_bits = default_bits.get_or_insert_with(|| bits.clone());
+                    assert_same_bits(&bits, default_bits, &format!("{what} against the default {}", candidates[0]));
                 }
             }
         }

@@ -195,6 +195,9 @@ impl ConvSchedule {
 /// with register blocks every kernel row and block of 8 output channels normalizes (its SiLU exp
 /// included) what it loads, which on lavapipe cost more than the apply pass it saves (3x3 64->64
 /// at 4 x 32² with SiLU: 27.2 ms fused against 1.3 ms apply + 25.3 ms conv).
+/// Every candidate gives the same bits, in f32 and f16: the schedules accumulate K in the same order
+/// with the same fmas, and on load the input is normalized by the apply pass's expression and, with
+/// f16 activations, rounded to f16 as that pass stores it (shaders/conv.wgsl `NORM_F16`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ConvChoice {
     pub schedule: ConvSchedule,
@@ -264,7 +267,7 @@ impl<'a> ConvFusion<'a> {
 }
 
 /// y = conv(x') + bias [+ emb[co]] [+ residual], x' = x or its GroupNorm(+SiLU) (`fusion.norm`),
-/// x and y (B, C, T, H, W), in the schedule the device's tuner picks for the shape. x' is written
+/// x and y (B, C, T, H, W), in the schedule the device's table holds for the shape. x' is written
 /// out first (under its own label) where that choice does not normalize on load, and in the bisect
 /// mode, so that every op's output can still be compared there.
 pub fn conv2d(
@@ -298,8 +301,8 @@ pub fn conv2d_chosen(
     }
 }
 
-/// The tuner's choice for this conv, timed (on zero-filled stand-ins of the recording's
-/// activations) the first time the adapter sees its shape. Depthwise convs have one kernel.
+/// The table's choice for this conv; in a tuning phase, timed (on zero-filled stand-ins of the
+/// recording's activations) the first time the adapter sees its shape. Depthwise convs have one kernel.
 fn tuned_choice(rec: &Recorder, x: &Tensor, w: &ConvWeights, geo: ConvGeometry, fusion: ConvFusion) -> Result<ConvChoice, GpuError> {
     let has_norm = fusion.norm.is_some();
     let candidates = ConvChoice::candidates(rec.gpu.device.info.device_type, has_norm);
@@ -308,15 +311,15 @@ fn tuned_choice(rec: &Recorder, x: &Tensor, w: &ConvWeights, geo: ConvGeometry, 
     }
     let [b, cin, t, h, wd] = dims5(&x.shape);
     let flag = |on: bool, s: &'static str| if on { s } else { "" };
+    // Not the batch or frame count: a frame records the same schedule alone, in a batch or a push.
     let shape = format!(
-        "{cin}>{} k{}s{}d{}p{},{} {h}x{wd} n{} {}/{}{}{}{}{}{}",
+        "{cin}>{} k{}s{}d{}p{},{} {h}x{wd} {}/{}{}{}{}{}{}",
         w.cout,
         geo.k,
         geo.stride,
         geo.dilation,
         geo.pad_before,
         geo.pad_after,
-        b * t,
         x.dtype.wgsl(),
         w.packed.dtype.wgsl(),
         flag(has_norm, " norm"),
@@ -474,7 +477,7 @@ mod tests {
     use super::*;
     use crate::gpu::{AdapterRequest, Gpu};
     use crate::ops::group_norm::{group_norm_ref, group_norm_stats, GroupNormWeights};
-    use crate::ops::testing::{assert_close, dtypes, gpu, random, stored, tolerance, upload};
+    use crate::ops::testing::{assert_close, assert_same_bits, dtypes, gpu, random, read_bits, stored, tolerance, upload};
 
     /// The fusions a case turns on; `norm`: GroupNorm of the input in this many groups, then SiLU
     /// when `silu`.
@@ -489,16 +492,24 @@ mod tests {
         act: Activation,
         /// groups = cin = cout.
         depthwise: bool,
+        /// gamma and beta scaled by 2^-14 (the normalized input mostly f16 subnormals), the
+        /// weights by 3 * 2^10.
+        tiny_norm: bool,
     }
 
     const EPS: f32 = 1e-5;
 
-    /// Every candidate the tuner may pick for the case (both norm modes where the input is normalized).
+    /// Every candidate the tuner may pick for the case (both norm modes where the input is
+    /// normalized), each against the reference and bit for bit against the device type's default.
     fn check(shape: [usize; 5], cout: usize, geo: ConvGeometry, fused: Fused, seed: u64) {
         let gpu = gpu();
         for dtype in dtypes(&gpu) {
+            let mut default = None;
             for choice in ConvChoice::candidates(gpu.device.info.device_type, fused.norm.is_some()) {
-                check_scheduled(&gpu, shape, cout, geo, fused, seed, choice, dtype);
+                let (_, bits) = run_scheduled(&gpu, shape, cout, geo, fused, seed, choice, dtype);
+                let (first, want) = default.get_or_insert_with(|| (choice, bits.clone()));
+                let what = format!("{dtype:?} conv {shape:?}->{cout} {geo:?} norm {:?} silu {}", fused.norm, fused.silu);
+                assert_same_bits(&bits, want, &format!("{what}: {choice:?} against the default {first:?}"));
             }
         }
     }
@@ -515,6 +526,21 @@ mod tests {
         choice: impl Into<Option<ConvChoice>>,
         dtype: DType,
     ) -> Vec<&'static str> {
+        run_scheduled(gpu, shape, cout, geo, fused, seed, choice, dtype).0
+    }
+
+    /// `check_scheduled`, also returning the output's bits.
+    #[allow(clippy::too_many_arguments)]
+    fn run_scheduled(
+        gpu: &Gpu,
+        shape: [usize; 5],
+        cout: usize,
+        geo: ConvGeometry,
+        fused: Fused,
+        seed: u64,
+        choice: impl Into<Option<ConvChoice>>,
+        dtype: DType,
+    ) -> (Vec<&'static str>, Vec<u32>) {
         let choice = choice.into();
         let mut rec = Recorder::new(gpu).with_activations(dtype);
         let [b, cin, t, h, wd] = shape;
@@ -523,17 +549,18 @@ mod tests {
         let x: Vec<f32> = random(shape.iter().product(), seed).iter().map(|v| 2.0 * v + 0.5).collect();
         let (xt, x) = upload(gpu, &x, &shape, dtype).unwrap();
         let cin_g = if fused.depthwise { 1 } else { cin };
-        let w = random(cout * cin_g * geo.k * geo.k, seed + 1);
+        let (norm_gain, w_gain) = if fused.tiny_norm { (2f32.powi(-14), 3072.0) } else { (1.0, 1.0) };
+        let w: Vec<f32> = random(cout * cin_g * geo.k * geo.k, seed + 1).iter().map(|v| v * w_gain).collect();
         let bias = random(cout, seed + 2);
         let (et, emb) = upload(gpu, &random(cout, seed + 3), &[cout], dtype).unwrap();
         let (rt, res) = upload(gpu, &random(out_shape.iter().product(), seed + 4), &out_shape, dtype).unwrap();
-        let (gamma, beta) = (random(cin, seed + 5), random(cin, seed + 6));
+        let (gamma, beta): (Vec<f32>, Vec<f32>) =
+            (random(cin, seed + 5).iter().map(|v| v * norm_gain).collect(), random(cin, seed + 6).iter().map(|v| v * norm_gain).collect());
         let scale: Vec<f32> = random(b * cin, seed + 7).iter().map(|v| v + 1.0).collect();
-        // An applied norm is stored (rounded to f16) before the conv reads it; on load it is not.
-        let applied = fused.norm.is_some() && choice.is_none_or(|c| !c.norm_on_load);
+        // The normalized input is rounded to the activation type in both norm modes: an applied
+        // norm stores it, one on load rounds it as that store would.
         let conv_input = match fused.norm {
-            Some(groups) if applied => stored(&group_norm_ref(&x, b, cin, groups, &gamma, &beta, EPS, fused.silu), dtype),
-            Some(groups) => group_norm_ref(&x, b, cin, groups, &gamma, &beta, EPS, fused.silu),
+            Some(groups) => stored(&group_norm_ref(&x, b, cin, groups, &gamma, &beta, EPS, fused.silu), dtype),
             None if fused.scale => x.iter().enumerate().map(|(i, v)| v * scale[i / (t * h * wd)]).collect(),
             None => x.clone(),
         };
@@ -584,29 +611,33 @@ mod tests {
         );
         let (atol, rtol) = tolerance(dtype, (1e-4, 1e-5));
         assert_close(&y.read_f32(gpu).unwrap(), &want, atol, rtol, &what);
-        program.recording.ops.iter().map(|op| op.kernel.entry).collect()
+        (program.recording.ops.iter().map(|op| op.kernel.entry).collect(), read_bits(gpu, &y))
     }
 
     #[test]
-    fn a_forced_schedule_runs_and_a_measured_one_is_kept() {
+    fn a_forced_schedule_runs_and_a_tuned_one_is_kept() {
         let fused = Fused { norm: Some(3), silu: true, residual: true, ..Fused::default() };
         let shape = [1, 6, 2, 7, 9];
         let forced = [("conv=register/apply", vec!["group_norm_apply", "conv2d"]), ("conv=tiled/on_load", vec!["conv2d_tiled"])];
         for (spec, kernels) in forced {
-            let gpu = Gpu::new(&AdapterRequest { schedule: Some(spec.into()), ..AdapterRequest::from_arg_or_env(None) }).unwrap();
+            let schedules = Some(crate::gpu::SchedulePolicy::parse(spec).unwrap());
+            let gpu = Gpu::new(&AdapterRequest { schedules, ..AdapterRequest::from_arg_or_env(None) }).unwrap();
             let recorded = check_scheduled(&gpu, shape, 5, ConvGeometry::SAME3, fused, 40, None, DType::F32);
             assert_eq!(&recorded[recorded.len() - kernels.len()..], kernels, "{spec}");
         }
-        // Measured: the tuner timed every candidate at this shape and the recording used its pick.
-        // Its own cache folder gives it a memo and budget of its own, whatever this process timed before.
+        // Tuned: in a tuning phase the tuner timed every candidate at this shape and the recording
+        // used its pick. Its own cache folder gives it a memo of its own, whatever this process tuned before.
         let device = crate::gpu::Device::new(&AdapterRequest::from_arg_or_env(None)).unwrap();
         let dir = std::env::temp_dir().join(format!("vidm-conv-tuner-{}", std::process::id()));
-        let tuner = crate::gpu::Tuner::new(&device.info, crate::gpu::SchedulePolicy::Measure, Some(&dir));
+        let tuner = crate::gpu::Tuner::new(&device.info, crate::gpu::SchedulePolicy::Cached, Some(&dir));
         let gpu = Gpu { device, kernels: crate::gpu::KernelCache::default(), tuner };
-        let recorded = check_scheduled(&gpu, [1, 6, 1, 9, 5], 3, ConvGeometry::SAME3, fused, 41, None, DType::F32);
+        let (recorded, report) =
+            gpu.tuner.tuning(60.0, true, || check_scheduled(&gpu, [1, 6, 1, 9, 5], 3, ConvGeometry::SAME3, fused, 41, None, DType::F32));
+        assert_eq!(report.measured, 1, "{report:?}");
+        assert!(!dir.exists(), "a tuning phase writes nothing");
         let (shape, choice) = gpu.tuner.choices()["conv"]
             .iter()
-            .find(|(s, _)| s.starts_with("6>3 k3s1d1p1,1 9x5 n1"))
+            .find(|(s, _)| s.starts_with("6>3 k3s1d1p1,1 9x5 f32"))
             .map(|(s, c)| (s.clone(), c.clone()))
             .unwrap();
         assert_eq!(choice.times_ms.len(), 4, "{shape}: {choice:?}");
@@ -694,6 +725,57 @@ mod tests {
         check([1, 6, 1, 15, 19], 6, ConvGeometry::symmetric(3, 1, 6), dw(Activation::Relu), 54);
         check([1, 10, 1, 13, 17], 10, ConvGeometry::symmetric(5, 1, 2), Fused { scale: true, ..dw(Activation::None) }, 55);
         check([2, 8, 1, 9, 13], 8, ConvGeometry::symmetric(5, 2, 1), Fused { norm: Some(2), silu: true, ..dw(Activation::None) }, 56);
+    }
+
+    #[test]
+    fn the_f16_norm_on_load_rounds_as_the_apply_pass_stores() {
+        // An identity norm (mean 0, rstd 1, gamma 1, beta 0) of an f32 input under f16 activations:
+        // the apply pass stores x as f16, on load rounds it with `round_to_f16`. Inputs: every 5th
+        // positive finite f16 (subnormals included), the ties halfway to the next one and the f32s
+        // either side of each tie, both signs, and the overflow edge. Weights 1, 3 and 1024 show the
+        // rounded input through the f16 output (1024 lifts subnormals to normals' precision), and
+        // the expected bits are the IEEE rounding of the CPU's `half`.
+        let gpu = gpu();
+        if !dtypes(&gpu).contains(&DType::F16) {
+            return;
+        }
+        let f16 = |v: f32| half::f16::from_f32(v);
+        // 2^-25 (halfway from 0 to the least subnormal) and 65520 (from 65504 to infinity), and the
+        // f32s either side.
+        let edges = [0x3300_0000, 0x477f_f000].into_iter().flat_map(|b: u32| [b - 1, b, b + 1].map(f32::from_bits));
+        let mut x: Vec<f32> = [0.0, 65504.0, 65535.0, 1.0e-8].into_iter().chain(edges).collect();
+        for h in (0..0x7bffu16).step_by(5) {
+            let (lo, hi) = (half::f16::from_bits(h).to_f32(), half::f16::from_bits(h + 1).to_f32());
+            let tie = (lo + hi) / 2.0;
+            x.extend([lo, tie, f32::from_bits(tie.to_bits() - 1), f32::from_bits(tie.to_bits() + 1)]);
+        }
+        x.extend(x.clone().iter().map(|v| -v));
+        x.resize(x.len().next_multiple_of(64), 1.0);
+        let shape = [1, 1, 1, 64, x.len() / 64];
+        let weights = [1.0, 3.0, 1024.0];
+        // The GEMM's sum starts from +0: a product of -0 leaves it +0.
+        let want: Vec<u32> =
+            weights.iter().flat_map(|&w| x.iter().map(move |&v| u32::from(f16(0.0 + f16(v).to_f32() * w).to_bits()))).collect();
+        let xt = Tensor::from_f32(&gpu, &x, &shape, "x").unwrap();
+        let stats = Tensor::from_f32(&gpu, &[0.0, 1.0, 1.0, 0.0], &[1, 4], "stats").unwrap();
+        for choice in ConvChoice::candidates(gpu.device.info.device_type, true) {
+            let mut rec = Recorder::new(&gpu).with_activations(DType::F16);
+            let wt = ConvWeights::upload(&rec, &weights, &[0.0; 3], 3, 1, 1, DType::F16, "w").unwrap();
+            let fusion = ConvFusion::with_norm(&stats, false, "gn");
+            let y = conv2d_chosen(&mut rec, &xt, &wt, ConvGeometry::POINTWISE, fusion, choice, "conv").unwrap();
+            rec.finish().unwrap().0.run(&gpu).unwrap();
+            assert_same_bits(&read_bits(&gpu, &y), &want, &format!("{choice:?} f16 rounding of the normalized input"));
+        }
+    }
+
+    #[test]
+    fn the_f16_norm_on_load_keeps_subnormal_normalized_inputs() {
+        // gamma and beta of 2^-14 and less put most normalized inputs (and their SiLU) among f16's
+        // subnormals, which the rounding keeps as the f16 store does; 3 x 2^10-scale weights make a
+        // quantum of them show in the output. Every candidate, bit for bit (`check`).
+        let fused = Fused { norm: Some(2), silu: true, tiny_norm: true, ..Fused::default() };
+        check([2, 4, 1, 7, 9], 5, ConvGeometry::SAME3, fused, 60);
+        check([1, 6, 2, 5, 13], 3, ConvGeometry::POINTWISE, Fused { silu: false, residual: true, ..fused }, 61);
     }
 
     #[test]

@@ -58,3 +58,22 @@ pub fn assert_close(got: &[f32], want: &[f32], atol: f32, rtol: f32, what: &str)
         panic!("{what}[{i}]: got {}, want {} (tolerance {atol} + {rtol}*|want|)", got[i], want[i]);
     }
 }
+
+/// The tensor's values as bit patterns (an f16's 16 bits, widened), to compare results exactly.
+pub fn read_bits(gpu: &Gpu, t: &Tensor) -> Vec<u32> {
+    let values = t.read_f32(gpu).unwrap_or_else(|e| panic!("{e}"));
+    match t.dtype {
+        // f16 -> f32 -> f16 is the identity on every f16 bit pattern but NaN payloads.
+        DType::F16 => values.iter().map(|&v| u32::from(half::f16::from_f32(v).to_bits())).collect(),
+        _ => values.iter().map(|v| v.to_bits()).collect(),
+    }
+}
+
+/// The same bits at every element; reports the first difference and how many there are.
+pub fn assert_same_bits(got: &[u32], want: &[u32], what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let differ = got.iter().zip(want).filter(|(g, w)| g != w).count();
+    if let Some(i) = (0..got.len()).find(|&i| got[i] != want[i]) {
+        panic!("{what}: {differ} of {} elements differ, the first [{i}]: bits {:#x}, want {:#x}", got.len(), got[i], want[i]);
+    }
+}

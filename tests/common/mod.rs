@@ -25,9 +25,17 @@ pub fn ldm_fixture(name: &str) -> PathBuf {
     }
 }
 
+/// The `vidm` binary with a cache folder of the test run's own (target/tmp), so that no table
+/// tuned in `~/.cache` changes how it runs, and no schedule forced from outside.
+pub fn vidm_command() -> std::process::Command {
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_vidm"));
+    command.env("XDG_CACHE_HOME", std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("xdg-cache")).env_remove("VIDM_SCHEDULE");
+    command
+}
+
 /// Runs the `vidm` binary: (success, stderr + stdout).
 pub fn vidm(args: &[&str]) -> (bool, String) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vidm")).args(args).output().unwrap();
+    let out = vidm_command().args(args).output().unwrap();
     (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
 }
 

@@ -51,7 +51,7 @@
  * `vidm_options`, `vidm_image` or `vidm_timings` included: they are passed by value or filled by
  * the library), an enum value renumbered, or a documented behaviour changed.
  */
-#define VIDM_ABI_MAJOR 1
+#define VIDM_ABI_MAJOR 2
 
 /**
  * The ABI's minor version: bumped by additions only (a new function, a new `vidm_encoding` value
@@ -223,7 +223,34 @@ typedef struct {
    */
   const uint32_t *agent_classes;
   size_t agent_class_count;
+  /**
+   * How kernel schedules are picked, as `--schedules`: NULL ($VIDM_SCHEDULE, else "cached": the
+   * table `vidm tune` wrote for this adapter, else each family's default), "default", "tune" or
+   * "tune:SECONDS" (time them in `vidm_factorizer_new`, then save the table), or
+   * "family=schedule,...". Calls never time anything, and every schedule gives the same bytes.
+   */
+  const char *schedules;
 } vidm_options;
+
+/**
+ * What building a factorizer took (`vidm_factorizer_build`).
+ */
+typedef struct {
+  /**
+   * From the options' checks to a factorizer ready for its first call.
+   */
+  double total_ms;
+  /**
+   * The part that recorded and compiled the calls' programs, so that the first call runs as fast
+   * as the later ones.
+   */
+  double warm_up_ms;
+  /**
+   * Shapes a `schedules = "tune"` build timed (0 otherwise), and the seconds it spent timing.
+   */
+  uint32_t tuned_shapes;
+  double tune_s;
+} vidm_build;
 
 /**
  * A borrowed 8-bit image: `height` rows, `stride_bytes` apart, each starting with `width` pixels
@@ -249,6 +276,13 @@ typedef struct {
   double sample_ms;
   double decode_ms;
 } vidm_timings;
+
+/**
+ * Receives one note: its level (1 error, 2 warning, 3 info, 4 debug, 5 trace), its text (UTF-8,
+ * valid during the call only) and the `user` pointer given with the callback. It may be called
+ * from any thread that calls into vidm.
+ */
+typedef void (*vidm_log_callback)(int32_t level, const char *message, void *user);
 
 #ifdef __cplusplus
 extern "C" {
@@ -302,6 +336,14 @@ vidm_status vidm_factorizer_free(vidm_factorizer *f);
  * `f` is NULL or a live `vidm_factorizer`; `out` is NULL or writable.
  */
 vidm_status vidm_factorizer_image_size(vidm_factorizer *f, uint32_t *out);
+
+/**
+ * Writes what building `f` took into `out`.
+ *
+ * # Safety
+ * `f` is NULL or a live `vidm_factorizer`; `out` is NULL or writable.
+ */
+vidm_status vidm_factorizer_build(vidm_factorizer *f, vidm_build *out);
 
 /**
  * Factorizes frame `target` of a clip of `count` frames (`frames[i]` with mask `masks[i]`; a mask
@@ -498,6 +540,15 @@ vidm_status vidm_stream_free(vidm_stream *s);
  * `(vidm_abi_version() & 0xffff) >= VIDM_ABI_MINOR`.
  */
 uint32_t vidm_abi_version(void);
+
+/**
+ * Installs `callback` for the library's notes up to `max_level` (1 errors only .. 5 everything;
+ * 0 or a NULL callback: none), replacing any earlier one; `user` is passed back to it. Without a
+ * callback the library says nothing. A host that installed its own Rust `log` logger first keeps it.
+ */
+void vidm_set_log_callback(vidm_log_callback callback,
+                           int32_t max_level,
+                           void *user);
 
 /**
  * The library's defaults (those of `vidm factor`, with the bundled model when `weights` is NULL).

@@ -10,10 +10,12 @@
 //! images and errors.
 
 mod image;
+mod notes;
 mod options;
 
 use image::ImageError;
 pub use image::{VidmEncoding, VidmImage};
+pub use notes::{vidm_set_log_callback, VidmLogCallback};
 pub use options::{vidm_options_default, VidmOptions};
 
 use std::cell::{Cell, RefCell};
@@ -327,6 +329,40 @@ pub unsafe extern "C" fn vidm_factorizer_image_size(f: *mut VidmFactorizer, out:
     guard(|| {
         let f = factorizer(f)?;
         *out.as_mut().ok_or_else(|| Fault::null("out"))? = f.inner.inpainter().image_size() as u32;
+        Ok(())
+    })
+}
+
+/// What building a factorizer took (`vidm_factorizer_build`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct VidmBuild {
+    /// From the options' checks to a factorizer ready for its first call.
+    pub total_ms: f64,
+    /// The part that recorded and compiled the calls' programs, so that the first call runs as fast
+    /// as the later ones.
+    pub warm_up_ms: f64,
+    /// Shapes a `schedules = "tune"` build timed (0 otherwise), and the seconds it spent timing.
+    pub tuned_shapes: u32,
+    pub tune_s: f64,
+}
+
+/// Writes what building `f` took into `out`.
+///
+/// # Safety
+/// `f` is NULL or a live `vidm_factorizer`; `out` is NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn vidm_factorizer_build(f: *mut VidmFactorizer, out: *mut VidmBuild) -> VidmStatus {
+    guard(|| {
+        let f = factorizer(f)?;
+        let b = f.inner.built().cloned().unwrap_or_default();
+        let tune = b.tune.map(|t| t.report).unwrap_or_default();
+        *out.as_mut().ok_or_else(|| Fault::null("out"))? = VidmBuild {
+            total_ms: b.total.as_secs_f64() * 1e3,
+            warm_up_ms: b.warm_up.as_secs_f64() * 1e3,
+            tuned_shapes: tune.measured as u32,
+            tune_s: tune.spent_s,
+        };
         Ok(())
     })
 }
@@ -667,7 +703,7 @@ pub unsafe extern "C" fn vidm_stream_free(s: *mut VidmStream) -> VidmStatus {
 /// a function removed or renamed, a signature or a struct's layout changed (a field added to
 /// `vidm_options`, `vidm_image` or `vidm_timings` included: they are passed by value or filled by
 /// the library), an enum value renumbered, or a documented behaviour changed.
-pub const VIDM_ABI_MAJOR: u32 = 1;
+pub const VIDM_ABI_MAJOR: u32 = 2;
 /// The ABI's minor version: bumped by additions only (a new function, a new `vidm_encoding` value
 /// at the end), which a program built against an older header does not use. A new status that
 /// existing calls may return is a major change.

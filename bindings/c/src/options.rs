@@ -4,7 +4,7 @@
 use crate::Fault;
 use std::ffi::{c_char, CStr};
 use std::path::PathBuf;
-use vidm::gpu::AdapterRequest;
+use vidm::gpu::{AdapterRequest, SchedulePolicy};
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::segment::SegmentSize;
@@ -60,6 +60,11 @@ pub struct VidmOptions {
     /// 1 of a 2-class model, 15 (person) of a 21-class one.
     pub agent_classes: *const u32,
     pub agent_class_count: usize,
+    /// How kernel schedules are picked, as `--schedules`: NULL ($VIDM_SCHEDULE, else "cached": the
+    /// table `vidm tune` wrote for this adapter, else each family's default), "default", "tune" or
+    /// "tune:SECONDS" (time them in `vidm_factorizer_new`, then save the table), or
+    /// "family=schedule,...". Calls never time anything, and every schedule gives the same bytes.
+    pub schedules: *const c_char,
 }
 
 /// The library's defaults (those of `vidm factor`, with the bundled model when `weights` is NULL).
@@ -87,6 +92,7 @@ pub extern "C" fn vidm_options_default() -> VidmOptions {
         seg_size: vidm::model::deeplab::preset::DEFAULT_SIZE as u32,
         agent_classes: std::ptr::null(),
         agent_class_count: 0,
+        schedules: std::ptr::null(),
     }
 }
 
@@ -103,6 +109,10 @@ pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
     let defaults = FactorizerSettings::default();
     let precision = string(o.precision, "precision")?.map_or(Ok(defaults.precision), |p| Precision::parse(&p)).map_err(Fault::from)?;
     let inpainter = string(o.inpainter, "inpainter")?.map_or(Ok(defaults.inpainter), |i| InpainterKind::parse(&i)).map_err(Fault::from)?;
+    let schedules = string(o.schedules, "schedules")?
+        .map(|spec| SchedulePolicy::parse(&spec))
+        .transpose()
+        .map_err(|e| Fault::arg(format!("options.{e}")))?;
     let segmenter = match string(o.segmenter, "segmenter")? {
         None => None,
         Some(weights) => {
@@ -122,7 +132,7 @@ pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
         inpainter,
         weights: string(o.weights, "weights")?.map_or(ModelWeights::Bundled, |w| ModelWeights::File(PathBuf::from(w))),
         config: string(o.config, "config")?.map(PathBuf::from),
-        adapter: AdapterRequest::from_arg_or_env(string(o.adapter, "adapter")?),
+        adapter: AdapterRequest { schedules, ..AdapterRequest::from_arg_or_env(string(o.adapter, "adapter")?) },
         precision,
         steps: (o.steps != 0).then_some(o.steps as usize),
         eta: (!o.eta.is_nan()).then_some(o.eta),

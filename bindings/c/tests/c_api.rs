@@ -57,6 +57,39 @@ fn bad_inputs_return_named_errors() {
     assert_eq!(run(&exe, &[]).trim(), "ok");
 }
 
+/// A corrupt schedule cache: the library's warning reaches the host's callback and never its
+/// stderr; `options.schedules` tunes at build (`vidm_factorizer_build` says what it took) or is refused by name.
+#[test]
+fn notes_reach_the_callback_and_never_stderr() {
+    let dir = scratch("notes");
+    let cache = dir.join("cache");
+    let device = vidm::gpu::Device::new(&vidm::gpu::AdapterRequest::from_arg_or_env(None)).unwrap();
+    let table = cache.join("vidm").join(vidm::gpu::tune::AdapterKey::of(&device.info).file_name());
+    std::fs::create_dir_all(table.parent().unwrap()).unwrap();
+    let exe = compile("cc", "tests/c/notes.c", &["-std=c11"], &dir);
+    let run = |mode: &str| {
+        std::fs::write(&table, "not json").unwrap();
+        let out = std::process::Command::new(&exe)
+            .arg(mode)
+            .env("XDG_CACHE_HOME", &cache)
+            .env_remove("VIDM_SCHEDULE")
+            .env_remove("LD_LIBRARY_PATH")
+            .output()
+            .unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (ok, out, err) = run("silent");
+    assert!(ok && out.trim() == "ok" && err.is_empty(), "{out}{err}");
+    let (ok, out, err) = run("callback");
+    assert!(ok && out.trim_end().ends_with("ok") && err.is_empty(), "{out}{err}");
+    assert!(out.contains(&format!("note 2: ignoring the schedule cache {}: not a schedule cache", table.display())), "{out}");
+    let (ok, out, err) = run("tune");
+    assert!(ok && out.trim_end().ends_with("ok") && err.is_empty(), "{out}{err}");
+    assert!(std::fs::read_to_string(&table).unwrap().contains("\"choices\""), "a tuned build saves the table");
+    let (ok, out, err) = run("bad");
+    assert!(ok && out.trim() == "ok" && err.is_empty(), "{out}{err}");
+}
+
 /// Issue 20: a segmenter size that would allocate 144 GB is an error, not an abort of the host.
 #[test]
 fn segmenter_size_100000_is_an_error() {

@@ -8,8 +8,9 @@ use pyo3::types::PyDict;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use vidm::gpu::AdapterRequest;
+use vidm::gpu::SchedulePolicy;
 use vidm::pipeline::factor::inputs::{CallTimes, Timed};
-use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
+use vidm::pipeline::factor::settings::{BuildReport, FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
 use vidm::pipeline::factor::{DotStyle, Factored};
 use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::Precision;
@@ -27,6 +28,7 @@ pub struct PyFactorizer {
     image_size: usize,
     frames_per_sample: usize,
     description: String,
+    built: Option<BuildReport>,
 }
 
 /// `agent_class`: one class index or a sequence of them.
@@ -95,7 +97,7 @@ impl PyFactorizer {
     #[new]
     #[pyo3(signature = (weights=None, config=None, inpainter="vidm", segmenter=None, adapter=None, precision="f32",
                         steps=None, eta=None, seed=0, agent_class=None, seg_size=520, *, batch=4, size=256, dilation=7,
-                        dot_radius=5, dot_colour=[0, 255, 0], full_frame=false))]
+                        dot_radius=5, dot_colour=[0, 255, 0], full_frame=false, schedules=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -116,7 +118,9 @@ impl PyFactorizer {
         dot_radius: usize,
         dot_colour: [u8; 3],
         full_frame: bool,
+        schedules: Option<&str>,
     ) -> PyResult<PyFactorizer> {
+        let schedules = schedules.map(SchedulePolicy::parse).transpose().map_err(|e| BindError::Value(e.to_string()))?;
         let precision = Precision::parse(precision).map_err(BindError::from)?;
         let inpainter = InpainterKind::parse(inpainter).map_err(BindError::from)?;
         let agent_classes = agent_classes(agent_class)?;
@@ -124,7 +128,7 @@ impl PyFactorizer {
             inpainter,
             weights: weights.map_or(ModelWeights::Bundled, ModelWeights::File),
             config,
-            adapter: AdapterRequest::from_arg_or_env(adapter),
+            adapter: AdapterRequest { schedules, ..AdapterRequest::from_arg_or_env(adapter) },
             precision,
             steps,
             eta,
@@ -144,8 +148,32 @@ impl PyFactorizer {
         let shared = py.detach(|| -> Result<SharedFactorizer, BindError> { Ok(SharedFactorizer { factorizer: settings.build()? }) })?;
         let f = &shared.factorizer;
         let (image_size, frames_per_sample) = (f.inpainter().image_size(), f.frames_per_sample());
-        let (description, has_segmenter) = (f.inpainter().describe(), f.segmenter().is_some());
-        Ok(PyFactorizer { shared: Arc::new(Mutex::new(shared)), has_segmenter, settings, image_size, frames_per_sample, description })
+        let (description, has_segmenter, built) = (f.inpainter().describe(), f.segmenter().is_some(), f.built().cloned());
+        let shared = Arc::new(Mutex::new(shared));
+        Ok(PyFactorizer { shared, has_segmenter, settings, image_size, frames_per_sample, description, built })
+    }
+
+    /// What building it took: total_ms (to a factorizer ready for its first call), warm_up_ms (the
+    /// part that recorded and compiled the calls' programs, so the first call is as fast as the
+    /// later ones), and tuned (None, or what a `schedules="tune"` build timed: measured, known,
+    /// skipped shapes, spent_s, and saved, the table's file or None).
+    #[getter]
+    fn built<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let b = self.built.clone().unwrap_or_default();
+        d.set_item("total_ms", b.total.as_secs_f64() * 1e3)?;
+        d.set_item("warm_up_ms", b.warm_up.as_secs_f64() * 1e3)?;
+        let tuned = b.tune.map(|t| -> PyResult<Bound<'py, PyDict>> {
+            let d = PyDict::new(py);
+            d.set_item("measured", t.report.measured)?;
+            d.set_item("known", t.report.known)?;
+            d.set_item("skipped", t.report.skipped)?;
+            d.set_item("spent_s", t.report.spent_s)?;
+            d.set_item("saved", t.saved.map(|p| p.display().to_string()))?;
+            Ok(d)
+        });
+        d.set_item("tuned", tuned.transpose()?)?;
+        Ok(d)
     }
 
     /// The model's frame side in pixels: every result plane is image_size x image_size.

@@ -62,6 +62,8 @@ fn bundled_example(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
 
 #[pymodule]
 fn _vidm(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // The library's notes (`log`) go to Python's `logging`, under the logger "vidm".
+    pyo3_log::init();
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("VidmError", m.py().get_type::<errors::VidmError>())?;
     m.add_class::<factorizer::PyFactorizer>()?;

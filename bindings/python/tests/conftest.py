@@ -12,12 +12,6 @@ from PIL import Image
 
 import vidm
 
-# One kernel schedule for every process these tests start (the CLI, the C programs, this one): each
-# process measures schedules within its own time budget, so a shape one of them timed and another
-# did not could run two ways, a last-bit difference the byte-parity tests would see. The tuner has
-# its own tests (gpu::tune, tests/cli.rs); these are about the front ends.
-os.environ.setdefault("VIDM_SCHEDULE", "default")
-
 REPO = pathlib.Path(__file__).resolve().parents[3]
 STEPS = 3
 SEED = 7

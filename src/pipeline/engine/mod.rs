@@ -312,6 +312,22 @@ impl Engine {
         Ok(&self.samplers[&(batch, steps)])
     }
 
+    /// Records the samplers of `batches` (each lowered to what fits) for `steps`, and runs each
+    /// recorded program once (the encoder, the decoder, one step of each sampler) on whatever its
+    /// buffers hold, so the driver has compiled every pipeline before the first request: that
+    /// request then takes the time of the later ones. Requests write every input they read, so
+    /// nothing of this reaches a result.
+    pub fn warm_up(&mut self, batches: &[usize], steps: usize, eta: f64) -> Result<(), EngineError> {
+        let schedule = self.schedule(steps, eta)?;
+        for &want in batches {
+            let batch = self.batch_that_fits(want, steps)?;
+            self.samplers[&(batch, steps)].step(&schedule.step(0));
+        }
+        self.encoder.program.run(&self.gpu)?;
+        self.decoder.program.run(&self.gpu)?;
+        Ok(self.gpu.wait()?)
+    }
+
     pub fn schedule(&self, steps: usize, eta: f64) -> Result<DdimSchedule, EngineError> {
         Ok(DdimSchedule::new(&self.alphas_cumprod, steps, eta)?)
     }

@@ -104,6 +104,10 @@ impl Inpainter for DiffusionInpainter {
         Some(self.engine.gpu.device.describe())
     }
 
+    fn gpu(&self) -> Option<&std::sync::Arc<crate::gpu::Gpu>> {
+        Some(&self.engine.gpu)
+    }
+
     fn describe(&self) -> String {
         let s = &self.sampling;
         let model = match self.engine.cfg.kind {
@@ -145,5 +149,12 @@ impl Inpainter for DiffusionInpainter {
 
     fn take_report(&mut self) -> Option<RunReport> {
         self.report.take()
+    }
+
+    /// The samplers of a full batch and of one row (a stream push, a clip's last target), compiled.
+    fn warm_up(&mut self) -> Result<(), InpaintError> {
+        let Sampling { steps, eta, batch, .. } = self.sampling;
+        let batches = if batch > 1 { vec![batch, 1] } else { vec![1] };
+        Ok(self.engine.warm_up(&batches, steps, eta)?)
     }
 }

@@ -51,6 +51,15 @@ pub trait Inpainter: Send {
     ) -> Result<Vec<Rgb8>, InpaintError> {
         self.inpaint(frames, orders, progress, cancel)
     }
+    /// Records and compiles what its requests will run, so the first request is as fast as the
+    /// later ones (an inpainter with nothing to prepare does nothing).
+    fn warm_up(&mut self) -> Result<(), InpaintError> {
+        Ok(())
+    }
+    /// The device it runs on; None for one on no device.
+    fn gpu(&self) -> Option<&std::sync::Arc<crate::gpu::Gpu>> {
+        None
+    }
     /// How the calls since the last `take_report` ran, for inpainters that run the engine.
     fn take_report(&mut self) -> Option<RunReport> {
         None

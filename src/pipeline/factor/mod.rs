@@ -116,6 +116,8 @@ pub struct Factorizer {
     /// Polled between the inpainter's steps by every call (clips, single targets, stream pushes):
     /// when requested, the call fails with `EngineError::Cancelled` and returns no results.
     pub cancel: Option<Cancel>,
+    /// What `FactorizerSettings::build` took (None for one made with `new`).
+    built: Option<settings::BuildReport>,
 }
 
 impl Factorizer {
@@ -128,11 +130,28 @@ impl Factorizer {
             dilation: DEFAULT_DILATION,
             full_frame: false,
             cancel: None,
+            built: None,
         }
     }
 
     pub fn inpainter(&self) -> &dyn Inpainter {
         self.inpainter.as_ref()
+    }
+
+    /// What building it took: its time, the warm-up's share, and a tuning phase's outcome.
+    pub fn built(&self) -> Option<&settings::BuildReport> {
+        self.built.as_ref()
+    }
+
+    /// Records and compiles what requests run (`FactorizerSettings::build` does it), so the first
+    /// request takes the time of the later ones.
+    pub fn warm_up(&mut self) -> Result<(), FactorError> {
+        Ok(self.inpainter.warm_up()?)
+    }
+
+    /// The device the inpainter runs on, if it runs on one.
+    pub fn inpainter_gpu(&self) -> Option<&std::sync::Arc<crate::gpu::Gpu>> {
+        self.inpainter.gpu()
     }
 
     /// The report of the work since the last call: the engine's (see [`Inpainter::take_report`])

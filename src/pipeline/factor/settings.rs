@@ -2,7 +2,8 @@
 //! [`FactorizerSettings`], the C ABI its `vidm_options`, the Python package its keywords, and all
 //! of them build through [`FactorizerSettings::build`], so defaults and checks cannot drift.
 
-use crate::gpu::{AdapterRequest, Gpu, GpuError};
+use crate::gpu::tune::SaveError;
+use crate::gpu::{AdapterRequest, Gpu, GpuError, SchedulePolicy, TuneReport};
 use crate::model::config::{ConfigError, ModelConfig, ModelKind};
 use crate::model::parts::unet_kind;
 use crate::model::weights::{open_weights, TensorSource, WeightsError};
@@ -19,6 +20,7 @@ use crate::pipeline::{Engine, EngineOptions, Precision};
 use crate::setting::{FrontEnd, Setting};
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 /// The frame rate of a clip that does not carry one (a frame folder, frames from memory).
 pub const DEFAULT_FPS: f64 = 30.0;
@@ -178,6 +180,8 @@ pub enum SettingsError {
     WrongModel { origin: String, inpainter: &'static str, found: ModelKind, wanted: ModelKind },
     #[error("segmenter: {0}")]
     Segment(#[from] SegmentError),
+    #[error(transparent)]
+    SaveSchedules(#[from] SaveError),
     /// A name that is none of the setting's (an inpainter, a precision).
     #[error("{setting} {given:?}: expected {}", quoted(expected))]
     UnknownName { setting: Setting, given: String, expected: Vec<&'static str> },
@@ -332,12 +336,72 @@ impl FactorizerSettings {
         }
     }
 
-    /// Checks everything, opens one device for the inpainter and the segmenter, loads the weights
-    /// and records the model's programs (slow: build once, reuse).
+    /// Checks everything, opens one device for the inpainter and the segmenter, loads the weights,
+    /// records the model's programs and compiles them (`Factorizer::warm_up`), so the first request
+    /// runs as fast as the later ones (slow: build once, reuse). With `SchedulePolicy::Tune` the
+    /// build is a tuning phase, and the table is saved for later processes (a failure to save is
+    /// logged, not fatal). [`Factorizer::built`] says what the build took.
     pub fn build(&self) -> Result<Factorizer, SettingsError> {
+        match self.schedules() {
+            Some(SchedulePolicy::Tune { budget_s }) => {
+                let mut factorizer = self.tuned(budget_s, false)?;
+                let saved = match factorizer.inpainter_gpu().map(|gpu| gpu.tuner.save()) {
+                    Some(Ok(file)) => Some(file),
+                    Some(Err(e)) => {
+                        log::warn!("{e}");
+                        None
+                    }
+                    None => None,
+                };
+                factorizer.built.as_mut().and_then(|b| b.tune.as_mut()).expect("a tuned build").saved = saved;
+                Ok(factorizer)
+            }
+            _ => self.assemble(None),
+        }
+    }
+
+    /// Builds in a tuning phase of `budget_s` seconds (the table forgotten first when `fresh`),
+    /// whatever the policy, and saves the table: what `vidm tune` runs.
+    pub fn tune(&self, budget_s: f64, fresh: bool) -> Result<Factorizer, SettingsError> {
+        let mut factorizer = self.tuned(budget_s, fresh)?;
+        let saved = factorizer.inpainter_gpu().map(|gpu| gpu.tuner.save()).transpose()?;
+        factorizer.built.as_mut().and_then(|b| b.tune.as_mut()).expect("a tuned build").saved = saved;
+        Ok(factorizer)
+    }
+
+    fn tuned(&self, budget_s: f64, fresh: bool) -> Result<Factorizer, SettingsError> {
+        crate::limits::tune_budget(budget_s)?;
+        self.assemble(Some((budget_s, fresh)))
+    }
+
+    /// The policy the adapter request gives, if it gives one (else `VIDM_SCHEDULE` decides).
+    fn schedules(&self) -> Option<SchedulePolicy> {
+        match &self.adapter.schedules {
+            Some(p) => Some(p.clone()),
+            None => SchedulePolicy::from_env().ok(),
+        }
+    }
+
+    /// `build`'s work; `tuning`: (budget, fresh) of a tuning phase around the recording.
+    fn assemble(&self, tuning: Option<(f64, bool)>) -> Result<Factorizer, SettingsError> {
+        let started = Instant::now();
         self.check()?;
         let model = self.inpainter.model().map(|m| self.open_model(m)).transpose()?;
         let gpu = Gpu::new(&self.adapter)?;
+        let (built, tune) = match tuning {
+            Some((budget_s, fresh)) => {
+                let (built, report) = gpu.tuner.tuning(budget_s, fresh, || self.record(&gpu, model));
+                (built, Some(TuneOutcome { report, saved: None }))
+            }
+            None => (self.record(&gpu, model), None),
+        };
+        let (mut factorizer, warm_up) = built?;
+        factorizer.built = Some(BuildReport { total: started.elapsed(), warm_up, tune });
+        Ok(factorizer)
+    }
+
+    /// The factorizer on `gpu`, warmed up, and the warm-up's time.
+    fn record(&self, gpu: &Arc<Gpu>, model: Option<(Arc<dyn TensorSource>, ModelConfig)>) -> Result<(Factorizer, Duration), SettingsError> {
         let engine = |(source, cfg)| {
             let options = EngineOptions { adapter: self.adapter.clone(), tap_every_op: false, precision: self.precision };
             Engine::on(gpu.clone(), source, cfg, &options, &mut |_, _| {})
@@ -358,7 +422,52 @@ impl FactorizerSettings {
         factorizer.dot = self.dot;
         factorizer.dilation = self.dilation;
         factorizer.full_frame = self.full_frame;
-        let Some(seg) = &self.segmenter else { return Ok(factorizer) };
-        Ok(factorizer.with_segmenter(Segmenter::open(gpu, &seg.weights, seg.size, &seg.agent_classes)?))
+        if let Some(seg) = &self.segmenter {
+            factorizer = factorizer.with_segmenter(Segmenter::open(gpu.clone(), &seg.weights, seg.size, &seg.agent_classes)?);
+        }
+        let started = Instant::now();
+        factorizer.inpainter.warm_up()?;
+        Ok((factorizer, started.elapsed()))
+    }
+}
+
+/// What building a factorizer took ([`Factorizer::built`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BuildReport {
+    /// From the settings' checks to a factorizer ready for its first request.
+    pub total: Duration,
+    /// The part of it that recorded and compiled the requests' programs.
+    pub warm_up: Duration,
+    /// What a tuning phase did, where the build was one.
+    pub tune: Option<TuneOutcome>,
+}
+
+/// A build's tuning phase.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TuneOutcome {
+    pub report: TuneReport,
+    /// The cache file the table was written to (None: not written; the warning says why).
+    pub saved: Option<PathBuf>,
+}
+
+impl std::fmt::Display for BuildReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "built in {:.2} s ({:.2} s of it compiling the requests' programs)",
+            self.total.as_secs_f64(),
+            self.warm_up.as_secs_f64()
+        )?;
+        if let Some(TuneOutcome { report: r, saved }) = &self.tune {
+            write!(
+                f,
+                "; tuned {} shapes in {:.1} s ({} already in the table, {} past the budget kept their default)",
+                r.measured, r.spent_s, r.known, r.skipped
+            )?;
+            if let Some(file) = saved {
+                write!(f, ", table saved to {}", file.display())?;
+            }
+        }
+        Ok(())
     }
 }

@@ -79,6 +79,10 @@ impl Inpainter for TemporalInpainter {
         Some(self.gpu.device.describe())
     }
 
+    fn gpu(&self) -> Option<&Arc<Gpu>> {
+        Some(&self.gpu)
+    }
+
     fn describe(&self) -> String {
         "temporal baseline (not VIDM)".into()
     }

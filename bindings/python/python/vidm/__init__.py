@@ -17,6 +17,8 @@ is new and owned by its result. After the first call of a given batch size and s
 allocates only host memory: its input copies, noise and latents, and the result arrays.
 """
 
+import logging
+
 from ._vidm import (
     Factored,
     Factorizer,
@@ -28,6 +30,10 @@ from ._vidm import (
     default_settings,
     read_manifest,
 )
+
+# The library's notes (an ignored schedule cache, what tuning times) reach `logging` under "vidm";
+# a library adds no handler of its own, so nothing reaches stderr unless the host configures one.
+logging.getLogger("vidm").addHandler(logging.NullHandler())
 
 __all__ = [
     "Factored", "Factorizer", "Stream", "VidmError", "__version__", "adapter_info", "bundled_example", "default_settings", "read_manifest",

@@ -54,6 +54,22 @@ class _Segmenter(TypedDict):
     seg_size: int
     agent_class: list[int]
 
+class _Tuned(TypedDict):
+    """What a build's tuning phase did: shapes timed, already in the table, past the budget."""
+
+    measured: int
+    known: int
+    skipped: int
+    spent_s: float
+    saved: Optional[str]
+
+class _Built(TypedDict):
+    """What building a factorizer took, in milliseconds."""
+
+    total_ms: float
+    warm_up_ms: float
+    tuned: Optional[_Tuned]
+
 class _Settings(TypedDict):
     """A factorizer's settings by their Python names (steps and eta None for the temporal baseline)."""
 
@@ -139,6 +155,10 @@ class Factorizer:
     batch: targets sampled together; size: frame side of the temporal and LDM baselines; dilation,
         dot_radius, dot_colour (default [0, 255, 0]), full_frame: as `vidm factor --dilation
         --dot-radius --dot-colour --full-frame`.
+    schedules: how kernel schedules are picked, as `vidm factor --schedules`: None ($VIDM_SCHEDULE,
+        else "cached": the table `vidm tune` wrote for this adapter, else each family's default),
+        "default", "tune" or "tune:SECONDS" (time them now, at construction, and save the table),
+        or "family=schedule,...". Calls never time anything, and every schedule gives the same bytes.
 
     Raises ValueError for a bad setting, VidmError when the weights, config or adapter fail.
     """
@@ -163,7 +183,11 @@ class Factorizer:
         dot_radius: int = 5,
         dot_colour: Sequence[int] = ...,
         full_frame: bool = False,
+        schedules: Optional[str] = None,
     ) -> Factorizer: ...
+    @property
+    def built(self) -> _Built:
+        """What building it took: total_ms, warm_up_ms (compiling the calls' programs) and tuned."""
     @property
     def image_size(self) -> int:
         """The model's frame side in pixels: every result plane is image_size x image_size."""
