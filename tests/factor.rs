@@ -115,14 +115,17 @@ fn tuned_default_and_forced_schedules_give_the_same_bytes() {
         let tuner = Tuner::new(&device.info, SchedulePolicy::parse(spec).unwrap(), Some(&dir));
         Arc::new(Gpu { device, kernels: KernelCache::default(), tuner })
     };
-    for precision in [Precision::F32, Precision::F16] {
-        if precision == Precision::F16 && !policy("default").device.features.contains(wgpu::Features::SHADER_F16) {
+    // f16 with the schedules whose roundings differ most from the defaults (a norm on load rounds
+    // to f16 as the apply pass stores); f32 with the other schedules and a tuned table.
+    let f32_cases = [("conv=tiled,attention=per_query", false), ("cached", true)];
+    let f16_cases = [("conv=register/on_load,attention=query_tile4", false)];
+    let f16 = policy("default").device.features.contains(wgpu::Features::SHADER_F16);
+    for (precision, cases) in [(Precision::F32, &f32_cases[..]), (Precision::F16, &f16_cases[..])] {
+        if precision == Precision::F16 && !f16 {
             continue;
         }
         let want = envs(policy("default"), precision, false);
-        for (spec, tune) in
-            [("conv=tiled,attention=per_query", false), ("conv=register/on_load,attention=query_tile4", false), ("cached", true)]
-        {
+        for &(spec, tune) in cases {
             let got = envs(policy(spec), precision, tune);
             for (t, (g, w)) in got.iter().zip(&want).enumerate() {
                 assert!(g == w, "{precision:?} {spec} (tuned: {tune}) frame {t}: differs by {}", max_diff(g, w));

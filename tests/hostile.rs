@@ -241,6 +241,8 @@ fn bundled_example_runs_from_an_installed_binary() {
         .args(["inpaint", "--steps", "1", "--out", "result"])
         .current_dir(&dir)
         .env("XDG_CACHE_HOME", dir.join("cache"))
+        .env("MESA_SHADER_CACHE_DIR", driver_cache().unwrap_or_default())
+        .env_remove("VIDM_SCHEDULE")
         .output()
         .unwrap();
     let log = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);

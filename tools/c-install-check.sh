@@ -32,14 +32,16 @@ for exe in "$WORK/cpp/factorize" "$WORK/quickstart"; do
 done
 
 mkdir "$WORK/run" && cd "$WORK/run"
+# Mesa's compiled pipelines where the caller keeps them (a cold compile costs tens of seconds).
+MESA_CACHE="${MESA_SHADER_CACHE_DIR:-${XDG_CACHE_HOME:-$HOME/.cache}}"
 # CMake's imported target gives the executable a RUNPATH to the prefix; pkg-config gives no run
 # path, so the quickstart finds the library through LD_LIBRARY_PATH (in a system prefix such as
 # /usr/local, through ldconfig's cache instead).
-env -i HOME="$WORK" PATH=/usr/bin:/bin WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" "$WORK/cpp/factorize" > cpp.out \
+env -i HOME="$WORK" PATH=/usr/bin:/bin WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" MESA_SHADER_CACHE_DIR="$MESA_CACHE" "$WORK/cpp/factorize" > cpp.out \
   || { cat cpp.out; fail "the C++ example failed"; }
 [ "$(grep -c '^frame ' cpp.out)" = 4 ] && [ "$(grep -c '^push ' cpp.out)" = 4 ] && grep -q '^vidm .*, ABI ' cpp.out \
   || { cat cpp.out; fail "the C++ example's output"; }
-env -i HOME="$WORK" PATH=/usr/bin:/bin WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" LD_LIBRARY_PATH="$PREFIX/lib" "$WORK/quickstart" > c.out \
+env -i HOME="$WORK" PATH=/usr/bin:/bin WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" MESA_SHADER_CACHE_DIR="$MESA_CACHE" LD_LIBRARY_PATH="$PREFIX/lib" "$WORK/quickstart" > c.out \
   || { cat c.out; fail "the quickstart failed"; }
 grep -q '^env: 12288 bytes; agent top: at' c.out || { cat c.out; fail "the quickstart's output"; }
 log "both ran: $(head -n 1 cpp.out); $(cat c.out)"

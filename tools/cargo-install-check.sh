@@ -24,12 +24,15 @@ log "installed: $(ls "$WORK/prefix/bin")"
 mkdir -p "$WORK/home" "$WORK/run"
 cd "$WORK/run"
 
+# Mesa's compiled pipelines where the caller keeps them (outside HOME: a cold compile of every
+# kernel costs tens of seconds on lavapipe; the driver's cache is not vidm's).
+MESA_CACHE="${MESA_SHADER_CACHE_DIR:-${XDG_CACHE_HOME:-$HOME/.cache}}"
 # vidm ARGS...: the installed binary, alone, traced; its file accesses go to trace.N.
 runs=0
 vidm() {
   runs=$((runs + 1))
   env -i HOME="$WORK/home" PATH="$WORK/prefix/bin:/usr/bin:/bin" WGPU_BACKEND="${WGPU_BACKEND:-vulkan}" \
-    XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}" \
+    XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}" MESA_SHADER_CACHE_DIR="$MESA_CACHE" \
     strace -f -qq -e trace=%file -o "$WORK/trace.$runs" vidm "$@" > "$WORK/out.$runs" 2>&1 \
     || { cat "$WORK/out.$runs"; fail "vidm $*"; }
   # Any access counts, a failed one too (a path tried is a path depended on).

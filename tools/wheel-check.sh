@@ -35,8 +35,13 @@ log "$(basename "$WHEEL"): $(du -h "$WHEEL" | cut -f1), abi3audit and auditwheel
 # No Rust: PATH without cargo's and rustup's folders (pip would need them to build from source).
 NO_RUST_PATH=$(printf '%s' "$PATH" | tr ':' '\n' | grep -v -e '/\.cargo' -e '/\.rustup' | paste -sd: -)
 RAY_VERSION=2.61.0
+last=${!#}
 for python in "$@"; do
   version=$("$python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+  # The parity tests compare the Rust library's bytes through two front ends: the same under every
+  # CPython, so only the last (newest) one given runs them.
+  select=()
+  [ "$python" = "$last" ] || select=(-m "not parity")
   venv="$WORK/py$version"
   "$python" -m venv "$venv"
   PATH="$NO_RUST_PATH" "$venv/bin/pip" install -q --only-binary vidm "$WHEEL" pytest pillow mypy
@@ -48,7 +53,7 @@ for python in "$@"; do
   PATH="$NO_RUST_PATH" "$venv/bin/python" -c 'import shutil, sys; sys.exit(shutil.which("cargo") is not None)' \
     || fail "cargo is on PATH"
   log "CPython $version: installed, running pytest"
-  (cd "$REPO" && PATH="$NO_RUST_PATH" VIDM_REQUIRE_RAY=$require_ray "$venv/bin/python" -m pytest -q -p no:cacheprovider bindings/python/tests) \
+  (cd "$REPO" && PATH="$NO_RUST_PATH" VIDM_REQUIRE_RAY=$require_ray "$venv/bin/python" -m pytest -q -p no:cacheprovider "${select[@]}" bindings/python/tests) \
     || fail "pytest under CPython $version"
 done
 log "pytest passed under every CPython given"

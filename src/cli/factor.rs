@@ -34,6 +34,9 @@ fn factorizer(settings: &FactorizerSettings) -> Result<Factorizer, Failure> {
     if let Some(segmenter) = factorizer.segmenter() {
         eprintln!("segmenter: {}, agent class(es) {:?}", segmenter.model().architecture(), segmenter.agent_classes());
     }
+    if let Some(built) = factorizer.built() {
+        eprintln!("{built}");
+    }
     Ok(factorizer)
 }
 

@@ -30,7 +30,19 @@ pub fn ldm_fixture(name: &str) -> PathBuf {
 pub fn vidm_command() -> std::process::Command {
     let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_vidm"));
     command.env("XDG_CACHE_HOME", std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("xdg-cache")).env_remove("VIDM_SCHEDULE");
+    if let Some(dir) = driver_cache() {
+        command.env("MESA_SHADER_CACHE_DIR", dir);
+    }
     command
+}
+
+/// The folder of Mesa's shader cache as this process sees it (`MESA_SHADER_CACHE_DIR` names the
+/// folder Mesa keeps its cache in, as `XDG_CACHE_HOME` does), so that a child given its own
+/// XDG_CACHE_HOME still finds the pipelines compiled before: a cold compile of every kernel costs
+/// minutes on lavapipe.
+pub fn driver_cache() -> Option<std::path::PathBuf> {
+    let set = |v: &str| std::env::var_os(v).filter(|s| !s.is_empty()).map(std::path::PathBuf::from);
+    set("MESA_SHADER_CACHE_DIR").or_else(|| set("XDG_CACHE_HOME")).or_else(|| set("HOME").map(|h| h.join(".cache")))
 }
 
 /// Runs the `vidm` binary: (success, stderr + stdout).

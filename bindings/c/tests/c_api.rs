@@ -67,11 +67,15 @@ fn notes_reach_the_callback_and_never_stderr() {
     let table = cache.join("vidm").join(vidm::gpu::tune::AdapterKey::of(&device.info).file_name());
     std::fs::create_dir_all(table.parent().unwrap()).unwrap();
     let exe = compile("cc", "tests/c/notes.c", &["-std=c11"], &dir);
+    // Mesa's compiled pipelines stay where they were (a cold compile costs tens of seconds).
+    let set = |v: &str| std::env::var_os(v).filter(|s| !s.is_empty()).map(std::path::PathBuf::from);
+    let mesa_cache = set("MESA_SHADER_CACHE_DIR").or_else(|| set("XDG_CACHE_HOME")).or_else(|| set("HOME").map(|h| h.join(".cache")));
     let run = |mode: &str| {
         std::fs::write(&table, "not json").unwrap();
         let out = std::process::Command::new(&exe)
             .arg(mode)
             .env("XDG_CACHE_HOME", &cache)
+            .env("MESA_SHADER_CACHE_DIR", mesa_cache.clone().unwrap_or_default())
             .env_remove("VIDM_SCHEDULE")
             .env_remove("LD_LIBRARY_PATH")
             .output()

@@ -45,6 +45,8 @@ fn adapter_info(py: Python<'_>, adapter: Option<String>) -> PyResult<Bound<'_, P
     d.set_item("shader_f16", f.contains(wgpu::Features::SHADER_F16))?;
     d.set_item("timestamp_query", f.contains(wgpu::Features::TIMESTAMP_QUERY))?;
     d.set_item("limits", limits)?;
+    let table = vidm::gpu::tune::default_cache_dir().map(|dir| dir.join(vidm::gpu::tune::AdapterKey::of(i).file_name()));
+    d.set_item("schedule_cache", table.map(|f| f.display().to_string()))?;
     Ok(d)
 }
 

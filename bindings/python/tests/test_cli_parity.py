@@ -16,6 +16,7 @@ def cli(vidm_bin, example, tmp_path_factory):
     return run_factor(vidm_bin, example, out, "--frames", example["frames"], "--masks", example["masks"])
 
 
+@pytest.mark.parity
 def test_factorize_clip_matches_the_cli(cli, clip, factorizer):
     frames, masks = clip
     results = factorizer.factorize_clip(frames, masks)
@@ -27,6 +28,7 @@ def test_factorize_clip_matches_the_cli(cli, clip, factorizer):
     assert all(r.point is not None for r in results), "the example's masks are not empty"
 
 
+@pytest.mark.parity
 def test_factorize_one_target_matches_the_cli(cli, clip, factorizer):
     frames, masks = clip
     r = factorizer.factorize(frames, masks.astype(bool), target=1)
@@ -40,6 +42,7 @@ def test_factorize_one_target_matches_the_cli(cli, clip, factorizer):
     assert t["segment"] == 0 and all(t[k] > 0 for k in ("preprocess", "encode", "sample", "decode")), t
 
 
+@pytest.mark.parity
 def test_stream_matches_the_cli_on_a_video(vidm_bin, example, clip, factorizer, tmp_path):
     frames, masks = clip
     # Five frames at 2.8 fps: context 2 frames apart, frame 0 standing in before the start.

@@ -116,6 +116,7 @@ def from_python(example, frames, masks) -> list:
     return [{p: getattr(r, p) for p in PLANES} for r in f.factorize_clip(frames, masks, fps=FPS)]
 
 
+@pytest.mark.parity
 def test_one_request_gives_the_same_bytes_through_every_front_end(vidm_bin, example, request_clip, tmp_path):
     frames, masks, raw, mask_dir = request_clip
     python = from_python(example, frames, masks)

@@ -19,6 +19,7 @@ def test_adapter_info_is_vidm_info(vidm_bin):
     for name, value in info["limits"].items():
         assert str(value) == lines[name], name
     assert len(info["limits"]) == 7
+    assert info["schedule_cache"] == lines["schedule cache"]
 
 
 def test_version_and_example():

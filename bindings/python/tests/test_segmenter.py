@@ -10,6 +10,7 @@ SEGMENTER = REPO / "tests/fixtures/deeplab/resnet101-reduced.pth"  # 2 classes: 
 SEG_SIZE = 48
 
 
+@pytest.mark.parity
 def test_segmented_clip_matches_the_cli(vidm_bin, example, clip, tmp_path):
     frames, _ = clip
     f = vidm.Factorizer(segmenter=SEGMENTER, seg_size=SEG_SIZE, steps=STEPS, seed=SEED)

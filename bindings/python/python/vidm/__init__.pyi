@@ -269,6 +269,8 @@ class _AdapterInfo(TypedDict):
     shader_f16: bool
     timestamp_query: bool
     limits: _Limits
+    schedule_cache: Optional[str]
+    """The file of this adapter's schedule table (`vidm tune` writes it); None without a cache folder."""
 
 def adapter_info(adapter: Optional[str] = None) -> _AdapterInfo:
     """What `vidm info` prints about the adapter the engine would use, as a dict.

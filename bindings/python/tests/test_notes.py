@@ -1,0 +1,72 @@
+"""The library's notes reach `logging` under "vidm" and never stderr; `schedules=` picks the schedules
+and `Factorizer.built` says what building took. Each case runs in a fresh interpreter with a cache
+folder of its own, so the corrupt table it plants is the first that process reads."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+SCRIPT = r"""
+import json, logging, sys
+import vidm
+records = []
+class Keep(logging.Handler):
+    def emit(self, record):
+        records.append([record.name, record.levelname, record.getMessage()])
+if sys.argv[1] == "handler":
+    logging.getLogger("vidm").addHandler(Keep())
+    logging.getLogger("vidm").setLevel(logging.WARNING)
+schedules = sys.argv[2] if len(sys.argv) > 2 else None
+f = vidm.Factorizer(steps=1, schedules=schedules)
+print(json.dumps({"records": records, "built": f.built}))
+"""
+
+
+def run(tmp_path: pathlib.Path, *args: str) -> tuple[dict, str, str]:
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
+    # Mesa's compiled pipelines stay where they were (a cold compile costs tens of seconds).
+    env.setdefault("MESA_SHADER_CACHE_DIR", os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"))
+    env.pop("VIDM_SCHEDULE", None)
+    table = pathlib.Path(
+        subprocess.run(
+            [sys.executable, "-c", "import vidm; print(vidm.adapter_info()['schedule_cache'])"],
+            env=env, check=True, capture_output=True, text=True,
+        ).stdout.strip()
+    )
+    table.parent.mkdir(parents=True, exist_ok=True)
+    table.write_text("not json")
+    out = subprocess.run([sys.executable, "-c", SCRIPT, *args], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout), out.stderr, str(table)
+
+
+def test_a_corrupt_table_is_a_logging_warning_not_stderr(tmp_path):
+    result, stderr, _ = run(tmp_path, "silent")
+    assert stderr == ""
+    assert result["records"] == []
+    result, stderr, table = run(tmp_path, "handler")
+    assert stderr == ""
+    (name, level, message), = result["records"]
+    assert name.startswith("vidm") and level == "WARNING", result
+    assert message.startswith(f"ignoring the schedule cache {table}: not a schedule cache"), message
+    built = result["built"]
+    assert 0 < built["warm_up_ms"] <= built["total_ms"] and built["tuned"] is None, built
+
+
+def test_schedules_tune_times_at_build_and_saves_the_table(tmp_path):
+    result, stderr, table = run(tmp_path, "silent", "tune:5")
+    assert stderr == ""
+    tuned = result["built"]["tuned"]
+    assert tuned["measured"] > 0 and tuned["saved"] == table, tuned
+    assert '"choices"' in pathlib.Path(table).read_text()
+
+
+def test_a_bad_schedules_spec_is_a_value_error():
+    import vidm
+
+    with pytest.raises(ValueError, match="schedules 'fast': expected cached, default, tune"):
+        vidm.Factorizer(steps=1, schedules="fast")
