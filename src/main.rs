@@ -105,9 +105,12 @@ fn segment(
     Ok(())
 }
 
-fn tune(segmenter: &SegmenterArgs, inpainter: &InpainterArgs, budget_s: f64, keep: bool) -> Result<(), Failure> {
+fn tune(segmenter: &SegmenterArgs, inpainter: &InpainterArgs, budget_s: f64, keep: bool, frames: &[[usize; 2]]) -> Result<(), Failure> {
+    if !frames.is_empty() && segmenter.segmenter.is_none() {
+        return Err("--frame-size is the segmenter's: give --segmenter too".into());
+    }
     let settings = inpainter.tune_settings(segmenter.settings())?;
-    let factorizer = settings.tune(budget_s, !keep)?;
+    let factorizer = settings.tune(budget_s, !keep, frames)?;
     let built = factorizer.built().expect("built by the settings");
     eprintln!("{built}");
     if let (Some(gpu), Some(outcome)) = (factorizer.inpainter_gpu(), &built.tune) {
@@ -159,7 +162,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
         Command::Eval { pred, gt, masks, json } => eval(&pred, &gt, &masks, json.as_deref()),
         Command::Convert { input, output, config, half } => convert(&input, &output, config, half),
-        Command::Tune { segmenter, inpainter, tune_budget, keep } => tune(&segmenter, &inpainter, tune_budget, keep),
+        Command::Tune { segmenter, inpainter, tune_budget, keep, frame_size } => {
+            tune(&segmenter, &inpainter, tune_budget, keep, &frame_size)
+        }
         Command::Bench(args) => Ok(vidm::bench::main(&args.into())?),
         Command::Info { weights: Some(weights), .. } => {
             println!("{}", vidm::model::parts::identify(vidm::model::weights::open_weights(&weights)?.as_ref()));

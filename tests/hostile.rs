@@ -574,3 +574,26 @@ fn checkpoint_crc_errors_name_the_file_once() {
     assert!(!ok && line.contains(&entry), "{log}");
     assert_eq!(line.matches(s(&path)).count(), 1, "the file named once: {line}");
 }
+
+/// Issue 29: an fps of 0, negative, NaN, infinite, 1e10 or f64::MAX is a named error at every entry
+/// point that takes one, checked before anything it sizes is allocated (a C host was aborted by a
+/// 1.7 TB ring).
+#[test]
+fn extreme_fps_are_errors_at_every_entry_point() {
+    use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
+    use vidm::pipeline::factor::stream::{Stream, StreamRing};
+    use vidm::pipeline::factor::window::Window;
+    use vidm::pipeline::factor::Factorizer;
+    let temporal = vidm::pipeline::factor::temporal::TemporalInpainter::new(&vidm::gpu::AdapterRequest::from_arg_or_env(None), 32).unwrap();
+    let mut f = Factorizer::new(Box::new(temporal));
+    let synth = SynthClip::generate(&SynthOptions { size: 32, frames: 4, seed: 3 });
+    let clip = f.clip_from_images(synth.names.clone(), &synth.raw, &synth.masks).unwrap();
+    for fps in [0.0, -1.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e10, f64::MAX] {
+        let named = |what: &str, e: String| assert!(e.contains("must be a finite number in (0, 10000]"), "{what} fps {fps}: {e}");
+        named("StreamRing::new", StreamRing::new(&f, fps).err().expect("refused").to_string());
+        named("Window::new", Window::new(4, fps).err().expect("refused").to_string());
+        named("factorize_clip", f.factorize_clip(&clip, fps, &mut |_, _| {}).expect_err("refused").to_string());
+        named("factorize", f.factorize(&clip, 3, fps).expect_err("refused").to_string());
+        named("Stream::new", Stream::new(&mut f, fps).err().expect("refused").to_string());
+    }
+}

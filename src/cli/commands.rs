@@ -137,6 +137,10 @@ pub enum Command {
         /// Keep the shapes already in the table (time only new ones) instead of timing all anew.
         #[arg(long)]
         keep: bool,
+        /// With --segmenter: the sizes of the frames it will see, as WxH (comma-separated); it
+        /// records per frame size.
+        #[arg(long, value_delimiter = ',', value_parser = parse_frame_size)]
+        frame_size: Vec<[usize; 2]>,
     },
     /// Time the kernels at the model's shapes and whole U-Net evaluations (FLOPs, bytes, the
     /// adapter's best GEMM rate); see BENCHMARKS.md.
@@ -286,4 +290,10 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             schedules: schedules.schedules,
         }
     }
+}
+
+/// `WxH`, e.g. `1920x1080`.
+fn parse_frame_size(s: &str) -> Result<[usize; 2], String> {
+    let parsed = s.split_once('x').and_then(|(w, h)| Some([w.trim().parse().ok()?, h.trim().parse().ok()?]));
+    parsed.ok_or_else(|| format!("{s:?}: expected WIDTHxHEIGHT, e.g. 1920x1080"))
 }

@@ -185,6 +185,20 @@ impl Segmenter {
         })
     }
 
+    /// Records (in a tuning phase: times) and compiles the network at the size of a `width` x
+    /// `height` frame, on a black frame of that size, so the first such frame runs as fast as the
+    /// later ones.
+    pub fn warm_up(&mut self, width: usize, height: usize) -> Result<(), SegmentError> {
+        for side in [width, height] {
+            crate::limits::frame_side(side).map_err(SegmentError::Size)?;
+        }
+        let frame = Rgb8 { width, height, data: vec![0; width * height * 3] };
+        self.check_input(&frame)?;
+        let (input, h, w) = preprocess(&frame.data, width, height, self.size.side);
+        self.device.forward(&self.model, &input, h, w, (height, width))?;
+        Ok(())
+    }
+
     /// The frame's agent mask alone.
     pub fn mask(&mut self, frame: &Rgb8) -> Result<Rgb8, SegmentError> {
         Ok(self.segment(frame)?.mask)

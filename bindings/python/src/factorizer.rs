@@ -88,6 +88,7 @@ pub fn default_settings(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     settings_dict(py, &FactorizerSettings::default())
 }
 
+/// The batch runner reports per clip; its fps is checked before any clip.
 pub fn fps_checked(fps: f64) -> Result<f64, BindError> {
     Ok(vidm::limits::fps(fps)?)
 }
@@ -214,7 +215,6 @@ impl PyFactorizer {
         fps: f64,
         encoding: &str,
     ) -> PyResult<PyFactored> {
-        let fps = fps_checked(fps)?;
         let inputs = arrays::inputs(frames, masks, true, encoding, self.has_segmenter)?;
         let count = inputs.len();
         let index = if target < 0 { target + count as i64 } else { target };
@@ -254,7 +254,6 @@ impl PyFactorizer {
         fps: f64,
         encoding: &str,
     ) -> PyResult<Vec<PyFactored>> {
-        let fps = fps_checked(fps)?;
         let inputs = arrays::inputs(frames, masks, true, encoding, self.has_segmenter)?;
         let Timed { value, times } = py.detach(|| lock(&self.shared)?.interruptible(|f| Ok(f.factorize_clip_inputs(inputs, fps)?)))?;
         Ok(value.into_iter().map(|f| PyFactored::new(py, f, times)).collect())

@@ -2,7 +2,7 @@
 
 use crate::arrays;
 use crate::errors::BindError;
-use crate::factorizer::{fps_checked, PyFactored, PyFactorizer};
+use crate::factorizer::{PyFactored, PyFactorizer};
 use crate::shared::{lock, Shared};
 use pyo3::prelude::*;
 use std::sync::Mutex;
@@ -24,7 +24,6 @@ impl PyStream {
     #[new]
     #[pyo3(signature = (factorizer, fps=30.0))]
     fn new(py: Python<'_>, factorizer: &PyFactorizer, fps: f64) -> PyResult<PyStream> {
-        let fps = fps_checked(fps)?;
         let shared = factorizer.shared.clone();
         let ring = py.detach(|| -> Result<StreamRing, BindError> { Ok(StreamRing::new(&lock(&shared)?.factorizer, fps)?) })?;
         Ok(PyStream { shared, has_segmenter: factorizer.has_segmenter, ring: Mutex::new(ring) })

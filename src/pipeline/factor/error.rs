@@ -55,8 +55,6 @@ pub enum FactorError {
     TooFewFrames { place: String, count: usize, frames: String, need: usize },
     #[error("target frame {target}: the clip has {frames} frames")]
     Target { target: usize, frames: usize },
-    #[error("fps must be a positive number, got {0}")]
-    Fps(f64),
     #[error("frame {frame} is {width}x{height}, the inpainter takes {size}x{size}")]
     FrameSize { frame: usize, width: usize, height: usize, size: usize },
     #[error("frame order {order:?}: needs {per_sample} indices into the {frames} frames")]
@@ -112,7 +110,6 @@ impl FactorError {
             | StreamTakesOne { .. }
             | TooFewFrames { .. }
             | Target { .. }
-            | Fps(_)
             | Order { .. }
             | MasksAndSegmenter
             | NoSegmenter

@@ -277,6 +277,7 @@ impl Factorizer {
     /// Frame `target` of `clip`, its context chosen by [`clip_order`] (`fps` is the video's frame
     /// rate; a clip of exactly one sample's frames ignores it).
     pub fn factorize(&mut self, clip: &Clip, target: usize, fps: f64) -> Result<Factored, FactorError> {
+        let fps = crate::limits::fps(fps)?;
         if target >= clip.len() {
             return Err(FactorError::Target { target, frames: clip.len() });
         }
@@ -287,9 +288,7 @@ impl Factorizer {
     /// Every frame of `clip`, each with its context chosen by [`clip_order`], in as few inpainter
     /// calls as its batching allows (each frame is encoded once). `progress(done, total)`.
     pub fn factorize_clip(&mut self, clip: &Clip, fps: f64, progress: &mut dyn FnMut(usize, usize)) -> Result<Vec<Factored>, FactorError> {
-        if !(fps.is_finite() && fps > 0.0) {
-            return Err(FactorError::Fps(fps));
-        }
+        let fps = crate::limits::fps(fps)?;
         let n = clip.len();
         let orders: Vec<Vec<usize>> = (0..n).map(|t| clip_order(n, t, fps, self.frames_per_sample())).collect();
         self.factorize_clip_orders(clip, &orders, progress)

@@ -344,7 +344,7 @@ impl FactorizerSettings {
     pub fn build(&self) -> Result<Factorizer, SettingsError> {
         match self.schedules() {
             Some(SchedulePolicy::Tune { budget_s }) => {
-                let mut factorizer = self.tuned(budget_s, false)?;
+                let mut factorizer = self.tuned(budget_s, false, &[])?;
                 let saved = match factorizer.inpainter_gpu().map(|gpu| gpu.tuner.save()) {
                     Some(Ok(file)) => Some(file),
                     Some(Err(e)) => {
@@ -356,22 +356,23 @@ impl FactorizerSettings {
                 factorizer.built.as_mut().and_then(|b| b.tune.as_mut()).expect("a tuned build").saved = saved;
                 Ok(factorizer)
             }
-            _ => self.assemble(None),
+            _ => self.assemble(None, &[]),
         }
     }
 
     /// Builds in a tuning phase of `budget_s` seconds (the table forgotten first when `fresh`),
-    /// whatever the policy, and saves the table: what `vidm tune` runs.
-    pub fn tune(&self, budget_s: f64, fresh: bool) -> Result<Factorizer, SettingsError> {
-        let mut factorizer = self.tuned(budget_s, fresh)?;
+    /// whatever the policy, and saves the table: what `vidm tune` runs. The segmenter records per
+    /// frame size, so it is timed on a frame of each of `segmenter_frames` ([width, height]).
+    pub fn tune(&self, budget_s: f64, fresh: bool, segmenter_frames: &[[usize; 2]]) -> Result<Factorizer, SettingsError> {
+        let mut factorizer = self.tuned(budget_s, fresh, segmenter_frames)?;
         let saved = factorizer.inpainter_gpu().map(|gpu| gpu.tuner.save()).transpose()?;
         factorizer.built.as_mut().and_then(|b| b.tune.as_mut()).expect("a tuned build").saved = saved;
         Ok(factorizer)
     }
 
-    fn tuned(&self, budget_s: f64, fresh: bool) -> Result<Factorizer, SettingsError> {
+    fn tuned(&self, budget_s: f64, fresh: bool, segmenter_frames: &[[usize; 2]]) -> Result<Factorizer, SettingsError> {
         crate::limits::tune_budget(budget_s)?;
-        self.assemble(Some((budget_s, fresh)))
+        self.assemble(Some((budget_s, fresh)), segmenter_frames)
     }
 
     /// The policy the adapter request gives, if it gives one (else `VIDM_SCHEDULE` decides).
@@ -382,18 +383,19 @@ impl FactorizerSettings {
         }
     }
 
-    /// `build`'s work; `tuning`: (budget, fresh) of a tuning phase around the recording.
-    fn assemble(&self, tuning: Option<(f64, bool)>) -> Result<Factorizer, SettingsError> {
+    /// `build`'s work; `tuning`: (budget, fresh) of a tuning phase around the recording; the
+    /// segmenter is warmed up on a frame of each of `segmenter_frames`.
+    fn assemble(&self, tuning: Option<(f64, bool)>, segmenter_frames: &[[usize; 2]]) -> Result<Factorizer, SettingsError> {
         let started = Instant::now();
         self.check()?;
         let model = self.inpainter.model().map(|m| self.open_model(m)).transpose()?;
         let gpu = Gpu::new(&self.adapter)?;
         let (built, tune) = match tuning {
             Some((budget_s, fresh)) => {
-                let (built, report) = gpu.tuner.tuning(budget_s, fresh, || self.record(&gpu, model));
+                let (built, report) = gpu.tuner.tuning(budget_s, fresh, || self.record(&gpu, model, segmenter_frames));
                 (built, Some(TuneOutcome { report, saved: None }))
             }
-            None => (self.record(&gpu, model), None),
+            None => (self.record(&gpu, model, segmenter_frames), None),
         };
         let (mut factorizer, warm_up) = built?;
         factorizer.built = Some(BuildReport { total: started.elapsed(), warm_up, tune });
@@ -401,7 +403,12 @@ impl FactorizerSettings {
     }
 
     /// The factorizer on `gpu`, warmed up, and the warm-up's time.
-    fn record(&self, gpu: &Arc<Gpu>, model: Option<(Arc<dyn TensorSource>, ModelConfig)>) -> Result<(Factorizer, Duration), SettingsError> {
+    fn record(
+        &self,
+        gpu: &Arc<Gpu>,
+        model: Option<(Arc<dyn TensorSource>, ModelConfig)>,
+        segmenter_frames: &[[usize; 2]],
+    ) -> Result<(Factorizer, Duration), SettingsError> {
         let engine = |(source, cfg)| {
             let options = EngineOptions { adapter: self.adapter.clone(), tap_every_op: false, precision: self.precision };
             Engine::on(gpu.clone(), source, cfg, &options, &mut |_, _| {})
@@ -427,6 +434,11 @@ impl FactorizerSettings {
         }
         let started = Instant::now();
         factorizer.inpainter.warm_up()?;
+        if let Some(segmenter) = factorizer.segmenter.as_mut() {
+            for &[width, height] in segmenter_frames {
+                segmenter.warm_up(width, height)?;
+            }
+        }
         Ok((factorizer, started.elapsed()))
     }
 }

@@ -109,9 +109,8 @@ pub struct StreamRing {
 impl StreamRing {
     /// The state of a stream of a video at `fps` frames per second on `factorizer`.
     pub fn new(factorizer: &Factorizer, fps: f64) -> Result<StreamRing, FactorError> {
-        if !(fps.is_finite() && fps > 0.0) {
-            return Err(FactorError::Fps(fps));
-        }
+        // Before anything sized by it: the ring holds (frames per sample - 1) * context_gap(fps) frames.
+        let fps = crate::limits::fps(fps)?;
         if factorizer.full_frame {
             return Err(FactorError::StreamFullFrame);
         }

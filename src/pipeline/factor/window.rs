@@ -35,9 +35,7 @@ pub struct Window {
 
 impl Window {
     pub fn new(per_sample: usize, fps: f64) -> Result<Window, FactorError> {
-        if !(fps.is_finite() && fps > 0.0) {
-            return Err(FactorError::Fps(fps));
-        }
+        let fps = crate::limits::fps(fps)?;
         let reach = (per_sample - 1) * context_gap(fps);
         let targets = TARGETS_PER_CALL.max(reach);
         let sequence = FrameKeys::new_sequence();

@@ -2,6 +2,8 @@
  * problem, and leaves the out handle NULL. Exit 1 on the first that does not. */
 #include "vidm.h"
 
+#include <float.h>
+#include <math.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -112,7 +114,16 @@ int main(void) {
     }
 
     vidm_stream *stream = NULL;
-    expect("bad fps", vidm_stream_new(f, -1.0, &stream), VIDM_ERR_INVALID_ARGUMENT, "fps must be a positive number");
+    /* Issue 29: 1e10 once aborted the host (a 1.7 TB ring), 1e300 and DBL_MAX panicked. */
+    const double bad_fps[] = {-1.0, 0.0, 1e10, 1e300, DBL_MAX, INFINITY, NAN};
+    for (size_t i = 0; i < sizeof bad_fps / sizeof bad_fps[0]; i++) {
+        expect("bad fps", vidm_stream_new(f, bad_fps[i], &stream), VIDM_ERR_INVALID_ARGUMENT,
+               "must be a finite number in (0, 10000]");
+        if (stream != NULL) {
+            fprintf(stderr, "a refused fps made a stream\n");
+            failures++;
+        }
+    }
     s = vidm_stream_new(f, 30.0, &stream);
     if (s != VIDM_OK) {
         fprintf(stderr, "vidm_stream_new: %s\n", vidm_last_error());
