@@ -211,8 +211,11 @@ fn tune_writes_the_table_that_info_lists_and_planning_writes_nothing() {
     };
     let (ok, out, err) = run(&["info"], "");
     assert!(ok && out.contains("schedules: the cached table, else each family's default") && out.contains("none tuned"), "{out}{err}");
+    assert!(out.contains("\nschedule table: defaults\n"), "{out}");
     let file = out.lines().find_map(|l| l.strip_prefix("schedule cache: ")).expect("the cache file is named").to_string();
     assert!(file.starts_with(&*cache.join("vidm").to_string_lossy()) && file.ends_with(".json"), "{file}");
+    let (ok, out, err) = run(&["bench", "--list", "--first-push", "--config", "tiny"], "");
+    assert!(ok && out.contains("\"name\": \"first push: vidm tiny\""), "{out}{err}");
     for planning in [&["info", "--plan", "--config", "tiny"][..], &["bench", "--list", "--short"]] {
         let (ok, out, err) = run(planning, "");
         assert!(ok && err.is_empty(), "{planning:?}: {out}{err}");
@@ -223,6 +226,8 @@ fn tune_writes_the_table_that_info_lists_and_planning_writes_nothing() {
     let (ok, out, err) = run(&["info"], "");
     assert!(ok && err.is_empty(), "{out}{err}");
     assert!(out.lines().filter(|l| l.trim_start().starts_with("conv ")).count() > 0, "{out}");
+    let id = out.lines().find_map(|l| l.strip_prefix("schedule table: ")).unwrap_or_default();
+    assert!(id.len() == 8 && id.chars().all(|c| c.is_ascii_hexdigit()), "the tuned table's id: {out}");
     std::fs::write(&file, "not json").unwrap();
     let (ok, out, err) = run(&["info", "--plan", "--config", "tiny"], "");
     assert!(ok, "{out}{err}");

@@ -113,6 +113,7 @@ pub enum Case {
     Vq(VqCase),
     Segmenter(SegmenterCase),
     Factor(FactorCase),
+    FirstPush(super::first_push::FirstPushCase),
 }
 
 /// A row before it runs.
@@ -447,7 +448,7 @@ fn model_rows(preset: &str, gpu: &Gpu, precision: Precision) -> Result<Vec<Plann
 /// The rows `opts` selects, in run order (probes first: the U-Net rows' warm-up choice uses them),
 /// with the FLOPs and bytes their recordings count at `opts.precision`.
 pub fn plan(opts: &BenchOptions, gpu: &std::sync::Arc<Gpu>) -> Result<Vec<Planned>, BenchError> {
-    let (kernels, unets, segmenter) = opts.wants();
+    let (kernels, unets, segmenter, first_push) = opts.wants();
     let mut rows: Vec<Planned> = kernel_rows(&ModelConfig::preset(&opts.shapes())?).into_iter().filter(|r| kernels || r.probe).collect();
     rows.sort_by_key(|r| !r.probe);
     if segmenter {
@@ -466,6 +467,9 @@ pub fn plan(opts: &BenchOptions, gpu: &std::sync::Arc<Gpu>) -> Result<Vec<Planne
     }
     if segmenter {
         rows.extend(super::segmenter::rows(opts, gpu)?);
+    }
+    if first_push {
+        rows.extend(super::first_push::rows(opts, gpu)?);
     }
     rows.retain(|r| r.probe || opts.only.is_empty() || opts.only.iter().any(|o| r.name.contains(o.as_str())));
     Ok(rows)

@@ -156,6 +156,7 @@ fn run_rows(
             Case::Vq(v) => measure_vq(p, &v, opts)?,
             Case::Segmenter(c) => super::segmenter::measure_segmenter(p, &c, opts, &gpu, log)?,
             Case::Factor(c) => super::segmenter::measure_factor(p, &c, opts, log)?,
+            Case::FirstPush(c) => super::first_push::measure(p, &c, opts, log)?,
         };
         log(&format!(
             "{:<46} {:>11} ms {:>8} GFLOP/s {:>8} GB/s  ({} runs)",
@@ -199,6 +200,7 @@ fn run_rows(
         stream_peak_gbps: stream_peak.0,
         stream_peak_row: stream_peak.1,
         schedules: gpu.tuner.choices(),
+        schedule_table: gpu.tuner.table_id(),
         rows,
     })
 }

@@ -9,6 +9,7 @@
 
 pub mod cases;
 pub mod cost;
+pub mod first_push;
 pub mod measure;
 pub mod report;
 pub mod segmenter;
@@ -66,6 +67,9 @@ pub struct BenchOptions {
     pub seg_size: usize,
     /// DDIM steps of the factorized-frame rows (the paper's 200); 0: no factorized-frame rows.
     pub factor_steps: usize,
+    /// Only the first-push rows (not run by default): a stream's first push after its build
+    /// against the median of the next `runs`, per `config` (tiny and medium unless given).
+    pub first_push: bool,
     /// U-Net presets to evaluate [empty: tiny, medium, full, ldm-tiny, ldm-full; short: tiny, medium].
     pub config: Vec<String>,
     /// Preset whose layer shapes the kernel rows use [None: full; short: medium].
@@ -103,6 +107,7 @@ impl Default for BenchOptions {
             seg_architectures: Vec::new(),
             seg_size: crate::model::deeplab::preset::DEFAULT_SIZE,
             factor_steps: crate::pipeline::factor::diffusion::Sampling::default().steps,
+            first_push: false,
             config: Vec::new(),
             shapes: None,
             runs: None,
@@ -137,10 +142,10 @@ impl BenchOptions {
         self.runs.unwrap_or(if self.short { 1 } else { 5 }).max(1)
     }
 
-    /// (kernels, U-Nets, segmenter); no flag means the first two.
-    fn wants(&self) -> (bool, bool, bool) {
-        let none = !(self.kernels || self.unet || self.segmenter);
-        (self.kernels || none, self.unet || none, self.segmenter)
+    /// (kernels, U-Nets, segmenter, first pushes); no flag means the first two.
+    fn wants(&self) -> (bool, bool, bool, bool) {
+        let none = !(self.kernels || self.unet || self.segmenter || self.first_push);
+        (self.kernels || none, self.unet || none, self.segmenter, self.first_push)
     }
 
     /// The adapter and schedule policy every device of the run is opened with.

@@ -37,6 +37,21 @@ pub struct Row {
     /// Segmenter rows: the frame's ops by layer kind.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub layers: Vec<LayerShare>,
+    /// First-push rows: the build and the first push beside the later pushes' median (`time_ms`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub first_push: Option<FirstPush>,
+}
+
+/// A stream's first push after its factorizer was built.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct FirstPush {
+    /// The engine (weights uploaded) and the warm-up.
+    pub build_ms: f64,
+    /// The warm-up's part: recording and compiling what pushes run.
+    pub warm_up_ms: f64,
+    pub first_ms: f64,
+    /// The first push over the median of the next ones: 1 is a steady first frame.
+    pub of_median: f64,
 }
 
 /// One layer kind's part of a segmenter frame.
@@ -81,6 +96,8 @@ pub struct Report {
     pub stream_peak_row: String,
     /// The schedules the adapter's tuner knows after the run (measured now or read from its cache).
     pub schedules: crate::gpu::tune::Choices,
+    /// Their id (`vidm info`'s schedule table), to tell whether two runs recorded the same kernels.
+    pub schedule_table: crate::gpu::tune::TableId,
     pub rows: Vec<Row>,
 }
 /// ISO 8601 UTC of a Unix time, to the second.
@@ -125,7 +142,7 @@ fn render(header: &[&str], cells: &[Vec<String>]) -> String {
 impl Report {
     pub fn table(&self) -> String {
         let mut out = format!("vidm bench: {} ({}, {}), driver {}\n", self.adapter, self.backend, self.device_type, self.driver);
-        out += &format!("timing: {}\n", self.timing);
+        out += &format!("timing: {}; schedule table {}\n", self.timing, self.schedule_table);
         let load = |l: &Option<String>| l.clone().unwrap_or_else(|| "?".into());
         out += &format!(
             "{} ({} mode, kernel shapes of '{}', {} storage); {} CPUs, load {} -> {}\n",
@@ -230,6 +247,19 @@ impl Report {
                 .collect();
             out += &format!("\n{} by layer kind (one profiled run, {} ms of dispatches)\n", r.planned.name, num(total_ms));
             out += &render(&["layer kind", "ops", "GFLOP", "of FLOPs", "ms", "of time", "GFLOP/s", "of 3x3"], &cells);
+        }
+        let pushes: Vec<Vec<String>> = self
+            .rows
+            .iter()
+            .filter_map(|r| {
+                let f = r.first_push?;
+                let (build, warm_up) = (num(f.build_ms / 1e3), num(f.warm_up_ms / 1e3));
+                Some(vec![r.planned.name.clone(), build, warm_up, num(f.first_ms), r.runs.to_string(), num(r.wall_ms), num(f.of_median)])
+            })
+            .collect();
+        if !pushes.is_empty() {
+            out += "\n";
+            out += &render(&["first push", "build s", "warm-up s", "first ms", "next", "median ms", "first / median"], &pushes);
         }
         if !unets.is_empty() {
             out += "\n";

@@ -70,6 +70,7 @@ pub(super) fn row(planned: Planned, warmup: usize, s: &Samples, dispatches: usiz
         dispatches,
         host_submit_ms: median(&s.host),
         layers: Vec::new(),
+        first_push: None,
         planned,
     }
 }

@@ -197,7 +197,12 @@ pub struct BenchArgs {
     /// The segmenter rows' frame: its shorter side (the preset's resize size).
     #[arg(long, default_value_t = vidm::model::deeplab::preset::DEFAULT_SIZE)]
     seg_size: usize,
-    /// DDIM steps of the factorized-frame rows; 0: no factorized-frame rows.
+    /// Only the first-push rows: a stream's first push after its build against the median of the
+    /// next --runs pushes (all of them, whatever --budget-s), for each --config (default: tiny, the
+    /// bundled model's shapes, and medium).
+    #[arg(long)]
+    first_push: bool,
+    /// DDIM steps of the factorized-frame and first-push rows; 0: no factorized-frame rows.
     #[arg(long, default_value_t = vidm::pipeline::factor::diffusion::Sampling::default().steps)]
     factor_steps: usize,
     /// U-Net presets to evaluate, comma-separated [default: tiny,medium,full,ldm-tiny,ldm-full (the
@@ -251,6 +256,7 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             segmenter,
             seg_arch,
             seg_size,
+            first_push,
             factor_steps,
             config,
             shapes,
@@ -274,6 +280,7 @@ impl From<BenchArgs> for vidm::bench::BenchOptions {
             segmenter,
             seg_architectures,
             seg_size,
+            first_push,
             factor_steps,
             config,
             shapes,

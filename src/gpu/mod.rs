@@ -99,7 +99,7 @@ impl Gpu {
         let choices = t.choices();
         let known =
             if choices.is_empty() { "  none tuned (`vidm tune` measures them)\n".to_string() } else { tune::choices_report(&choices) };
-        format!("{}schedules: {policy}\nschedule cache: {file}\n{known}", self.device.report())
+        format!("{}schedules: {policy}\nschedule table: {}\nschedule cache: {file}\n{known}", self.device.report(), t.table_id())
     }
 
     pub fn wgpu(&self) -> &wgpu::Device {

@@ -141,6 +141,26 @@ fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
     h
 }
 
+/// A short name of the schedules recordings pick now, so two runs can be compared: the same id,
+/// the same kernel at every shape. 0 (`defaults`) is every family's default.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct TableId(pub u32);
+
+impl std::fmt::Display for TableId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            0 => f.write_str("defaults"),
+            id => write!(f, "{id:08x}"),
+        }
+    }
+}
+
+impl Serialize for TableId {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
 /// The measured choice at one shape.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Choice {
@@ -257,6 +277,27 @@ impl Tuner {
     /// Why the cache file was ignored (also logged as a warning), if it was.
     pub fn cache_note(&self) -> Option<&str> {
         self.cache_note.as_deref()
+    }
+
+    /// The id of what recordings pick now: the policy's forced schedules and the table's choices.
+    pub fn table_id(&self) -> TableId {
+        let forced = match &self.policy {
+            SchedulePolicy::Defaults => return TableId(0),
+            SchedulePolicy::Forced(_) => self.policy.spec(),
+            _ => String::new(),
+        };
+        let choices = self.choices();
+        if forced.is_empty() && choices.is_empty() {
+            return TableId(0);
+        }
+        let mut h = fnv1a(FNV_OFFSET, forced.as_bytes());
+        for (family, shapes) in &choices {
+            for (shape, choice) in shapes {
+                h = [family, shape, &choice.schedule].iter().fold(h, |h, part| fnv1a(fnv1a(h, part.as_bytes()), b"\0"));
+            }
+        }
+        // Folded to 32 bits, never 0 (the defaults' id).
+        TableId(((h >> 32) as u32 ^ h as u32).max(1))
     }
 
     /// Every choice known for this adapter, tuned here or read from the cache.
@@ -504,6 +545,7 @@ mod tests {
         let dir = temp_dir("kept");
         let tuner = Tuner::for_key(key("1.0"), SchedulePolicy::Cached, Some(&dir), 1e12);
         let mut calls = 0;
+        assert_eq!(tuner.table_id().to_string(), "defaults", "nothing tuned yet");
         let (picked, report) = tuner.tuning(60.0, false, || pick(&tuner, "a", &[(0, 3e-3), (1, 1e-3), (2, 2e-3)], &mut calls));
         assert_eq!(picked, 1);
         assert_eq!((calls, report.measured, report.skipped), (3, 1, 0));
@@ -520,8 +562,11 @@ mod tests {
         assert_eq!(pick(&later, "a", &[(0, 1e-3), (1, 5e-3)], &mut calls), 1);
         assert_eq!(calls, 3);
         assert_eq!(later.cache_note(), None);
+        assert_ne!(later.table_id(), TableId(0));
+        assert_eq!(later.table_id(), tuner.table_id(), "the saved table, the same id");
         let defaults = Tuner::for_key(key("1.0"), SchedulePolicy::Defaults, Some(&dir), 1e12);
         assert_eq!(pick(&defaults, "a", &[(0, 1e-3), (1, 5e-3)], &mut calls), 0, "defaults ignore the table");
+        assert_eq!(defaults.table_id(), TableId(0));
         let (_, again) = later.tuning(60.0, true, || pick(&later, "a", &[(0, 1e-3), (1, 5e-3)], &mut calls));
         assert_eq!((calls, again.measured), (5, 1), "a fresh phase times known shapes again");
     }

@@ -250,6 +250,11 @@ typedef struct {
    */
   uint32_t tuned_shapes;
   double tune_s;
+  /**
+   * The schedule table its programs were recorded with: 0 for every kernel's default, else the
+   * id `vidm info` prints in hex.
+   */
+  uint32_t schedule_table;
 } vidm_build;
 
 /**
@@ -275,6 +280,10 @@ typedef struct {
   double encode_ms;
   double sample_ms;
   double decode_ms;
+  /**
+   * The schedule table the call's programs were recorded with (as in `vidm_build`).
+   */
+  uint32_t schedule_table;
 } vidm_timings;
 
 /**

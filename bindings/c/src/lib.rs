@@ -221,6 +221,8 @@ pub struct VidmTimings {
     pub encode_ms: f64,
     pub sample_ms: f64,
     pub decode_ms: f64,
+    /// The schedule table the call's programs were recorded with (as in `vidm_build`).
+    pub schedule_table: u32,
 }
 
 impl From<CallTimes> for VidmTimings {
@@ -232,6 +234,7 @@ impl From<CallTimes> for VidmTimings {
             encode_ms: ms(t.encode),
             sample_ms: ms(t.sample),
             decode_ms: ms(t.decode),
+            schedule_table: t.schedules.0,
         }
     }
 }
@@ -345,6 +348,9 @@ pub struct VidmBuild {
     /// Shapes a `schedules = "tune"` build timed (0 otherwise), and the seconds it spent timing.
     pub tuned_shapes: u32,
     pub tune_s: f64,
+    /// The schedule table its programs were recorded with: 0 for every kernel's default, else the
+    /// id `vidm info` prints in hex.
+    pub schedule_table: u32,
 }
 
 /// Writes what building `f` took into `out`.
@@ -362,6 +368,7 @@ pub unsafe extern "C" fn vidm_factorizer_build(f: *mut VidmFactorizer, out: *mut
             warm_up_ms: b.warm_up.as_secs_f64() * 1e3,
             tuned_shapes: tune.measured as u32,
             tune_s: tune.spent_s,
+            schedule_table: b.schedules.0,
         };
         Ok(())
     })

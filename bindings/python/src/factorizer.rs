@@ -156,8 +156,9 @@ impl PyFactorizer {
 
     /// What building it took: total_ms (to a factorizer ready for its first call), warm_up_ms (the
     /// part that recorded and compiled the calls' programs, so the first call is as fast as the
-    /// later ones), and tuned (None, or what a `schedules="tune"` build timed: measured, known,
-    /// skipped shapes, spent_s, and saved, the table's file or None).
+    /// later ones), tuned (None, or what a `schedules="tune"` build timed: measured, known,
+    /// skipped shapes, spent_s, and saved, the table's file or None), and schedule_table (the id of
+    /// the schedules its programs were recorded with, as `vidm info` prints it).
     #[getter]
     fn built<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
@@ -174,6 +175,7 @@ impl PyFactorizer {
             Ok(d)
         });
         d.set_item("tuned", tuned.transpose()?)?;
+        d.set_item("schedule_table", b.schedules.to_string())?;
         Ok(d)
     }
 
@@ -360,6 +362,13 @@ impl PyFactored {
             d.set_item(k, v.as_secs_f64() * 1e3)?;
         }
         Ok(d)
+    }
+
+    /// The schedule table the call's programs were recorded with: "defaults", else the id
+    /// `vidm info` prints.
+    #[getter]
+    fn schedule_table(&self) -> String {
+        self.times.schedules.to_string()
     }
 
     /// Frames the VQ encoder ran on in the call that made this result.

@@ -7,6 +7,7 @@
 
 use super::stream::StreamRing;
 use super::{FactorError, Factored, Factorizer};
+use crate::gpu::tune::TableId;
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::pixels::{PixelLayout, PixelView};
 use crate::pipeline::Clip;
@@ -75,6 +76,8 @@ pub struct CallTimes {
     pub decode: Duration,
     /// Frames the VQ encoder ran on.
     pub encoded_frames: usize,
+    /// The schedule table the inpainter recorded with (as `vidm info` names it).
+    pub schedules: TableId,
 }
 
 /// A call's result and its times.
@@ -127,6 +130,7 @@ impl Factorizer {
             sample: t.sample,
             decode: t.decode,
             encoded_frames: report.encoded_frames,
+            schedules: self.inpainter_gpu().map(|g| g.tuner.table_id()).unwrap_or_default(),
         }
     }
 }

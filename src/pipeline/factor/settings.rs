@@ -2,7 +2,7 @@
 //! [`FactorizerSettings`], the C ABI its `vidm_options`, the Python package its keywords, and all
 //! of them build through [`FactorizerSettings::build`], so defaults and checks cannot drift.
 
-use crate::gpu::tune::SaveError;
+use crate::gpu::tune::{SaveError, TableId};
 use crate::gpu::{AdapterRequest, Gpu, GpuError, SchedulePolicy, TuneReport};
 use crate::model::config::{ConfigError, ModelConfig, ModelKind};
 use crate::model::parts::unet_kind;
@@ -398,7 +398,8 @@ impl FactorizerSettings {
             None => (self.record(&gpu, model, segmenter_frames), None),
         };
         let (mut factorizer, warm_up) = built?;
-        factorizer.built = Some(BuildReport { total: started.elapsed(), warm_up, tune });
+        let schedules = gpu.tuner.table_id();
+        factorizer.built = Some(BuildReport { total: started.elapsed(), warm_up, tune, schedules });
         Ok(factorizer)
     }
 
@@ -452,6 +453,8 @@ pub struct BuildReport {
     pub warm_up: Duration,
     /// What a tuning phase did, where the build was one.
     pub tune: Option<TuneOutcome>,
+    /// The schedule table its programs were recorded with.
+    pub schedules: TableId,
 }
 
 /// A build's tuning phase.
@@ -466,9 +469,10 @@ impl std::fmt::Display for BuildReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "built in {:.2} s ({:.2} s of it compiling the requests' programs)",
+            "built in {:.2} s ({:.2} s of it compiling the requests' programs; schedule table {})",
             self.total.as_secs_f64(),
-            self.warm_up.as_secs_f64()
+            self.warm_up.as_secs_f64(),
+            self.schedules
         )?;
         if let Some(TuneOutcome { report: r, saved }) = &self.tune {
             write!(

@@ -48,6 +48,11 @@ int main(int argc, char **argv) {
         printf("tune: %u shapes in %.2f s\n", build.tuned_shapes, build.tune_s);
         return 1;
     }
+    /* The corrupt table is ignored: every default (0), unless this build tuned a table of its own. */
+    if ((build.schedule_table != 0) != (strcmp(mode, "tune") == 0)) {
+        printf("schedule table %08x after a \"%s\" build\n", build.schedule_table, mode);
+        return 1;
+    }
     vidm_factorizer_free(f);
     if (strcmp(mode, "callback") == 0 && notes == 0) {
         printf("no note reached the callback\n");

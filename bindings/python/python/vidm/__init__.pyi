@@ -69,6 +69,7 @@ class _Built(TypedDict):
     total_ms: float
     warm_up_ms: float
     tuned: Optional[_Tuned]
+    schedule_table: str
 
 class _Settings(TypedDict):
     """A factorizer's settings by their Python names (steps and eta None for the temporal baseline)."""
@@ -126,6 +127,9 @@ class Factored:
     @property
     def encoded_frames(self) -> int:
         """Frames the VQ encoder ran on in the call that made this result."""
+    @property
+    def schedule_table(self) -> str:
+        """The schedule table the call's programs were recorded with: "defaults", or the id `vidm info` prints."""
     @property
     def timings(self) -> _Timings:
         """Per-stage milliseconds of the call that made this result (a clip's results share the whole call's)."""
