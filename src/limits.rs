@@ -111,7 +111,7 @@ pub fn tune_budget(value: f64) -> Result<f64, LimitError> {
         return Ok(value);
     }
     Err(out_of_range(
-        Setting::Schedules,
+        Setting::TuneBudget,
         value,
         format!("a finite number of seconds in 0..={MAX_TUNE_BUDGET_S}"),
         "shapes past the budget keep their default schedule",

@@ -110,6 +110,9 @@ fn tune(segmenter: &SegmenterArgs, inpainter: &InpainterArgs, budget_s: f64, kee
         return Err("--frame-size is the segmenter's: give --segmenter too".into());
     }
     let settings = inpainter.tune_settings(segmenter.settings())?;
+    // The bound first: on a slow adapter the full model's phase takes minutes.
+    let budget_s = vidm::limits::tune_budget(budget_s)?;
+    eprintln!("vidm tune: timing kernels for at most {budget_s} s (shapes past it keep their default), then saving the table");
     let factorizer = settings.tune(budget_s, !keep, frames)?;
     let built = factorizer.built().expect("built by the settings");
     eprintln!("{built}");

@@ -53,6 +53,8 @@ pub enum Setting {
     Precision,
     /// How kernel schedules are picked (`gpu::SchedulePolicy`).
     Schedules,
+    /// The seconds a tuning phase may spend timing (`vidm tune`; `tune:SECONDS` elsewhere).
+    TuneBudget,
     Steps,
     Eta,
     Batch,
@@ -92,6 +94,7 @@ impl Setting {
             Segmenter => ("--segmenter", "options.segmenter", "segmenter"),
             Precision => ("--precision", "options.precision", "precision"),
             Schedules => ("--schedules", "options.schedules", "schedules"),
+            TuneBudget => ("--tune-budget", "options.schedules", "schedules"),
             Steps => ("--steps", "options.steps", "steps"),
             Eta => ("--eta", "options.eta", "eta"),
             Batch => ("--batch", "options.batch", "batch"),

@@ -223,6 +223,7 @@ fn tune_writes_the_table_that_info_lists_and_planning_writes_nothing() {
     }
     let (ok, out, err) = run(&["tune", "--tune-budget", "4"], "");
     assert!(ok && err.contains("tuned ") && out.trim_end().ends_with(&file), "{out}{err}");
+    assert!(err.starts_with("vidm tune: timing kernels for at most 4 s"), "the bound, before anything: {err}");
     let (ok, out, err) = run(&["info"], "");
     assert!(ok && err.is_empty(), "{out}{err}");
     assert!(out.lines().filter(|l| l.trim_start().starts_with("conv ")).count() > 0, "{out}");
