@@ -286,7 +286,7 @@ fn factor_with_a_segmenter_equals_factor_with_its_masks() {
         assert_eq!(files(&segmented.join(sub)).len(), 5, "{sub}/ has every frame");
     }
     let (ok, text) = vidm(&[&common[..], &["--masks", &masks, "--segmenter", &pth, "--out", &s(&dir.join("both"))]].concat());
-    assert!(!ok && text.contains("--masks and --segmenter"), "{text}");
+    assert!(!ok && text.contains("masks given to a factorizer with a segmenter"), "{text}");
 
     // `vidm batch --segmenter`: manifest lines without masks, the same files as `factor`.
     let manifest = dir.join("clips.txt");

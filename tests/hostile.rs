@@ -597,3 +597,37 @@ fn extreme_fps_are_errors_at_every_entry_point() {
         named("Stream::new", Stream::new(&mut f, fps).err().expect("refused").to_string());
     }
 }
+
+/// Issue 29: "masks or a segmenter" is the library's check, worded once: a Rust caller, the CLI
+/// (before any model is loaded) and a stream push without masks get the same error.
+#[test]
+fn frames_without_masks_or_a_segmenter_are_one_error_everywhere() {
+    use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
+    use vidm::pipeline::factor::stream::Stream;
+    use vidm::pipeline::factor::{FactorError, Factorizer};
+    use vidm::pipeline::output::save_png;
+    let temporal = vidm::pipeline::factor::temporal::TemporalInpainter::new(&vidm::gpu::AdapterRequest::from_arg_or_env(None), 32).unwrap();
+    let mut f = Factorizer::new(Box::new(temporal));
+    let synth = SynthClip::generate(&SynthOptions { size: 32, frames: 4, seed: 3 });
+    let words = "no masks and no segmenter: give each frame's mask, or set --segmenter to segment the frames";
+    let Err(refused) = f.clip_from_frames(synth.names.clone(), &synth.raw) else { panic!("no segmenter, yet a clip") };
+    assert!(matches!(refused, FactorError::NoSegmenter) && refused.to_string() == words, "{refused}");
+    let mut stream = Stream::new(&mut f, 30.0).unwrap();
+    let refused = stream.push_frame(&synth.raw[0]).expect_err("no segmenter");
+    assert!(refused.to_string().contains(words), "{refused}");
+
+    let dir = temp_dir("masks-or-segmenter");
+    std::fs::create_dir_all(dir.join("raw")).unwrap();
+    for (name, frame) in synth.names.iter().zip(&synth.raw) {
+        save_png(&dir.join("raw").join(format!("{name}.png")), frame).unwrap();
+    }
+    // The VIDM inpainter with weights that do not exist: the masks are refused first.
+    let (raw, out) = (dir.join("raw"), dir.join("out"));
+    let (ok, log) = vidm(&["factor", "--frames", s(&raw), "--out", s(&out), "--weights", "/no/such.ckpt"]);
+    assert!(
+        !ok && log
+            .contains(&format!("{}: no masks and no segmenter: give a mask folder or masks video, or set --segmenter", raw.display())),
+        "{log}"
+    );
+    assert!(!out.exists(), "nothing written");
+}

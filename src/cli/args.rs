@@ -1,11 +1,12 @@
 //! The argument groups the subcommands share, and what they build.
 
 use clap::ValueEnum;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use vidm::gpu::{AdapterRequest, SchedulePolicy};
 use vidm::pipeline::factor::pipeline::PipelineOptions;
 use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings, DEFAULT_FPS};
-use vidm::pipeline::factor::{DotStyle, Factorizer};
+use vidm::pipeline::factor::source::ClipInput;
+use vidm::pipeline::factor::{DotStyle, FactorError, Factorizer};
 use vidm::pipeline::inpaint::{InpaintJob, Targets};
 use vidm::pipeline::preprocess::DEFAULT_DILATION;
 use vidm::pipeline::run_files::RunFiles;
@@ -222,14 +223,11 @@ impl SegmenterArgs {
         Some(SegmenterSettings { weights, size: self.size(), agent_classes: self.agent_class.clone() })
     }
 
-    /// `--masks` or the segmenter, exactly one: the masks folder, or None when the segmenter makes them.
-    pub fn masks(&self, masks: Option<PathBuf>) -> Result<Option<PathBuf>, Failure> {
-        match (masks, self.segmenter.is_some()) {
-            (Some(_), true) => Err("--masks and --segmenter: give one (the segmenter makes the masks from the frames)".into()),
-            (masks @ Some(_), false) => Ok(masks),
-            (None, true) => Ok(None),
-            (None, false) => Err("give --masks DIR, or --segmenter W.pth to segment the frames".into()),
-        }
+    /// `--masks` or the segmenter, exactly one (the library's check, before a model is loaded).
+    pub fn clip_input(&self, frames: &Path, masks: Option<PathBuf>) -> Result<ClipInput, FactorError> {
+        let input = ClipInput { frames: frames.to_path_buf(), masks };
+        input.check_masks(self.segmenter.is_some())?;
+        Ok(input)
     }
 }
 

@@ -9,7 +9,6 @@ use vidm::pipeline::demo::synth::SynthOptions;
 use vidm::pipeline::factor::batch::{check_whole_frames, read_frames_manifest, read_manifest, run_batch, ClipOutcome, Shard};
 use vidm::pipeline::factor::pipeline::{run_pipeline, ClipJob};
 use vidm::pipeline::factor::settings::FactorizerSettings;
-use vidm::pipeline::factor::source::ClipInput;
 use vidm::pipeline::factor::{context_gap, Factorizer};
 
 /// The settings `args` ask for (with the segmenter, if given), checked; nothing is opened yet.
@@ -56,10 +55,10 @@ pub fn factor(
     args: &InpainterArgs,
 ) -> Result<(), Failure> {
     let settings = settings(args, false, Some(fps), segmenter)?;
-    let masks = segmenter.masks(masks)?;
+    let input = segmenter.clip_input(frames, masks)?;
     check_outputs(Some(out), &[])?;
-    let job =
-        ClipJob { name: String::new(), input: ClipInput { frames: frames.to_path_buf(), masks: masks.clone() }, out: out.to_path_buf() };
+    let masks = input.masks.clone();
+    let job = ClipJob { name: String::new(), input, out: out.to_path_buf() };
     job.files(false)?.extend(&settings.model_files()).check()?;
     let mut factorizer = factorizer(&settings)?;
     let clip = match masks {
@@ -102,12 +101,12 @@ pub fn factor_video(
 ) -> Result<(), Failure> {
     video.check()?;
     let settings = settings(args, false, video.fps, segmenter)?;
-    let masks = segmenter.masks(masks)?;
+    let input = segmenter.clip_input(file, masks)?;
     check_outputs(Some(out), &[])?;
     let mut factorizer = factorizer(&settings)?;
     let opts = video.pipeline(&factorizer, settings.model_files());
     let name = file.file_name().map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned());
-    let job = ClipJob { name, input: ClipInput { frames: file.to_path_buf(), masks }, out: out.to_path_buf() };
+    let job = ClipJob { name, input, out: out.to_path_buf() };
     let mut bar = Progress::new("factorizing", "frames", 50);
     let mut outcome = None;
     let throughput = run_pipeline(&mut factorizer, &[job], &opts, &mut |frames| bar.set(frames, frames), &mut |_, o| {

@@ -376,13 +376,10 @@ pub unsafe extern "C" fn vidm_factorizer_build(f: *mut VidmFactorizer, out: *mut
 
 /// `count` frames (any sizes) and, unless `masks` is NULL, their masks (a frame's mask of its size)
 /// from C arrays: every image's layout and the copies' total are checked before a pixel is read,
-/// then the library copies them in once. NULL masks need the factorizer's segmenter.
+/// then the library copies them in once. NULL masks need the factorizer's segmenter (the library's check).
 unsafe fn inputs(f: &Factorizer, frames: *const VidmImage, masks: *const VidmImage, count: usize) -> Result<FrameInputs, Fault> {
     if frames.is_null() {
         return Err(Fault::null("frames"));
-    }
-    if masks.is_null() && f.segmenter().is_none() {
-        return Err(Fault::null("masks (masks are required unless options.segmenter is set)"));
     }
     let frames = (std::slice::from_raw_parts(frames, count), "frame");
     let masks = (!masks.is_null()).then(|| (std::slice::from_raw_parts(masks, count), "mask"));

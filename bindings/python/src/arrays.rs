@@ -2,7 +2,6 @@
 //! library's packed RGB; result planes become new arrays that own their bytes (no second copy).
 
 use crate::errors::BindError;
-use crate::shared::MASKS_REQUIRED;
 use numpy::ndarray::{Array2, Array3};
 use numpy::prelude::*;
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArray};
@@ -65,7 +64,7 @@ fn frame_encoding(name: &str) -> Result<PixelEncoding, BindError> {
     }
 }
 
-/// Frames and their masks (None: the segmenter makes them, so a factorizer without one needs them)
+/// Frames and their masks (None: the segmenter makes them; the library refuses None without one)
 /// as a call hands them over, checked and copied into the library once: frames uint8
 /// `[T, H, W, C]` (`batched`) or `[H, W, C]` with C the `encoding`'s bytes a pixel; masks uint8
 /// (> 10 = agent, as a mask PNG's values) or bool (True = agent), `[T, H, W]` or `[H, W]`.
@@ -74,12 +73,8 @@ pub fn inputs(
     masks: Option<&Bound<'_, PyAny>>,
     batched: bool,
     encoding: &str,
-    has_segmenter: bool,
 ) -> Result<FrameInputs, BindError> {
     let encoding = frame_encoding(encoding)?;
-    if masks.is_none() && !has_segmenter {
-        return Err(BindError::Value(MASKS_REQUIRED.into()));
-    }
     let (what_frames, what_masks) = if batched { ("frames", "masks") } else { ("frame", "mask") };
     let frames = frame_array(frames, what_frames, batched, encoding)?;
     let masks = masks.map(|m| mask_array(m, what_masks, batched)).transpose()?;

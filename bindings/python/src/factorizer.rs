@@ -22,8 +22,6 @@ use vidm::setting::Setting;
 #[pyclass(name = "Factorizer", module = "vidm", frozen)]
 pub struct PyFactorizer {
     pub shared: Shared,
-    /// Whether calls may leave out the masks.
-    pub has_segmenter: bool,
     pub settings: FactorizerSettings,
     image_size: usize,
     frames_per_sample: usize,
@@ -149,9 +147,9 @@ impl PyFactorizer {
         let shared = py.detach(|| -> Result<SharedFactorizer, BindError> { Ok(SharedFactorizer { factorizer: settings.build()? }) })?;
         let f = &shared.factorizer;
         let (image_size, frames_per_sample) = (f.inpainter().image_size(), f.frames_per_sample());
-        let (description, has_segmenter, built) = (f.inpainter().describe(), f.segmenter().is_some(), f.built().cloned());
+        let (description, built) = (f.inpainter().describe(), f.built().cloned());
         let shared = Arc::new(Mutex::new(shared));
-        Ok(PyFactorizer { shared, has_segmenter, settings, image_size, frames_per_sample, description, built })
+        Ok(PyFactorizer { shared, settings, image_size, frames_per_sample, description, built })
     }
 
     /// What building it took: total_ms (to a factorizer ready for its first call), warm_up_ms (the
@@ -217,7 +215,7 @@ impl PyFactorizer {
         fps: f64,
         encoding: &str,
     ) -> PyResult<PyFactored> {
-        let inputs = arrays::inputs(frames, masks, true, encoding, self.has_segmenter)?;
+        let inputs = arrays::inputs(frames, masks, true, encoding)?;
         let count = inputs.len();
         let index = if target < 0 { target + count as i64 } else { target };
         if index < 0 {
@@ -256,7 +254,7 @@ impl PyFactorizer {
         fps: f64,
         encoding: &str,
     ) -> PyResult<Vec<PyFactored>> {
-        let inputs = arrays::inputs(frames, masks, true, encoding, self.has_segmenter)?;
+        let inputs = arrays::inputs(frames, masks, true, encoding)?;
         let Timed { value, times } = py.detach(|| lock(&self.shared)?.interruptible(|f| Ok(f.factorize_clip_inputs(inputs, fps)?)))?;
         Ok(value.into_iter().map(|f| PyFactored::new(py, f, times)).collect())
     }

@@ -42,6 +42,3 @@ impl SharedFactorizer {
         }
     }
 }
-
-/// The words of `vidm factor` when neither masks nor a segmenter are given.
-pub const MASKS_REQUIRED: &str = "masks is None: give masks, or a segmenter (Factorizer(segmenter=\"W.pth\")) to segment the frames";

@@ -15,7 +15,6 @@ use vidm::pipeline::factor::Factored;
 #[pyclass(name = "Stream", module = "vidm", frozen)]
 pub struct PyStream {
     shared: Shared,
-    has_segmenter: bool,
     ring: Mutex<StreamRing>,
 }
 
@@ -26,7 +25,7 @@ impl PyStream {
     fn new(py: Python<'_>, factorizer: &PyFactorizer, fps: f64) -> PyResult<PyStream> {
         let shared = factorizer.shared.clone();
         let ring = py.detach(|| -> Result<StreamRing, BindError> { Ok(StreamRing::new(&lock(&shared)?.factorizer, fps)?) })?;
-        Ok(PyStream { shared, has_segmenter: factorizer.has_segmenter, ring: Mutex::new(ring) })
+        Ok(PyStream { shared, ring: Mutex::new(ring) })
     }
 
     /// Adds the next frame (uint8 [H, W, 3] RGB, or BGR, or [H, W, 4] RGBA, as `encoding` says) and
@@ -35,7 +34,7 @@ impl PyStream {
     /// new and its timings this push's.
     #[pyo3(signature = (frame, mask=None, *, encoding="rgb8"))]
     fn push(&self, py: Python<'_>, frame: &Bound<'_, PyAny>, mask: Option<&Bound<'_, PyAny>>, encoding: &str) -> PyResult<PyFactored> {
-        let inputs = arrays::inputs(frame, mask, false, encoding, self.has_segmenter)?;
+        let inputs = arrays::inputs(frame, mask, false, encoding)?;
         let Timed { value, times } = py.detach(|| -> Result<Timed<Factored>, BindError> {
             let mut ring =
                 self.ring.lock().map_err(|_| crate::errors::engine_err("internal error (a bug in vidm): an earlier push panicked"))?;

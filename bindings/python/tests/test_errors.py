@@ -32,7 +32,7 @@ def inputs(clip):
         (lambda f, m: (f, m[:, :40].copy()), "frame 0: the frame is 96x80 and its mask 96x40: they must share a non-empty size"),
         (lambda f, m: (f[:2], m[:2]), "the clip: 2 frame(s) (frame 0, frame 1); the model needs at least 4"),
         (lambda f, m: (f[:, :0], m[:, :0]), "shape [4, 0, 96, 3] is empty"),
-        (lambda f, m: (f, None), "masks is None: give masks, or a segmenter"),
+        (lambda f, m: (f, None), "no masks and no segmenter: give each frame's mask, or set segmenter to segment the frames"),
     ],
 )
 def test_bad_inputs_are_value_errors(factorizer, inputs, make, words):
@@ -65,7 +65,7 @@ def test_bad_stream_pushes(factorizer, inputs):
         stream.push(frames[0], masks[0, :20].copy())
     with pytest.raises(ValueError, match=r"frame: expected uint8 \[H, W, 3\] \(RGB\), got shape \[4, 80, 96, 3\]"):
         stream.push(frames, masks[0])
-    with pytest.raises(ValueError, match="masks is None"):
+    with pytest.raises(ValueError, match="no masks and no segmenter"):
         stream.push(frames[0])
     assert stream.frames_seen == 0, "a refused frame is not pushed"
 

@@ -29,7 +29,7 @@ pub enum FactorError {
         "masks given to a factorizer with a segmenter: give the frames alone (the segmenter makes their masks), or drop the segmenter"
     )]
     MasksAndSegmenter,
-    #[error("frames without masks need a segmenter: give each frame's mask, or make the factorizer with_segmenter")]
+    #[error("no masks and no segmenter: give each frame's mask, or set {} to segment the frames", Setting::Segmenter)]
     NoSegmenter,
     #[error(transparent)]
     Pixels(#[from] crate::pipeline::pixels::PixelError),
@@ -80,7 +80,7 @@ pub enum FactorError {
     WholeFrameVideoOptions,
     #[error(transparent)]
     Video(Box<crate::pipeline::video::VideoError>),
-    #[error("{0}: no masks given; give a mask folder or masks video, or a segmenter")]
+    #[error("{0}: no masks and no segmenter: give a mask folder or masks video, or set {seg} to segment the frames", seg = Setting::Segmenter)]
     NoMasks(String),
     #[error("{masks}: the masks end before frame {frame} of {video} (one mask per decoded frame of the range)")]
     MasksShort { masks: String, video: String, frame: usize },

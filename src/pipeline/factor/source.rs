@@ -23,6 +23,15 @@ impl ClipInput {
     pub fn is_video(&self) -> bool {
         !self.frames.is_dir()
     }
+
+    /// Masks or a segmenter, exactly one: checked before a model is loaded for the clip.
+    pub fn check_masks(&self, has_segmenter: bool) -> Result<(), FactorError> {
+        match (&self.masks, has_segmenter) {
+            (Some(_), true) => Err(FactorError::MasksAndSegmenter),
+            (None, false) => Err(FactorError::NoMasks(self.frames.display().to_string())),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// How frames are read: the video part to take, the frame rate, the inpainter's frame size.
@@ -76,14 +85,11 @@ impl FrameSource {
     /// Opens `input`; a clip without masks needs the segmenter, and one with masks takes none.
     pub fn open(input: &ClipInput, opts: &ReadOptions, has_segmenter: bool) -> Result<FrameSource, FactorError> {
         let (size, dilation) = (opts.size, opts.dilation);
-        if has_segmenter && input.masks.is_some() {
-            return Err(FactorError::MasksAndSegmenter);
-        }
+        input.check_masks(has_segmenter)?;
         if !input.is_video() {
             let frames = match &input.masks {
                 Some(masks) => Frames::Folder(paired_files(&input.frames, masks)?.into_iter()),
-                None if has_segmenter => Frames::FolderAlone(list_images(&input.frames, FRAME_EXTENSIONS)?.into_iter()),
-                None => return Err(FactorError::NoMasks(input.frames.display().to_string())),
+                None => Frames::FolderAlone(list_images(&input.frames, FRAME_EXTENSIONS)?.into_iter()),
             };
             return Ok(FrameSource { frames, fps: opts.fps.unwrap_or(opts.folder_fps), size, dilation });
         }
@@ -91,8 +97,7 @@ impl FrameSource {
         let masks = match &input.masks {
             Some(m) if m.is_dir() => VideoMasks::Folder(m.clone(), list_images(m, &["png"])?),
             Some(m) => VideoMasks::Video(Box::new(VideoReader::open(m, &opts.range, true).map_err(video_error)?)),
-            None if has_segmenter => VideoMasks::Segmenter,
-            None => return Err(FactorError::NoMasks(input.frames.display().to_string())),
+            None => VideoMasks::Segmenter,
         };
         let fps = opts.range.kept_fps(opts.fps.unwrap_or(reader.info().fps));
         Ok(FrameSource { frames: Frames::Video { reader, masks }, fps, size, dilation })

@@ -70,7 +70,8 @@ int main(void) {
     vidm_results *rs = NULL;
 
     expect("NULL factorizer", vidm_factorize(NULL, frames, masks, N, 0, &r), VIDM_ERR_NULL_POINTER, "factorizer is NULL");
-    expect("NULL masks", vidm_factorize(f, frames, NULL, N, 0, &r), VIDM_ERR_NULL_POINTER, "masks are required");
+    expect("NULL masks", vidm_factorize(f, frames, NULL, N, 0, &r), VIDM_ERR_INVALID_ARGUMENT,
+           "no masks and no segmenter: give each frame's mask, or set options.segmenter to segment the frames");
     expect("no frames", vidm_factorize_clip(f, frames, masks, 0, &rs), VIDM_ERR_INVALID_ARGUMENT, "count is 0");
     expect("too few frames", vidm_factorize_clip(f, frames, masks, 2, &rs), VIDM_ERR_INVALID_ARGUMENT, "needs at least 4");
     expect("target past the end", vidm_factorize(f, frames, masks, N, 7, &r), VIDM_ERR_INVALID_ARGUMENT,
