@@ -377,7 +377,7 @@ pub unsafe extern "C" fn vidm_factorizer_build(f: *mut VidmFactorizer, out: *mut
 /// `count` frames (any sizes) and, unless `masks` is NULL, their masks (a frame's mask of its size)
 /// from C arrays: every image's layout and the copies' total are checked before a pixel is read,
 /// then the library copies them in once. NULL masks need the factorizer's segmenter (the library's check).
-unsafe fn inputs(f: &Factorizer, frames: *const VidmImage, masks: *const VidmImage, count: usize) -> Result<FrameInputs, Fault> {
+unsafe fn inputs(frames: *const VidmImage, masks: *const VidmImage, count: usize) -> Result<FrameInputs, Fault> {
     if frames.is_null() {
         return Err(Fault::null("frames"));
     }
@@ -420,7 +420,7 @@ pub unsafe extern "C" fn vidm_factorize(
         let out = out_ptr(out, "out")?;
         *out = std::ptr::null_mut();
         let f = factorizer(f)?;
-        let inputs = inputs(&f.inner, frames, masks, count)?;
+        let inputs = inputs(frames, masks, count)?;
         let Timed { value, times } = f.inner.factorize_inputs(inputs, target, f.fps)?;
         *out = Box::into_raw(Box::new(VidmResult::new(value, times)));
         Ok(())
@@ -444,7 +444,7 @@ pub unsafe extern "C" fn vidm_factorize_clip(
         let out = out_ptr(out, "out")?;
         *out = std::ptr::null_mut();
         let f = factorizer(f)?;
-        let inputs = inputs(&f.inner, frames, masks, count)?;
+        let inputs = inputs(frames, masks, count)?;
         let Timed { value, times } = f.inner.factorize_clip_inputs(inputs, f.fps)?;
         let results = value.into_iter().map(|r| VidmResult::new(r, times)).collect();
         *out = Box::into_raw(Box::new(VidmResults { results }));
@@ -679,7 +679,7 @@ pub unsafe extern "C" fn vidm_stream_push(
         let out = out_ptr(out, "out")?;
         *out = std::ptr::null_mut();
         let s = s.as_mut().ok_or_else(|| Fault::null("stream"))?;
-        let inputs = inputs(s.stream.factorizer(), frame, mask, 1)?;
+        let inputs = inputs(frame, mask, 1)?;
         let Timed { value, times } = s.stream.push_inputs(inputs)?;
         *out = Box::into_raw(Box::new(VidmResult::new(value, times)));
         Ok(())
