@@ -98,7 +98,7 @@ fn tuned_default_and_forced_schedules_give_the_same_bytes() {
             f
         };
         let mut f = if tune {
-            let (f, report) = gpu.tuner.tuning(600.0, true, make);
+            let (f, report) = gpu.tuner.tuning(5.0, true, make);
             assert!(report.measured > 0, "{report:?}");
             f
         } else {

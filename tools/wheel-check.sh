@@ -2,8 +2,8 @@
 # Checks the one wheel tools/build-wheel.sh made (issue 23): abi3audit (only the stable ABI of its
 # tag's CPython is used), auditwheel show (its manylinux tag holds: no library outside the policy),
 # the stubs and py.typed inside; then installs it into a fresh venv of each CPython given, with no
-# Rust toolchain on PATH, and runs the package's pytest suite in each (against the vidm binary cargo
-# built, as before).
+# Rust toolchain on PATH, and runs the package's pytest suite in the last (newest) one and its
+# interpreter-dependent part in the others (against the vidm binary cargo built, as before).
 #
 #   tools/wheel-check.sh WHEEL PYTHON...     e.g. ~/.pyenv/versions/3.9.18/bin/python3
 #
@@ -38,10 +38,12 @@ RAY_VERSION=2.61.0
 last=${!#}
 for python in "$@"; do
   version=$("$python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
-  # The parity tests compare the Rust library's bytes through two front ends: the same under every
-  # CPython, so only the last (newest) one given runs them.
-  select=()
-  [ "$python" = "$last" ] || select=(-m "not parity")
+  # The wheel is one abi3 binary, the same library under every CPython: the last (newest) given runs
+  # the whole suite; the others what depends on the interpreter (import through the stable ABI, the
+  # stubs, errors, threads and the GIL, signals, logging, the README's snippet, adapter info),
+  # without the byte-parity tests.
+  select=(bindings/python/tests)
+  [ "$python" = "$last" ] || select=(-m "not parity" bindings/python/tests/test_{info,errors,stubs,threads,interrupt,notes,readme}.py)
   venv="$WORK/py$version"
   "$python" -m venv "$venv"
   PATH="$NO_RUST_PATH" "$venv/bin/pip" install -q --only-binary vidm "$WHEEL" pytest pillow mypy
@@ -53,7 +55,7 @@ for python in "$@"; do
   PATH="$NO_RUST_PATH" "$venv/bin/python" -c 'import shutil, sys; sys.exit(shutil.which("cargo") is not None)' \
     || fail "cargo is on PATH"
   log "CPython $version: installed, running pytest"
-  (cd "$REPO" && PATH="$NO_RUST_PATH" VIDM_REQUIRE_RAY=$require_ray "$venv/bin/python" -m pytest -q -p no:cacheprovider "${select[@]}" bindings/python/tests) \
+  (cd "$REPO" && PATH="$NO_RUST_PATH" VIDM_REQUIRE_RAY=$require_ray "$venv/bin/python" -m pytest -q -p no:cacheprovider "${select[@]}") \
     || fail "pytest under CPython $version"
 done
 log "pytest passed under every CPython given"

@@ -151,18 +151,19 @@ def test_every_front_end_starts_from_the_librarys_settings():
     assert with_segmenter["segmenter"]["seg_size"] == 520 and with_segmenter["segmenter"]["agent_class"] == []
 
 
-@pytest.mark.parametrize("encoding", ["bgr8", "rgba8"])
-def test_bgr_and_rgba_frames_equal_rgb(factorizer, clip, encoding):
+def test_bgr_and_rgba_frames_equal_rgb(factorizer, clip):
     """OpenCV's BGR arrays and RGBA arrays give the RGB call's bytes (the library's PixelView)."""
     frames, masks = clip
-    converted = frames[..., ::-1].copy() if encoding == "bgr8" else np.concatenate([frames, np.full_like(frames[..., :1], 9)], axis=3)
-    rgb = factorizer.factorize_clip(frames, masks)
-    other = factorizer.factorize_clip(converted, masks, encoding=encoding)
-    for a, b in zip(rgb, other):
+    rgb = factorizer.factorize(frames, masks)
+    for encoding, converted in [
+        ("bgr8", frames[..., ::-1].copy()),
+        ("rgba8", np.concatenate([frames, np.full_like(frames[..., :1], 9)], axis=3)),
+    ]:
+        other = factorizer.factorize(converted, masks, encoding=encoding)
         for plane in PLANES:
-            assert (getattr(a, plane) == getattr(b, plane)).all(), f"{encoding} {plane}"
-    pushed = vidm.Stream(factorizer).push(converted[0], masks[0], encoding=encoding)
-    assert pushed.frame == 0
+            assert (getattr(rgb, plane) == getattr(other, plane)).all(), f"{encoding} {plane}"
+        pushed = vidm.Stream(factorizer).push(converted[0], masks[0], encoding=encoding)
+        assert pushed.frame == 0
     with pytest.raises(ValueError, match="got 3 channels"):
         factorizer.factorize(frames, masks, encoding="rgba8")
     with pytest.raises(ValueError, match='encoding="yuv": expected "rgb8", "bgr8" or "rgba8"'):
@@ -176,4 +177,4 @@ def test_a_stream_push_encodes_its_own_frame(factorizer, clip):
     stream = vidm.Stream(factorizer, fps=2.8)
     pushed = [stream.push(frames[i], masks[i]) for i in (0, 1, 2, 3, 2)]
     assert [r.encoded_frames for r in pushed] == [1, 1, 1, 1, 1]
-    assert factorizer.factorize_clip(frames, masks)[0].encoded_frames == 4, "a clip call encodes each of its frames"
+    assert factorizer.factorize(frames, masks).encoded_frames == 4, "a call encodes each frame of its clip"

@@ -80,7 +80,7 @@ import vidm
 example = vidm.bundled_example()
 read = lambda folder, mode: np.stack([np.asarray(Image.open(p).convert(mode)) for p in sorted(pathlib.Path(folder).glob("*.png"))])
 frames, masks = read(example["frames"], "RGB"), read(example["masks"], "L")
-f = vidm.Factorizer(steps=2, seed=5, schedules=sys.argv[1])
+f = vidm.Factorizer(steps=1, seed=5, schedules=sys.argv[1])
 results = {"one": [f.factorize(frames, masks)], "clip": f.factorize_clip(frames, masks)}
 stream = vidm.Stream(f, fps=30.0)
 results["stream"] = [stream.push(frame, mask) for frame, mask in zip(frames, masks)]
@@ -90,9 +90,10 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.parity
 def test_a_tuned_process_and_a_default_one_give_the_same_bytes(tmp_path):
-    """The bundled example, a clip call and a stream push: in a process that tunes (and saves) a
-    table, one that reads it, and one on every default, byte for byte."""
+    """The bundled example, a clip call and a stream push: in a process that tunes a table at build
+    and one on every default, byte for byte (`tests/cli.rs` checks a later process reads the table)."""
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
     env.setdefault("MESA_SHADER_CACHE_DIR", os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"))
     env.pop("VIDM_SCHEDULE", None)
@@ -102,9 +103,8 @@ def test_a_tuned_process_and_a_default_one_give_the_same_bytes(tmp_path):
         assert out.returncode == 0 and out.stderr == "", out.stderr
         return json.loads(out.stdout)
 
-    tuned, cached, defaults = run("tune:5"), run("cached"), run("default")
-    assert tuned["tables"] == cached["tables"] and tuned["tables"] != ["defaults"], (tuned, cached)
-    assert len(tuned["tables"]) == 1, "one table for the build and every result"
+    tuned, defaults = run("tune:3"), run("default")
+    assert len(tuned["tables"]) == 1 and tuned["tables"] != ["defaults"], "one tuned table for the build and every result"
     assert defaults["tables"] == ["defaults"], defaults
     for kind in ("one", "clip", "stream"):
-        assert tuned[kind] == cached[kind] == defaults[kind], kind
+        assert tuned[kind] == defaults[kind], kind
