@@ -514,22 +514,8 @@ mod tests {
         }
     }
 
-    /// Runs the case as `choice` (None: as the device's tuner picks) and returns the kernels it recorded.
-    #[allow(clippy::too_many_arguments)]
-    fn check_scheduled(
-        gpu: &Gpu,
-        shape: [usize; 5],
-        cout: usize,
-        geo: ConvGeometry,
-        fused: Fused,
-        seed: u64,
-        choice: impl Into<Option<ConvChoice>>,
-        dtype: DType,
-    ) -> Vec<&'static str> {
-        run_scheduled(gpu, shape, cout, geo, fused, seed, choice, dtype).0
-    }
-
-    /// `check_scheduled`, also returning the output's bits.
+    /// Runs the case as `choice` (None: as the device's tuner picks), checked against the CPU
+    /// reference, and returns the kernels it recorded and the output's bits.
     #[allow(clippy::too_many_arguments)]
     fn run_scheduled(
         gpu: &Gpu,
@@ -622,7 +608,7 @@ mod tests {
         for (spec, kernels) in forced {
             let schedules = Some(crate::gpu::SchedulePolicy::parse(spec).unwrap());
             let gpu = Gpu::new(&AdapterRequest { schedules, ..AdapterRequest::from_arg_or_env(None) }).unwrap();
-            let recorded = check_scheduled(&gpu, shape, 5, ConvGeometry::SAME3, fused, 40, None, DType::F32);
+            let (recorded, _) = run_scheduled(&gpu, shape, 5, ConvGeometry::SAME3, fused, 40, None, DType::F32);
             assert_eq!(&recorded[recorded.len() - kernels.len()..], kernels, "{spec}");
         }
         // Tuned: in a tuning phase the tuner timed every candidate at this shape and the recording
@@ -632,7 +618,7 @@ mod tests {
         let tuner = crate::gpu::Tuner::new(&device.info, crate::gpu::SchedulePolicy::Cached, Some(&dir));
         let gpu = Gpu { device, kernels: crate::gpu::KernelCache::default(), tuner };
         let (recorded, report) =
-            gpu.tuner.tuning(60.0, true, || check_scheduled(&gpu, [1, 6, 1, 9, 5], 3, ConvGeometry::SAME3, fused, 41, None, DType::F32));
+            gpu.tuner.tuning(60.0, true, || run_scheduled(&gpu, [1, 6, 1, 9, 5], 3, ConvGeometry::SAME3, fused, 41, None, DType::F32).0);
         assert_eq!(report.measured, 1, "{report:?}");
         assert!(!dir.exists(), "a tuning phase writes nothing");
         let (shape, choice) = gpu.tuner.choices()["conv"]

@@ -345,15 +345,9 @@ impl FactorizerSettings {
         match self.schedules() {
             Some(SchedulePolicy::Tune { budget_s }) => {
                 let mut factorizer = self.tuned(budget_s, false, &[])?;
-                let saved = match factorizer.inpainter_gpu().map(|gpu| gpu.tuner.save()) {
-                    Some(Ok(file)) => Some(file),
-                    Some(Err(e)) => {
-                        log::warn!("{e}");
-                        None
-                    }
-                    None => None,
-                };
-                factorizer.built.as_mut().and_then(|b| b.tune.as_mut()).expect("a tuned build").saved = saved;
+                if let Err(e) = save_table(&mut factorizer) {
+                    log::warn!("{e}");
+                }
                 Ok(factorizer)
             }
             _ => self.assemble(None, &[]),
@@ -365,8 +359,7 @@ impl FactorizerSettings {
     /// frame size, so it is timed on a frame of each of `segmenter_frames` ([width, height]).
     pub fn tune(&self, budget_s: f64, fresh: bool, segmenter_frames: &[[usize; 2]]) -> Result<Factorizer, SettingsError> {
         let mut factorizer = self.tuned(budget_s, fresh, segmenter_frames)?;
-        let saved = factorizer.inpainter_gpu().map(|gpu| gpu.tuner.save()).transpose()?;
-        factorizer.built.as_mut().and_then(|b| b.tune.as_mut()).expect("a tuned build").saved = saved;
+        save_table(&mut factorizer)?;
         Ok(factorizer)
     }
 
@@ -442,6 +435,13 @@ impl FactorizerSettings {
         }
         Ok((factorizer, started.elapsed()))
     }
+}
+
+/// Saves the table a tuning build made, and where to its build report.
+fn save_table(factorizer: &mut Factorizer) -> Result<(), SaveError> {
+    let saved = factorizer.inpainter_gpu().map(|gpu| gpu.tuner.save()).transpose()?;
+    factorizer.built.as_mut().and_then(|b| b.tune.as_mut()).expect("a tuned build").saved = saved;
+    Ok(())
 }
 
 /// What building a factorizer took ([`Factorizer::built`]).
