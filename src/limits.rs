@@ -126,6 +126,14 @@ pub fn frame_side(value: usize) -> Result<usize, LimitError> {
     Err(out_of_range(Setting::Size, value, format!("in 1..={MAX_FRAME_SIDE}"), "the side of the square frames in pixels"))
 }
 
+/// A frame's width or height, as `setting` names it: bounded like `--size`.
+pub fn frame_dimension(setting: Setting, value: usize) -> Result<usize, LimitError> {
+    if (1..=MAX_FRAME_SIDE).contains(&value) {
+        return Ok(value);
+    }
+    Err(out_of_range(setting, value, format!("in 1..={MAX_FRAME_SIDE}"), "a frame's width or height in pixels"))
+}
+
 /// The segmenter's resize, the shorter side of its network input, as `setting` names it (`vidm
 /// segment --size`, `factor --seg-size`, a binding's field): bounded like `--size`.
 pub fn segmenter_side(setting: Setting, value: usize) -> Result<usize, LimitError> {

@@ -55,6 +55,8 @@ pub enum Setting {
     Schedules,
     /// The seconds a tuning phase may spend timing (`vidm tune`; `tune:SECONDS` elsewhere).
     TuneBudget,
+    /// A frame size the segmenter is warmed up (and tuned) on (`vidm tune --frame-size`).
+    WarmUpFrame,
     Steps,
     Eta,
     Batch,
@@ -95,6 +97,7 @@ impl Setting {
             Precision => ("--precision", "options.precision", "precision"),
             Schedules => ("--schedules", "options.schedules", "schedules"),
             TuneBudget => ("--tune-budget", "options.schedules", "schedules"),
+            WarmUpFrame => ("--frame-size", "the warm-up frame", "the warm-up frame"),
             Steps => ("--steps", "options.steps", "steps"),
             Eta => ("--eta", "options.eta", "eta"),
             Batch => ("--batch", "options.batch", "batch"),

@@ -631,3 +631,18 @@ fn frames_without_masks_or_a_segmenter_are_one_error_everywhere() {
     );
     assert!(!out.exists(), "nothing written");
 }
+
+/// `vidm tune --frame-size` names its own flag when a side is out of range (it once read `--size`),
+/// before a frame of that size is allocated.
+#[test]
+fn tune_frame_sizes_out_of_range_name_the_flag() {
+    let pth = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/deeplab/resnet101-reduced.pth");
+    for size in ["0x5", "5x100000"] {
+        let (ok, log) = vidm(&["tune", "--segmenter", s(&pth), "--frame-size", size, "--tune-budget", "0"]);
+        let side = if size == "0x5" { "0" } else { "100000" };
+        assert!(
+            !ok && log.contains(&format!("--frame-size {side}: must be in 1..=16384 (a frame's width or height in pixels)")),
+            "{size}: {log}"
+        );
+    }
+}

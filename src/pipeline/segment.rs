@@ -190,7 +190,7 @@ impl Segmenter {
     /// later ones.
     pub fn warm_up(&mut self, width: usize, height: usize) -> Result<(), SegmentError> {
         for side in [width, height] {
-            crate::limits::frame_side(side).map_err(SegmentError::Size)?;
+            crate::limits::frame_dimension(Setting::WarmUpFrame, side).map_err(SegmentError::Size)?;
         }
         let frame = Rgb8 { width, height, data: vec![0; width * height * 3] };
         self.check_input(&frame)?;
