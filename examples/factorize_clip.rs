@@ -47,7 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(out)?;
     let mut points = String::new();
     for f in &factored {
-        let mask: Vec<u8> = f.mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect();
+        let mask = f.mask.to_plane();
         let planes: [(&str, &[u8]); 6] = [
             ("env", &f.env.data),
             ("agent", &f.agent.rgb.data),

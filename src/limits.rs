@@ -1,19 +1,42 @@
 //! The bounds every user-given number is checked against, before any work or large allocation:
 //! the numeric flags' ranges (each with the reason for it), and the sizes a run asks for against
 //! what the adapter (its largest storage binding) and the machine (its available memory) can take.
-//! Errors name the setting (in the words of the front end that gave it, see [`crate::setting`]) and
-//! the limit.
+//! Errors name the setting (in the words of the front end that renders them, see
+//! [`crate::setting`]) and the limit.
 
 use crate::gpu::Gpu;
 use crate::model::ModelConfig;
-use crate::setting::Setting;
+use crate::setting::{number, Setting, Words, Worded};
+use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LimitError {
-    #[error("{}: must be {range} ({why})", setting.given(value))]
+    #[error("{}", self.in_words(Words::Rust))]
     OutOfRange { setting: Setting, value: String, range: String, why: &'static str },
-    #[error("{}: {what} needs {needed} bytes, more than {limit} allows ({allowed} bytes){hint}", setting.given(value))]
+    #[error("{}", self.in_words(Words::Rust))]
     TooLarge { setting: Setting, value: usize, what: &'static str, needed: u64, limit: &'static str, allowed: u64, hint: String },
+}
+
+impl LimitError {
+    /// The setting out of bounds.
+    pub fn setting(&self) -> Setting {
+        match self {
+            LimitError::OutOfRange { setting, .. } | LimitError::TooLarge { setting, .. } => *setting,
+        }
+    }
+}
+
+impl Worded for LimitError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LimitError::OutOfRange { setting, value, range, why } => write!(f, "{}: must be {range} ({why})", setting.given(words, value)),
+            LimitError::TooLarge { setting, value, what, needed, limit, allowed, hint } => write!(
+                f,
+                "{}: {what} needs {needed} bytes, more than {limit} allows ({allowed} bytes){hint}",
+                setting.given(words, value)
+            ),
+        }
+    }
 }
 
 /// The largest frame side any flag or config may ask for: 16384² RGB frames are 805 MB each.
@@ -50,7 +73,7 @@ pub fn eta(value: f64) -> Result<f64, LimitError> {
     }
     Err(out_of_range(
         Setting::Eta,
-        value,
+        number(value),
         "a finite number in 0..=1",
         "DDIM's sigma must keep 1 - a_prev - sigma^2 >= 0 at every step, true for every schedule exactly when eta <= 1; 0 is deterministic, 1 the paper's",
     ))
@@ -99,7 +122,7 @@ pub fn fps(value: f64) -> Result<f64, LimitError> {
     }
     Err(out_of_range(
         Setting::Fps,
-        value,
+        number(value),
         format!("a finite number in (0, {MAX_FPS}]"),
         "context frames are round(0.72 s * fps) frames apart",
     ))
@@ -112,7 +135,7 @@ pub fn tune_budget(value: f64) -> Result<f64, LimitError> {
     }
     Err(out_of_range(
         Setting::TuneBudget,
-        value,
+        number(value),
         format!("a finite number of seconds in 0..={MAX_TUNE_BUDGET_S}"),
         "shapes past the budget keep their default schedule",
     ))

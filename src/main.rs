@@ -42,10 +42,7 @@ fn convert(input: &Path, output: &Path, config: Option<PathBuf>, half: bool) -> 
     files.check()?;
     let cfg = match config {
         Some(c) => ModelConfig::from_file(&c)?,
-        None => match vidm::model::weights::open_weights(input)?.embedded_config() {
-            Some(yaml) => ModelConfig::from_yaml(&yaml, &format!("{} (embedded config)", input.display()))?,
-            None => ModelConfig::default_full(),
-        },
+        None => ModelConfig::of_weights(vidm::model::weights::open_weights(input)?.as_ref())?,
     };
     let mut bar = Progress::new("converting", "tensors", 100);
     let started = std::time::Instant::now();
@@ -92,14 +89,14 @@ fn segment(
     )?;
     check_outputs(Some(out), &[dump])?;
     let files = vidm::pipeline::clip::list_images(frames, vidm::pipeline::clip::FRAME_EXTENSIONS)?;
-    vidm::pipeline::segment::run_files(&files, out, dump).input("--weights", weights).check()?;
+    vidm::pipeline::segment::run_files(&files, out, dump).input(vidm::setting::Setting::Weights, weights).check()?;
     eprintln!("adapter: {}", gpu.device.describe());
     let model = segmenter.model();
     eprintln!("{}: {} classes, agent class(es) {:?}", model.architecture(), model.classes(), segmenter.agent_classes());
     let started = std::time::Instant::now();
     let folder = segment_folder(&mut segmenter, frames)?;
     let (n, seconds) = (folder.names.len(), started.elapsed().as_secs_f64());
-    eprintln!("{n} frames in {seconds:.2} s ({:.1} ms per frame)", 1e3 * seconds / n as f64);
+    cli::progress::print_frame_rate(n, seconds);
     folder.write(out, segmenter.model().classes(), dump)?;
     println!("{}", out.display());
     Ok(())

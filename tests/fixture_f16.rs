@@ -114,7 +114,7 @@ fn f16_overflow_is_a_named_error() {
         if e.to_string().contains("SHADER_F16") {
             return println!("skipped: {e}");
         }
-        assert!(e.to_string().contains("non-finite") && e.to_string().contains("--precision f32"), "{e}");
+        assert!(e.to_string().contains("non-finite") && e.to_string().contains("FactorizerSettings::precision = f32"), "{e}");
     } else {
         panic!("an f16 overflow went unnoticed");
     }

@@ -598,8 +598,8 @@ fn extreme_fps_are_errors_at_every_entry_point() {
     }
 }
 
-/// Issue 29: "masks or a segmenter" is the library's check, worded once: a Rust caller, the CLI
-/// (before any model is loaded) and a stream push without masks get the same error.
+/// Issue 29: "masks or a segmenter" is the library's check: a Rust caller and a stream push without
+/// masks get the same error (in the Rust API's words), the CLI its own words before any model is loaded.
 #[test]
 fn frames_without_masks_or_a_segmenter_are_one_error_everywhere() {
     use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
@@ -609,7 +609,7 @@ fn frames_without_masks_or_a_segmenter_are_one_error_everywhere() {
     let temporal = vidm::pipeline::factor::temporal::TemporalInpainter::new(&vidm::gpu::AdapterRequest::from_arg_or_env(None), 32).unwrap();
     let mut f = Factorizer::new(Box::new(temporal));
     let synth = SynthClip::generate(&SynthOptions { size: 32, frames: 4, seed: 3 });
-    let words = "no masks and no segmenter: give each frame's mask, or set --segmenter to segment the frames";
+    let words = "no masks and no segmenter: give each frame's mask, or set FactorizerSettings::segmenter to segment the frames";
     let Err(refused) = f.clip_from_frames(synth.names.clone(), &synth.raw) else { panic!("no segmenter, yet a clip") };
     assert!(matches!(refused, FactorError::NoSegmenter) && refused.to_string() == words, "{refused}");
     let mut stream = Stream::new(&mut f, 30.0).unwrap();
@@ -645,4 +645,80 @@ fn tune_frame_sizes_out_of_range_name_the_flag() {
             "{size}: {log}"
         );
     }
+}
+
+/// Issue 29: every error that names a setting carries it as data and is worded by whoever renders
+/// it: the Rust API's field (`Display`), the CLI's flag, C's `options.<field>` or argument, Python's
+/// keyword; numbers as people write them.
+#[test]
+fn every_setting_error_is_worded_by_each_front_end() {
+    use vidm::limits;
+    use vidm::pipeline::engine::EngineError;
+    use vidm::pipeline::factor::batch::{BatchSummary, ClipFailure};
+    use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelWeights, SettingsError};
+    use vidm::pipeline::factor::FactorError;
+    use vidm::pipeline::pixels::PixelError;
+    use vidm::pipeline::run_files::RunFiles;
+    use vidm::pipeline::segment::SegmentError;
+    use vidm::pipeline::video::VideoError;
+    use vidm::pipeline::Precision;
+    use vidm::setting::{Setting, Words, Worded};
+    let weights = temp_dir("worded").join("w.ckpt");
+    std::fs::write(&weights, "x").unwrap();
+    let temporal_with_weights =
+        FactorizerSettings { inpainter: InpainterKind::Temporal, weights: ModelWeights::File(weights.clone()), ..Default::default() };
+    let in_a_frame = |e: FactorError| FactorError::Frame { name: "a.png".into(), source: Box::new(e) };
+    let table: Vec<(Box<dyn Worded>, [&str; 4])> = vec![
+        (Box::new(limits::steps(0).unwrap_err()), ["FactorizerSettings::steps = 0", "--steps 0", "options.steps = 0", "steps=0"]),
+        (Box::new(limits::fps(1e300).unwrap_err()), ["fps 1e300", "--fps 1e300", "fps 1e300", "fps=1e300"]),
+        (Box::new(limits::eta(f64::NAN).unwrap_err()), ["FactorizerSettings::eta = NaN", "--eta NaN", "options.eta = NaN", "eta=NaN"]),
+        (
+            Box::new(FactorizerSettings { batch: 0, ..Default::default() }.check().unwrap_err()),
+            ["FactorizerSettings::batch = 0", "--batch 0", "options.batch = 0", "batch=0"],
+        ),
+        (
+            Box::new(Precision::parse("f64").unwrap_err()),
+            ["FactorizerSettings::precision \"f64\"", "--precision \"f64\"", "options.precision \"f64\"", "precision \"f64\""],
+        ),
+        (
+            Box::new(temporal_with_weights.check().unwrap_err()),
+            ["FactorizerSettings::inpainter = temporal", "--inpainter temporal", "options.inpainter = temporal", "inpainter=temporal"],
+        ),
+        (
+            Box::new(SettingsError::Engine(EngineError::NoShaderF16 { adapter: "llvmpipe".into() })),
+            ["FactorizerSettings::precision = f16", "--precision f16", "options.precision = f16", "precision=f16"],
+        ),
+        (
+            Box::new(SegmentError::AgentClassOutOfRange { path: weights.clone(), class: 9, classes: 5 }),
+            ["SegmenterSettings::agent_classes = 9", "--agent-class 9", "options.agent_classes = 9", "agent_class=9"],
+        ),
+        (Box::new(VideoError::End { start: 1.0, end: 0.5 }), ["VideoRange::end = 0.5", "--end 0.5", "end 0.5", "end=0.5"]),
+        (
+            Box::new(PixelError::Stride { what: "frame", index: 2, stride: 10, width: 4, encoding: "RGB8", row: 12 }),
+            ["frame 2: stride 10", "frame 2: row stride 10", "frame 2: stride_bytes 10", "frame 2: row stride 10"],
+        ),
+        (Box::new(FactorError::NoSegmenter), ["set FactorizerSettings::segmenter", "set --segmenter", "set options.segmenter", "set segmenter"]),
+        (
+            Box::new(in_a_frame(FactorError::Limit(limits::pixels(Setting::Dilation, 1 << 20).unwrap_err()))),
+            ["a.png: FactorizerSettings::dilation = 1048576", "a.png: --dilation 1048576", "a.png: options.dilation = 1048576", "a.png: dilation=1048576"],
+        ),
+        (
+            Box::new(RunFiles::new().input(Setting::Weights, &weights).output("env PNG", &weights).check().unwrap_err()),
+            ["(FactorizerSettings::weights, an input)", "(--weights, an input)", "(options.weights, an input)", "(weights, an input)"],
+        ),
+    ];
+    for (error, expected) in &table {
+        for (words, expect) in [Words::Rust, Words::Cli, Words::C, Words::Python].into_iter().zip(expected) {
+            let message = error.render(words);
+            assert!(message.contains(expect), "{words:?}: {message:?} does not say {expect:?}");
+        }
+        assert_eq!(error.to_string(), error.render(Words::Rust), "Display is the Rust API's words");
+    }
+    // A batch summary keeps its failures as errors, worded when the summary is written.
+    let failure = ClipFailure { clip: "c".into(), line: 1, error: std::sync::Arc::new(FactorError::Limit(limits::steps(0).unwrap_err())) };
+    let summary = BatchSummary { failed: vec![failure], ..Default::default() };
+    let json = temp_dir("worded").join("summary.json");
+    summary.write_json(&json, Words::Python).unwrap();
+    let text = std::fs::read_to_string(&json).unwrap();
+    assert!(text.contains("\"error\": \"steps=0: must be at least 1"), "{text}");
 }

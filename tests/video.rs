@@ -71,7 +71,7 @@ fn options(factorizer: &Factorizer, range: VideoRange, out_video: bool) -> Pipel
 fn run_one(factorizer: &mut Factorizer, input: ClipInput, out: &Path, opts: &PipelineOptions) -> Result<ClipDone, String> {
     let job = ClipJob { name: "clip".into(), input, out: out.to_path_buf() };
     let mut outcome = None;
-    run_pipeline(factorizer, &[job], opts, &mut |_| {}, &mut |_, o| outcome = Some(o.as_ref().cloned().map_err(|e| e.to_string())));
+    run_pipeline(factorizer, &[job], opts, &mut |_| {}, &mut |_, o| outcome = Some(o.map_err(|e| e.to_string())));
     outcome.expect("one outcome per clip")
 }
 
@@ -181,7 +181,7 @@ fn broken_videos_are_named_errors() {
     assert!(e.to_string().contains("missing.mp4: cannot read"), "{e}");
     let e = read_all(&raw, &VideoRange { start: 5.0, end: None, every: 1 }, false).unwrap_err();
     assert!(matches!(e, VideoError::NoFrames { .. }), "{e}");
-    assert!(read_all(&raw, &VideoRange { start: 1.0, end: Some(0.5), every: 1 }, false).unwrap_err().to_string().contains("--end"));
+    assert!(read_all(&raw, &VideoRange { start: 1.0, end: Some(0.5), every: 1 }, false).unwrap_err().to_string().contains("VideoRange::end = 0.5"));
 
     // In the pipeline: the clip fails by name, leaving no points.csv and no video.
     let mut factorizer = factorizer();
@@ -373,6 +373,6 @@ fn flags_the_run_would_ignore_are_refused_before_any_work() {
     factorizer.full_frame = true;
     let opts = options(&factorizer, all, false);
     let e = run_one(&mut factorizer, ClipInput { frames: raw, masks: Some(masks) }, &dir.join("out-lib"), &opts).unwrap_err();
-    assert!(e.contains("--full-frame") && e.contains("raw.mp4"), "{e}");
+    assert!(e.contains("FactorizerSettings::full_frame") && e.contains("raw.mp4"), "{e}");
     assert!(!dir.join("out-lib").join("points.csv").exists());
 }

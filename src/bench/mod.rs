@@ -49,6 +49,18 @@ pub enum BenchError {
     SaveSchedules(#[from] crate::gpu::tune::SaveError),
 }
 
+impl crate::setting::Worded for BenchError {
+    fn write_in(&self, words: crate::setting::Words, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BenchError::Engine(e) => e.write_in(words, f),
+            BenchError::Segment(e) => e.write_in(words, f),
+            BenchError::Factor(e) => e.write_in(words, f),
+            BenchError::Limit(e) => e.write_in(words, f),
+            other => std::fmt::Display::fmt(other, f),
+        }
+    }
+}
+
 /// What `vidm bench` runs (the CLI maps its flags onto this).
 #[derive(Clone, Debug)]
 pub struct BenchOptions {

@@ -15,7 +15,7 @@ use vidm::pipeline::video::VideoRange;
 use vidm::pipeline::{EngineOptions, Precision};
 use vidm::setting::Setting;
 
-pub type Failure = Box<dyn std::error::Error>;
+pub use super::failure::Failure;
 
 /// How kernel schedules are picked (`--schedules`).
 #[derive(clap::Args, Clone, Default)]
@@ -88,7 +88,7 @@ pub struct InpaintArgs {
     #[arg(long, default_value_t = DEFAULT_DILATION)]
     dilation: usize,
     /// U-Net weights and activations: f32, or f16 (f32 accumulation; needs SHADER_F16).
-    #[arg(long, value_enum, default_value = "f32")]
+    #[arg(long, value_enum, default_value = FactorizerSettings::default().precision.name())]
     precision: Precision,
     #[arg(long)]
     adapter: Option<String>,
@@ -179,11 +179,8 @@ impl VideoArgs {
         VideoRange { start: self.start, end: self.end, every: self.every }
     }
 
-    /// The flags checked before any work: --fps's range and the video range.
+    /// The video range, checked before any work (--fps is the factorizer settings').
     pub fn check(&self) -> Result<(), Failure> {
-        if let Some(fps) = self.fps {
-            vidm::limits::fps(fps)?;
-        }
         Ok(self.range().check()?)
     }
 
@@ -193,7 +190,7 @@ impl VideoArgs {
     }
 
     /// `run_files`: the whole run's own files, checked with each clip's.
-    pub fn pipeline(&self, factorizer: &Factorizer, run_files: RunFiles) -> PipelineOptions {
+    pub fn pipeline(&self, factorizer: &Factorizer, run_files: RunFiles) -> Result<PipelineOptions, FactorError> {
         PipelineOptions::of(factorizer, self.range(), self.fps, self.out_video, run_files)
     }
 }
@@ -205,7 +202,7 @@ pub struct SegmenterArgs {
     #[arg(long)]
     pub segmenter: Option<PathBuf>,
     /// The segmenter's pre-processing resizes the shorter side to this.
-    #[arg(long, default_value_t = vidm::model::deeplab::preset::DEFAULT_SIZE)]
+    #[arg(long, default_value_t = SegmenterSettings::default_size().side)]
     pub seg_size: usize,
     /// The segmenter's agent classes (default: 1 of a 2-class model, 15 = person of a 21-class one).
     #[arg(long, value_delimiter = ',')]
@@ -263,14 +260,14 @@ pub struct InpainterArgs {
     #[arg(long)]
     full_frame: bool,
     /// VIDM U-Net weights and activations: f32, or f16 (f32 accumulation; needs SHADER_F16).
-    #[arg(long, value_enum, default_value = "f32")]
+    #[arg(long, value_enum, default_value = FactorizerSettings::default().precision.name())]
     precision: Precision,
     /// Radius in pixels of the dot at the agent's top-most point.
     #[arg(long, default_value_t = FactorizerSettings::default().dot.radius)]
     dot_radius: usize,
-    /// Colour of the dot as R,G,B.
-    #[arg(long, default_value = "0,255,0", value_parser = parse_colour)]
-    dot_colour: [u8; 3],
+    /// Colour of the dot as R,G,B [default: the paper's green].
+    #[arg(long, value_parser = parse_colour)]
+    dot_colour: Option<[u8; 3]>,
     #[arg(long)]
     adapter: Option<String>,
     #[command(flatten)]
@@ -302,7 +299,8 @@ impl InpainterArgs {
 
     /// The settings the flags ask for, with the clip's `fps` and `segmenter`; with neither
     /// --inpainter nor --weights, the temporal baseline when `baseline_by_default`, else an error.
-    /// The command line never falls back to the bundled model: VIDM needs --weights.
+    /// The command line never falls back to the bundled model: VIDM needs --weights. Every other
+    /// combination is the library's to refuse ([`FactorizerSettings::check`]).
     pub fn settings(
         &self,
         baseline_by_default: bool,
@@ -317,20 +315,14 @@ impl InpainterArgs {
                 return Err("give --weights W [--config C] to run VIDM, or --inpainter temporal for the weight-free baseline".into())
             }
         };
-        let weights = match (inpainter, &self.weights, &self.config) {
-            (InpainterKind::Temporal, Some(_), _) => return Err("--weights is for VIDM; --inpainter temporal uses no weights".into()),
-            (InpainterKind::Vidm, None, _) => {
+        let weights = match (inpainter, &self.weights) {
+            (InpainterKind::Vidm, None) => {
                 return Err(
                     "--inpainter vidm needs --weights (the authors' checkpoint; tests/fixtures/vidm-tiny/ has a tiny random one)".into()
                 )
             }
-            (InpainterKind::Ldm, None, _) | (InpainterKind::Ldm, _, None) => {
-                return Err("--inpainter ldm needs --weights and --config (CompVis inpainting_big's last.ckpt and config.yaml; \
-                            tests/fixtures/ldm-tiny/ has a tiny random pair)"
-                    .into())
-            }
-            (_, Some(w), _) => ModelWeights::File(w.clone()),
-            (_, None, _) => ModelWeights::Bundled,
+            (_, Some(w)) => ModelWeights::File(w.clone()),
+            (_, None) => ModelWeights::Bundled,
         };
         Ok(FactorizerSettings {
             inpainter,
@@ -344,7 +336,7 @@ impl InpainterArgs {
             batch: self.batch,
             size: self.size,
             dilation: self.dilation,
-            dot: DotStyle { radius: self.dot_radius, colour: self.dot_colour },
+            dot: DotStyle { radius: self.dot_radius, colour: self.dot_colour.unwrap_or(FactorizerSettings::default().dot.colour) },
             full_frame: self.full_frame,
             fps,
             segmenter,

@@ -3,13 +3,14 @@
 
 use super::args::{Failure, InpainterArgs, SegmenterArgs, VideoArgs};
 use super::check_outputs;
-use super::progress::Progress;
+use super::progress::{print_frame_rate, Progress};
 use std::path::{Path, PathBuf};
 use vidm::pipeline::demo::synth::SynthOptions;
 use vidm::pipeline::factor::batch::{check_whole_frames, read_frames_manifest, read_manifest, run_batch, ClipOutcome, Shard};
 use vidm::pipeline::factor::pipeline::{run_pipeline, ClipJob};
 use vidm::pipeline::factor::settings::FactorizerSettings;
 use vidm::pipeline::factor::{context_gap, Factorizer};
+use vidm::setting::{Words, Worded};
 
 /// The settings `args` ask for (with the segmenter, if given), checked; nothing is opened yet.
 fn settings(
@@ -78,7 +79,7 @@ pub fn factor(
     let factored = factorizer.factorize_clip(&clip, fps, &mut |d, t| bar.set(d, t))?;
     bar.finish();
     let seconds = started.elapsed().as_secs_f64();
-    eprintln!("{n} frames in {seconds:.2} s ({:.1} ms per frame)", 1e3 * seconds / n as f64);
+    print_frame_rate(n, seconds);
     print_report(&mut factorizer);
     for f in factored.iter().filter_map(|f| f.notice().map(|n| (f.target(), n))) {
         eprintln!("{}: {}", clip.names[f.0], f.1);
@@ -104,13 +105,13 @@ pub fn factor_video(
     let input = segmenter.clip_input(file, masks)?;
     check_outputs(Some(out), &[])?;
     let mut factorizer = factorizer(&settings)?;
-    let opts = video.pipeline(&factorizer, settings.model_files());
+    let opts = video.pipeline(&factorizer, settings.model_files())?;
     let name = file.file_name().map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned());
     let job = ClipJob { name, input, out: out.to_path_buf() };
     let mut bar = Progress::new("factorizing", "frames", 50);
     let mut outcome = None;
     let throughput = run_pipeline(&mut factorizer, &[job], &opts, &mut |frames| bar.set(frames, frames), &mut |_, o| {
-        outcome = Some(o.as_ref().cloned().map_err(|e| e.to_string()))
+        outcome = Some(o.map_err(|e| e.render(Words::Cli)))
     });
     bar.finish();
     let done = outcome.ok_or("the pipeline reported nothing")??;
@@ -147,10 +148,12 @@ pub fn batch(
     let mut factorizer = factorizer(&settings)?;
     let mut bar = Progress::new("batch", "clips", 1);
     let (mut done, total) = (0, mine.len());
-    let opts = video.pipeline(&factorizer, run_files);
+    let opts = video.pipeline(&factorizer, run_files)?;
     let (summary, throughput) = run_batch(&mut factorizer, &mine, shard, out, &opts, &mut |entry, outcome| {
         match outcome {
-            ClipOutcome::Failed(e) => bar.println(&format!("failed: {} ({}:{}): {e}", entry.name, manifest.display(), entry.line)),
+            ClipOutcome::Failed(e) => {
+                bar.println(&format!("failed: {} ({}:{}): {}", entry.name, manifest.display(), entry.line, e.render(Words::Cli)))
+            }
             ClipOutcome::Done { notices, .. } => notices.iter().for_each(|n| bar.println(&format!("{}: {n}", entry.name))),
             ClipOutcome::Skipped => {}
         }
@@ -161,11 +164,11 @@ pub fn batch(
     bar.finish();
     print_report(&mut factorizer);
     eprint!("{throughput}");
-    summary.write_json(&summary_path)?;
+    summary.write_json(&summary_path, Words::Cli)?;
     let (d, s, f) = (summary.done.len(), summary.skipped.len(), summary.failed.len());
     eprintln!("shard {shard}: {d} done, {s} skipped (already finished), {f} failed; summary {}", summary_path.display());
     for f in &summary.failed {
-        eprintln!("  failed: {} ({}:{}): {}", f.clip, manifest.display(), f.line, f.error);
+        eprintln!("  failed: {} ({}:{}): {}", f.clip, manifest.display(), f.line, f.error.render(Words::Cli));
     }
     match f {
         0 => Ok(()),
@@ -189,7 +192,7 @@ pub fn demo(out: &Path, frames: usize, scene_seed: u64, segmenter: &SegmenterArg
     let mut bar = Progress::new("factorizing", "work units", 10);
     let report = vidm::pipeline::demo::run_demo(&mut factorizer, &opts, out, &mut |d, t| bar.set(d, t))?;
     bar.finish();
-    eprintln!("{frames} frames in {:.2} s ({:.1} ms per frame)", report.seconds, 1e3 * report.seconds / frames as f64);
+    print_frame_rate(frames, report.seconds);
     print_report(&mut factorizer);
     print!("{}", report.eval);
     let m = &report.eval.mean;

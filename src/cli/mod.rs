@@ -3,6 +3,7 @@
 pub mod args;
 pub mod commands;
 pub mod factor;
+pub mod failure;
 pub mod progress;
 
 use args::Failure;

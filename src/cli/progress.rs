@@ -55,3 +55,8 @@ impl Progress {
         self.bar.finish_and_clear();
     }
 }
+
+/// The line each command ends its work with: `N frames in S s (M ms per frame)`.
+pub fn print_frame_rate(frames: usize, seconds: f64) {
+    eprintln!("{frames} frames in {seconds:.2} s ({:.1} ms per frame)", 1e3 * seconds / frames.max(1) as f64);
+}

@@ -82,16 +82,36 @@ impl AdapterSummary {
         format!("{} ({:?}, {:?}, {driver})", self.name, self.backend, self.device_type)
     }
 
+    /// The limits the engine plans against, by their wgpu names.
+    pub fn planned_limits(&self) -> [(&'static str, u64); 7] {
+        let l = &self.limits;
+        [
+            ("max_buffer_size", l.max_buffer_size),
+            ("max_storage_buffer_binding_size", l.max_storage_buffer_binding_size),
+            ("max_uniform_buffer_binding_size", l.max_uniform_buffer_binding_size),
+            ("max_storage_buffers_per_shader_stage", u64::from(l.max_storage_buffers_per_shader_stage)),
+            ("max_compute_workgroup_storage_size", u64::from(l.max_compute_workgroup_storage_size)),
+            ("max_compute_invocations_per_workgroup", u64::from(l.max_compute_invocations_per_workgroup)),
+            ("max_compute_workgroups_per_dimension", u64::from(l.max_compute_workgroups_per_dimension)),
+        ]
+    }
+
+    /// The optional features the engine uses: f16 storage, timestamp queries.
+    pub fn shader_f16(&self) -> bool {
+        self.features.contains(wgpu::Features::SHADER_F16)
+    }
+
+    pub fn timestamp_query(&self) -> bool {
+        self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
     /// The adapter's entry in `vidm info`: identity, the features the engine uses, the limits it plans against.
     pub fn report(&self) -> String {
-        let l = &self.limits;
-        let yes = |f| if self.features.contains(f) { "yes" } else { "no" };
-        format!(
+        use std::fmt::Write;
+        let yes = |b| if b { "yes" } else { "no" };
+        let mut text = format!(
             "adapter: {}\nbackend: {:?}\ndevice type: {:?}\ndriver: {} {}\nvendor/device: {:#x}/{:#x}\n\
-             f16 storage (SHADER_F16): {}\ntimestamp queries: {}\n\
-             limits:\n  max_buffer_size: {}\n  max_storage_buffer_binding_size: {}\n  max_uniform_buffer_binding_size: {}\n  \
-             max_storage_buffers_per_shader_stage: {}\n  max_compute_workgroup_storage_size: {}\n  \
-             max_compute_invocations_per_workgroup: {}\n  max_compute_workgroups_per_dimension: {}\n",
+             f16 storage (SHADER_F16): {}\ntimestamp queries: {}\nlimits:\n",
             self.name,
             self.backend,
             self.device_type,
@@ -99,16 +119,11 @@ impl AdapterSummary {
             self.driver_info,
             self.vendor,
             self.device,
-            yes(wgpu::Features::SHADER_F16),
-            yes(wgpu::Features::TIMESTAMP_QUERY),
-            l.max_buffer_size,
-            l.max_storage_buffer_binding_size,
-            l.max_uniform_buffer_binding_size,
-            l.max_storage_buffers_per_shader_stage,
-            l.max_compute_workgroup_storage_size,
-            l.max_compute_invocations_per_workgroup,
-            l.max_compute_workgroups_per_dimension,
-        )
+            yes(self.shader_f16()),
+            yes(self.timestamp_query()),
+        );
+        self.planned_limits().iter().for_each(|(name, value)| _ = writeln!(text, "  {name}: {value}"));
+        text
     }
 }
 
@@ -183,7 +198,8 @@ impl Device {
         Ok(Device { device, queue, info, limits, features })
     }
 
-    fn summary(&self) -> AdapterSummary {
+    /// What `vidm info` reports of it, as data (every front end renders this one struct).
+    pub fn summary(&self) -> AdapterSummary {
         let i = &self.info;
         AdapterSummary {
             name: i.name.clone(),

@@ -54,6 +54,9 @@ pub enum GpuError {
     Undersized { tensor: String, bytes: u64, buffer: usize, size: u64 },
 }
 
+/// Names no setting.
+impl crate::setting::Worded for GpuError {}
+
 impl From<tune::ScheduleError> for GpuError {
     fn from(e: tune::ScheduleError) -> GpuError {
         GpuError::Schedule(Box::new(e))

@@ -7,6 +7,8 @@
 use super::output::{write_atomically, WriteError};
 use std::io::Read;
 use std::path::{Path, PathBuf};
+use crate::setting::{Setting, Words, Worded};
+use std::fmt;
 
 mod embedded {
     include!(concat!(env!("OUT_DIR"), "/bundled_example.rs"));
@@ -24,7 +26,7 @@ pub fn bundled_file(name: &str) -> PathBuf {
 
 #[derive(Debug, thiserror::Error)]
 pub enum BundledError {
-    #[error("this vidm was built without tests/fixtures/vidm-tiny, so it has no bundled example: give --weights, --frames and --masks")]
+    #[error("{}", self.in_words(Words::Rust))]
     NotBuiltIn,
     #[error("--{given} was given without --{missing}: give both (the bundled example runs only when neither is given)")]
     HalfAClip { given: &'static str, missing: &'static str },
@@ -32,6 +34,20 @@ pub enum BundledError {
     Unpack { name: String, message: String },
     #[error(transparent)]
     Write(#[from] WriteError),
+}
+
+
+impl Worded for BundledError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            BundledError::NotBuiltIn => write!(
+                f,
+                "this vidm was built without tests/fixtures/vidm-tiny, so it has no bundled example: give {} and the frames and masks",
+                Setting::Weights.word(words)
+            ),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 /// The bundled example's files, unpacked.

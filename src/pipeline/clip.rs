@@ -5,6 +5,9 @@ use super::preprocess::{load_frame, load_mask, prepare_frame, prepare_still, Ful
 use super::run_files::RunFile;
 use std::path::{Path, PathBuf};
 
+use crate::setting::{Setting, Words, Worded};
+use std::fmt;
+
 #[derive(Debug, thiserror::Error)]
 pub enum ClipError {
     #[error("{}: cannot read folder: {source}", path.display())]
@@ -23,13 +26,30 @@ pub enum ClipError {
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
     /// A bound a frame's own size breaks (the windows `--full-frame` needs of it).
-    #[error("{}: {source}", frame.display())]
+    #[error("{}", self.in_words(Words::Rust))]
     FrameLimit { frame: PathBuf, source: Box<crate::limits::LimitError> },
     #[error("{} and {} differ in size ({}x{} vs {}x{})", frame.display(), mask.display(), fw, fh, mw, mh)]
     SizeMismatch { frame: PathBuf, mask: PathBuf, fw: usize, fh: usize, mw: usize, mh: usize },
     /// Full-frame windows pair up across a sample's frames only when the frames share a size.
-    #[error("{}: {width}x{height}, but the clip's first frame is {first_width}x{first_height}; whole frames (--full-frame) must share a size", frame.display())]
+    #[error("{}", self.in_words(Words::Rust))]
     FrameSizes { frame: PathBuf, width: usize, height: usize, first_width: usize, first_height: usize },
+}
+
+
+impl Worded for ClipError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ClipError::Limit(e) => e.write_in(words, f),
+            ClipError::FrameLimit { frame, source } => write!(f, "{}: {}", frame.display(), source.in_words(words)),
+            ClipError::FrameSizes { frame, width, height, first_width, first_height } => write!(
+                f,
+                "{}: {width}x{height}, but the clip's first frame is {first_width}x{first_height}; whole frames ({}) must share a size",
+                frame.display(),
+                Setting::FullFrame.word(words)
+            ),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 pub struct Clip {

@@ -17,6 +17,8 @@ use std::cell::{Cell, RefCell};
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 use std::sync::Arc;
+use crate::setting::{Words, Worded};
+use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConvertError {
@@ -26,6 +28,16 @@ pub enum ConvertError {
     Write(#[from] WriteError),
     #[error(transparent)]
     Overlap(#[from] crate::pipeline::run_files::OverlapError),
+}
+
+
+impl Worded for ConvertError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ConvertError::Overlap(e) => e.write_in(words, f),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 /// What a conversion wrote.

@@ -21,6 +21,7 @@ use super::preprocess::{binarise, load_frame, load_mask, PreprocessError};
 use serde::Serialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
+use crate::setting::{Words, Worded};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -37,8 +38,19 @@ pub enum EvalError {
     #[error("{}: no {what} for {name} (files pair by name)", dir.display())]
     Unpaired { dir: PathBuf, what: &'static str, name: String },
     /// A frame's problem, with the three files it came from.
-    #[error("{source} ({}, {}, {})", pred.display(), gt.display(), mask.display())]
+    #[error("{}", self.in_words(Words::Rust))]
     Files { pred: PathBuf, gt: PathBuf, mask: PathBuf, source: Box<EvalError> },
+}
+
+
+impl Worded for EvalError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EvalError::Folder(e) => e.write_in(words, f),
+            EvalError::Files { pred, gt, mask, source } => write!(f, "{} ({}, {}, {})", source.in_words(words), pred.display(), gt.display(), mask.display()),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 const WINDOW: usize = 11;

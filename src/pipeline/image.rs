@@ -93,6 +93,11 @@ impl Mask {
         Some(Point { x: columns[(columns.len() - 1) / 2], y })
     }
 
+    /// One byte a pixel, 255 inside the mask and 0 outside: the plane every front end hands out.
+    pub fn to_plane(&self) -> Vec<u8> {
+        self.data.iter().map(|&m| if m { 255 } else { 0 }).collect()
+    }
+
     /// White on black, as the demo's `mask * 255` column ([`mask_image`] of the 0/1 pixels).
     pub fn to_image(&self) -> Rgb8 {
         let ones = self.data.iter().flat_map(|&m| [u8::from(m); CHANNELS]).collect();

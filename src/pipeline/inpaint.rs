@@ -15,6 +15,8 @@ use crate::model::config::ModelKind;
 use crate::model::weights::{SafetensorsFile, TensorSource, WeightsError};
 use crate::model::ModelConfig;
 use std::path::{Path, PathBuf};
+use crate::setting::{Words, Worded};
+use std::fmt;
 
 /// Which frames of the clip are inpainted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -398,4 +400,16 @@ fn run_stills(
         written.push(path.clone());
     }
     Ok(InpaintOutcome { weights, report, empty: empty.iter().map(|&k| clip.names[k].clone()).collect(), written })
+}
+
+impl Worded for InpaintJobError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            InpaintJobError::Engine(e) => e.write_in(words, f),
+            InpaintJobError::Clip(e) => e.write_in(words, f),
+            InpaintJobError::Overlap(e) => e.write_in(words, f),
+            InpaintJobError::Limit(e) => e.write_in(words, f),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }

@@ -6,7 +6,8 @@
 
 use crate::limits::MAX_FRAME_SIDE;
 use crate::pipeline::image::{Rgb8, CHANNELS};
-use crate::setting::Setting;
+use crate::setting::{Setting, Words, Worded};
+use std::fmt;
 
 /// A pixel layout: the order and count of a pixel's bytes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,12 +55,30 @@ pub enum PixelError {
     Empty { what: &'static str, index: usize, width: usize, height: usize },
     #[error("{what} {index}: the image is {width}x{height}; each side must be at most {MAX_FRAME_SIDE} pixels")]
     TooLarge { what: &'static str, index: usize, width: usize, height: usize },
-    #[error("{what} {index}: {} {stride} is less than a row of {width} {encoding} pixels ({row} bytes)", Setting::Stride)]
+    #[error("{}", self.in_words(Words::Rust))]
     Stride { what: &'static str, index: usize, stride: usize, width: usize, encoding: &'static str, row: usize },
-    #[error("{what} {index}: {height} rows of {} {stride} do not fit in the address space", Setting::Stride)]
+    #[error("{}", self.in_words(Words::Rust))]
     Extent { what: &'static str, index: usize, height: usize, stride: usize },
-    #[error("{what} {index}: {height} rows of {} {stride} need {needed} bytes, the data holds {len}", Setting::Stride)]
+    #[error("{}", self.in_words(Words::Rust))]
     Short { what: &'static str, index: usize, height: usize, stride: usize, needed: usize, len: usize },
+}
+
+impl Worded for PixelError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let stride = |value| Setting::Stride.given(words, value);
+        match self {
+            PixelError::Stride { what, index, stride: s, width, encoding, row } => {
+                write!(f, "{what} {index}: {} is less than a row of {width} {encoding} pixels ({row} bytes)", stride(s))
+            }
+            PixelError::Extent { what, index, height, stride: s } => {
+                write!(f, "{what} {index}: {height} rows of {} do not fit in the address space", stride(s))
+            }
+            PixelError::Short { what, index, height, stride: s, needed, len } => {
+                write!(f, "{what} {index}: {height} rows of {} need {needed} bytes, the data holds {len}", stride(s))
+            }
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 /// The shape of an image in memory: `height` rows, `stride` bytes apart, each starting with
@@ -180,9 +199,9 @@ mod tests {
         assert_eq!(at(PixelLayout::packed(0, 2, PixelEncoding::Rgb8), 0), "mask 3: the image is 0x2; it must not be empty");
         assert!(at(PixelLayout::packed(MAX_FRAME_SIDE + 1, 1, PixelEncoding::Mono8), 0).contains("at most 16384"));
         let padded_short = PixelLayout { width: 4, height: 2, stride: 10, encoding: PixelEncoding::Rgb8 };
-        assert_eq!(at(padded_short, 12), "mask 3: row stride 10 is less than a row of 4 RGB8 pixels (12 bytes)");
+        assert_eq!(at(padded_short, 12), "mask 3: stride 10 is less than a row of 4 RGB8 pixels (12 bytes)");
         let layout = PixelLayout { width: 2, height: 3, stride: 8, encoding: PixelEncoding::Rgb8 };
-        assert_eq!(at(layout, 21), "mask 3: 3 rows of row stride 8 need 22 bytes, the data holds 21");
+        assert_eq!(at(layout, 21), "mask 3: 3 rows of stride 8 need 22 bytes, the data holds 21");
         assert!(PixelView::new(&[0; 22], layout, "mask", 3).is_ok(), "the last row needs only its pixels");
         let huge = PixelLayout { width: 1, height: 3, stride: usize::MAX / 2, encoding: PixelEncoding::Mono8 };
         assert!(at(huge, 0).contains("do not fit in the address space"));

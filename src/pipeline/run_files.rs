@@ -8,15 +8,46 @@
 //! (`segment::outputs`, `factor::export::outputs`, `inpaint::outputs`, `demo::outputs`), from
 //! the same path functions it writes with.
 
+use crate::setting::{Setting, Words, Worded};
 use std::collections::HashMap;
+use std::fmt;
 use std::fs;
 use std::path::{Component, Path, PathBuf};
 
-/// A file of a run, with what it is for messages (`frame`, `--weights`, `env PNG`).
+/// What a run's file is, for messages: a named kind (`frame`, `env PNG`) or the setting that
+/// gave it (the weights: `--weights` to the CLI, `options.weights` to C).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Role {
+    Named(&'static str),
+    Setting(Setting),
+}
+
+impl From<&'static str> for Role {
+    fn from(name: &'static str) -> Role {
+        Role::Named(name)
+    }
+}
+
+impl From<Setting> for Role {
+    fn from(setting: Setting) -> Role {
+        Role::Setting(setting)
+    }
+}
+
+impl Role {
+    pub fn word(self, words: Words) -> &'static str {
+        match self {
+            Role::Named(name) => name,
+            Role::Setting(setting) => setting.word(words),
+        }
+    }
+}
+
+/// A file of a run, with what it is for messages.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RunFile {
     pub path: PathBuf,
-    pub role: &'static str,
+    pub role: Role,
 }
 
 /// A run's input files and output files (see the module docs).
@@ -28,13 +59,33 @@ pub struct RunFiles {
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum OverlapError {
-    #[error(
-        "{} ({output_role}, an output) is {} ({input_role}, an input): the run would overwrite its own input; write the output elsewhere",
-        output.display(), input.display()
-    )]
-    OutputIsInput { output: PathBuf, output_role: &'static str, input: PathBuf, input_role: &'static str },
-    #[error("{} ({first_role}) and {} ({second_role}) are one file: two outputs of the run would overwrite each other", first.display(), second.display())]
-    SharedOutput { first: PathBuf, first_role: &'static str, second: PathBuf, second_role: &'static str },
+    #[error("{}", self.in_words(Words::Rust))]
+    OutputIsInput { output: PathBuf, output_role: Role, input: PathBuf, input_role: Role },
+    #[error("{}", self.in_words(Words::Rust))]
+    SharedOutput { first: PathBuf, first_role: Role, second: PathBuf, second_role: Role },
+}
+
+impl Worded for OverlapError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            OverlapError::OutputIsInput { output, output_role, input, input_role } => write!(
+                f,
+                "{} ({}, an output) is {} ({}, an input): the run would overwrite its own input; write the output elsewhere",
+                output.display(),
+                output_role.word(words),
+                input.display(),
+                input_role.word(words)
+            ),
+            OverlapError::SharedOutput { first, first_role, second, second_role } => write!(
+                f,
+                "{} ({}) and {} ({}) are one file: two outputs of the run would overwrite each other",
+                first.display(),
+                first_role.word(words),
+                second.display(),
+                second_role.word(words)
+            ),
+        }
+    }
 }
 
 /// What a path names, for comparing paths.
@@ -88,8 +139,8 @@ fn resolved(path: &Path) -> PathBuf {
 }
 
 impl RunFile {
-    pub fn new(role: &'static str, path: impl Into<PathBuf>) -> RunFile {
-        RunFile { path: path.into(), role }
+    pub fn new(role: impl Into<Role>, path: impl Into<PathBuf>) -> RunFile {
+        RunFile { path: path.into(), role: role.into() }
     }
 }
 
@@ -98,17 +149,18 @@ impl RunFiles {
         RunFiles::default()
     }
 
-    pub fn input(&mut self, role: &'static str, path: impl Into<PathBuf>) -> &mut RunFiles {
+    pub fn input(&mut self, role: impl Into<Role>, path: impl Into<PathBuf>) -> &mut RunFiles {
         self.inputs.push(RunFile::new(role, path));
         self
     }
 
-    pub fn output(&mut self, role: &'static str, path: impl Into<PathBuf>) -> &mut RunFiles {
+    pub fn output(&mut self, role: impl Into<Role>, path: impl Into<PathBuf>) -> &mut RunFiles {
         self.outputs.push(RunFile::new(role, path));
         self
     }
 
-    pub fn inputs<P: Into<PathBuf>>(&mut self, role: &'static str, paths: impl IntoIterator<Item = P>) -> &mut RunFiles {
+    pub fn inputs<P: Into<PathBuf>>(&mut self, role: impl Into<Role>, paths: impl IntoIterator<Item = P>) -> &mut RunFiles {
+        let role = role.into();
         paths.into_iter().for_each(|p| _ = self.input(role, p));
         self
     }
@@ -172,15 +224,15 @@ mod tests {
         let e = files.check().unwrap_err();
         assert_eq!(
             e,
-            OverlapError::OutputIsInput { output: other.clone(), output_role: "mask PNG", input: d.join("a.png"), input_role: "frame" }
+            OverlapError::OutputIsInput { output: other.clone(), output_role: Role::Named("mask PNG"), input: d.join("a.png"), input_role: Role::Named("frame") }
         );
         let message = e.to_string();
         assert!(message.contains(other.to_str().unwrap()) && message.contains("(frame, an input)"), "{message}");
         // A hard link is the same file too.
         let mut files = RunFiles::new();
         fs::hard_link(d.join("a.png"), d.join("hard.png")).unwrap();
-        files.input("--weights", d.join("a.png")).output("--dump", d.join("hard.png"));
-        assert!(matches!(files.check(), Err(OverlapError::OutputIsInput { input_role: "--weights", .. })));
+        files.input(Setting::Weights, d.join("a.png")).output("--dump", d.join("hard.png"));
+        assert!(matches!(files.check(), Err(OverlapError::OutputIsInput { input_role: Role::Setting(Setting::Weights), .. })));
     }
 
     #[test]
@@ -193,7 +245,7 @@ mod tests {
         assert_eq!(files.check(), Ok(()));
         files.output("agent PNG", d.join("agent/x.png"));
         let e = files.check().unwrap_err();
-        assert!(matches!(e, OverlapError::SharedOutput { first_role: "env PNG", second_role: "agent PNG", .. }), "{e}");
+        assert!(matches!(e, OverlapError::SharedOutput { first_role: Role::Named("env PNG"), second_role: Role::Named("agent PNG"), .. }), "{e}");
         // Two spellings of a missing file in a missing folder, one through a symlink and `..`.
         let mut files = RunFiles::new();
         files.output("--json", d.join("env/not/yet/there.json")).output("summary", d.join("agent/not/../not/yet/there.json"));

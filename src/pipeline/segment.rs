@@ -12,7 +12,8 @@ use crate::limits::{segmenter_side, Capacity, LimitError};
 use crate::model::deeplab::gpu::DeviceDeepLab;
 use crate::model::deeplab::preset::{preprocess, resized_dims};
 use crate::model::deeplab::{DeepLabError, DeepLabV3};
-use crate::setting::Setting;
+use crate::setting::{Setting, Words, Worded};
+use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -25,9 +26,9 @@ pub enum SegmentError {
     Model(#[from] DeepLabError),
     #[error(transparent)]
     Gpu(#[from] GpuError),
-    #[error("{path}: a {classes}-class model has no agent class by default; name it with {}", Setting::AgentClass)]
+    #[error("{}", self.in_words(Words::Rust))]
     AgentClassRequired { path: PathBuf, classes: usize },
-    #[error("{}: {path} has classes 0..{classes}", Setting::AgentClass.given(class), classes = classes - 1)]
+    #[error("{}", self.in_words(Words::Rust))]
     AgentClassOutOfRange { path: PathBuf, class: usize, classes: usize },
     #[error(transparent)]
     Size(LimitError),
@@ -35,7 +36,7 @@ pub enum SegmentError {
     FrameTooLarge(Box<FrameTooLarge>),
     #[error("{weights}: the logits of a {width}x{height} frame are not finite (NaN or infinite): check the weights file")]
     NonFinite { weights: PathBuf, width: usize, height: usize },
-    #[error("{path}: {source}")]
+    #[error("{}", self.in_words(Words::Rust))]
     AtFrame { path: PathBuf, source: Box<SegmentError> },
     #[error(transparent)]
     Folder(#[from] ClipError),
@@ -52,9 +53,31 @@ pub enum SegmentError {
     DumpSizes { first: String, first_dims: (usize, usize), other: String, other_dims: (usize, usize) },
 }
 
+impl Worded for SegmentError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SegmentError::AgentClassRequired { path, classes } => write!(
+                f,
+                "{}: a {classes}-class model has no agent class by default; name it with {}",
+                path.display(),
+                Setting::AgentClass.word(words)
+            ),
+            SegmentError::AgentClassOutOfRange { path, class, classes } => {
+                write!(f, "{}: {} has classes 0..{}", Setting::AgentClass.given(words, class), path.display(), classes - 1)
+            }
+            SegmentError::Size(e) => e.write_in(words, f),
+            SegmentError::FrameTooLarge(e) => e.write_in(words, f),
+            SegmentError::AtFrame { path, source } => write!(f, "{}: {}", path.display(), source.in_words(words)),
+            SegmentError::Folder(e) => e.write_in(words, f),
+            SegmentError::Overlap(e) => e.write_in(words, f),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
+}
+
 /// A frame whose network input or logits the adapter or the memory cannot take.
 #[derive(Debug, thiserror::Error)]
-#[error("{weights} ({classes} classes) on a {width}x{height} frame: a {}x{} network input: {source}", input.1, input.0)]
+#[error("{}", self.in_words(Words::Rust))]
 pub struct FrameTooLarge {
     pub weights: PathBuf,
     pub classes: usize,
@@ -63,6 +86,20 @@ pub struct FrameTooLarge {
     /// (height, width)
     pub input: (usize, usize),
     pub source: LimitError,
+}
+
+impl Worded for FrameTooLarge {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let FrameTooLarge { weights, classes, width, height, input, source } = self;
+        write!(
+            f,
+            "{} ({classes} classes) on a {width}x{height} frame: a {}x{} network input: {}",
+            weights.display(),
+            input.1,
+            input.0,
+            source.in_words(words)
+        )
+    }
 }
 
 /// One frame's segmentation.

@@ -8,6 +8,12 @@ pub use crate::ops::sampler::StepScalars;
 #[error(transparent)]
 pub struct ScheduleError(#[from] crate::limits::LimitError);
 
+impl crate::setting::Worded for ScheduleError {
+    fn write_in(&self, words: crate::setting::Words, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.write_in(words, f)
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct DdimSchedule {
     /// τ ascending: range(0, T, T / steps) + 1.

@@ -40,6 +40,15 @@ pub enum ImageError {
     Layout(#[from] PixelError),
 }
 
+impl vidm::setting::Worded for ImageError {
+    fn write_in(&self, words: vidm::setting::Words, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ImageError::Layout(e) => e.write_in(words, f),
+            other => std::fmt::Display::fmt(other, f),
+        }
+    }
+}
+
 impl VidmEncoding {
     fn from_u32(v: u32) -> Option<PixelEncoding> {
         let c = [VidmEncoding::VidmRgb8, VidmEncoding::VidmBgr8, VidmEncoding::VidmRgba8, VidmEncoding::VidmMono8];

@@ -23,11 +23,11 @@ use std::ffi::{c_char, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::Once;
 use vidm::gpu::{AdapterRequest, Device};
-use vidm::pipeline::factor::inputs::{CallTimes, FrameInputs, Timed};
+use vidm::pipeline::factor::inputs::{millis, CallTimes, FrameInputs, Timed};
 use vidm::pipeline::factor::settings::SettingsError;
 use vidm::pipeline::factor::stream::Stream;
 use vidm::pipeline::factor::{ErrorKind, FactorError, Factored, Factorizer};
-use vidm::setting::FrontEnd;
+use vidm::setting::{Words, Worded};
 
 /// What a call returned. `VIDM_OK` is 0; on anything else `vidm_last_error()` says why.
 #[repr(C)]
@@ -63,7 +63,7 @@ impl Fault {
 
 impl From<ImageError> for Fault {
     fn from(e: ImageError) -> Fault {
-        Fault(VidmStatus::VidmErrImage, e.to_string())
+        Fault(VidmStatus::VidmErrImage, e.render(Words::C))
     }
 }
 
@@ -77,15 +77,16 @@ impl From<ErrorKind> for VidmStatus {
     }
 }
 
+/// The library's errors, worded once, here, in C's words (`options.steps = 0`).
 impl From<FactorError> for Fault {
     fn from(e: FactorError) -> Fault {
-        Fault(e.kind().into(), e.to_string())
+        Fault(e.kind().into(), e.render(Words::C))
     }
 }
 
 impl From<SettingsError> for Fault {
     fn from(e: SettingsError) -> Fault {
-        Fault(e.kind().into(), e.to_string())
+        Fault(e.kind().into(), e.render(Words::C))
     }
 }
 
@@ -138,13 +139,12 @@ fn install_panic_hook() {
 }
 
 /// Runs `body` with the boundary's rules: the thread's last error cleared, then set from a fault or
-/// a caught panic (whose text is kept, not printed: see [`install_panic_hook`]); messages name
-/// settings in C's words (`options.steps`).
+/// a caught panic (whose text is kept, not printed: see [`install_panic_hook`]).
 fn guard(body: impl FnOnce() -> Result<(), Fault>) -> VidmStatus {
     install_panic_hook();
     LAST_ERROR.with(|e| *e.borrow_mut() = CString::default());
     IN_CALL.with(|c| c.set(c.get() + 1));
-    let outcome = FrontEnd::C.words(|| catch_unwind(AssertUnwindSafe(body)));
+    let outcome = catch_unwind(AssertUnwindSafe(body));
     IN_CALL.with(|c| c.set(c.get() - 1));
     let Fault(status, message) = match outcome {
         Ok(Ok(())) => return VidmStatus::VidmOk,
@@ -227,15 +227,8 @@ pub struct VidmTimings {
 
 impl From<CallTimes> for VidmTimings {
     fn from(t: CallTimes) -> VidmTimings {
-        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
-        VidmTimings {
-            preprocess_ms: ms(t.preprocess),
-            segment_ms: ms(t.segment),
-            encode_ms: ms(t.encode),
-            sample_ms: ms(t.sample),
-            decode_ms: ms(t.decode),
-            schedule_table: t.schedules.0,
-        }
+        let [(_, preprocess_ms), (_, segment_ms), (_, encode_ms), (_, sample_ms), (_, decode_ms)] = t.stages_ms();
+        VidmTimings { preprocess_ms, segment_ms, encode_ms, sample_ms, decode_ms, schedule_table: t.schedules.0 }
     }
 }
 
@@ -250,7 +243,7 @@ pub struct VidmResult {
 
 impl VidmResult {
     fn new(factored: Factored, times: CallTimes) -> VidmResult {
-        let mask = factored.mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect();
+        let mask = factored.mask.to_plane();
         VidmResult { alpha: factored.agent.alpha.clone(), mask, factored, timings: times.into(), encoded_frames: times.encoded_frames }
     }
 }
@@ -364,8 +357,8 @@ pub unsafe extern "C" fn vidm_factorizer_build(f: *mut VidmFactorizer, out: *mut
         let b = f.inner.built().cloned().unwrap_or_default();
         let tune = b.tune.map(|t| t.report).unwrap_or_default();
         *out.as_mut().ok_or_else(|| Fault::null("out"))? = VidmBuild {
-            total_ms: b.total.as_secs_f64() * 1e3,
-            warm_up_ms: b.warm_up.as_secs_f64() * 1e3,
+            total_ms: millis(b.total),
+            warm_up_ms: millis(b.warm_up),
             tuned_shapes: tune.measured as u32,
             tune_s: tune.spent_s,
             schedule_table: b.schedules.0,
@@ -388,7 +381,7 @@ unsafe fn inputs(frames: *const VidmImage, masks: *const VidmImage, count: usize
         .map(|(list, what)| list.iter().enumerate().map(|(i, img)| image::layout(img, what, i)).collect::<Result<Vec<_>, _>>())
         .collect::<Result<Vec<_>, _>>()?;
     if count > 0 {
-        FrameInputs::check_copy(count, &layouts.concat())?;
+        FrameInputs::check_copy(count, layouts.iter().flatten().copied())?;
     }
     let views = |(list, what): (&[VidmImage], &'static str), layouts: &[_]| {
         list.iter().zip(layouts).enumerate().map(|(i, (img, &l))| image::view(img, l, what, i)).collect::<Result<Vec<_>, _>>()

@@ -89,7 +89,7 @@ pub extern "C" fn vidm_options_default() -> VidmOptions {
         dot_colour: s.dot.colour,
         full_frame: s.full_frame as u8,
         segmenter: std::ptr::null(),
-        seg_size: vidm::model::deeplab::preset::DEFAULT_SIZE as u32,
+        seg_size: SegmenterSettings::default_size().side as u32,
         agent_classes: std::ptr::null(),
         agent_class_count: 0,
         schedules: std::ptr::null(),

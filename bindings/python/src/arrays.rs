@@ -6,12 +6,10 @@ use numpy::ndarray::{Array2, Array3};
 use numpy::prelude::*;
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArray};
 use pyo3::prelude::*;
-use vidm::limits::MAX_FRAME_SIDE;
 use vidm::pipeline::factor::inputs::FrameInputs;
 use vidm::pipeline::factor::FactorError;
-use vidm::pipeline::image::{Rgb8, CHANNELS};
+use vidm::pipeline::image::Rgb8;
 use vidm::pipeline::pixels::{PixelEncoding, PixelLayout, PixelView};
-use vidm::setting::Setting;
 
 /// `obj` as a C-contiguous NumPy array of `ndim` dimensions (`shape` names them for messages).
 fn array<'a, 'py>(obj: &'a Bound<'py, PyAny>, what: &str, shape: &str, ndim: usize) -> Result<&'a Bound<'py, PyUntypedArray>, BindError> {
@@ -29,21 +27,6 @@ fn array<'a, 'py>(obj: &'a Bound<'py, PyAny>, what: &str, shape: &str, ndim: usi
         return Err(BindError::Value(format!("{what}: shape {:?} is empty", a.shape())));
     }
     Ok(a)
-}
-
-/// Checks the size of an array of `dims` before anything is copied: each frame side (`height`,
-/// `width`) within [`MAX_FRAME_SIDE`], and the RGB copy the call makes (checked arithmetic) within
-/// the available memory.
-fn check_size(what: &'static str, dims: &[usize], batched: bool, (height, width): (usize, usize)) -> Result<(), BindError> {
-    if height > MAX_FRAME_SIDE || width > MAX_FRAME_SIDE {
-        return Err(BindError::Value(format!(
-            "{what}: a frame is {width}x{height} pixels (shape {dims:?}); each side must be at most {MAX_FRAME_SIDE}"
-        )));
-    }
-    let frames = if batched { dims[0] } else { 1 };
-    let copy = [frames, height, width].iter().try_fold(CHANNELS as u64, |n, &d| n.checked_mul(d as u64));
-    let copy = copy.ok_or_else(|| BindError::Value(format!("{what}: shape {dims:?} holds more values than memory can address")))?;
-    Ok(vidm::limits::host_memory(Setting::Frames, frames, "the copy as RGB", copy)?)
 }
 
 /// The values of a checked C-contiguous array, borrowed (no copy).
@@ -78,6 +61,9 @@ pub fn inputs(
     let (what_frames, what_masks) = if batched { ("frames", "masks") } else { ("frame", "mask") };
     let frames = frame_array(frames, what_frames, batched, encoding)?;
     let masks = masks.map(|m| mask_array(m, what_masks, batched)).transpose()?;
+    // The library's checks of the copy, before a byte is mapped or a view made.
+    let layouts = std::iter::once(&frames).chain(&masks).flat_map(|images| std::iter::repeat_n(images.layout, images.count));
+    FrameInputs::check_copy(frames.count, layouts)?;
     let frame_bytes = frames.bytes(what_frames)?;
     let frame_views = frames.views(frame_bytes.as_slice()?, "frame")?;
     let mask_bytes = masks.as_ref().map(|m| m.bytes(what_masks)).transpose()?;
@@ -95,6 +81,15 @@ struct Images<'py> {
     layout: PixelLayout,
     count: usize,
     bool_mask: bool,
+}
+
+impl<'py> Images<'py> {
+    /// The images of a checked array: their layout checked by the library (sides, stride).
+    fn new(array: &Bound<'py, PyUntypedArray>, layout: PixelLayout, batched: bool, bool_mask: bool) -> Result<Images<'py>, BindError> {
+        layout.extent(if layout.encoding == PixelEncoding::Mono8 { "mask" } else { "frame" }, 0).map_err(FactorError::from)?;
+        let count = if batched { array.shape()[0] } else { 1 };
+        Ok(Images { array: array.clone(), layout, count, bool_mask })
+    }
 }
 
 impl Images<'_> {
@@ -131,7 +126,7 @@ impl Bytes<'_> {
     }
 }
 
-/// Frames: uint8 `[T, H, W, C]` or `[H, W, C]`, C the encoding's channels, sizes checked.
+/// Frames: uint8 `[T, H, W, C]` or `[H, W, C]`, C the encoding's channels, the layout checked.
 fn frame_array<'py>(obj: &Bound<'py, PyAny>, what: &'static str, batched: bool, encoding: PixelEncoding) -> Result<Images<'py>, BindError> {
     let channels = encoding.bytes_per_pixel();
     let label = if encoding == PixelEncoding::Rgb8 { "RGB" } else { encoding.name() };
@@ -145,12 +140,10 @@ fn frame_array<'py>(obj: &Bound<'py, PyAny>, what: &'static str, batched: bool, 
     if c != channels {
         return Err(BindError::Value(format!("{what}: expected {shape}, got {c} channels (shape {dims:?})")));
     }
-    check_size(what, dims, batched, (h, w))?;
-    let layout = PixelLayout::packed(w, h, encoding);
-    Ok(Images { array: a.clone(), layout, count: if batched { dims[0] } else { 1 }, bool_mask: false })
+    Images::new(a, PixelLayout::packed(w, h, encoding), batched, false)
 }
 
-/// Masks: uint8 or bool `[T, H, W]` or `[H, W]`, sizes checked.
+/// Masks: uint8 or bool `[T, H, W]` or `[H, W]`, the layout checked.
 fn mask_array<'py>(obj: &Bound<'py, PyAny>, what: &'static str, batched: bool) -> Result<Images<'py>, BindError> {
     let shape = if batched { "uint8 or bool [T, H, W]" } else { "uint8 or bool [H, W]" };
     let a = array(obj, what, shape, if batched { 3 } else { 2 })?;
@@ -161,13 +154,7 @@ fn mask_array<'py>(obj: &Bound<'py, PyAny>, what: &'static str, batched: bool) -
     }
     let dims = a.shape();
     let (h, w) = (dims[dims.len() - 2], dims[dims.len() - 1]);
-    check_size(what, dims, batched, (h, w))?;
-    Ok(Images {
-        array: a.clone(),
-        layout: PixelLayout::packed(w, h, PixelEncoding::Mono8),
-        count: if batched { dims[0] } else { 1 },
-        bool_mask,
-    })
+    Images::new(a, PixelLayout::packed(w, h, PixelEncoding::Mono8), batched, bool_mask)
 }
 
 /// An `[h, w, 3]` array owning `rgb`'s bytes.

@@ -14,6 +14,7 @@ use vidm::pipeline::factor::batch::{
 };
 use vidm::pipeline::factor::pipeline::PipelineOptions;
 use vidm::pipeline::video::VideoRange;
+use vidm::setting::{Words, Worded};
 
 fn manifest_err(e: impl std::fmt::Display) -> BindError {
     BindError::Value(e.to_string())
@@ -68,7 +69,7 @@ fn summary_dict<'py>(py: Python<'py>, s: &BatchSummary) -> PyResult<Bound<'py, P
             let d = PyDict::new(py);
             d.set_item("clip", &f.clip)?;
             d.set_item("line", f.line)?;
-            d.set_item("error", &f.error)?;
+            d.set_item("error", f.error.render(Words::Python))?;
             Ok(d)
         })
         .collect::<PyResult<Vec<_>>>()?;
@@ -86,15 +87,12 @@ pub fn factorize_batch<'py>(
     lines: Option<Vec<usize>>,
     fps: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    if let Some(fps) = fps {
-        crate::factorizer::fps_checked(fps)?;
-    }
     let summary = py.detach(|| -> Result<BatchSummary, BindError> {
         lock(&factorizer.shared)?.interruptible(|f| {
-            let entries = select(&manifest, read_manifest_for(f, &manifest).map_err(manifest_err)?, lines)?;
             let mut run_files = factorizer.settings.model_files();
             run_files.input("manifest", &manifest);
-            let opts = PipelineOptions::of(f, VideoRange::default(), fps, false, run_files);
+            let opts = PipelineOptions::of(f, VideoRange::default(), fps, false, run_files)?;
+            let entries = select(&manifest, read_manifest_for(f, &manifest).map_err(manifest_err)?, lines)?;
             let shard = Shard { index: 0, count: 1 };
             Ok(run_batch(f, &entries, shard, &out, &opts, &mut |_, _| {}).0)
         })

@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 use vidm::limits::LimitError;
 use vidm::pipeline::factor::settings::SettingsError;
 use vidm::pipeline::factor::{ErrorKind, FactorError};
-use vidm::setting::FrontEnd;
+use vidm::setting::{Words, Worded};
 
 pyo3::create_exception!(vidm, VidmError, PyException, "A failure of the engine: weights or config unreadable, no adapter, a GPU error.");
 
@@ -30,8 +30,8 @@ impl From<BindError> for PyErr {
 
 impl BindError {
     /// `e`'s message in Python's words (`steps=0`), as the exception its kind raises.
-    fn of_kind(kind: ErrorKind, e: &dyn std::fmt::Display) -> BindError {
-        let message = FrontEnd::Python.words(|| e.to_string());
+    fn of_kind(kind: ErrorKind, e: &dyn Worded) -> BindError {
+        let message = e.render(Words::Python);
         match kind {
             ErrorKind::Argument | ErrorKind::Image => BindError::Value(message),
             ErrorKind::Engine => BindError::Engine(message),
@@ -59,6 +59,6 @@ impl From<LimitError> for BindError {
 }
 
 /// An engine failure with its message.
-pub fn engine_err(e: impl std::fmt::Display) -> BindError {
-    BindError::Engine(FrontEnd::Python.words(|| e.to_string()))
+pub fn engine_err(e: impl Worded) -> BindError {
+    BindError::Engine(e.render(Words::Python))
 }

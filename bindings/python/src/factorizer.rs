@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use vidm::gpu::AdapterRequest;
 use vidm::gpu::SchedulePolicy;
-use vidm::pipeline::factor::inputs::{CallTimes, Timed};
+use vidm::pipeline::factor::inputs::{millis, CallTimes, Timed};
 use vidm::pipeline::factor::settings::{BuildReport, FactorizerSettings, InpainterKind, ModelWeights, SegmenterSettings};
 use vidm::pipeline::factor::{DotStyle, Factored};
 use vidm::pipeline::segment::SegmentSize;
@@ -86,62 +86,59 @@ pub fn default_settings(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     settings_dict(py, &FactorizerSettings::default())
 }
 
-/// The batch runner reports per clip; its fps is checked before any clip.
-pub fn fps_checked(fps: f64) -> Result<f64, BindError> {
-    Ok(vidm::limits::fps(fps)?)
-}
-
 #[pymethods]
 impl PyFactorizer {
     #[new]
-    #[pyo3(signature = (weights=None, config=None, inpainter="vidm", segmenter=None, adapter=None, precision="f32",
-                        steps=None, eta=None, seed=0, agent_class=None, seg_size=520, *, batch=4, size=256, dilation=7,
-                        dot_radius=5, dot_colour=[0, 255, 0], full_frame=false, schedules=None))]
+    /// Every keyword's None is the library's default (`vidm.default_settings()`).
+    #[pyo3(signature = (weights=None, config=None, inpainter=None, segmenter=None, adapter=None, precision=None,
+                        steps=None, eta=None, seed=None, agent_class=None, seg_size=None, *, batch=None, size=None,
+                        dilation=None, dot_radius=None, dot_colour=None, full_frame=None, schedules=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         weights: Option<PathBuf>,
         config: Option<PathBuf>,
-        inpainter: &str,
+        inpainter: Option<&str>,
         segmenter: Option<PathBuf>,
         adapter: Option<String>,
-        precision: &str,
+        precision: Option<&str>,
         steps: Option<usize>,
         eta: Option<f64>,
-        seed: u64,
+        seed: Option<u64>,
         agent_class: Option<&Bound<'_, PyAny>>,
-        seg_size: usize,
-        batch: usize,
-        size: usize,
-        dilation: usize,
-        dot_radius: usize,
-        dot_colour: [u8; 3],
-        full_frame: bool,
+        seg_size: Option<usize>,
+        batch: Option<usize>,
+        size: Option<usize>,
+        dilation: Option<usize>,
+        dot_radius: Option<usize>,
+        dot_colour: Option<[u8; 3]>,
+        full_frame: Option<bool>,
         schedules: Option<&str>,
     ) -> PyResult<PyFactorizer> {
+        let d = FactorizerSettings::default();
         let schedules = schedules.map(SchedulePolicy::parse).transpose().map_err(|e| BindError::Value(e.to_string()))?;
-        let precision = Precision::parse(precision).map_err(BindError::from)?;
-        let inpainter = InpainterKind::parse(inpainter).map_err(BindError::from)?;
+        let precision = precision.map(Precision::parse).transpose().map_err(BindError::from)?.unwrap_or(d.precision);
+        let inpainter = inpainter.map(InpainterKind::parse).transpose().map_err(BindError::from)?.unwrap_or(d.inpainter);
         let agent_classes = agent_classes(agent_class)?;
         let settings = FactorizerSettings {
             inpainter,
-            weights: weights.map_or(ModelWeights::Bundled, ModelWeights::File),
+            weights: weights.map_or(d.weights, ModelWeights::File),
             config,
             adapter: AdapterRequest { schedules, ..AdapterRequest::from_arg_or_env(adapter) },
             precision,
             steps,
             eta,
-            seed,
-            batch,
-            size,
-            dilation,
-            dot: DotStyle { radius: dot_radius, colour: dot_colour },
-            full_frame,
+            seed: seed.unwrap_or(d.seed),
+            batch: batch.unwrap_or(d.batch),
+            size: size.unwrap_or(d.size),
+            dilation: dilation.unwrap_or(d.dilation),
+            dot: DotStyle { radius: dot_radius.unwrap_or(d.dot.radius), colour: dot_colour.unwrap_or(d.dot.colour) },
+            full_frame: full_frame.unwrap_or(d.full_frame),
             fps: None,
-            segmenter: segmenter.map(|weights| SegmenterSettings {
-                weights,
-                size: SegmentSize { side: seg_size, setting: Setting::SegmenterSize },
-                agent_classes,
+            segmenter: segmenter.map(|weights| {
+                let defaults = SegmenterSettings::new(weights);
+                let size = seg_size.map_or(defaults.size, |side| SegmentSize { side, setting: Setting::SegmenterSize });
+                SegmenterSettings { size, agent_classes, ..defaults }
             }),
         };
         let shared = py.detach(|| -> Result<SharedFactorizer, BindError> { Ok(SharedFactorizer { factorizer: settings.build()? }) })?;
@@ -161,8 +158,8 @@ impl PyFactorizer {
     fn built<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         let b = self.built.clone().unwrap_or_default();
-        d.set_item("total_ms", b.total.as_secs_f64() * 1e3)?;
-        d.set_item("warm_up_ms", b.warm_up.as_secs_f64() * 1e3)?;
+        d.set_item("total_ms", millis(b.total))?;
+        d.set_item("warm_up_ms", millis(b.warm_up))?;
         let tuned = b.tune.map(|t| -> PyResult<Bound<'py, PyDict>> {
             let d = PyDict::new(py);
             d.set_item("measured", t.report.measured)?;
@@ -205,16 +202,17 @@ impl PyFactorizer {
     /// (> 10 = agent) or bool, or None to segment the frames (needs `segmenter`). The arrays are
     /// copied in once and the GIL is released while it computes; the result's arrays are new. Bad
     /// inputs raise ValueError, engine failures VidmError.
-    #[pyo3(signature = (frames, masks=None, target=-1, *, fps=30.0, encoding="rgb8"))]
+    #[pyo3(signature = (frames, masks=None, target=-1, *, fps=None, encoding="rgb8"))]
     fn factorize(
         &self,
         py: Python<'_>,
         frames: &Bound<'_, PyAny>,
         masks: Option<&Bound<'_, PyAny>>,
         target: i64,
-        fps: f64,
+        fps: Option<f64>,
         encoding: &str,
     ) -> PyResult<PyFactored> {
+        let fps = fps.unwrap_or(self.settings.clip_fps());
         let inputs = arrays::inputs(frames, masks, true, encoding)?;
         let count = inputs.len();
         let index = if target < 0 { target + count as i64 } else { target };
@@ -245,15 +243,16 @@ impl PyFactorizer {
 
     /// Factorizes every frame of a clip, as `vidm factor` does (batched; each frame encoded once):
     /// a list of results in frame order. Arguments, copies and the GIL as `factorize`.
-    #[pyo3(signature = (frames, masks=None, *, fps=30.0, encoding="rgb8"))]
+    #[pyo3(signature = (frames, masks=None, *, fps=None, encoding="rgb8"))]
     fn factorize_clip(
         &self,
         py: Python<'_>,
         frames: &Bound<'_, PyAny>,
         masks: Option<&Bound<'_, PyAny>>,
-        fps: f64,
+        fps: Option<f64>,
         encoding: &str,
     ) -> PyResult<Vec<PyFactored>> {
+        let fps = fps.unwrap_or(self.settings.clip_fps());
         let inputs = arrays::inputs(frames, masks, true, encoding)?;
         let Timed { value, times } = py.detach(|| lock(&self.shared)?.interruptible(|f| Ok(f.factorize_clip_inputs(inputs, fps)?)))?;
         Ok(value.into_iter().map(|f| PyFactored::new(py, f, times)).collect())
@@ -277,7 +276,7 @@ pub struct PyFactored {
 impl PyFactored {
     pub fn new(py: Python<'_>, f: Factored, times: CallTimes) -> PyFactored {
         let (w, h) = (f.env.width, f.env.height);
-        let mask = f.mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect();
+        let mask = f.mask.to_plane();
         PyFactored {
             point: f.point.map(|p| (p.x, p.y)),
             order: f.order,
@@ -352,12 +351,9 @@ impl PyFactored {
     /// Per-stage wall-clock milliseconds of the call that made this result.
     #[getter]
     fn timings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let t = &self.times;
         let d = PyDict::new(py);
-        for (k, v) in
-            [("preprocess", t.preprocess), ("segment", t.segment), ("encode", t.encode), ("sample", t.sample), ("decode", t.decode)]
-        {
-            d.set_item(k, v.as_secs_f64() * 1e3)?;
+        for (stage, ms) in self.times.stages_ms() {
+            d.set_item(stage, ms)?;
         }
         Ok(d)
     }

@@ -21,31 +21,23 @@ use vidm::pipeline::bundled::Example;
 fn adapter_info(py: Python<'_>, adapter: Option<String>) -> PyResult<Bound<'_, PyDict>> {
     let request = AdapterRequest::from_arg_or_env(adapter);
     let device = py.detach(|| Device::new(&request)).map_err(errors::engine_err)?;
-    let (i, l, f) = (&device.info, &device.limits, device.features);
+    let s = device.summary();
     let limits = PyDict::new(py);
-    for (k, v) in [
-        ("max_buffer_size", l.max_buffer_size),
-        ("max_storage_buffer_binding_size", l.max_storage_buffer_binding_size),
-        ("max_uniform_buffer_binding_size", l.max_uniform_buffer_binding_size),
-        ("max_storage_buffers_per_shader_stage", u64::from(l.max_storage_buffers_per_shader_stage)),
-        ("max_compute_workgroup_storage_size", u64::from(l.max_compute_workgroup_storage_size)),
-        ("max_compute_invocations_per_workgroup", u64::from(l.max_compute_invocations_per_workgroup)),
-        ("max_compute_workgroups_per_dimension", u64::from(l.max_compute_workgroups_per_dimension)),
-    ] {
-        limits.set_item(k, v)?;
+    for (name, value) in s.planned_limits() {
+        limits.set_item(name, value)?;
     }
     let d = PyDict::new(py);
-    d.set_item("adapter", &i.name)?;
-    d.set_item("backend", format!("{:?}", i.backend))?;
-    d.set_item("device_type", format!("{:?}", i.device_type))?;
-    d.set_item("driver", &i.driver)?;
-    d.set_item("driver_info", &i.driver_info)?;
-    d.set_item("vendor", i.vendor)?;
-    d.set_item("device", i.device)?;
-    d.set_item("shader_f16", f.contains(wgpu::Features::SHADER_F16))?;
-    d.set_item("timestamp_query", f.contains(wgpu::Features::TIMESTAMP_QUERY))?;
+    d.set_item("adapter", &s.name)?;
+    d.set_item("backend", format!("{:?}", s.backend))?;
+    d.set_item("device_type", format!("{:?}", s.device_type))?;
+    d.set_item("driver", &s.driver)?;
+    d.set_item("driver_info", &s.driver_info)?;
+    d.set_item("vendor", s.vendor)?;
+    d.set_item("device", s.device)?;
+    d.set_item("shader_f16", s.shader_f16())?;
+    d.set_item("timestamp_query", s.timestamp_query())?;
     d.set_item("limits", limits)?;
-    let table = vidm::gpu::tune::default_cache_dir().map(|dir| dir.join(vidm::gpu::tune::AdapterKey::of(i).file_name()));
+    let table = vidm::gpu::tune::default_cache_dir().map(|dir| dir.join(vidm::gpu::tune::AdapterKey::of(&device.info).file_name()));
     d.set_item("schedule_cache", table.map(|f| f.display().to_string()))?;
     Ok(d)
 }

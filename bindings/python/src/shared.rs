@@ -1,7 +1,7 @@
 //! What the Python objects share: the library's factorizer (with its segmenter, if any) behind one
 //! lock, so a `Factorizer` and its `Stream`s may be used from any thread, one computation at a time.
 
-use crate::errors::{engine_err, BindError};
+use crate::errors::BindError;
 use pyo3::prelude::*;
 use std::sync::{Arc, Mutex, MutexGuard};
 use vidm::pipeline::cancel::Cancel;
@@ -15,7 +15,7 @@ pub type Shared = Arc<Mutex<SharedFactorizer>>;
 
 /// The engine, waited for (call with the GIL released: another thread may be computing).
 pub fn lock(shared: &Shared) -> Result<MutexGuard<'_, SharedFactorizer>, BindError> {
-    shared.lock().map_err(|_| engine_err("internal error (a bug in vidm): an earlier call panicked while computing; make a new Factorizer"))
+    shared.lock().map_err(|_| BindError::Engine("internal error (a bug in vidm): an earlier call panicked while computing; make a new Factorizer".into()))
 }
 
 impl SharedFactorizer {

@@ -21,8 +21,9 @@ pub struct PyStream {
 #[pymethods]
 impl PyStream {
     #[new]
-    #[pyo3(signature = (factorizer, fps=30.0))]
-    fn new(py: Python<'_>, factorizer: &PyFactorizer, fps: f64) -> PyResult<PyStream> {
+    #[pyo3(signature = (factorizer, fps=None))]
+    fn new(py: Python<'_>, factorizer: &PyFactorizer, fps: Option<f64>) -> PyResult<PyStream> {
+        let fps = fps.unwrap_or(factorizer.settings.clip_fps());
         let shared = factorizer.shared.clone();
         let ring = py.detach(|| -> Result<StreamRing, BindError> { Ok(StreamRing::new(&lock(&shared)?.factorizer, fps)?) })?;
         Ok(PyStream { shared, ring: Mutex::new(ring) })
@@ -37,7 +38,7 @@ impl PyStream {
         let inputs = arrays::inputs(frame, mask, false, encoding)?;
         let Timed { value, times } = py.detach(|| -> Result<Timed<Factored>, BindError> {
             let mut ring =
-                self.ring.lock().map_err(|_| crate::errors::engine_err("internal error (a bug in vidm): an earlier push panicked"))?;
+                self.ring.lock().map_err(|_| crate::errors::BindError::Engine("internal error (a bug in vidm): an earlier push panicked".into()))?;
             lock(&self.shared)?.interruptible(|f| Ok(ring.push_inputs(f, inputs)?))
         })?;
         Ok(PyFactored::new(py, value, times))

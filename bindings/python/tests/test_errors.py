@@ -50,12 +50,15 @@ def test_bad_targets_and_fps(factorizer, inputs):
     for target in (4, -5):
         with pytest.raises(ValueError, match=f"target frame {target}: the clip has 4 frames"):
             factorizer.factorize(frames, masks, target=target)
-    for fps in (-1.0, 0.0, float("nan")):
-        words = rf"fps={fps:g}: must be a finite number in \(0, 10000\]".replace("nan", "NaN")
+    # Issue 29: every entry point, its number as people write it (1e300, not 301 digits).
+    for fps, text in [(-1.0, "-1"), (0.0, "0"), (float("nan"), "NaN"), (float("inf"), "inf"), (1e300, "1e300")]:
+        words = rf"fps={text}: must be a finite number in \(0, 10000\]"
         with pytest.raises(ValueError, match=words):
             factorizer.factorize_clip(frames, masks, fps=fps)
         with pytest.raises(ValueError, match=words):
             vidm.Stream(factorizer, fps=fps)
+        with pytest.raises(ValueError, match=words):
+            factorizer.factorize_batch(REPO / "no-such-manifest.txt", REPO / "target/no-such-out", fps=fps)
 
 
 def test_bad_stream_pushes(factorizer, inputs):
@@ -77,7 +80,7 @@ def test_bad_settings():
         vidm.Factorizer(inpainter="gan")
     with pytest.raises(ValueError, match="steps=0: must be at least 1"):
         vidm.Factorizer(steps=0)
-    with pytest.raises(ValueError, match="weights are for VIDM; the temporal inpainter uses no weights"):
+    with pytest.raises(ValueError, match="inpainter=temporal: the temporal inpainter uses no weights"):
         vidm.Factorizer(inpainter="temporal", weights="model.safetensors")
     with pytest.raises(ValueError, match="agent_class: expected a class index or a sequence"):
         vidm.Factorizer(agent_class="hand")
@@ -122,11 +125,11 @@ def test_ldm_runs_its_own_sampling_and_its_weights_need_the_ldm_inpainter(tmp_pa
 def test_oversized_frames_are_value_errors(factorizer):
     side = 16384  # vidm::limits::MAX_FRAME_SIDE
     wide = np.zeros((4, 1, side + 1, 3), np.uint8)
-    with pytest.raises(ValueError, match=rf"frames: a frame is {side + 1}x1 pixels \(shape \[4, 1, {side + 1}, 3\]\); each side must be at most {side}"):
+    with pytest.raises(ValueError, match=rf"frame 0: the image is {side + 1}x1; each side must be at most {side} pixels"):
         factorizer.factorize_clip(wide, np.zeros((4, 1, side + 1), np.uint8))
-    with pytest.raises(ValueError, match=rf"masks: a frame is {side + 1}x1 pixels"):
+    with pytest.raises(ValueError, match=rf"mask 0: the image is {side + 1}x1; each side must be at most {side}"):
         factorizer.factorize(np.zeros((4, 1, 16, 3), np.uint8), np.zeros((4, 1, side + 1), bool))
-    with pytest.raises(ValueError, match=rf"frame: a frame is 1x{side + 1} pixels"):
+    with pytest.raises(ValueError, match=rf"frame 0: the image is 1x{side + 1}; each side"):
         vidm.Stream(factorizer).push(np.zeros((side + 1, 1, 3), np.uint8), np.zeros((side + 1, 1), np.uint8))
 
 
@@ -135,7 +138,7 @@ def test_a_huge_array_is_refused_before_it_is_copied(factorizer):
     # size check would touch (and double) them.
     frames = np.zeros((4, 20000, 20000, 3), np.uint8)
     masks = np.zeros((4, 20000, 20000), bool)
-    with pytest.raises(ValueError, match=r"frames: a frame is 20000x20000 pixels \(shape \[4, 20000, 20000, 3\]\)"):
+    with pytest.raises(ValueError, match=r"frame 0: the image is 20000x20000; each side must be at most 16384"):
         factorizer.factorize_clip(frames, masks)
 
 

@@ -42,7 +42,7 @@ const METRICS_FILE: &str = "metrics.json";
 pub fn outputs(files: &mut RunFiles, out: &Path, frames: usize) {
     let names: Vec<String> = (0..frames).map(synth::frame_name).collect();
     for name in &names {
-        INPUT_DIRS.iter().for_each(|(dir, role)| _ = files.output(role, out.join(dir).join(format!("{name}.png"))));
+        INPUT_DIRS.iter().for_each(|&(dir, role)| _ = files.output(role, out.join(dir).join(format!("{name}.png"))));
     }
     export::outputs(files, out, &names, false);
     files.output("overview grid", out.join(OVERVIEW_FILE)).output("metrics", out.join(METRICS_FILE));

@@ -3,7 +3,8 @@
 use crate::gpu::GpuError;
 use crate::model::config::ConfigError;
 use crate::model::weights::WeightsError;
-use crate::setting::Setting;
+use crate::setting::{Setting, Words, Worded};
+use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
@@ -15,7 +16,7 @@ pub enum EngineError {
     Config(#[from] ConfigError),
     #[error("{origin}: alphas_cumprod has shape {shape:?}, the config has {timesteps} timesteps")]
     ScheduleBuffer { origin: String, shape: Vec<usize>, timesteps: usize },
-    #[error("{} needs an adapter with SHADER_F16; {adapter} has none (use f32)", Setting::Precision.given("f16"))]
+    #[error("{}", self.in_words(Words::Rust))]
     NoShaderF16 { adapter: String },
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
@@ -29,7 +30,7 @@ pub enum EngineError {
          padding changes what the model sees, so it is not done silently)"
     )]
     SideMultiple { what: String, width: usize, height: usize, multiple: usize },
-    #[error("{}: the LDM model takes frame sides that are multiples of {multiple} (e.g. {below} or {above})", Setting::Size.given(size))]
+    #[error("{}", self.in_words(Words::Rust))]
     SizeMultiple { size: usize, multiple: usize, below: usize, above: usize },
     #[error("frame {frame} is {width}x{height}, frame 0 {width0}x{height0}: one request takes images of one size")]
     MixedSizes { frame: usize, width: usize, height: usize, width0: usize, height0: usize },
@@ -52,9 +53,35 @@ pub enum EngineError {
     /// encodings and DDIM steps; the temporal baseline's batches).
     #[error("cancelled by the caller ({done} of {total} {unit} done)")]
     Cancelled { done: usize, total: usize, unit: &'static str },
-    #[error("the sampled latent has non-finite values: {}", match precision {
-        super::Precision::F16 => format!("an f16 activation overflowed (|x| > 65504); run with {}", Setting::Precision.given("f32")),
-        super::Precision::F32 => "check the weights file".to_string(),
-    })]
+    #[error("{}", self.in_words(Words::Rust))]
     NonFinite { precision: super::Precision },
+}
+
+impl Worded for EngineError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EngineError::Limit(e) => e.write_in(words, f),
+            EngineError::Schedule(e) => e.write_in(words, f),
+            EngineError::NoShaderF16 { adapter } => write!(
+                f,
+                "{} needs an adapter with SHADER_F16; {adapter} has none (use {})",
+                Setting::Precision.given(words, "f16"),
+                Setting::Precision.given(words, "f32")
+            ),
+            EngineError::SizeMultiple { size, multiple, below, above } => write!(
+                f,
+                "{}: the LDM model takes frame sides that are multiples of {multiple} (e.g. {below} or {above})",
+                Setting::Size.given(words, size)
+            ),
+            EngineError::NonFinite { precision } => match precision {
+                super::Precision::F16 => write!(
+                    f,
+                    "the sampled latent has non-finite values: an f16 activation overflowed (|x| > 65504); run with {}",
+                    Setting::Precision.given(words, "f32")
+                ),
+                super::Precision::F32 => write!(f, "the sampled latent has non-finite values: check the weights file"),
+            },
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }

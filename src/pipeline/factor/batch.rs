@@ -19,8 +19,10 @@ use crate::pipeline::factor::source::ClipInput;
 use crate::pipeline::factor::{FactorError, Factorizer};
 use crate::pipeline::output::{write_atomically, WriteError};
 use crate::pipeline::video::VideoRange;
+use crate::setting::{Words, Worded};
 use serde::Serialize;
 use std::path::{Component, Path, PathBuf};
+use std::sync::Arc;
 use std::str::FromStr;
 use std::time::Instant;
 
@@ -196,7 +198,7 @@ impl Shard {
 }
 
 /// What became of one clip.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug)]
 pub enum ClipOutcome {
     /// Factorized and written; with the frames' notices (empty or whole-frame masks).
     Done {
@@ -205,14 +207,17 @@ pub enum ClipOutcome {
     },
     /// Its output was already finished.
     Skipped,
-    Failed(String),
+    /// Its error, as data: each front end words it (`Worded::render`).
+    Failed(Arc<FactorError>),
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq, Eq)]
+#[derive(Clone, Debug, Serialize)]
 pub struct ClipFailure {
     pub clip: String,
     pub line: usize,
-    pub error: String,
+    /// Written into the summary JSON in the words [`BatchSummary::write_json`] is given.
+    #[serde(skip)]
+    pub error: Arc<FactorError>,
 }
 
 /// The shard's throughput in the summary.
@@ -246,7 +251,7 @@ impl From<&Throughput> for ThroughputSummary {
     }
 }
 
-#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize)]
 pub struct BatchSummary {
     pub inpainter: String,
     pub shard: String,
@@ -257,8 +262,13 @@ pub struct BatchSummary {
 }
 
 impl BatchSummary {
-    pub fn write_json(&self, path: &Path) -> Result<(), WriteError> {
-        let json = serde_json::to_string_pretty(self).expect("summary serialises");
+    /// The summary as JSON, each failure's error in `words`.
+    pub fn write_json(&self, path: &Path, words: Words) -> Result<(), WriteError> {
+        let mut value = serde_json::to_value(self).expect("summary serialises");
+        for (failure, row) in self.failed.iter().zip(value["failed"].as_array_mut().expect("failed is a list")) {
+            row["error"] = failure.error.render(words).into();
+        }
+        let json = serde_json::to_string_pretty(&value).expect("summary serialises");
         write_atomically(path, |tmp| Ok(std::fs::write(tmp, json + "\n")?))
     }
 }
@@ -293,8 +303,9 @@ pub fn run_batch(
                 ClipOutcome::Done { frames: done.frames, notices: done.notices.clone() }
             }
             Err(error) => {
-                summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: error.to_string() });
-                ClipOutcome::Failed(error.to_string())
+                let error = Arc::new(error);
+                summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: error.clone() });
+                ClipOutcome::Failed(error)
             }
         };
         on_clip(entry, &outcome);
@@ -325,9 +336,10 @@ fn run_whole_frames(
                 }
                 done
             }
-            Err(e) => {
-                summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: e.to_string() });
-                ClipOutcome::Failed(e.to_string())
+            Err(error) => {
+                let error = Arc::new(error);
+                summary.failed.push(ClipFailure { clip: entry.name.clone(), line: entry.line, error: error.clone() });
+                ClipOutcome::Failed(error)
             }
         };
         on_clip(entry, &outcome);

@@ -43,7 +43,7 @@ impl AgentLayer {
         let rgb = raw.data.chunks_exact(3).zip(&mask.data).flat_map(|(p, &m)| if m { [p[0], p[1], p[2]] } else { [0; 3] }).collect();
         AgentLayer {
             rgb: Rgb8 { width: raw.width, height: raw.height, data: rgb },
-            alpha: mask.data.iter().map(|&m| if m { 255 } else { 0 }).collect(),
+            alpha: mask.to_plane(),
         }
     }
 

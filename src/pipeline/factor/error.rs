@@ -5,7 +5,8 @@ use crate::pipeline::clip::ClipError;
 use crate::pipeline::eval::EvalError;
 use crate::pipeline::image::ImageShapeError;
 use crate::pipeline::output::WriteError;
-use crate::setting::Setting;
+use crate::setting::{Setting, Words, Worded};
+use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
 pub enum FactorError {
@@ -29,11 +30,11 @@ pub enum FactorError {
         "masks given to a factorizer with a segmenter: give the frames alone (the segmenter makes their masks), or drop the segmenter"
     )]
     MasksAndSegmenter,
-    #[error("no masks and no segmenter: give each frame's mask, or set {} to segment the frames", Setting::Segmenter)]
+    #[error("{}", self.in_words(Words::Rust))]
     NoSegmenter,
     #[error(transparent)]
     Pixels(#[from] crate::pipeline::pixels::PixelError),
-    #[error("{} is 0: give the clip's frames", Setting::Frames)]
+    #[error("{}", self.in_words(Words::Rust))]
     NoFrames,
     /// The copies of a call's images would not fit in the machine's memory.
     #[error(transparent)]
@@ -46,9 +47,9 @@ pub enum FactorError {
     #[error(transparent)]
     Segment(#[from] Box<crate::pipeline::segment::SegmentError>),
     /// A frame's problem, named by its frame.
-    #[error("{name}: {source}")]
+    #[error("{}", self.in_words(Words::Rust))]
     Frame { name: String, source: Box<FactorError> },
-    #[error("stream frame {index}: {source}")]
+    #[error("{}", self.in_words(Words::Rust))]
     StreamFrame { index: usize, source: Box<FactorError> },
     /// `place` is the frames folder, or "the clip" for frames from memory.
     #[error("{place}: {count} frame(s) ({frames}); the model needs at least {need} ({} context frames + the target)", need - 1)]
@@ -62,30 +63,73 @@ pub enum FactorError {
     #[error("the {0} inpainter returned too few frames")]
     TooFewResults(&'static str),
     /// Full-frame windows pair up across a sample's frames only when the frames share a size.
-    #[error(
-        "frame {frame} is {width}x{height}, frame {first} {first_width}x{first_height}: whole frames ({}) must share a size",
-        Setting::FullFrame
-    )]
+    #[error("{}", self.in_words(Words::Rust))]
     FrameSizes { frame: usize, width: usize, height: usize, first: usize, first_width: usize, first_height: usize },
-    #[error("a stream takes the centre crop of each frame; whole frames ({}) are for clips", Setting::FullFrame)]
+    #[error("{}", self.in_words(Words::Rust))]
     StreamFullFrame,
-    #[error(
-        "{0}: whole frames (--full-frame) are read from frame folders, not videos (--video, a manifest's video line); \
-         extract the frames to a folder (ffmpeg -i VIDEO DIR/%06d.png) and give that folder"
-    )]
+    #[error("{}", self.in_words(Words::Rust))]
     WholeFramesFromFolders(String),
-    #[error("{0}: the pipeline streams each frame's centre crop; whole frames (--full-frame) are factorized clip by clip (factorize_clip, run_batch)")]
+    #[error("{}", self.in_words(Words::Rust))]
     PipelineFullFrame(String),
-    #[error("--out-video, --start, --end and --every are for streamed videos; whole frames (--full-frame) are read from frame folders and written as PNGs")]
+    #[error("{}", self.in_words(Words::Rust))]
     WholeFrameVideoOptions,
     #[error(transparent)]
     Video(Box<crate::pipeline::video::VideoError>),
-    #[error("{0}: no masks and no segmenter: give a mask folder or masks video, or set {seg} to segment the frames", seg = Setting::Segmenter)]
+    #[error("{}", self.in_words(Words::Rust))]
     NoMasks(String),
     #[error("{masks}: the masks end before frame {frame} of {video} (one mask per decoded frame of the range)")]
     MasksShort { masks: String, video: String, frame: usize },
     #[error("{masks}: more masks than the {frames} decoded frames of {video}")]
     MasksLong { masks: String, video: String, frames: usize },
+}
+
+impl Worded for FactorError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        use FactorError::*;
+        let whole = Setting::FullFrame.word(words);
+        let segmenter = Setting::Segmenter.word(words);
+        match self {
+            Clip(e) => e.write_in(words, f),
+            Inpaint(e) => e.write_in(words, f),
+            Overlap(e) => e.write_in(words, f),
+            Limit(e) | InputsTooLarge(e) => e.write_in(words, f),
+            Eval(e) => e.write_in(words, f),
+            Pixels(e) => e.write_in(words, f),
+            Segment(e) => e.write_in(words, f),
+            Video(e) => e.write_in(words, f),
+            NoSegmenter => write!(f, "no masks and no segmenter: give each frame's mask, or set {segmenter} to segment the frames"),
+            NoFrames => write!(f, "{} is 0: give the clip's frames", Setting::Frames.word(words)),
+            Frame { name, source } => write!(f, "{name}: {}", source.in_words(words)),
+            StreamFrame { index, source } => write!(f, "stream frame {index}: {}", source.in_words(words)),
+            FrameSizes { frame, width, height, first, first_width, first_height } => write!(
+                f,
+                "frame {frame} is {width}x{height}, frame {first} {first_width}x{first_height}: whole frames ({whole}) must share a size"
+            ),
+            StreamFullFrame => write!(f, "a stream takes the centre crop of each frame; whole frames ({whole}) are for clips"),
+            WholeFramesFromFolders(place) => write!(
+                f,
+                "{place}: whole frames ({whole}) are read from frame folders, not videos ({}, a manifest's video line); \
+                 extract the frames to a folder (ffmpeg -i VIDEO DIR/%06d.png) and give that folder",
+                Setting::Video.word(words)
+            ),
+            PipelineFullFrame(place) => write!(
+                f,
+                "{place}: the pipeline streams each frame's centre crop; whole frames ({whole}) are factorized clip by clip"
+            ),
+            WholeFrameVideoOptions => write!(
+                f,
+                "{}, {}, {} and {} are for streamed videos; whole frames ({whole}) are read from frame folders and written as PNGs",
+                Setting::OutVideo.word(words),
+                Setting::Start.word(words),
+                Setting::End.word(words),
+                Setting::Every.word(words)
+            ),
+            NoMasks(place) => {
+                write!(f, "{place}: no masks and no segmenter: give a mask folder or masks video, or set {segmenter} to segment the frames")
+            }
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 /// Whose fault an error is, as every front end reports it (C's statuses, Python's exceptions).

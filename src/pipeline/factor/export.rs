@@ -40,7 +40,7 @@ pub fn frame_file(out: &Path, folder: &str, name: &str) -> PathBuf {
 /// `videos` the two videos.
 pub fn outputs(files: &mut RunFiles, out: &Path, names: &[String], videos: bool) {
     for name in names {
-        FRAME_DIRS.iter().for_each(|(folder, role)| _ = files.output(role, frame_file(out, folder, name)));
+        FRAME_DIRS.iter().for_each(|&(folder, role)| _ = files.output(role, frame_file(out, folder, name)));
     }
     files.output("points.csv", out.join(POINTS_FILE));
     if videos {

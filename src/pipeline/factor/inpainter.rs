@@ -6,6 +6,8 @@ use crate::pipeline::cancel::Cancel;
 use crate::pipeline::engine::{EngineError, FrameKeys, RunReport};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
+use crate::setting::{Words, Worded};
+use std::fmt;
 
 /// Why an inpainter failed.
 #[derive(Debug, thiserror::Error)]
@@ -16,6 +18,17 @@ pub enum InpaintError {
     Gpu(#[from] GpuError),
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
+}
+
+
+impl Worded for InpaintError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            InpaintError::Engine(e) => e.write_in(words, f),
+            InpaintError::Limit(e) => e.write_in(words, f),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 /// Inpaints target frames from their context frames. `Send`, so a factorizer can move to a worker thread.

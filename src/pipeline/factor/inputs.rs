@@ -34,16 +34,15 @@ impl FrameInputs {
         if let Some(masks) = masks.filter(|m| m.len() != frames.len()) {
             return Err(FactorError::Pairing { names: frames.len(), frames: frames.len(), masks: masks.len() });
         }
-        let layouts: Vec<PixelLayout> = frames.iter().chain(masks.unwrap_or_default()).map(PixelView::layout).collect();
-        Self::check_copy(frames.len(), &layouts)?;
+        Self::check_copy(frames.len(), frames.iter().chain(masks.unwrap_or_default()).map(PixelView::layout))?;
         let convert = |views: &[PixelView]| views.iter().map(PixelView::to_rgb8).collect::<Vec<_>>();
         Ok(FrameInputs { frames: convert(frames), masks: masks.map(convert), copied: started.elapsed() })
     }
 
     /// The copies of `frames` frames' images of `layouts` (frames and masks) against the
     /// machine's available memory: for callers that check before they can make the views.
-    pub fn check_copy(frames: usize, layouts: &[PixelLayout]) -> Result<(), FactorError> {
-        let bytes = layouts.iter().fold(0u64, |sum, l| sum.saturating_add(l.rgb8_bytes()));
+    pub fn check_copy(frames: usize, layouts: impl IntoIterator<Item = PixelLayout>) -> Result<(), FactorError> {
+        let bytes = layouts.into_iter().fold(0u64, |sum, l| sum.saturating_add(l.rgb8_bytes()));
         crate::limits::host_memory(Setting::Frames, frames, "the frames and masks, copied as RGB,", bytes)
             .map_err(FactorError::InputsTooLarge)
     }
@@ -78,6 +77,24 @@ pub struct CallTimes {
     pub encoded_frames: usize,
     /// The schedule table the inpainter recorded with (as `vidm info` names it).
     pub schedules: TableId,
+}
+
+/// `d` in milliseconds, as every front end reports times.
+pub fn millis(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+impl CallTimes {
+    /// Each stage's name and milliseconds, in the order the call runs them.
+    pub fn stages_ms(&self) -> [(&'static str, f64); 5] {
+        [
+            ("preprocess", millis(self.preprocess)),
+            ("segment", millis(self.segment)),
+            ("encode", millis(self.encode)),
+            ("sample", millis(self.sample)),
+            ("decode", millis(self.decode)),
+        ]
+    }
 }
 
 /// A call's result and its times.

@@ -4,6 +4,7 @@
 //! The channels between them are bounded, so each stage works while the others do and memory stays
 //! a few frames per stage, whatever the clips' lengths.
 
+use crate::setting::Setting;
 use crate::pipeline::clip::{list_images, paired_files, stem, FRAME, FRAME_EXTENSIONS, MASK};
 use crate::pipeline::factor::export::{self, factor_grid, write_frame, write_points, VIDEO_FILES};
 use crate::pipeline::factor::settings::DEFAULT_FPS;
@@ -49,7 +50,7 @@ impl ClipJob {
                 frames.iter().map(|f| stem(f)).collect()
             }
             (masks, true) => {
-                files.input("--video", &input.frames);
+                files.input(Setting::Video, &input.frames);
                 let mask_files = match masks {
                     Some(dir) if dir.is_dir() => list_images(dir, &["png"])?,
                     Some(video) => {
@@ -80,10 +81,19 @@ pub struct PipelineOptions {
 
 impl PipelineOptions {
     /// What `factorizer` reads and writes: frames at its size and dilation, `range` of each video,
-    /// `fps` in place of a clip's own (a frame folder's is [`DEFAULT_FPS`] without it).
-    pub fn of(factorizer: &Factorizer, range: VideoRange, fps: Option<f64>, out_video: bool, run_files: RunFiles) -> PipelineOptions {
+    /// `fps` in place of a clip's own (a frame folder's is [`DEFAULT_FPS`] without it); the range
+    /// and fps checked before any clip.
+    pub fn of(
+        factorizer: &Factorizer,
+        range: VideoRange,
+        fps: Option<f64>,
+        out_video: bool,
+        run_files: RunFiles,
+    ) -> Result<PipelineOptions, FactorError> {
+        range.check().map_err(|e| FactorError::Video(Box::new(e)))?;
+        fps.map(crate::limits::fps).transpose()?;
         let (size, dilation) = (factorizer.inpainter().image_size(), factorizer.dilation);
-        PipelineOptions { read: ReadOptions { range, fps, folder_fps: DEFAULT_FPS, size, dilation }, out_video, run_files }
+        Ok(PipelineOptions { read: ReadOptions { range, fps, folder_fps: DEFAULT_FPS, size, dilation }, out_video, run_files })
     }
 }
 
@@ -317,11 +327,11 @@ pub fn run_pipeline(
     jobs: &[ClipJob],
     opts: &PipelineOptions,
     on_frames: &mut dyn FnMut(usize),
-    on_clip: &mut dyn FnMut(usize, &Result<ClipDone, FactorError>),
+    on_clip: &mut dyn FnMut(usize, Result<ClipDone, FactorError>),
 ) -> Throughput {
     if factorizer.full_frame {
         for (job, clip) in jobs.iter().enumerate() {
-            on_clip(job, &Err(FactorError::PipelineFullFrame(clip.input.frames.display().to_string())));
+            on_clip(job, Err(FactorError::PipelineFullFrame(clip.input.frames.display().to_string())));
         }
         return Throughput::default();
     }
@@ -346,7 +356,7 @@ pub fn run_pipeline(
             throughput.clips += 1;
             throughput.frames += done.frames;
         }
-        on_clip(job, &outcome);
+        on_clip(job, outcome);
     };
     let (decode, write, inpaint) = std::thread::scope(|scope| {
         let decoder = scope.spawn(|| decode_stage(jobs, opts, segment, decoded_tx));

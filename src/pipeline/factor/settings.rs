@@ -17,7 +17,8 @@ use crate::pipeline::preprocess::DEFAULT_DILATION;
 use crate::pipeline::run_files::RunFiles;
 use crate::pipeline::segment::{SegmentError, SegmentSize, Segmenter};
 use crate::pipeline::{Engine, EngineOptions, Precision};
-use crate::setting::{FrontEnd, Setting};
+use crate::setting::{Setting, Words, Worded};
+use std::fmt;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -85,7 +86,12 @@ pub struct SegmenterSettings {
 
 impl SegmenterSettings {
     pub fn new(weights: PathBuf) -> SegmenterSettings {
-        SegmenterSettings { weights, size: crate::model::deeplab::preset::DEFAULT_SIZE.into(), agent_classes: Vec::new() }
+        SegmenterSettings { weights, size: Self::default_size(), agent_classes: Vec::new() }
+    }
+
+    /// The pre-processing side every front end defaults to (torchvision's 520).
+    pub fn default_size() -> SegmentSize {
+        crate::model::deeplab::preset::DEFAULT_SIZE.into()
     }
 }
 
@@ -147,7 +153,7 @@ pub enum SettingsError {
     /// A setting out of range (steps, eta, batch, size, dilation, dot radius, fps).
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
-    #[error("weights are for VIDM; the temporal inpainter uses no weights")]
+    #[error("{}", self.in_words(Words::Rust))]
     WeightsForTemporal,
     #[error(transparent)]
     Bundled(#[from] BundledError),
@@ -160,31 +166,58 @@ pub enum SettingsError {
     #[error(transparent)]
     Engine(#[from] EngineError),
     /// The DDIM schedule of these steps and eta cannot be made.
-    #[error("{0}")]
+    #[error(transparent)]
     Schedule(EngineError),
     #[error(transparent)]
     Inpaint(#[from] InpaintError),
-    #[error("the LDM baseline needs its weights and config (CompVis inpainting_big's last.ckpt and config.yaml)")]
+    #[error("{}", self.in_words(Words::Rust))]
     LdmNeedsFiles,
     /// The config or the weights hold another model than the inpainter runs.
-    #[error("{origin} holds the {found} model, but the {inpainter} inpainter runs {wanted}{hint}",
-        found = found.describe(), wanted = wanted.describe(),
-        hint = match found {
-            ModelKind::Ldm => format!("; use {} for the single-frame baseline", Setting::Inpainter.given("ldm")),
-            ModelKind::Vidm => format!(
-                "; use {} ({} needs an LDM config, cond_stage_key: masked_image)",
-                Setting::Inpainter.given("vidm"),
-                Setting::Inpainter.given("ldm")
-            ),
-        })]
+    #[error("{}", self.in_words(Words::Rust))]
     WrongModel { origin: String, inpainter: &'static str, found: ModelKind, wanted: ModelKind },
-    #[error("segmenter: {0}")]
+    #[error("{}", self.in_words(Words::Rust))]
     Segment(#[from] SegmentError),
     #[error(transparent)]
     SaveSchedules(#[from] SaveError),
     /// A name that is none of the setting's (an inpainter, a precision).
-    #[error("{setting} {given:?}: expected {}", quoted(expected))]
+    #[error("{}", self.in_words(Words::Rust))]
     UnknownName { setting: Setting, given: String, expected: Vec<&'static str> },
+}
+
+impl Worded for SettingsError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        use SettingsError::*;
+        let inpainter = |name| Setting::Inpainter.given(words, name);
+        match self {
+            Limit(e) => e.write_in(words, f),
+            Bundled(e) => e.write_in(words, f),
+            Engine(e) | Schedule(e) => e.write_in(words, f),
+            Inpaint(e) => e.write_in(words, f),
+            WeightsForTemporal => write!(f, "{}: the temporal inpainter uses no {}", inpainter("temporal"), Setting::Weights.word(words)),
+            LdmNeedsFiles => write!(
+                f,
+                "{} needs {} and {} (CompVis inpainting_big's last.ckpt and config.yaml)",
+                inpainter("ldm"),
+                Setting::Weights.word(words),
+                Setting::Config.word(words)
+            ),
+            WrongModel { origin, inpainter: running, found, wanted } => {
+                write!(f, "{origin} holds the {} model, but the {running} inpainter runs {}", found.describe(), wanted.describe())?;
+                match found {
+                    ModelKind::Ldm => write!(f, "; use {} for the single-frame baseline", inpainter("ldm")),
+                    ModelKind::Vidm => write!(
+                        f,
+                        "; use {} ({} needs an LDM config, cond_stage_key: masked_image)",
+                        inpainter("vidm"),
+                        inpainter("ldm")
+                    ),
+                }
+            }
+            Segment(e) => write!(f, "{}: {}", Setting::Segmenter.word(words), e.in_words(words)),
+            UnknownName { setting, given, expected } => write!(f, "{} {given:?}: expected {}", setting.word(words), quoted(expected)),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 /// `"a"`, `"a" or "b"`, `"a", "b" or "c"`.
@@ -261,15 +294,14 @@ impl FactorizerSettings {
     /// The files the models are read from (weights, config, the segmenter's), as a run's inputs.
     pub fn model_files(&self) -> RunFiles {
         let mut files = RunFiles::new();
-        let role = |s: Setting| s.word(FrontEnd::speaking());
         if let ModelWeights::File(w) = &self.weights {
-            files.input(role(Setting::Weights), w);
+            files.input(Setting::Weights, w);
         }
         if let Some(c) = &self.config {
-            files.input(role(Setting::Config), c);
+            files.input(Setting::Config, c);
         }
         if let Some(seg) = &self.segmenter {
-            files.input(role(Setting::Segmenter), &seg.weights);
+            files.input(Setting::Segmenter, &seg.weights);
         }
         files
     }

@@ -9,7 +9,8 @@ pub mod encode;
 pub use decode::{VideoInfo, VideoRange, VideoReader};
 pub use encode::VideoWriter;
 
-use crate::setting::Setting;
+use crate::setting::{number, Setting, Words, Worded};
+use std::fmt;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
@@ -27,7 +28,7 @@ pub enum VideoError {
     Unreadable { path: PathBuf, message: String },
     #[error("{}: no video stream to decode (its streams: {streams})", path.display())]
     NoVideoStream { path: PathBuf, streams: String },
-    #[error("{}: the video stream states no frame rate; give --fps", path.display())]
+    #[error("{}", self.in_words(Words::Rust))]
     NoFrameRate { path: PathBuf },
     #[error("{}: decoding failed after {frames} frame(s) (truncated or corrupt): {message}", path.display())]
     Corrupt { path: PathBuf, frames: usize, message: String },
@@ -37,14 +38,33 @@ pub enum VideoError {
     FrameSize { path: PathBuf, index: usize, width: usize, height: usize, first_width: usize, first_height: usize },
     #[error("{}: writing the video failed: {message}", path.display())]
     Encode { path: PathBuf, message: String },
-    #[error("{}: expected seconds, 0 or more", Setting::Start.given(start))]
+    #[error("{}", self.in_words(Words::Rust))]
     Start { start: f64 },
-    #[error("{}: expected seconds after {}", Setting::End.given(end), Setting::Start.given(start))]
+    #[error("{}", self.in_words(Words::Rust))]
     End { start: f64, end: f64 },
-    #[error("{}: expected 1 or more (1 keeps every frame)", Setting::Every.given(0))]
+    #[error("{}", self.in_words(Words::Rust))]
     Every,
     #[error(transparent)]
     Write(#[from] crate::pipeline::output::WriteError),
+}
+
+impl Worded for VideoError {
+    fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            VideoError::NoFrameRate { path } => {
+                write!(f, "{}: the video stream states no frame rate; give {}", path.display(), Setting::Fps.word(words))
+            }
+            VideoError::Start { start } => write!(f, "{}: expected seconds, 0 or more", Setting::Start.given(words, number(*start))),
+            VideoError::End { start, end } => write!(
+                f,
+                "{}: expected seconds after {}",
+                Setting::End.given(words, number(*end)),
+                Setting::Start.given(words, number(*start))
+            ),
+            VideoError::Every => write!(f, "{}: expected 1 or more (1 keeps every frame)", Setting::Every.given(words, 0)),
+            other => fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 /// `path` as an argument of FFmpeg, for every file it reads or writes: absolute and behind the

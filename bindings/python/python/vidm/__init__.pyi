@@ -142,6 +142,8 @@ class Factorizer:
     programs. It may be shared between threads: its calls (and its streams' pushes) run one at a
     time, each with the GIL released. The construction itself releases the GIL too.
 
+    Every keyword left None takes the library's default (`vidm.default_settings()` lists them).
+
     weights: VIDM weights (the authors' .ckpt or a safetensors state dict); None: the bundled tiny
         example model (random weights, 64x64 frames: for trying the API, not for results).
     config: the model's YAML config; None: embedded in the weights, else the built-in (the bundled
@@ -171,22 +173,22 @@ class Factorizer:
         cls,
         weights: Optional[_Path] = None,
         config: Optional[_Path] = None,
-        inpainter: Literal["vidm", "temporal", "ldm"] = "vidm",
+        inpainter: Optional[Literal["vidm", "temporal", "ldm"]] = None,
         segmenter: Optional[_Path] = None,
         adapter: Optional[str] = None,
-        precision: Literal["f32", "f16"] = "f32",
+        precision: Optional[Literal["f32", "f16"]] = None,
         steps: Optional[int] = None,
         eta: Optional[float] = None,
-        seed: int = 0,
+        seed: Optional[int] = None,
         agent_class: Union[int, Sequence[int], None] = None,
-        seg_size: int = 520,
+        seg_size: Optional[int] = None,
         *,
-        batch: int = 4,
-        size: int = 256,
-        dilation: int = 7,
-        dot_radius: int = 5,
-        dot_colour: Sequence[int] = ...,
-        full_frame: bool = False,
+        batch: Optional[int] = None,
+        size: Optional[int] = None,
+        dilation: Optional[int] = None,
+        dot_radius: Optional[int] = None,
+        dot_colour: Optional[Sequence[int]] = None,
+        full_frame: Optional[bool] = None,
         schedules: Optional[str] = None,
     ) -> Factorizer: ...
     @property
@@ -202,7 +204,7 @@ class Factorizer:
     def settings(self) -> _Settings:
         """The library's settings it was built from, steps and eta resolved (see default_settings)."""
     def factorize(
-        self, frames: _U8, masks: Optional[_Mask] = None, target: int = -1, *, fps: float = 30.0, encoding: _Encoding = "rgb8"
+        self, frames: _U8, masks: Optional[_Mask] = None, target: int = -1, *, fps: Optional[float] = None, encoding: _Encoding = "rgb8"
     ) -> Factored:
         """Factorizes frame `target` (negative counts from the end) of a clip.
 
@@ -222,7 +224,7 @@ class Factorizer:
         whose points.csv exists is skipped; a clip that fails is reported and the others run. fps:
         in place of each clip's own (a frame folder's is 30). The GIL is released while it runs."""
     def factorize_clip(
-        self, frames: _U8, masks: Optional[_Mask] = None, *, fps: float = 30.0, encoding: _Encoding = "rgb8"
+        self, frames: _U8, masks: Optional[_Mask] = None, *, fps: Optional[float] = None, encoding: _Encoding = "rgb8"
     ) -> list[Factored]:
         """Factorizes every frame of a clip, as `vidm factor` does (batched; each frame encoded once).
 
@@ -238,7 +240,7 @@ class Stream:
     stream's pushes take turns), and a stream may be pushed from any thread (pushes run in turn).
     """
 
-    def __new__(cls, factorizer: Factorizer, fps: float = 30.0) -> Stream: ...
+    def __new__(cls, factorizer: Factorizer, fps: Optional[float] = None) -> Stream: ...
     def push(self, frame: _U8, mask: Optional[_Mask] = None, *, encoding: _Encoding = "rgb8") -> Factored:
         """Adds the next frame (uint8 [H, W, 3] RGB, or as `encoding` says) and its mask (uint8 or bool [H, W], or None to
         segment it) and factorizes it. Copied once; the GIL is released while it computes; the
