@@ -94,6 +94,15 @@ thread_local! {
     static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
 }
 
+/// A C array's length `n`, refused where `n` elements of `T` would pass the end of the address
+/// space (a slice of them cannot exist; no array the host holds is that long).
+pub(crate) fn array_len<T>(n: usize, name: &str) -> Result<usize, Fault> {
+    match n.checked_mul(std::mem::size_of::<T>()) {
+        Some(bytes) if bytes <= isize::MAX as usize => Ok(n),
+        _ => Err(Fault::arg(format!("{name} {n}: more elements than the address space holds"))),
+    }
+}
+
 /// Drops a box handed to the caller (NULL is a no-op).
 ///
 /// # Safety
@@ -374,6 +383,7 @@ unsafe fn inputs(frames: *const VidmImage, masks: *const VidmImage, count: usize
     if frames.is_null() {
         return Err(Fault::null("frames"));
     }
+    array_len::<VidmImage>(count, "count")?;
     let frames = (std::slice::from_raw_parts(frames, count), "frame");
     let masks = (!masks.is_null()).then(|| (std::slice::from_raw_parts(masks, count), "mask"));
     let layouts = std::iter::once(frames)

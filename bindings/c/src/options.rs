@@ -119,7 +119,10 @@ pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
             let agent_classes: Vec<usize> = match (o.agent_classes.is_null(), o.agent_class_count) {
                 (_, 0) => Vec::new(),
                 (true, n) => return Err(Fault::arg(format!("options.agent_classes is NULL and options.agent_class_count {n}"))),
-                (false, n) => std::slice::from_raw_parts(o.agent_classes, n).iter().map(|&c| c as usize).collect(),
+                (false, n) => {
+                    let n = crate::array_len::<u32>(n, "options.agent_class_count")?;
+                    std::slice::from_raw_parts(o.agent_classes, n).iter().map(|&c| c as usize).collect()
+                }
             };
             Some(SegmenterSettings {
                 weights: PathBuf::from(weights),

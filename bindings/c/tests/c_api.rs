@@ -57,6 +57,18 @@ fn bad_inputs_return_named_errors() {
     assert_eq!(run(&exe, &[]).trim(), "ok");
 }
 
+/// Issue 29: every numeric argument of every function at 0, 1, the type's extremes, NaN and the
+/// infinities (tests/c/probe.h); no call returns VIDM_ERR_PANIC or aborts the host, one program
+/// per family.
+#[test]
+fn numeric_extremes_never_panic_or_abort() {
+    let dir = scratch("probes");
+    for program in ["probe_options", "probe_calls"] {
+        let exe = compile("cc", &format!("tests/c/{program}.c"), &["-std=c11"], &dir);
+        assert!(run(&exe, &[]).starts_with("ok: "), "{program}");
+    }
+}
+
 /// A corrupt schedule cache: the library's warning reaches the host's callback and never its
 /// stderr; `options.schedules` tunes at build (`vidm_factorizer_build` says what it took) or is refused by name.
 #[test]
