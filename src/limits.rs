@@ -115,13 +115,22 @@ pub fn batch(value: usize) -> Result<usize, LimitError> {
     ))
 }
 
-/// `--fps`: the clip's frame rate.
+/// A call's or stream's frame rate (its `fps` argument).
 pub fn fps(value: f64) -> Result<f64, LimitError> {
+    frame_rate(Setting::Fps, value)
+}
+
+/// `--fps`, `FactorizerSettings::fps`: the frame rate of clips that carry none.
+pub fn clip_fps(value: f64) -> Result<f64, LimitError> {
+    frame_rate(Setting::ClipFps, value)
+}
+
+fn frame_rate(setting: Setting, value: f64) -> Result<f64, LimitError> {
     if value.is_finite() && value > 0.0 && value <= MAX_FPS {
         return Ok(value);
     }
     Err(out_of_range(
-        Setting::Fps,
+        setting,
         number(value),
         format!("a finite number in (0, {MAX_FPS}]"),
         "context frames are round(0.72 s * fps) frames apart",
@@ -321,7 +330,7 @@ impl Flags {
         self.eta.map(eta).transpose()?;
         self.batch.map(batch).transpose()?;
         self.size.map(frame_side).transpose()?;
-        self.fps.map(fps).transpose()?;
+        self.fps.map(clip_fps).transpose()?;
         self.dilation.map(|v| pixels(Setting::Dilation, v)).transpose()?;
         self.dot_radius.map(|v| pixels(Setting::DotRadius, v)).transpose()?;
         self.demo_frames.map(|v| demo_frames(v, 4)).transpose()?;

@@ -103,9 +103,6 @@ fn segment(
 }
 
 fn tune(segmenter: &SegmenterArgs, inpainter: &InpainterArgs, budget_s: f64, keep: bool, frames: &[[usize; 2]]) -> Result<(), Failure> {
-    if !frames.is_empty() && segmenter.segmenter.is_none() {
-        return Err("--frame-size is the segmenter's: give --segmenter too".into());
-    }
     let settings = inpainter.tune_settings(segmenter.settings())?;
     // The bound first: on a slow adapter the full model's phase takes minutes.
     let budget_s = vidm::limits::tune_budget(budget_s)?;

@@ -90,7 +90,10 @@ pub enum Setting {
     Steps,
     Eta,
     Batch,
+    /// The frame rate a call or a stream is given (its `fps` argument).
     Fps,
+    /// The factorizer's frame rate for clips that carry none (`FactorizerSettings::fps`).
+    ClipFps,
     /// The temporal and LDM baselines' frame side.
     Size,
     Dilation,
@@ -136,6 +139,7 @@ impl Setting {
             Eta => ("FactorizerSettings::eta", "--eta", "options.eta", "eta"),
             Batch => ("FactorizerSettings::batch", "--batch", "options.batch", "batch"),
             Fps => ("fps", "--fps", "fps", "fps"),
+            ClipFps => ("FactorizerSettings::fps", "--fps", "options.fps", "fps"),
             Size => ("FactorizerSettings::size", "--size", "options.size", "size"),
             Dilation => ("FactorizerSettings::dilation", "--dilation", "options.dilation", "dilation"),
             DotRadius => ("DotStyle::radius", "--dot-radius", "options.dot_radius", "dot_radius"),

@@ -645,6 +645,9 @@ fn tune_frame_sizes_out_of_range_name_the_flag() {
             "{size}: {log}"
         );
     }
+    // Warm-up frames without a segmenter: the library's check, in the CLI's words.
+    let (ok, log) = vidm(&["tune", "--frame-size", "32x32", "--tune-budget", "0"]);
+    assert!(!ok && log.contains("--frame-size is the segmenter's: give --segmenter too"), "{log}");
 }
 
 /// Issue 29: every error that names a setting carries it as data and is worded by whoever renders
@@ -671,6 +674,10 @@ fn every_setting_error_is_worded_by_each_front_end() {
     let table: Vec<(Box<dyn Worded>, [&str; 4])> = vec![
         (Box::new(limits::steps(0).unwrap_err()), ["FactorizerSettings::steps = 0", "--steps 0", "options.steps = 0", "steps=0"]),
         (Box::new(limits::fps(1e300).unwrap_err()), ["fps 1e300", "--fps 1e300", "fps 1e300", "fps=1e300"]),
+        (
+            Box::new(FactorizerSettings { fps: Some(-1.0), ..Default::default() }.check().unwrap_err()),
+            ["FactorizerSettings::fps = -1", "--fps -1", "options.fps = -1", "fps=-1"],
+        ),
         (Box::new(limits::eta(f64::NAN).unwrap_err()), ["FactorizerSettings::eta = NaN", "--eta NaN", "options.eta = NaN", "eta=NaN"]),
         (
             Box::new(FactorizerSettings { batch: 0, ..Default::default() }.check().unwrap_err()),

@@ -187,7 +187,6 @@ pub fn demo(out: &Path, frames: usize, scene_seed: u64, segmenter: &SegmenterArg
     let mut factorizer = factorizer(&settings)?;
     let opts = SynthOptions { size: factorizer.inpainter().image_size().max(SynthOptions::default().size), frames, seed: scene_seed };
     let width = vidm::pipeline::demo::frame_width(factorizer.full_frame, opts.size);
-    vidm::limits::clip(frames, width)?;
     eprintln!("synthetic clip: {frames} frames of {width}x{}, scene seed {scene_seed}", opts.size);
     let mut bar = Progress::new("factorizing", "work units", 10);
     let report = vidm::pipeline::demo::run_demo(&mut factorizer, &opts, out, &mut |d, t| bar.set(d, t))?;

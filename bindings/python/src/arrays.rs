@@ -23,9 +23,6 @@ fn array<'a, 'py>(obj: &'a Bound<'py, PyAny>, what: &str, shape: &str, ndim: usi
     if !a.is_c_contiguous() {
         return Err(BindError::Value(format!("{what}: the array is not C-contiguous; pass numpy.ascontiguousarray({what})")));
     }
-    if a.shape().contains(&0) {
-        return Err(BindError::Value(format!("{what}: shape {:?} is empty", a.shape())));
-    }
     Ok(a)
 }
 

@@ -31,7 +31,8 @@ def inputs(clip):
         (lambda f, m: (f, m[:3]), "4 names, 4 frames and 3 masks: they must pair up"),
         (lambda f, m: (f, m[:, :40].copy()), "frame 0: the frame is 96x80 and its mask 96x40: they must share a non-empty size"),
         (lambda f, m: (f[:2], m[:2]), "the clip: 2 frame(s) (frame 0, frame 1); the model needs at least 4"),
-        (lambda f, m: (f[:, :0], m[:, :0]), "shape [4, 0, 96, 3] is empty"),
+        (lambda f, m: (f[:, :0], m[:, :0]), "frame 0: the image is 96x0; it must not be empty"),
+        (lambda f, m: (f[:0], m[:0]), "frames is 0: give the clip's frames"),
         (lambda f, m: (f, None), "no masks and no segmenter: give each frame's mask, or set segmenter to segment the frames"),
     ],
 )

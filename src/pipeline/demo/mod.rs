@@ -58,7 +58,10 @@ pub fn run_demo(
     out: &Path,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<DemoReport, FactorError> {
-    let synth = SynthClip::generate_wide(opts, frame_width(factorizer.full_frame, opts.size));
+    crate::limits::demo_frames(opts.frames, factorizer.frames_per_sample())?;
+    let width = frame_width(factorizer.full_frame, opts.size);
+    crate::limits::clip(opts.frames, width)?;
+    let synth = SynthClip::generate_wide(opts, width);
     let size = factorizer.inpainter().image_size();
     let full_frame = factorizer.full_frame;
     // The ground truth as the outputs are: whole, or cropped as the frames were.

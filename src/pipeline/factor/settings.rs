@@ -179,6 +179,9 @@ pub enum SettingsError {
     Segment(#[from] SegmentError),
     #[error(transparent)]
     SaveSchedules(#[from] SaveError),
+    /// Frame sizes to warm the segmenter up on, and no segmenter.
+    #[error("{}", self.in_words(Words::Rust))]
+    WarmUpWithoutSegmenter,
     /// A name that is none of the setting's (an inpainter, a precision).
     #[error("{}", self.in_words(Words::Rust))]
     UnknownName { setting: Setting, given: String, expected: Vec<&'static str> },
@@ -214,6 +217,9 @@ impl Worded for SettingsError {
                 }
             }
             Segment(e) => write!(f, "{}: {}", Setting::Segmenter.word(words), e.in_words(words)),
+            WarmUpWithoutSegmenter => {
+                write!(f, "{} is the segmenter's: give {} too", Setting::WarmUpFrame.word(words), Setting::Segmenter.word(words))
+            }
             UnknownName { setting, given, expected } => write!(f, "{} {given:?}: expected {}", setting.word(words), quoted(expected)),
             other => fmt::Display::fmt(other, f),
         }
@@ -260,6 +266,7 @@ impl SettingsError {
                 | SettingsError::WeightsForTemporal
                 | SettingsError::Schedule(_)
                 | SettingsError::LdmNeedsFiles
+                | SettingsError::WarmUpWithoutSegmenter
                 | SettingsError::WrongModel { .. }
                 | SettingsError::Segment(
                     SegmentError::AgentClassRequired { .. } | SegmentError::AgentClassOutOfRange { .. } | SegmentError::Size(_)
@@ -397,6 +404,9 @@ impl FactorizerSettings {
 
     fn tuned(&self, budget_s: f64, fresh: bool, segmenter_frames: &[[usize; 2]]) -> Result<Factorizer, SettingsError> {
         crate::limits::tune_budget(budget_s)?;
+        if !segmenter_frames.is_empty() && self.segmenter.is_none() {
+            return Err(SettingsError::WarmUpWithoutSegmenter);
+        }
         self.assemble(Some((budget_s, fresh)), segmenter_frames)
     }
 

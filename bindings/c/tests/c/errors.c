@@ -30,6 +30,10 @@ int main(void) {
     opts.precision = "f8";
     expect("unknown precision", vidm_factorizer_new(&opts, &f), VIDM_ERR_INVALID_ARGUMENT, "options.precision \"f8\"");
     opts.precision = NULL;
+    opts.fps = 1e300;
+    expect("options.fps", vidm_factorizer_new(&opts, &f), VIDM_ERR_INVALID_ARGUMENT,
+           "options.fps = 1e300: must be a finite number in (0, 10000]");
+    opts.fps = 30.0;
     opts.weights = "/nonexistent/weights.safetensors";
     expect("missing weights", vidm_factorizer_new(&opts, &f), VIDM_ERR_ENGINE, "/nonexistent/weights.safetensors");
     if (f != NULL) {
