@@ -1,6 +1,6 @@
 //! Unpacks the fixtures' large files, kept gzip-compressed in git so the checkout stays small
 //! (tests/fixtures/vidm-tiny/*.gz, found by `pipeline::bundled`; tests/fixtures/deeplab/*.gz,
-//! found by tests/deeplab.rs; tests/fixtures/ldm-tiny/*.gz, found by tests/fixture_ldm.rs), into
+//! found by tests/integration/deeplab.rs; tests/fixtures/ldm-tiny/*.gz, found by tests/integration/fixture_ldm.rs), into
 //! OUT_DIR; and lists
 //! the files of `vidm inpaint`'s bundled example in OUT_DIR/bundled_example.rs, which the binary
 //! embeds (`include_bytes!`), so an installed binary runs the example without the checkout.

@@ -6,7 +6,7 @@
 
 use crate::gpu::Gpu;
 use crate::model::ModelConfig;
-use crate::setting::{number, Setting, Words, Worded};
+use crate::setting::{number, Setting, Worded, Words};
 use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
@@ -30,11 +30,9 @@ impl Worded for LimitError {
     fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             LimitError::OutOfRange { setting, value, range, why } => write!(f, "{}: must be {range} ({why})", setting.given(words, value)),
-            LimitError::TooLarge { setting, value, what, needed, limit, allowed, hint } => write!(
-                f,
-                "{}: {what} needs {needed} bytes, more than {limit} allows ({allowed} bytes){hint}",
-                setting.given(words, value)
-            ),
+            LimitError::TooLarge { setting, value, what, needed, limit, allowed, hint } => {
+                write!(f, "{}: {what} needs {needed} bytes, more than {limit} allows ({allowed} bytes){hint}", setting.given(words, value))
+            }
         }
     }
 }

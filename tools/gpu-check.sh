@@ -23,8 +23,8 @@ if [[ ${1:-} == --pack ]]; then
   # Test executables have the fixtures' path (CARGO_MANIFEST_DIR) baked in: see manifest_dir below.
   cargo test --release --no-run --message-format=json 2>/dev/null | python3 -c '
 import json, shutil, sys
-# The library unit tests (every kernel against its CPU reference) and these integration tests.
-wanted = {"fixture_tiny", "fixture_f16", "full_size", "shaders", "cli"}
+# The library unit tests (every kernel against its CPU reference) and the integration tests.
+wanted = {"integration"}
 for line in sys.stdin:
     m = json.loads(line)
     if m.get("reason") != "compiler-artifact" or not m.get("executable") or not m["profile"]["test"]:
@@ -94,7 +94,8 @@ elif [[ -f $pack/vidm.gz ]]; then
   mkdir -p "$manifest/target/release" && cp -n "$pack/vidm" "$manifest/target/release/vidm" 2>/dev/null
   # The tests' large fixtures: build.rs unpacks them where cargo builds; here, beside their .gz.
   for gz in tests/fixtures/vidm-tiny/*.gz; do [[ -f ${gz%.gz} ]] || gunzip -k "$gz"; done
-  for t in "$pack"/test-*; do [[ $t == *.gz ]] || step "tests ${t##*/test-}" 60 "$t"; done
+  [[ -x $pack/test-lib ]] && step "tests lib" 60 "$pack/test-lib"
+  [[ -x $pack/test-integration ]] && step "tests integration" 120 "$pack/test-integration" fixture_tiny:: fixture_f16:: full_size:: shaders:: vidm_cli::
 else
   vidm=
   log "no cargo and no $pack: nothing to build or test (see --pack)"

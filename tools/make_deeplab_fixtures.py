@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
-"""References for vidm's DeepLabV3 segmenter, made by torchvision itself (tests/deeplab.rs reads them).
+"""References for vidm's DeepLabV3 segmenter, made by torchvision itself (tests/integration/deeplab.rs reads them).
 
     pip install torch torchvision safetensors        # PyPI's torch is the CUDA build; it runs on CPU
     python tools/make_deeplab_fixtures.py             # writes tests/fixtures/deeplab/ (committed)
     python tools/make_deeplab_fixtures.py --full DIR [--size 520]
         # the three full-size architectures into DIR (not committed), then
-        # VIDM_DEEPLAB_FULL=DIR cargo test --release --test deeplab -- --ignored
+        # VIDM_DEEPLAB_FULL=DIR cargo test --release --test integration -- deeplab:: --ignored
     python tools/make_deeplab_fixtures.py --time DIR [--size 520] [--runs 3]
         # torchvision's time per frame on the CPU for each architecture in DIR, beside which
         # `vidm segment --weights DIR/ARCH.pth --frames F --size 520` reports its own

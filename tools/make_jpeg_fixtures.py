@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes the JPEG decoding fixtures under tests/fixtures/jpeg/ (tests/jpeg_decode.rs reads them):
+"""Writes the JPEG decoding fixtures under tests/fixtures/jpeg/ (tests/integration/jpeg_decode.rs reads them):
 
     pip install pillow numpy imageio simplejpeg
     python tools/make_jpeg_fixtures.py

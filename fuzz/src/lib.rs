@@ -1,5 +1,5 @@
 //! The fuzzed entry points, shared by the fuzz targets and the regression test in
-//! tests/convert.rs (which replays tests/fixtures/fuzz/<target>/*). Any panic is a bug.
+//! tests/integration/convert.rs (which replays tests/fixtures/fuzz/<target>/*). Any panic is a bug.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};

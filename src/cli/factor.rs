@@ -10,7 +10,7 @@ use vidm::pipeline::factor::batch::{check_whole_frames, read_frames_manifest, re
 use vidm::pipeline::factor::pipeline::{run_pipeline, ClipJob};
 use vidm::pipeline::factor::settings::FactorizerSettings;
 use vidm::pipeline::factor::{context_gap, Factorizer};
-use vidm::setting::{Words, Worded};
+use vidm::setting::{Worded, Words};
 
 /// The settings `args` ask for (with the segmenter, if given), checked; nothing is opened yet.
 fn settings(

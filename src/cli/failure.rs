@@ -1,7 +1,7 @@
 //! A command's failure: the library's errors worded once, here, in the CLI's words (`--steps 0`).
 
 use std::fmt;
-use vidm::setting::{Words, Worded};
+use vidm::setting::{Worded, Words};
 
 #[derive(Debug)]
 pub struct Failure(String);

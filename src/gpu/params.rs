@@ -1,6 +1,6 @@
 //! Typed kernel parameters: each shader family's `struct Params` (and any other host-written struct)
 //! has a `#[repr(C)]` Pod mirror in Rust, declared with [`kernel_params!`], whose field names and
-//! offsets `tests/shaders.rs` checks against the WGSL struct of every kernel variant (naga reflection).
+//! offsets `tests/integration/shaders.rs` checks against the WGSL struct of every kernel variant (naga reflection).
 //! Binding indices are named the same way ([`kernel_bindings!`]).
 
 /// Scalar types a mirrored field may have, as WGSL spells them.

@@ -5,10 +5,10 @@
 //! unpacked on first use into a cache folder, so an installed binary runs it without the checkout.
 
 use super::output::{write_atomically, WriteError};
+use crate::setting::{Setting, Worded, Words};
+use std::fmt;
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use crate::setting::{Setting, Words, Worded};
-use std::fmt;
 
 mod embedded {
     include!(concat!(env!("OUT_DIR"), "/bundled_example.rs"));
@@ -35,7 +35,6 @@ pub enum BundledError {
     #[error(transparent)]
     Write(#[from] WriteError),
 }
-
 
 impl Worded for BundledError {
     fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {

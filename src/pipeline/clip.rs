@@ -5,7 +5,7 @@ use super::preprocess::{load_frame, load_mask, prepare_frame, prepare_still, Ful
 use super::run_files::RunFile;
 use std::path::{Path, PathBuf};
 
-use crate::setting::{Setting, Words, Worded};
+use crate::setting::{Setting, Worded, Words};
 use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
@@ -34,7 +34,6 @@ pub enum ClipError {
     #[error("{}", self.in_words(Words::Rust))]
     FrameSizes { frame: PathBuf, width: usize, height: usize, first_width: usize, first_height: usize },
 }
-
 
 impl Worded for ClipError {
     fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {

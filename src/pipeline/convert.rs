@@ -11,14 +11,14 @@
 use super::output::{write_atomically, WriteError, WriteFailure};
 use crate::model::weights::{open_weights, Mismatch, TensorSource, WeightsError, CONFIG_METADATA_KEY};
 use crate::model::{ModelConfig, ModelParts, SCHEDULE_BUFFERS};
+use crate::setting::{Worded, Words};
 use safetensors::{Dtype, View};
 use std::borrow::Cow;
 use std::cell::{Cell, RefCell};
 use std::collections::{HashMap, HashSet};
+use std::fmt;
 use std::path::Path;
 use std::sync::Arc;
-use crate::setting::{Words, Worded};
-use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConvertError {
@@ -29,7 +29,6 @@ pub enum ConvertError {
     #[error(transparent)]
     Overlap(#[from] crate::pipeline::run_files::OverlapError),
 }
-
 
 impl Worded for ConvertError {
     fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {

@@ -18,10 +18,10 @@ use super::image::Mask;
 use super::image::Rgb8;
 use super::output::{write_atomically, WriteError};
 use super::preprocess::{binarise, load_frame, load_mask, PreprocessError};
+use crate::setting::{Worded, Words};
 use serde::Serialize;
 use std::fmt;
 use std::path::{Path, PathBuf};
-use crate::setting::{Words, Worded};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -42,12 +42,13 @@ pub enum EvalError {
     Files { pred: PathBuf, gt: PathBuf, mask: PathBuf, source: Box<EvalError> },
 }
 
-
 impl Worded for EvalError {
     fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             EvalError::Folder(e) => e.write_in(words, f),
-            EvalError::Files { pred, gt, mask, source } => write!(f, "{} ({}, {}, {})", source.in_words(words), pred.display(), gt.display(), mask.display()),
+            EvalError::Files { pred, gt, mask, source } => {
+                write!(f, "{} ({}, {}, {})", source.in_words(words), pred.display(), gt.display(), mask.display())
+            }
             other => fmt::Display::fmt(other, f),
         }
     }

@@ -14,9 +14,9 @@ use crate::model::config::ConfigError;
 use crate::model::config::ModelKind;
 use crate::model::weights::{SafetensorsFile, TensorSource, WeightsError};
 use crate::model::ModelConfig;
-use std::path::{Path, PathBuf};
-use crate::setting::{Words, Worded};
+use crate::setting::{Worded, Words};
 use std::fmt;
+use std::path::{Path, PathBuf};
 
 /// Which frames of the clip are inpainted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -6,7 +6,7 @@
 
 use crate::limits::MAX_FRAME_SIDE;
 use crate::pipeline::image::{Rgb8, CHANNELS};
-use crate::setting::{Setting, Words, Worded};
+use crate::setting::{Setting, Worded, Words};
 use std::fmt;
 
 /// A pixel layout: the order and count of a pixel's bytes.

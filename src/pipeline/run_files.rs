@@ -8,7 +8,7 @@
 //! (`segment::outputs`, `factor::export::outputs`, `inpaint::outputs`, `demo::outputs`), from
 //! the same path functions it writes with.
 
-use crate::setting::{Setting, Words, Worded};
+use crate::setting::{Setting, Worded, Words};
 use std::collections::HashMap;
 use std::fmt;
 use std::fs;
@@ -224,7 +224,12 @@ mod tests {
         let e = files.check().unwrap_err();
         assert_eq!(
             e,
-            OverlapError::OutputIsInput { output: other.clone(), output_role: Role::Named("mask PNG"), input: d.join("a.png"), input_role: Role::Named("frame") }
+            OverlapError::OutputIsInput {
+                output: other.clone(),
+                output_role: Role::Named("mask PNG"),
+                input: d.join("a.png"),
+                input_role: Role::Named("frame")
+            }
         );
         let message = e.to_string();
         assert!(message.contains(other.to_str().unwrap()) && message.contains("(frame, an input)"), "{message}");
@@ -245,7 +250,10 @@ mod tests {
         assert_eq!(files.check(), Ok(()));
         files.output("agent PNG", d.join("agent/x.png"));
         let e = files.check().unwrap_err();
-        assert!(matches!(e, OverlapError::SharedOutput { first_role: Role::Named("env PNG"), second_role: Role::Named("agent PNG"), .. }), "{e}");
+        assert!(
+            matches!(e, OverlapError::SharedOutput { first_role: Role::Named("env PNG"), second_role: Role::Named("agent PNG"), .. }),
+            "{e}"
+        );
         // Two spellings of a missing file in a missing folder, one through a symlink and `..`.
         let mut files = RunFiles::new();
         files.output("--json", d.join("env/not/yet/there.json")).output("summary", d.join("agent/not/../not/yet/there.json"));

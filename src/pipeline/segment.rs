@@ -12,7 +12,7 @@ use crate::limits::{segmenter_side, Capacity, LimitError};
 use crate::model::deeplab::gpu::DeviceDeepLab;
 use crate::model::deeplab::preset::{preprocess, resized_dims};
 use crate::model::deeplab::{DeepLabError, DeepLabV3};
-use crate::setting::{Setting, Words, Worded};
+use crate::setting::{Setting, Worded, Words};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

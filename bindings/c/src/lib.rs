@@ -27,7 +27,7 @@ use vidm::pipeline::factor::inputs::{millis, CallTimes, FrameInputs, Timed};
 use vidm::pipeline::factor::settings::SettingsError;
 use vidm::pipeline::factor::stream::Stream;
 use vidm::pipeline::factor::{ErrorKind, FactorError, Factored, Factorizer};
-use vidm::setting::{Words, Worded};
+use vidm::setting::{Worded, Words};
 
 /// What a call returned. `VIDM_OK` is 0; on anything else `vidm_last_error()` says why.
 #[repr(C)]

@@ -14,7 +14,7 @@ use vidm::pipeline::factor::batch::{
 };
 use vidm::pipeline::factor::pipeline::PipelineOptions;
 use vidm::pipeline::video::VideoRange;
-use vidm::setting::{Words, Worded};
+use vidm::setting::{Worded, Words};
 
 fn manifest_err(e: impl std::fmt::Display) -> BindError {
     BindError::Value(e.to_string())

@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 use vidm::limits::LimitError;
 use vidm::pipeline::factor::settings::SettingsError;
 use vidm::pipeline::factor::{ErrorKind, FactorError};
-use vidm::setting::{Words, Worded};
+use vidm::setting::{Worded, Words};
 
 pyo3::create_exception!(vidm, VidmError, PyException, "A failure of the engine: weights or config unreadable, no adapter, a GPU error.");
 

@@ -15,7 +15,9 @@ pub type Shared = Arc<Mutex<SharedFactorizer>>;
 
 /// The engine, waited for (call with the GIL released: another thread may be computing).
 pub fn lock(shared: &Shared) -> Result<MutexGuard<'_, SharedFactorizer>, BindError> {
-    shared.lock().map_err(|_| BindError::Engine("internal error (a bug in vidm): an earlier call panicked while computing; make a new Factorizer".into()))
+    shared.lock().map_err(|_| {
+        BindError::Engine("internal error (a bug in vidm): an earlier call panicked while computing; make a new Factorizer".into())
+    })
 }
 
 impl SharedFactorizer {

@@ -37,8 +37,10 @@ impl PyStream {
     fn push(&self, py: Python<'_>, frame: &Bound<'_, PyAny>, mask: Option<&Bound<'_, PyAny>>, encoding: &str) -> PyResult<PyFactored> {
         let inputs = arrays::inputs(frame, mask, false, encoding)?;
         let Timed { value, times } = py.detach(|| -> Result<Timed<Factored>, BindError> {
-            let mut ring =
-                self.ring.lock().map_err(|_| crate::errors::BindError::Engine("internal error (a bug in vidm): an earlier push panicked".into()))?;
+            let mut ring = self
+                .ring
+                .lock()
+                .map_err(|_| crate::errors::BindError::Engine("internal error (a bug in vidm): an earlier push panicked".into()))?;
             lock(&self.shared)?.interruptible(|f| Ok(ring.push_inputs(f, inputs)?))
         })?;
         Ok(PyFactored::new(py, value, times))

@@ -93,7 +93,7 @@ print(json.dumps(out))
 @pytest.mark.parity
 def test_a_tuned_process_and_a_default_one_give_the_same_bytes(tmp_path):
     """The bundled example, a clip call and a stream push: in a process that tunes a table at build
-    and one on every default, byte for byte (`tests/cli.rs` checks a later process reads the table)."""
+    and one on every default, byte for byte (`tests/integration/vidm_cli.rs` checks a later process reads the table)."""
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"))
     env.setdefault("MESA_SHADER_CACHE_DIR", os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"))
     env.pop("VIDM_SCHEDULE", None)

@@ -3,7 +3,7 @@
 use crate::gpu::GpuError;
 use crate::model::config::ConfigError;
 use crate::model::weights::WeightsError;
-use crate::setting::{Setting, Words, Worded};
+use crate::setting::{Setting, Worded, Words};
 use std::fmt;
 
 #[derive(Debug, thiserror::Error)]

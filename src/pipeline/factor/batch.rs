@@ -19,11 +19,11 @@ use crate::pipeline::factor::source::ClipInput;
 use crate::pipeline::factor::{FactorError, Factorizer};
 use crate::pipeline::output::{write_atomically, WriteError};
 use crate::pipeline::video::VideoRange;
-use crate::setting::{Words, Worded};
+use crate::setting::{Worded, Words};
 use serde::Serialize;
 use std::path::{Component, Path, PathBuf};
-use std::sync::Arc;
 use std::str::FromStr;
+use std::sync::Arc;
 use std::time::Instant;
 
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -201,10 +201,7 @@ impl Shard {
 #[derive(Clone, Debug)]
 pub enum ClipOutcome {
     /// Factorized and written; with the frames' notices (empty or whole-frame masks).
-    Done {
-        frames: usize,
-        notices: Vec<String>,
-    },
+    Done { frames: usize, notices: Vec<String> },
     /// Its output was already finished.
     Skipped,
     /// Its error, as data: each front end words it (`Worded::render`).

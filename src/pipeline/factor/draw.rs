@@ -41,10 +41,7 @@ pub struct AgentLayer {
 impl AgentLayer {
     pub fn new(raw: &Rgb8, mask: &Mask) -> AgentLayer {
         let rgb = raw.data.chunks_exact(3).zip(&mask.data).flat_map(|(p, &m)| if m { [p[0], p[1], p[2]] } else { [0; 3] }).collect();
-        AgentLayer {
-            rgb: Rgb8 { width: raw.width, height: raw.height, data: rgb },
-            alpha: mask.to_plane(),
-        }
+        AgentLayer { rgb: Rgb8 { width: raw.width, height: raw.height, data: rgb }, alpha: mask.to_plane() }
     }
 
     /// Interleaved RGBA bytes.

@@ -5,7 +5,7 @@ use crate::pipeline::clip::ClipError;
 use crate::pipeline::eval::EvalError;
 use crate::pipeline::image::ImageShapeError;
 use crate::pipeline::output::WriteError;
-use crate::setting::{Setting, Words, Worded};
+use crate::setting::{Setting, Worded, Words};
 use std::fmt;
 
 #[derive(Debug, thiserror::Error)]
@@ -112,10 +112,9 @@ impl Worded for FactorError {
                  extract the frames to a folder (ffmpeg -i VIDEO DIR/%06d.png) and give that folder",
                 Setting::Video.word(words)
             ),
-            PipelineFullFrame(place) => write!(
-                f,
-                "{place}: the pipeline streams each frame's centre crop; whole frames ({whole}) are factorized clip by clip"
-            ),
+            PipelineFullFrame(place) => {
+                write!(f, "{place}: the pipeline streams each frame's centre crop; whole frames ({whole}) are factorized clip by clip")
+            }
             WholeFrameVideoOptions => write!(
                 f,
                 "{}, {}, {} and {} are for streamed videos; whole frames ({whole}) are read from frame folders and written as PNGs",

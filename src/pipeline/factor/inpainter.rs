@@ -6,7 +6,7 @@ use crate::pipeline::cancel::Cancel;
 use crate::pipeline::engine::{EngineError, FrameKeys, RunReport};
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
-use crate::setting::{Words, Worded};
+use crate::setting::{Worded, Words};
 use std::fmt;
 
 /// Why an inpainter failed.
@@ -19,7 +19,6 @@ pub enum InpaintError {
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
 }
-
 
 impl Worded for InpaintError {
     fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {

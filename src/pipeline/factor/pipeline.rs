@@ -4,7 +4,6 @@
 //! The channels between them are bounded, so each stage works while the others do and memory stays
 //! a few frames per stage, whatever the clips' lengths.
 
-use crate::setting::Setting;
 use crate::pipeline::clip::{list_images, paired_files, stem, FRAME, FRAME_EXTENSIONS, MASK};
 use crate::pipeline::factor::export::{self, factor_grid, write_frame, write_points, VIDEO_FILES};
 use crate::pipeline::factor::settings::DEFAULT_FPS;
@@ -15,6 +14,7 @@ use crate::pipeline::image::{Point, Rgb8};
 use crate::pipeline::preprocess::PreparedFrame;
 use crate::pipeline::run_files::RunFiles;
 use crate::pipeline::video::{VideoRange, VideoWriter};
+use crate::setting::Setting;
 use std::path::PathBuf;
 use std::sync::mpsc::{channel, sync_channel, Receiver, Sender, SyncSender};
 use std::time::{Duration, Instant};

@@ -17,7 +17,7 @@ use crate::pipeline::preprocess::DEFAULT_DILATION;
 use crate::pipeline::run_files::RunFiles;
 use crate::pipeline::segment::{SegmentError, SegmentSize, Segmenter};
 use crate::pipeline::{Engine, EngineOptions, Precision};
-use crate::setting::{Setting, Words, Worded};
+use crate::setting::{Setting, Worded, Words};
 use std::fmt;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -208,12 +208,9 @@ impl Worded for SettingsError {
                 write!(f, "{origin} holds the {} model, but the {running} inpainter runs {}", found.describe(), wanted.describe())?;
                 match found {
                     ModelKind::Ldm => write!(f, "; use {} for the single-frame baseline", inpainter("ldm")),
-                    ModelKind::Vidm => write!(
-                        f,
-                        "; use {} ({} needs an LDM config, cond_stage_key: masked_image)",
-                        inpainter("vidm"),
-                        inpainter("ldm")
-                    ),
+                    ModelKind::Vidm => {
+                        write!(f, "; use {} ({} needs an LDM config, cond_stage_key: masked_image)", inpainter("vidm"), inpainter("ldm"))
+                    }
                 }
             }
             Segment(e) => write!(f, "{}: {}", Setting::Segmenter.word(words), e.in_words(words)),

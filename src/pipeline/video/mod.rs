@@ -9,9 +9,9 @@ pub mod encode;
 pub use decode::{VideoInfo, VideoRange, VideoReader};
 pub use encode::VideoWriter;
 
-use crate::setting::{number, Setting, Words, Worded};
-use std::fmt;
+use crate::setting::{number, Setting, Worded, Words};
 use std::ffi::OsString;
+use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// File extensions taken as video when a path's kind must be told from its name.

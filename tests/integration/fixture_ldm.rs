@@ -2,7 +2,7 @@
 //! an EMA U-Net that differs from the raw one, glued as `scripts/inpaint.py`; see
 //! tests/fixtures/ldm-tiny/README.md), on a 64x64 and a 64x96 image.
 //!
-//! Tolerances (relative to the stage's largest reference magnitude), as tests/fixture_tiny.rs
+//! Tolerances (relative to the stage's largest reference magnitude), as tests/integration/fixture_tiny.rs
 //! argues them for VIDM: an f32 GPU engine reorders every reduction, so single network
 //! evaluations get 1e-5 (one U-Net eps) and the VQ encoder, whose reference f32 rounding
 //! compounds over its 11 blocks, 5e-5 (cond). The 10-step deterministic (eta 0) chain amplifies
@@ -10,8 +10,7 @@
 //! get 1e-4. Codes must be identical; final pixels within ±1 (truncation turns any last-bit
 //! difference at a level boundary into one level).
 
-mod common;
-use common::assert_rel;
+use crate::common::assert_rel;
 use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard, OnceLock};
 use vidm::model::config::ModelKind;
@@ -26,7 +25,7 @@ const IMAGES: [(&str, usize, usize); 2] = [("img_a", 64, 64), ("img_b", 64, 96)]
 const STEPS: usize = 10;
 
 fn fixture(name: &str) -> PathBuf {
-    common::ldm_fixture(name)
+    crate::common::ldm_fixture(name)
 }
 
 fn reference() -> &'static SafetensorsFile {

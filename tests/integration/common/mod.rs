@@ -1,6 +1,7 @@
 //! Shared by the integration tests: the tiny fixture (reference tensors of the authors' code run
 //! with random weights, see tests/fixtures/vidm-tiny/README.md) and error measures.
-#![allow(dead_code)]
+
+pub mod torch_save;
 
 use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
@@ -140,4 +141,21 @@ pub fn inpaint(e: &mut Engine, frames: &[PreparedFrame], targets: &[usize], step
             Row { cond: k.cond, latent: k.latent, codes: k.codes, decoded: k.decoded, generated: r.generated, result: r.result }
         })
         .collect())
+}
+
+/// No `.partial` file left anywhere under `dir`: every write finished or was cleaned up.
+pub fn no_partial_files(dir: &std::path::Path) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        assert!(!p.to_string_lossy().ends_with(".partial"), "{}", p.display());
+        if p.is_dir() {
+            no_partial_files(&p);
+        }
+    }
+}
+
+/// The weight-free temporal baseline at `size` on the default adapter.
+pub fn temporal_inpainter(size: usize) -> Box<dyn vidm::pipeline::factor::inpainter::Inpainter> {
+    let request = vidm::gpu::AdapterRequest::from_arg_or_env(None);
+    Box::new(vidm::pipeline::factor::temporal::TemporalInpainter::new(&request, size).unwrap_or_else(|e| panic!("{e}")))
 }

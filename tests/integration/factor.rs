@@ -1,8 +1,7 @@
 //! The factorization API on synthetic clips: `Factorizer` with VIDM (the tiny random-weight model,
 //! 2 DDIM steps) and with the temporal baseline, `Stream`, and the metrics against hand-computed values.
 
-mod common;
-use common::{fixture, tiny_config};
+use crate::common::{fixture, tiny_config};
 use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 use vidm::gpu::AdapterRequest;
 use vidm::ops::temporal::temporal_fill_ref;
@@ -31,7 +30,7 @@ fn vidm() -> MutexGuard<'static, Factorizer> {
 }
 
 fn temporal(size: usize) -> Factorizer {
-    Factorizer::new(Box::new(TemporalInpainter::new(&AdapterRequest::from_arg_or_env(None), size).unwrap_or_else(|e| panic!("{e}"))))
+    Factorizer::new(crate::common::temporal_inpainter(size))
 }
 
 fn synth_clip(f: &Factorizer, size: usize, frames: usize) -> (SynthClip, Clip) {

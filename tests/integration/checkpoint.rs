@@ -1,18 +1,15 @@
 //! `vidm::checkpoint` against the tiny fixture (vs. its safetensors twin),
 //! against checkpoints built here (Lightning extras, dtypes, strides), and
-//! against malformed files. Pickles and zips are written by tests/common/torch_save.rs.
+//! against malformed files. Pickles and zips are written by tests/integration/common/torch_save.rs.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+use crate::common::fixture;
 use half::{bf16, f16};
 use vidm::checkpoint::{Checkpoint, CheckpointError, Dtype, PickleProblem};
 
 // ---------------------------------------------------------------- fixture
-
-fn fixture(name: &str) -> PathBuf {
-    vidm::pipeline::bundled::bundled_file(name)
-}
 
 fn safetensors_dtype(dtype: safetensors::Dtype) -> Dtype {
     match dtype {
@@ -78,9 +75,7 @@ fn fixture_truncated_is_a_zip_error() {
     }
 }
 
-#[path = "common/torch_save.rs"]
-mod torch_save;
-use torch_save::*;
+use crate::common::torch_save::*;
 
 /// `values` in `dtype`, little-endian (all values are exact in that dtype).
 fn encode(dtype: Dtype, values: &[f32]) -> Vec<u8> {

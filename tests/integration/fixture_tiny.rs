@@ -11,8 +11,7 @@
 //! encoder.down.0.block.0 the engine is within 5e-7 of an f64 CPU evaluation of the block while
 //! the reference is 4.6e-6 away from it), and it compounds over the encoder's 11 blocks.
 
-mod common;
-use common::*;
+use crate::common::*;
 use vidm::pipeline::frame_order;
 use vidm::pipeline::{EngineError, InpaintRequest, Noise};
 use vidm::sampler::{NoiseInput, StepScalars};

@@ -1,8 +1,7 @@
 //! `vidm factor`, `batch`, `eval` and `demo` end to end, on synthetic clips written as users have
 //! them (VIDM with the tiny random-weight model and 2 DDIM steps; the temporal baseline).
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::path::{Path, PathBuf};
 use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
 use vidm::pipeline::image::Rgb8;
@@ -28,16 +27,6 @@ fn files(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     names.sort();
     names
-}
-
-fn no_partial_files(dir: &Path) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        assert!(!p.to_string_lossy().ends_with(".partial"), "{}", p.display());
-        if p.is_dir() {
-            no_partial_files(&p);
-        }
-    }
 }
 
 fn png_text(path: &Path, key: &str) -> String {

@@ -1,8 +1,7 @@
 //! `vidm inpaint` and `vidm factor --inpainter ldm` with the single-frame LDM model of the
 //! ldm-tiny fixture (tests/fixtures/ldm-tiny/README.md), and their named errors.
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::path::{Path, PathBuf};
 use vidm::model::weights::{SafetensorsFile, TensorSource};
 use vidm::pipeline::image::Rgb8;
@@ -140,7 +139,11 @@ fn the_settings_check_the_model_against_the_inpainter() {
     for settings in [alone, with_config.clone()] {
         let err = settings.build().err().expect("LDM weights under the VIDM inpainter");
         assert!(matches!(err, SettingsError::WrongModel { found: ModelKind::Ldm, wanted: ModelKind::Vidm, .. }), "{err}");
-        assert!(err.kind() == vidm::pipeline::factor::ErrorKind::Argument && err.to_string().contains("use FactorizerSettings::inpainter = ldm"), "{err}");
+        assert!(
+            err.kind() == vidm::pipeline::factor::ErrorKind::Argument
+                && err.to_string().contains("use FactorizerSettings::inpainter = ldm"),
+            "{err}"
+        );
     }
     let ldm = FactorizerSettings { inpainter: InpainterKind::Ldm, size: 64, ..with_config };
     let factorizer = ldm.build().unwrap();

@@ -5,8 +5,7 @@
 //! Needs the `ffmpeg` program (Debian: `apt-get install ffmpeg`). Without it the tests say so and
 //! pass, unless VIDM_REQUIRE_FFMPEG is set (as `.ci/run` sets it), where they fail.
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::path::{Path, PathBuf};
 use vidm::gpu::AdapterRequest;
 use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
@@ -73,16 +72,6 @@ fn run_one(factorizer: &mut Factorizer, input: ClipInput, out: &Path, opts: &Pip
     let mut outcome = None;
     run_pipeline(factorizer, &[job], opts, &mut |_| {}, &mut |_, o| outcome = Some(o.map_err(|e| e.to_string())));
     outcome.expect("one outcome per clip")
-}
-
-fn no_partial_files(dir: &Path) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        assert!(!p.to_string_lossy().ends_with(".partial"), "{}", p.display());
-        if p.is_dir() {
-            no_partial_files(&p);
-        }
-    }
 }
 
 #[test]
@@ -181,7 +170,10 @@ fn broken_videos_are_named_errors() {
     assert!(e.to_string().contains("missing.mp4: cannot read"), "{e}");
     let e = read_all(&raw, &VideoRange { start: 5.0, end: None, every: 1 }, false).unwrap_err();
     assert!(matches!(e, VideoError::NoFrames { .. }), "{e}");
-    assert!(read_all(&raw, &VideoRange { start: 1.0, end: Some(0.5), every: 1 }, false).unwrap_err().to_string().contains("VideoRange::end = 0.5"));
+    assert!(read_all(&raw, &VideoRange { start: 1.0, end: Some(0.5), every: 1 }, false)
+        .unwrap_err()
+        .to_string()
+        .contains("VideoRange::end = 0.5"));
 
     // In the pipeline: the clip fails by name, leaving no points.csv and no video.
     let mut factorizer = factorizer();
@@ -250,7 +242,7 @@ fn cli_factor_video_and_batch_of_videos_and_folders() {
 
 /// Runs the `vidm` binary in `dir` (so paths may be given relative, as a user types them).
 fn vidm_in(dir: &Path, args: &[&str]) -> (bool, String) {
-    let out = common::vidm_command().current_dir(dir).args(args).output().unwrap();
+    let out = crate::common::vidm_command().current_dir(dir).args(args).output().unwrap();
     (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout))
 }
 

@@ -1,8 +1,7 @@
 //! Hostile input and faults (issue 10): what sits at an output path, sizes and numbers far out of
 //! range, concurrent writers, half a clip, damaged checkpoints, and perfect predictions.
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::path::{Path, PathBuf};
 use vidm::pipeline::output::{write_atomically, WriteError};
 
@@ -378,7 +377,7 @@ fn concurrent_processes_writing_one_output_both_succeed() {
     assert!(ok, "{log}");
     for round in 0..4 {
         let spawn = || {
-            common::vidm_command()
+            crate::common::vidm_command()
                 .args(["convert", fixture_arg("model.ckpt"), s(&out), "--config", fixture_arg("config.yaml")])
                 .output()
                 .unwrap()
@@ -665,7 +664,7 @@ fn every_setting_error_is_worded_by_each_front_end() {
     use vidm::pipeline::segment::SegmentError;
     use vidm::pipeline::video::VideoError;
     use vidm::pipeline::Precision;
-    use vidm::setting::{Setting, Words, Worded};
+    use vidm::setting::{Setting, Worded, Words};
     let weights = temp_dir("worded").join("w.ckpt");
     std::fs::write(&weights, "x").unwrap();
     let temporal_with_weights =
@@ -704,10 +703,18 @@ fn every_setting_error_is_worded_by_each_front_end() {
             Box::new(PixelError::Stride { what: "frame", index: 2, stride: 10, width: 4, encoding: "RGB8", row: 12 }),
             ["frame 2: stride 10", "frame 2: row stride 10", "frame 2: stride_bytes 10", "frame 2: row stride 10"],
         ),
-        (Box::new(FactorError::NoSegmenter), ["set FactorizerSettings::segmenter", "set --segmenter", "set options.segmenter", "set segmenter"]),
+        (
+            Box::new(FactorError::NoSegmenter),
+            ["set FactorizerSettings::segmenter", "set --segmenter", "set options.segmenter", "set segmenter"],
+        ),
         (
             Box::new(in_a_frame(FactorError::Limit(limits::pixels(Setting::Dilation, 1 << 20).unwrap_err()))),
-            ["a.png: FactorizerSettings::dilation = 1048576", "a.png: --dilation 1048576", "a.png: options.dilation = 1048576", "a.png: dilation=1048576"],
+            [
+                "a.png: FactorizerSettings::dilation = 1048576",
+                "a.png: --dilation 1048576",
+                "a.png: options.dilation = 1048576",
+                "a.png: dilation=1048576",
+            ],
         ),
         (
             Box::new(RunFiles::new().input(Setting::Weights, &weights).output("env PNG", &weights).check().unwrap_err()),

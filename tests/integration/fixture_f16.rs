@@ -10,8 +10,7 @@
 //! by more than 32 (measured 4.5 % and 16; 16 % differ at all, mostly by one level from the
 //! latent's f16 noise). The measured errors are printed.
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::sync::Arc;
 use vidm::model::weights::{SafetensorsFile, TensorSource, WeightsError};
 use vidm::pipeline::{Engine, EngineOptions, Noise, Precision};

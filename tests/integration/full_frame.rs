@@ -3,15 +3,12 @@
 //! are inpainted (all in one inpainter call), and the scores inside the masks are printed for both
 //! modes (the temporal baseline; the tiny random-weight VIDM model once, for the engine's path).
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::sync::{Arc, Mutex};
-use vidm::gpu::AdapterRequest;
 use vidm::pipeline::demo::synth::{SynthClip, SynthOptions};
 use vidm::pipeline::eval::{evaluate_frame, psnr, EvalReport};
 use vidm::pipeline::factor::diffusion::{DiffusionInpainter, Sampling};
 use vidm::pipeline::factor::inpainter::{InpaintError, Inpainter};
-use vidm::pipeline::factor::temporal::TemporalInpainter;
 use vidm::pipeline::factor::{Factored, Factorizer};
 use vidm::pipeline::image::{Mask, Rgb8};
 use vidm::pipeline::output::save_png;
@@ -54,10 +51,6 @@ fn counting(inner: Box<dyn Inpainter>, full_frame: bool) -> (Factorizer, Arc<Mut
     let mut f = Factorizer::new(Box::new(Counting { inner, calls: calls.clone() }));
     f.full_frame = full_frame;
     (f, calls)
-}
-
-fn temporal(size: usize) -> Box<dyn Inpainter> {
-    Box::new(TemporalInpainter::new(&AdapterRequest::from_arg_or_env(None), size).unwrap_or_else(|e| panic!("{e}")))
 }
 
 fn pixel(img: &Rgb8, p: usize) -> &[u8] {
@@ -142,7 +135,7 @@ fn compare(synth: &SynthClip, make: &dyn Fn() -> Box<dyn Inpainter>, label: &str
 fn full_frame_with_the_temporal_baseline_keeps_the_frame_and_fills_the_agent() {
     // 128x72 (16:9): two 72x72 windows 56 px apart, each resized to the inpainter's 64.
     let synth = SynthClip::generate_wide(&SynthOptions { size: 72, frames: 12, seed: 5 }, 128);
-    let (_, full, untouched) = compare(&synth, &|| temporal(64), "temporal baseline");
+    let (_, full, untouched) = compare(&synth, &|| temporal_inpainter(64), "temporal baseline");
     assert!(full > untouched + 3.0, "filling the agent from the context beats leaving it: {full:.2} vs {untouched:.2} dB");
 }
 
@@ -167,7 +160,7 @@ fn full_frame_with_vidm_keeps_the_frame() {
 
 #[test]
 fn a_stream_refuses_full_frame_mode_by_name() {
-    let (mut f, _) = counting(temporal(16), true);
+    let (mut f, _) = counting(temporal_inpainter(16), true);
     let err = vidm::pipeline::factor::stream::Stream::new(&mut f, 30.0).err().expect("full-frame streams are refused");
     assert!(matches!(err, vidm::pipeline::factor::FactorError::StreamFullFrame), "{err}");
 }
@@ -249,7 +242,7 @@ fn a_frame_needing_too_many_windows_is_refused_before_any_work() {
     assert!(!out.exists(), "{log}");
 
     // The library's whole-frame path: the same bound, the frame named; 8:1 is still taken.
-    let (factorizer, calls) = counting(temporal(16), true);
+    let (factorizer, calls) = counting(temporal_inpainter(16), true);
     let names: Vec<String> = (0..4).map(|i| format!("f{i}")).collect();
     let e = factorizer.clip_from_images(names.clone(), &raws, &masks).err().expect("a 2000x8 frame is refused").to_string();
     assert!(e.contains("f0") && e.contains("2000x8") && e.contains("at most 8"), "{e}");

@@ -3,11 +3,10 @@
 //! same image from the .ckpt as from safetensors; bad files are named errors that leave no output;
 //! the full-size key list fits the authors' state dict; fuzz-found inputs stay fixed.
 
-mod common;
-#[path = "../fuzz/src/lib.rs"]
+#[path = "../../fuzz/src/lib.rs"]
 mod harness;
 
-use common::*;
+use crate::common::*;
 use safetensors::Dtype;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs;
@@ -134,7 +133,7 @@ fn run(e: &mut Engine) -> Outputs {
     Outputs { encoded, eps, latent: out.latent, result: out.result.data }
 }
 
-/// eps of the fixture's recorded U-Net input (as tests/fixture_tiny.rs drives it).
+/// eps of the fixture's recorded U-Net input (as tests/integration/fixture_tiny.rs drives it).
 fn one_unet_evaluation(e: &mut Engine) -> Vec<f32> {
     let gpu = e.gpu.clone();
     let sampler = e.sampler(1, 1).unwrap();
@@ -194,7 +193,7 @@ fn reconverting_changes_nothing() {
 
 #[test]
 fn cli_reports_counts_and_savings() {
-    let vidm = |args: &[&str]| common::vidm_command().args(args).output().unwrap();
+    let vidm = |args: &[&str]| crate::common::vidm_command().args(args).output().unwrap();
     let out = temp("cli-f16.safetensors");
     let (ckpt, config) = (fixture("model.ckpt"), fixture("config.yaml"));
     let run = vidm(&["convert", ckpt.to_str().unwrap(), out.to_str().unwrap(), "--config", config.to_str().unwrap(), "--half"]);

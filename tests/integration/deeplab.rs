@@ -2,8 +2,6 @@
 //! tools/make_deeplab_fixtures.py): the preset's pre-processing bit for bit, the loader on
 //! reduced-width models with torchvision's own key layout, and the CPU reference forward's logits.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 use vidm::gpu::{AdapterRequest, Gpu};
@@ -128,7 +126,7 @@ fn mobilenet_reduced_matches_torchvision() {
 }
 
 /// `tools/make_deeplab_fixtures.py --full DIR`, then `VIDM_DEEPLAB_FULL=DIR cargo test --release
-/// --test deeplab -- --ignored`: the three full-size architectures.
+/// --test integration -- deeplab:: --ignored`: the three full-size architectures.
 #[test]
 #[ignore]
 fn full_size_architectures_match_torchvision() {
@@ -194,7 +192,7 @@ fn a_tensor_the_architecture_lacks_is_refused() {
     assert!(matches!(err, DeepLabError::Unexpected { ref keys, .. } if keys == &["classifier.0.convs.5.0.weight"]), "{text}");
 }
 
-use common::{temp_dir, vidm};
+use crate::common::{temp_dir, vidm};
 
 #[test]
 fn segment_cli_writes_masks_at_frame_size_and_dumps_torchvisions_tensors() {
@@ -373,8 +371,7 @@ fn a_factorizer_with_a_segmenter_takes_frames_alone() {
 
 // --- issue 20, sizes bounded before work ---
 
-#[path = "common/torch_save.rs"]
-mod torch_save;
+use crate::common::torch_save;
 
 /// One tensor of a state dict to save, over its own storage of f32s.
 struct Saved {

@@ -1,7 +1,6 @@
 //! The `vidm` binary end to end: the fixture run through the CLI, and bad input as users make it.
 
-mod common;
-use common::*;
+use crate::common::*;
 use std::path::{Path, PathBuf};
 
 /// A copy of the fixture clip that a test may damage.
@@ -175,7 +174,7 @@ fn empty_target_mask_copies_the_frame() {
 
 #[test]
 fn no_adapter_says_how_to_install_one() {
-    let out = common::vidm_command()
+    let out = crate::common::vidm_command()
         .arg("info")
         .env("WGPU_BACKEND", "vulkan")
         .env("VK_ICD_FILENAMES", "/nonexistent.json")
@@ -206,7 +205,7 @@ fn info_prints_each_parts_memory_plan_on_one_screen() {
 fn tune_writes_the_table_that_info_lists_and_planning_writes_nothing() {
     let cache = temp_dir("schedules");
     let run = |args: &[&str], schedule: &str| {
-        let out = common::vidm_command().args(args).env("XDG_CACHE_HOME", &cache).env("VIDM_SCHEDULE", schedule).output().unwrap();
+        let out = crate::common::vidm_command().args(args).env("XDG_CACHE_HOME", &cache).env("VIDM_SCHEDULE", schedule).output().unwrap();
         (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
     };
     let (ok, out, err) = run(&["info"], "");
@@ -252,7 +251,7 @@ fn with_both_software_drivers_the_default_is_lavapipe() {
         return println!("skipped: no SwiftShader ICD at {icd} (apt-get install chromium-common, or set VIDM_SWIFTSHADER_ICD)");
     }
     let info = |args: &[&str]| {
-        let out = common::vidm_command()
+        let out = crate::common::vidm_command()
             .arg("info")
             .args(args)
             .env("WGPU_BACKEND", "vulkan")

@@ -1,7 +1,6 @@
 //! Writing PyTorch zip checkpoints as `torch.save` does, for tests that build their own (well-
 //! formed or hostile): pickle opcodes, tensors and state dicts, stored zip entries (zip64 and holes
 //! for multi-GB ones).
-#![allow(dead_code)]
 
 use std::io::{Cursor, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
