@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The installed C library as outside projects find it (issue 23): tools/install-c.sh into a temporary
 # prefix, then the C++ example built as its own CMake project (find_package(vidm) -> vidm::vidm,
-# CMAKE_PREFIX_PATH the prefix) and the README's C quickstart built with
+# CMAKE_PREFIX_PATH the prefix) and bindings/c/README.md's quickstart built with
 # `pkg-config --cflags --libs vidm` alone; both run from an empty folder, with nothing from the
 # source tree on their paths, and their output is checked. The programs must load the library by
 # its SONAME (libvidm_c.so.N) from the prefix.

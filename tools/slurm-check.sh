@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A real Slurm run of `vidm batch` (issue 13), as root: installs Slurm and munge from Debian's packages
 # when absent, starts a one-node cluster on localhost (munged, slurmctld, slurmd; config, state and logs
-# in a temporary folder, ports 16817/16818), and submits the README's array-job script (section
+# in a temporary folder, ports 16817/16818), and submits docs/datasets.md's array-job script (section
 # "Datasets: `vidm batch`") changed only in its paths and in running the temporal inpainter instead of
 # VIDM weights: 3 shards over a manifest of 6 synthetic clips. One task is cancelled part way (after
 # its first clip, during its second), the others finish; every finished clip's outputs and each shard's
@@ -121,17 +121,17 @@ done
 frames_of() { [ "$1" = clip4 ] && echo 240 || echo 8; }
 log "6 clips written (8 frames each, clip4 240), manifest $T/clips.txt"
 
-# --- the README's job script ------------------------------------------------------------------------
+# --- docs/datasets.md's job script ------------------------------------------------------------------------
 awk '/^Slurm array job/ { found = 1 } found && /^```sh$/ { inside = 1; next } inside && /^```$/ { exit } inside { print }' \
-  "$ROOT/README.md" >"$T/readme-job.sh"
-grep -q '^#SBATCH --array=' "$T/readme-job.sh" || fail "no Slurm array-job script found in README.md"
+  "$ROOT/docs/datasets.md" >"$T/readme-job.sh"
+grep -q '^#SBATCH --array=' "$T/readme-job.sh" || fail "no Slurm array-job script found in docs/datasets.md"
 sed -e "s|--manifest clips.txt|--manifest $T/clips.txt|" -e "s|--out /data/factored|--out $T/factored|" \
   -e "s|--weights nohands_weights.ckpt|--inpainter temporal --size 64|" "$T/readme-job.sh" >"$T/job.sh"
-# Undoing the three replacements gives the README's script back: nothing else changed.
+# Undoing the three replacements gives docs/datasets.md's script back: nothing else changed.
 sed -e "s|--manifest $T/clips.txt|--manifest clips.txt|" -e "s|--out $T/factored|--out /data/factored|" \
   -e "s|--inpainter temporal --size 64|--weights nohands_weights.ckpt|" "$T/job.sh" | cmp -s - "$T/readme-job.sh" \
-  && ! cmp -s "$T/job.sh" "$T/readme-job.sh" || fail "the README's script did not take the three replacements (manifest, --out, inpainter)"
-log "job script: the README's, with the manifest, --out and the inpainter replaced:"
+  && ! cmp -s "$T/job.sh" "$T/readme-job.sh" || fail "docs/datasets.md's script did not take the three replacements (manifest, --out, inpainter)"
+log "job script: docs/datasets.md's, with the manifest, --out and the inpainter replaced:"
 diff "$T/readme-job.sh" "$T/job.sh" | sed 's/^/    /' || true
 # The script's own `--gres=gpu:1` is refused here (no GRES): that is the line --gres=none overrides.
 if sbatch --test-only --array=0-2 "$T/job.sh" >"$T/logs/gres-test.out" 2>&1; then

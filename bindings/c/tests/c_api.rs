@@ -127,8 +127,8 @@ fn cpp_example_compiles_and_runs() {
 #[test]
 fn readme_c_snippet_compiles_and_runs() {
     let snippet = std::fs::read_to_string(common::crate_dir().join("examples/c/quickstart.c")).unwrap();
-    let readme = std::fs::read_to_string(common::crate_dir().join("../../README.md")).unwrap();
-    assert!(readme.contains(&snippet), "README.md's C section is not bindings/c/examples/c/quickstart.c");
+    let readme = std::fs::read_to_string(common::crate_dir().join("README.md")).unwrap();
+    assert!(readme.contains(&snippet), "bindings/c/README.md's quickstart is not bindings/c/examples/c/quickstart.c");
     let dir = scratch("quickstart");
     let stdout = run(&compile("cc", "examples/c/quickstart.c", &["-std=c11"], &dir), &[]);
     assert!(stdout.starts_with("env: 12288 bytes; agent top: at"), "{stdout}");
