@@ -6,6 +6,7 @@
 
 pub mod bundled;
 pub mod cancel;
+pub mod capacity;
 pub mod clip;
 pub mod convert;
 pub mod demo;

@@ -3,6 +3,7 @@
 
 mod common;
 
+mod architecture;
 mod checkpoint;
 mod convert;
 mod deeplab;

@@ -139,7 +139,7 @@ impl Engine {
             Some(s) => return Err(EngineError::ScheduleBuffer { origin: source.origin(), shape: s, timesteps: cfg.timesteps }),
             None => linear_alphas_cumprod(cfg.linear_start, cfg.linear_end, cfg.timesteps),
         };
-        crate::limits::Capacity::of(&gpu).model(&cfg)?;
+        crate::pipeline::capacity::Capacity::of(&gpu).model(&cfg)?;
         if opts.precision == Precision::F16 && !gpu.device.features.contains(wgpu::Features::SHADER_F16) {
             return Err(EngineError::NoShaderF16 { adapter: gpu.device.describe() });
         }

@@ -34,7 +34,7 @@ pub struct TemporalInpainter {
 
 impl TemporalInpainter {
     /// Takes `size` x `size` frames, 4 per sample (as VIDM); `size` is checked against the adapter
-    /// and the memory (`limits::Capacity::temporal`), and the batch lowered to what fits.
+    /// and the memory (`capacity::Capacity::temporal`), and the batch lowered to what fits.
     pub fn new(adapter: &AdapterRequest, size: usize) -> Result<TemporalInpainter, InpaintError> {
         crate::limits::frame_side(size)?;
         TemporalInpainter::with_gpu(Gpu::new(adapter)?, size)
@@ -44,7 +44,7 @@ impl TemporalInpainter {
     pub fn with_gpu(gpu: Arc<Gpu>, size: usize) -> Result<TemporalInpainter, InpaintError> {
         crate::limits::frame_side(size)?;
         let mut baseline = TemporalInpainter::on(gpu, size);
-        baseline.batch = crate::limits::Capacity::of(&baseline.gpu).temporal(size, baseline.batch)?;
+        baseline.batch = crate::pipeline::capacity::Capacity::of(&baseline.gpu).temporal(size, baseline.batch)?;
         Ok(baseline)
     }
 
