@@ -10,6 +10,7 @@
 mod archive;
 mod pickle;
 mod record;
+pub use record::StateDictProblem;
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -47,7 +48,7 @@ pub enum CheckpointError {
     #[error("{path}: malformed data.pkl at byte {offset}: {problem}")]
     Pickle { path: PathBuf, offset: usize, problem: PickleProblem },
     #[error("{path}: no state_dict: {problem}")]
-    NoStateDict { path: PathBuf, problem: String },
+    NoStateDict { path: PathBuf, problem: record::StateDictProblem },
     #[error("{path}: state_dict key {key} is not a string")]
     NonStringKey { path: PathBuf, key: String },
     #[error("{path}: state_dict entry {name} is {found}, not a tensor")]

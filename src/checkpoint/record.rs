@@ -20,21 +20,33 @@ pub enum RecordError {
     UnsupportedStorage(String),
 }
 
+/// Why a pickle holds no state dict.
+#[derive(Debug, thiserror::Error)]
+pub enum StateDictProblem {
+    #[error("the pickle holds {0}, not a dict")]
+    RootNotADict(String),
+    #[error("'{key}' is {found}, not a dict")]
+    EntryNotADict { key: String, found: String },
+    #[error("the top-level dict has no 'state_dict' or 'model' key and no tensors")]
+    Missing,
+}
+
 /// The `(key, value)` pairs of the state dict: `root['state_dict']`, else `root['model']` (how
 /// many training scripts save theirs), or the root itself when it directly holds tensors.
-pub fn state_dict(pickle: &Pickle) -> Result<&[(ObjId, ObjId)], String> {
+pub fn state_dict(pickle: &Pickle) -> Result<&[(ObjId, ObjId)], StateDictProblem> {
     let root = pickle.root();
     let Some(top) = pickle.as_dict(root) else {
-        return Err(format!("the pickle holds {}, not a dict", pickle.describe(root)));
+        return Err(StateDictProblem::RootNotADict(pickle.describe(root)));
     };
     let entry = |name| top.iter().find(|&&(key, _)| pickle.as_str(key) == Some(name));
     let nested = entry("state_dict").or_else(|| entry("model").filter(|&&(_, value)| pickle.as_dict(value).is_some()));
     match nested {
-        Some(&(key, value)) => pickle
-            .as_dict(value)
-            .ok_or_else(|| format!("'{}' is {}, not a dict", pickle.as_str(key).unwrap_or_default(), pickle.describe(value))),
+        Some(&(key, value)) => pickle.as_dict(value).ok_or_else(|| StateDictProblem::EntryNotADict {
+            key: pickle.as_str(key).unwrap_or_default().to_string(),
+            found: pickle.describe(value),
+        }),
         None if top.iter().any(|&(_, value)| is_tensor(pickle, value)) => Ok(top),
-        None => Err("the top-level dict has no 'state_dict' or 'model' key and no tensors".into()),
+        None => Err(StateDictProblem::Missing),
     }
 }
 

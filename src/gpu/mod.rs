@@ -36,7 +36,7 @@ pub enum GpuError {
     Source { family: String, source: SourceError },
     /// Boxed: every error that wraps a `GpuError` would otherwise carry its size.
     #[error(transparent)]
-    Schedule(Box<tune::ScheduleError>),
+    KernelSchedule(Box<tune::KernelScheduleError>),
     #[error("{what} needs {needed} but the adapter allows {allowed}")]
     Limit { what: String, needed: u64, allowed: u64 },
     #[error("reading back a buffer failed: {0}")]
@@ -57,9 +57,9 @@ pub enum GpuError {
 /// Names no setting.
 impl crate::setting::Worded for GpuError {}
 
-impl From<tune::ScheduleError> for GpuError {
-    fn from(e: tune::ScheduleError) -> GpuError {
-        GpuError::Schedule(Box::new(e))
+impl From<tune::KernelScheduleError> for GpuError {
+    fn from(e: tune::KernelScheduleError) -> GpuError {
+        GpuError::KernelSchedule(Box::new(e))
     }
 }
 

@@ -42,7 +42,7 @@ pub enum SchedulePolicy {
 }
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-pub enum ScheduleError {
+pub enum KernelScheduleError {
     #[error("schedules '{given}': expected cached, default, tune, tune:SECONDS (up to {}) or family=schedule[,family=schedule] (families: {})", crate::limits::MAX_TUNE_BUDGET_S, TUNED_FAMILIES.join(", "))]
     Spec { given: String },
     #[error("schedule '{given}' for {family} at {shape}: the candidates are {}", candidates.join(", "))]
@@ -53,9 +53,9 @@ pub enum ScheduleError {
 pub const TUNED_FAMILIES: &[&str] = &["attention", "conv"];
 
 impl SchedulePolicy {
-    pub fn parse(spec: &str) -> Result<SchedulePolicy, ScheduleError> {
+    pub fn parse(spec: &str) -> Result<SchedulePolicy, KernelScheduleError> {
         let spec = spec.trim();
-        let bad = || ScheduleError::Spec { given: spec.into() };
+        let bad = || KernelScheduleError::Spec { given: spec.into() };
         match spec {
             "" | "cached" => return Ok(SchedulePolicy::Cached),
             "default" => return Ok(SchedulePolicy::Defaults),
@@ -90,7 +90,7 @@ impl SchedulePolicy {
     }
 
     /// `VIDM_SCHEDULE`, else cached.
-    pub fn from_env() -> Result<SchedulePolicy, ScheduleError> {
+    pub fn from_env() -> Result<SchedulePolicy, KernelScheduleError> {
         SchedulePolicy::parse(&std::env::var("VIDM_SCHEDULE").unwrap_or_default())
     }
 }
@@ -352,7 +352,7 @@ impl Tuner {
                 let head = given.split('/').next().unwrap_or(given);
                 let refined = || candidates.iter().copied().find(|&c| name(c).split('/').next() == Some(given.as_str()));
                 return named(given).or_else(|| named(head)).or_else(refined).ok_or_else(|| {
-                    GpuError::from(ScheduleError::Unknown {
+                    GpuError::from(KernelScheduleError::Unknown {
                         family: family.into(),
                         shape: shape.into(),
                         given: given.clone(),
@@ -603,7 +603,7 @@ mod tests {
             assert_eq!(SchedulePolicy::parse(&policy.spec()), Ok(policy));
         }
         for bad in ["tiled", "conv=", "gemm=tiled", "conv=tiled,", "tune:", "tune:-1", "tune:nan", "tune:1e300", "measure"] {
-            assert_eq!(SchedulePolicy::parse(bad), Err(ScheduleError::Spec { given: bad.into() }), "{bad}");
+            assert_eq!(SchedulePolicy::parse(bad), Err(KernelScheduleError::Spec { given: bad.into() }), "{bad}");
         }
     }
 

@@ -4,4 +4,4 @@ pub mod ddim;
 pub mod schedule;
 
 pub use ddim::{DdimSampler, NoiseInput, SamplerError};
-pub use schedule::{linear_alphas_cumprod, DdimSchedule, ScheduleError, StepScalars};
+pub use schedule::{linear_alphas_cumprod, DdimSchedule, DdimScheduleError, StepScalars};

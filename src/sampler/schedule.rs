@@ -6,9 +6,9 @@ pub use crate::ops::sampler::StepScalars;
 /// A schedule's steps or eta out of range (the checks live in `limits`, shared with the CLI flags).
 #[derive(Debug, thiserror::Error)]
 #[error(transparent)]
-pub struct ScheduleError(#[from] crate::limits::LimitError);
+pub struct DdimScheduleError(#[from] crate::limits::LimitError);
 
-impl crate::setting::Worded for ScheduleError {
+impl crate::setting::Worded for DdimScheduleError {
     fn write_in(&self, words: crate::setting::Words, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         self.0.write_in(words, f)
     }
@@ -25,7 +25,7 @@ pub struct DdimSchedule {
 
 impl DdimSchedule {
     /// From the float32 ᾱ buffer (the checkpoint's `alphas_cumprod`, or `linear_alphas_cumprod`).
-    pub fn new(alphas_cumprod: &[f32], steps: usize, eta: f64) -> Result<DdimSchedule, ScheduleError> {
+    pub fn new(alphas_cumprod: &[f32], steps: usize, eta: f64) -> Result<DdimSchedule, DdimScheduleError> {
         let total = alphas_cumprod.len();
         crate::limits::steps_of_model(steps, total)?;
         crate::limits::eta(eta)?;

@@ -428,7 +428,7 @@ fn os_system_pickle_does_not_run() {
     let marker = marker("os-system-ran");
     let command = format!("touch {}", marker.display());
     let err = pickle_err("os-system", &PickleWriter::new().call("os", "system", &command).finish());
-    assert!(matches!(&err, CheckpointError::NoStateDict { problem, .. } if problem.contains("os.system")), "{err}");
+    assert!(matches!(&err, CheckpointError::NoStateDict { problem, .. } if problem.to_string().contains("os.system")), "{err}");
     assert!(!marker.exists(), "os.system ran");
 }
 

@@ -35,7 +35,7 @@ pub enum DeepLabError {
         "{path}: not a state dict: {found}. vidm reads state dicts, not pickled modules: in Python, \
          torch.save(model.state_dict(), \"weights.pth\")"
     )]
-    NotAStateDict { path: PathBuf, found: String },
+    NotAStateDict { path: PathBuf, found: crate::checkpoint::StateDictProblem },
     #[error(
         "{path}: not a torchvision DeepLabV3 state dict: {found}. Expected the keys of deeplabv3_resnet50, \
          deeplabv3_resnet101 or deeplabv3_mobilenet_v3_large (backbone.*, classifier.0.convs.*, classifier.4.weight)"

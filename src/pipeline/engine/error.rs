@@ -21,7 +21,7 @@ pub enum EngineError {
     #[error(transparent)]
     Limit(#[from] crate::limits::LimitError),
     #[error(transparent)]
-    Schedule(#[from] crate::sampler::ScheduleError),
+    DdimSchedule(#[from] crate::sampler::DdimScheduleError),
     #[error("frame {frame} is {width}x{height}, the model takes {size}x{size}")]
     FrameSize { frame: usize, width: usize, height: usize, size: usize },
     /// `what` names the image: its file, or the request's images.
@@ -61,7 +61,7 @@ impl Worded for EngineError {
     fn write_in(&self, words: Words, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             EngineError::Limit(e) => e.write_in(words, f),
-            EngineError::Schedule(e) => e.write_in(words, f),
+            EngineError::DdimSchedule(e) => e.write_in(words, f),
             EngineError::NoShaderF16 { adapter } => write!(
                 f,
                 "{} needs an adapter with SHADER_F16; {adapter} has none (use {})",

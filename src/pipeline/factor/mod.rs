@@ -3,7 +3,7 @@
 //! `mask` (M_agent, the dilated binary mask that was inpainted) and the agent-agnostic abstraction
 //! g(I_agent): the agent's top-most point, drawn as a dot on `env`.
 //!
-//! A [`Factorizer`] wraps one [`Inpainter`] (VIDM, the single-frame LDM baseline of `ldm.rs`, or
+//! A [`Factorizer`] wraps one [`Inpainter`] (VIDM, the single-frame LDM baseline of `diffusion.rs`, or
 //! the weight-free temporal baseline), loaded once and reused for any number of clips and streams.
 //!
 //! ```

@@ -167,7 +167,7 @@ pub enum SettingsError {
     Engine(#[from] EngineError),
     /// The DDIM schedule of these steps and eta cannot be made.
     #[error(transparent)]
-    Schedule(EngineError),
+    DdimSchedule(EngineError),
     #[error(transparent)]
     Inpaint(#[from] InpaintError),
     #[error("{}", self.in_words(Words::Rust))]
@@ -194,7 +194,7 @@ impl Worded for SettingsError {
         match self {
             Limit(e) => e.write_in(words, f),
             Bundled(e) => e.write_in(words, f),
-            Engine(e) | Schedule(e) => e.write_in(words, f),
+            Engine(e) | DdimSchedule(e) => e.write_in(words, f),
             Inpaint(e) => e.write_in(words, f),
             WeightsForTemporal => write!(f, "{}: the temporal inpainter uses no {}", inpainter("temporal"), Setting::Weights.word(words)),
             LdmNeedsFiles => write!(
@@ -261,7 +261,7 @@ impl SettingsError {
             SettingsError::Limit(_)
                 | SettingsError::UnknownName { .. }
                 | SettingsError::WeightsForTemporal
-                | SettingsError::Schedule(_)
+                | SettingsError::DdimSchedule(_)
                 | SettingsError::LdmNeedsFiles
                 | SettingsError::WarmUpWithoutSegmenter
                 | SettingsError::WrongModel { .. }
@@ -450,7 +450,7 @@ impl FactorizerSettings {
             (InpainterKind::Vidm, Some(model)) => {
                 let engine = engine(model)?;
                 let sampling = self.sampling(ModelKind::Vidm);
-                engine.schedule(sampling.steps, sampling.eta).map_err(SettingsError::Schedule)?;
+                engine.schedule(sampling.steps, sampling.eta).map_err(SettingsError::DdimSchedule)?;
                 Box::new(DiffusionInpainter::vidm(engine, sampling))
             }
             (InpainterKind::Ldm, Some(model)) => {
