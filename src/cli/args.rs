@@ -13,7 +13,7 @@ use vidm::pipeline::run_files::RunFiles;
 use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::video::VideoRange;
 use vidm::pipeline::{EngineOptions, Precision};
-use vidm::setting::Setting;
+use vidm::setting::{Setting, Worded, Words};
 
 pub use super::failure::Failure;
 
@@ -128,27 +128,6 @@ impl InpaintArgs {
     }
 }
 
-#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
-pub enum InpainterName {
-    /// The VIDM diffusion model (needs --weights).
-    Vidm,
-    /// The weight-free temporal baseline: context pixels copied, the rest filled smoothly.
-    Temporal,
-    /// The single-frame LDM inpainting baseline (CompVis inpainting_big; needs --weights and an
-    /// LDM --config): each frame on its own, no context, at --size.
-    Ldm,
-}
-
-impl From<InpainterName> for InpainterKind {
-    fn from(name: InpainterName) -> InpainterKind {
-        match name {
-            InpainterName::Vidm => InpainterKind::Vidm,
-            InpainterName::Temporal => InpainterKind::Temporal,
-            InpainterName::Ldm => InpainterKind::Ldm,
-        }
-    }
-}
-
 #[derive(clap::Args)]
 pub struct VideoArgs {
     /// The clip's frame rate: context frames are round(0.72 s * fps) frames apart (a clip of exactly
@@ -230,9 +209,12 @@ impl SegmenterArgs {
 
 #[derive(clap::Args)]
 pub struct InpainterArgs {
-    /// What inpaints [default: vidm when --weights is given].
-    #[arg(long, value_enum)]
-    inpainter: Option<InpainterName>,
+    /// What inpaints: vidm (the VIDM diffusion model; needs --weights), temporal (the weight-free
+    /// baseline: context pixels copied, the rest filled smoothly) or ldm (CompVis inpainting_big,
+    /// each frame on its own at --size; needs --weights and an LDM --config) [default: vidm when
+    /// --weights is given].
+    #[arg(long, value_parser = |s: &str| InpainterKind::parse(s).map_err(|e| e.render(Words::Cli)))]
+    inpainter: Option<InpainterKind>,
     /// VIDM weights: the authors' .ckpt or a safetensors state dict (LDM: inpainting_big's).
     #[arg(long)]
     weights: Option<PathBuf>,
@@ -308,7 +290,7 @@ impl InpainterArgs {
         segmenter: Option<SegmenterSettings>,
     ) -> Result<FactorizerSettings, Failure> {
         let inpainter = match (self.inpainter, &self.weights) {
-            (Some(name), _) => name.into(),
+            (Some(kind), _) => kind,
             (None, Some(_)) => InpainterKind::Vidm,
             (None, None) if baseline_by_default => InpainterKind::Temporal,
             (None, None) => {

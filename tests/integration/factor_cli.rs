@@ -95,7 +95,7 @@ fn factor_with_the_baseline_labels_it_and_samples_a_video() {
     assert!(ok, "{log}");
     assert!(log.contains("9 frames at 4 fps: context frames 3 apart") && log.contains("temporal baseline (not VIDM)"), "{log}");
     let csv = std::fs::read_to_string(out.join("points.csv")).unwrap();
-    assert!(csv.lines().skip(1).all(|l| l.contains(",temporal-baseline,")), "{csv}");
+    assert!(csv.lines().skip(1).all(|l| l.contains(",temporal,")), "{csv}");
     let frame_8 = csv.lines().find(|l| l.starts_with("frame_0008,")).unwrap();
     assert!(frame_8.ends_with(",frame_0000 frame_0002 frame_0005"), "frame 8's context: 0 (standing in for 8 - 9), 2, 5: {frame_8}");
     assert!(png_text(&out.join("grid/frame_0004.png"), "Description").contains("temporal baseline (not VIDM)"));

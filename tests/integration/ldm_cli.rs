@@ -62,7 +62,7 @@ fn factor_with_ldm_writes_every_output() {
         }
     }
     let csv = std::fs::read_to_string(out.join("points.csv")).unwrap();
-    assert!(csv.lines().nth(1).unwrap().starts_with("img_a,") && csv.contains(",ldm-single-frame,"), "{csv}");
+    assert!(csv.lines().nth(1).unwrap().starts_with("img_a,") && csv.contains(",ldm,"), "{csv}");
     let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(out.join("env/img_b.png")).unwrap()));
     let info = decoder.read_info().unwrap();
     let text = info.info().uncompressed_latin1_text.iter().find(|t| t.keyword == "Description").map(|t| t.text.clone());

@@ -7,6 +7,7 @@ use crate::model::config::ModelKind;
 use crate::pipeline::cancel::Cancel;
 use crate::pipeline::engine::{EngineError, FrameKeys, InpaintRequest, Noise, RunReport};
 use crate::pipeline::factor::inpainter::{InpaintError, Inpainter};
+use crate::pipeline::factor::settings::InpainterKind;
 use crate::pipeline::image::Rgb8;
 use crate::pipeline::preprocess::PreparedFrame;
 use crate::pipeline::Engine;
@@ -95,8 +96,8 @@ impl DiffusionInpainter {
 impl Inpainter for DiffusionInpainter {
     fn name(&self) -> &'static str {
         match self.engine.cfg.kind {
-            ModelKind::Vidm => "vidm",
-            ModelKind::Ldm => "ldm-single-frame",
+            ModelKind::Vidm => InpainterKind::Vidm.name(),
+            ModelKind::Ldm => InpainterKind::Ldm.name(),
         }
     }
 

@@ -32,7 +32,8 @@ impl Worded for InpaintError {
 
 /// Inpaints target frames from their context frames. `Send`, so a factorizer can move to a worker thread.
 pub trait Inpainter: Send {
-    /// Short id for files and logs: `vidm`, `temporal-baseline`.
+    /// Short id for files and logs: its [`InpainterKind`](super::settings::InpainterKind)'s name,
+    /// as every front end takes it (`vidm`, `temporal`, `ldm`).
     fn name(&self) -> &'static str;
     /// One line for people: what it is and how it runs.
     fn describe(&self) -> String;

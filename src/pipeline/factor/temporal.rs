@@ -72,7 +72,7 @@ impl TemporalInpainter {
 
 impl Inpainter for TemporalInpainter {
     fn name(&self) -> &'static str {
-        "temporal-baseline"
+        super::settings::InpainterKind::Temporal.name()
     }
 
     fn adapter(&self) -> Option<String> {
