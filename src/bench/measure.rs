@@ -4,7 +4,7 @@
 
 use super::report::{num, utc, Report, Row};
 use super::timing::{ms, row, sample, Samples};
-use super::{plan, BenchError, BenchOptions, Case, Planned, UnetCase, VqCase};
+use super::{plan, BenchError, BenchOptions, Case, Kernel, Planned, UnetCase, VqCase};
 use crate::gpu::{Gpu, Program};
 use crate::model::ModelConfig;
 use crate::pipeline::{Engine, EngineError, EngineOptions};
@@ -25,6 +25,33 @@ fn time_program(gpu: &Gpu, program: &Program, s: &mut Samples) -> Result<(), Ben
     s.wall.push(ms(t0.elapsed()));
     s.gpu.extend(profile.map(|p| p.iter().map(|d| d.1).sum::<f64>()));
     Ok(())
+}
+
+/// A peak row's runs (`vidm bench --short`: one call): a single call of a fraction of a second
+/// swings by up to 2x on lavapipe, so a peak is the best of these, each as long as this at least.
+const PEAK_RUNS: usize = 5;
+const PEAK_RUN_S: f64 = 1.0;
+
+/// A peak row: after a warm-up, the best of [`PEAK_RUNS`] runs of at least [`PEAK_RUN_S`] each
+/// (a run's time is its calls' mean, from timestamps where the adapter has them), and their spread.
+fn measure_peak(planned: Planned, gpu: &Gpu, program: &Program, opts: &BenchOptions) -> Result<Row, BenchError> {
+    let (runs, run_s) = if opts.short { (1, 0.0) } else { (PEAK_RUNS, PEAK_RUN_S) };
+    time_program(gpu, program, &mut Samples::default())?;
+    let mut means = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let mut s = Samples::default();
+        let start = Instant::now();
+        while s.wall.is_empty() || start.elapsed().as_secs_f64() < run_s {
+            time_program(gpu, program, &mut s)?;
+        }
+        let calls = if s.gpu.is_empty() { &s.wall } else { &s.gpu };
+        means.push(calls.iter().sum::<f64>() / calls.len() as f64);
+    }
+    let (fastest, slowest) = means.iter().fold((f64::INFINITY, 0f64), |(lo, hi), &m| (lo.min(m), hi.max(m)));
+    let mut r = row(planned, 1, &Samples { wall: vec![fastest], ..Samples::default() }, program.len());
+    r.runs = runs;
+    r.spread = Some(1.0 - fastest / slowest);
+    Ok(r)
 }
 
 /// The row of `kinds` with the highest `rate`.
@@ -146,8 +173,12 @@ fn run_rows(
         let r = match p.case.clone() {
             Case::Kernel(k) => {
                 let program = k.program(&gpu, opts.seed + i as u64, opts.precision.activations())?;
-                let s = sample(1, opts.runs(), budget, |s| time_program(&gpu, &program, s))?;
-                row(p, 1, &s, program.len())
+                if matches!(k, Kernel::FmaPeak { .. } | Kernel::CopyPeak { .. }) {
+                    measure_peak(p, &gpu, &program, opts)?
+                } else {
+                    let s = sample(1, opts.runs(), budget, |s| time_program(&gpu, &program, s))?;
+                    row(p, 1, &s, program.len())
+                }
             }
             Case::Unet(u) => {
                 let best_gemm = best(&rows, GEMM_KINDS, |r| r.gflops).map_or(f64::NAN, |r| r.gflops);
@@ -181,7 +212,12 @@ fn run_rows(
         backend: format!("{:?}", info.backend),
         device_type: format!("{:?}", info.device_type),
         driver: format!("{} {}", info.driver, info.driver_info),
-        timing: format!("{timing}; median of up to {} runs after 1 warm-up, {} s per row", opts.runs(), opts.budget_s),
+        timing: format!(
+            "{timing}; median of up to {} runs after 1 warm-up, {} s per row{}",
+            opts.runs(),
+            opts.budget_s,
+            if opts.short { String::new() } else { format!("; peaks the best of {PEAK_RUNS} runs of at least {PEAK_RUN_S} s") }
+        ),
         date,
         short: opts.short,
         shapes: opts.shapes(),

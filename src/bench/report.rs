@@ -40,6 +40,10 @@ pub struct Row {
     /// First-push rows: the build and the first push beside the later pushes' median (`time_ms`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub first_push: Option<FirstPush>,
+    /// Peak rows: how far the slowest of their runs fell below the fastest (the row's), as a
+    /// fraction of the fastest.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spread: Option<f64>,
 }
 
 /// A stream's first push after its factorizer was built.
@@ -154,12 +158,20 @@ impl Report {
             load(&self.load_before),
             load(&self.load_after)
         );
+        let spread = |kind: &str| {
+            self.rows
+                .iter()
+                .find(|r| r.planned.kind == kind)
+                .and_then(|r| r.spread.map(|s| format!(", {} runs, spread {}", r.runs, pct(s))))
+        };
         out += &format!(
-            "adapter peaks: arithmetic {} GFLOP/s ({}), streaming {} GB/s ({})\n",
+            "adapter peaks: arithmetic {} GFLOP/s ({}{}), streaming {} GB/s ({}{})\n",
             num(self.arith_peak_gflops),
             self.arith_peak_row,
+            spread("fma_peak").unwrap_or_default(),
             num(self.stream_peak_gbps),
-            self.stream_peak_row
+            self.stream_peak_row,
+            spread("copy_peak").unwrap_or_default()
         );
         out += &format!(
             "best GEMM {} GFLOP/s ({}, {} of the arithmetic peak); best streaming {} GB/s ({}, {} of the streaming peak)\n\n",

@@ -71,6 +71,7 @@ pub(super) fn row(planned: Planned, warmup: usize, s: &Samples, dispatches: usiz
         host_submit_ms: median(&s.host),
         layers: Vec::new(),
         first_push: None,
+        spread: None,
         planned,
     }
 }
