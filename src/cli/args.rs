@@ -23,7 +23,7 @@ pub struct SchedulesArg {
     /// Kernel schedules: cached (the table `vidm tune` wrote for this adapter, else each family's
     /// default; nothing is timed), default, tune[:SECONDS] (time them at build, then save the
     /// table), or family=schedule[,...] (e.g. conv=tiled) [default: VIDM_SCHEDULE, else cached].
-    #[arg(long, value_parser = |s: &str| SchedulePolicy::parse(s).map_err(|e| e.to_string()))]
+    #[arg(long, value_parser = |s: &str| SchedulePolicy::parse(s).map_err(|e| e.render(Words::Cli)))]
     pub schedules: Option<SchedulePolicy>,
 }
 

@@ -12,6 +12,7 @@
 //! count, so a frame alone, in a batch or in a stream push records the same schedules.
 
 use super::{GpuError, Recorder, SHADER_FAMILIES};
+use crate::setting::{Setting, Worded, Words};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -43,10 +44,26 @@ pub enum SchedulePolicy {
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum KernelScheduleError {
-    #[error("schedules '{given}': expected cached, default, tune, tune:SECONDS (up to {}) or family=schedule[,family=schedule] (families: {})", crate::limits::MAX_TUNE_BUDGET_S, TUNED_FAMILIES.join(", "))]
-    Spec { given: String },
+    /// A spec none of the forms; `from_env`: it came from `VIDM_SCHEDULE`, not a setting.
+    #[error("{}", self.in_words(Words::Rust))]
+    Spec { given: String, from_env: bool },
     #[error("schedule '{given}' for {family} at {shape}: the candidates are {}", candidates.join(", "))]
     Unknown { family: String, shape: String, given: String, candidates: Vec<String> },
+}
+
+impl Worded for KernelScheduleError {
+    fn write_in(&self, words: Words, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            KernelScheduleError::Spec { given, from_env } => write!(
+                f,
+                "{} '{given}': expected cached, default, tune, tune:SECONDS (up to {}) or family=schedule[,family=schedule] (families: {})",
+                if *from_env { "VIDM_SCHEDULE" } else { Setting::Schedules.word(words) },
+                crate::limits::MAX_TUNE_BUDGET_S,
+                TUNED_FAMILIES.join(", ")
+            ),
+            other => std::fmt::Display::fmt(other, f),
+        }
+    }
 }
 
 /// The families with several schedules.
@@ -55,7 +72,7 @@ pub const TUNED_FAMILIES: &[&str] = &["attention", "conv"];
 impl SchedulePolicy {
     pub fn parse(spec: &str) -> Result<SchedulePolicy, KernelScheduleError> {
         let spec = spec.trim();
-        let bad = || KernelScheduleError::Spec { given: spec.into() };
+        let bad = || KernelScheduleError::Spec { given: spec.into(), from_env: false };
         match spec {
             "" | "cached" => return Ok(SchedulePolicy::Cached),
             "default" => return Ok(SchedulePolicy::Defaults),
@@ -91,7 +108,10 @@ impl SchedulePolicy {
 
     /// `VIDM_SCHEDULE`, else cached.
     pub fn from_env() -> Result<SchedulePolicy, KernelScheduleError> {
-        SchedulePolicy::parse(&std::env::var("VIDM_SCHEDULE").unwrap_or_default())
+        SchedulePolicy::parse(&std::env::var("VIDM_SCHEDULE").unwrap_or_default()).map_err(|e| match e {
+            KernelScheduleError::Spec { given, .. } => KernelScheduleError::Spec { given, from_env: true },
+            other => other,
+        })
     }
 }
 
@@ -603,7 +623,7 @@ mod tests {
             assert_eq!(SchedulePolicy::parse(&policy.spec()), Ok(policy));
         }
         for bad in ["tiled", "conv=", "gemm=tiled", "conv=tiled,", "tune:", "tune:-1", "tune:nan", "tune:1e300", "measure"] {
-            assert_eq!(SchedulePolicy::parse(bad), Err(KernelScheduleError::Spec { given: bad.into() }), "{bad}");
+            assert_eq!(SchedulePolicy::parse(bad), Err(KernelScheduleError::Spec { given: bad.into(), from_env: false }), "{bad}");
         }
     }
 

@@ -704,6 +704,10 @@ fn every_setting_error_is_worded_by_each_front_end() {
             ["frame 2: stride 10", "frame 2: row stride 10", "frame 2: stride_bytes 10", "frame 2: row stride 10"],
         ),
         (
+            Box::new(vidm::gpu::SchedulePolicy::parse("fast").unwrap_err()),
+            ["AdapterRequest::schedules 'fast'", "--schedules 'fast'", "options.schedules 'fast'", "schedules 'fast'"],
+        ),
+        (
             Box::new(FactorError::NoSegmenter),
             ["set FactorizerSettings::segmenter", "set --segmenter", "set options.segmenter", "set segmenter"],
         ),

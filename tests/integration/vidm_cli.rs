@@ -236,7 +236,7 @@ fn tune_writes_the_table_that_info_lists_and_planning_writes_nothing() {
     let (ok, out, err) = run(&["info"], "conv=tiled");
     assert!(ok && out.contains("schedules: forced: conv=tiled (others from the table)"), "{out}{err}");
     let (ok, _, err) = run(&["info"], "fast");
-    assert!(!ok && err.contains("schedules 'fast': expected cached, default, tune, tune:SECONDS"), "{err}");
+    assert!(!ok && err.contains("VIDM_SCHEDULE 'fast': expected cached, default, tune, tune:SECONDS"), "{err}");
     let (ok, _, err) = run(&["info", "--plan", "--config", "tiny"], "conv=sideways");
     assert!(!ok && err.contains("schedule 'sideways' for conv at ") && err.contains("the candidates are "), "{err}");
     assert!(err.contains("register") && err.contains("tiled"), "{err}");

@@ -9,7 +9,7 @@ use vidm::pipeline::factor::settings::{FactorizerSettings, InpainterKind, ModelW
 use vidm::pipeline::factor::{DotStyle, Factorizer};
 use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::Precision;
-use vidm::setting::Setting;
+use vidm::setting::{Setting, Worded, Words};
 
 /// A factorizer's settings. Start from `vidm_options_default()` and change fields. Strings are
 /// borrowed for the `vidm_factorizer_new` call only; NULL takes the default.
@@ -112,7 +112,7 @@ pub unsafe fn settings(o: &VidmOptions) -> Result<FactorizerSettings, Fault> {
     let schedules = string(o.schedules, "schedules")?
         .map(|spec| SchedulePolicy::parse(&spec))
         .transpose()
-        .map_err(|e| Fault::arg(format!("options.{e}")))?;
+        .map_err(|e| Fault::arg(e.render(Words::C)))?;
     let segmenter = match string(o.segmenter, "segmenter")? {
         None => None,
         Some(weights) => {

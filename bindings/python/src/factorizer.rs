@@ -14,7 +14,7 @@ use vidm::pipeline::factor::settings::{BuildReport, FactorizerSettings, Inpainte
 use vidm::pipeline::factor::{DotStyle, Factored};
 use vidm::pipeline::segment::SegmentSize;
 use vidm::pipeline::Precision;
-use vidm::setting::Setting;
+use vidm::setting::{Setting, Worded, Words};
 
 /// A loaded model (weights uploaded, GPU programs recorded) and its settings, reused by every call.
 /// Loading is slow: make one and reuse it. It may be shared between threads; calls on it (and on
@@ -116,7 +116,7 @@ impl PyFactorizer {
         schedules: Option<&str>,
     ) -> PyResult<PyFactorizer> {
         let d = FactorizerSettings::default();
-        let schedules = schedules.map(SchedulePolicy::parse).transpose().map_err(|e| BindError::Value(e.to_string()))?;
+        let schedules = schedules.map(SchedulePolicy::parse).transpose().map_err(|e| BindError::Value(e.render(Words::Python)))?;
         let precision = precision.map(Precision::parse).transpose().map_err(BindError::from)?.unwrap_or(d.precision);
         let inpainter = inpainter.map(InpainterKind::parse).transpose().map_err(BindError::from)?.unwrap_or(d.inpainter);
         let agent_classes = agent_classes(agent_class)?;
