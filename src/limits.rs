@@ -215,7 +215,12 @@ pub fn clip(frames: usize, side: usize) -> Result<(), LimitError> {
 /// `bytes` of host memory that `value` of `setting` asks for (`what`), checked against the available
 /// memory before they are allocated (a binding's copy of its caller's images, say).
 pub fn host_memory(setting: Setting, value: usize, what: &'static str, bytes: u64) -> Result<(), LimitError> {
-    match available_memory() {
+    within_memory(available_memory(), setting, value, what, bytes)
+}
+
+/// `bytes` of host memory against `memory` (the available memory as read once; None: unknown).
+pub fn within_memory(memory: Option<u64>, setting: Setting, value: usize, what: &'static str, bytes: u64) -> Result<(), LimitError> {
+    match memory {
         Some(memory) if bytes > memory => Err(LimitError::TooLarge {
             setting,
             value,

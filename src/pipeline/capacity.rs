@@ -3,7 +3,7 @@
 //! allocated, naming the setting that asked for it.
 
 use crate::gpu::Gpu;
-use crate::limits::{available_memory, frame_host_bytes, frame_side, LimitError};
+use crate::limits::{available_memory, frame_host_bytes, frame_side, within_memory, LimitError};
 use crate::model::ModelConfig;
 use crate::setting::Setting;
 
@@ -23,14 +23,11 @@ impl Capacity {
 
     /// `value` of `setting` needs one device buffer of `device` bytes and `host` bytes of memory.
     pub fn check(&self, setting: Setting, value: usize, what: &'static str, device: u64, host: u64) -> Result<(), LimitError> {
-        let too_large = |needed, limit, allowed| LimitError::TooLarge { setting, value, what, needed, limit, allowed, hint: String::new() };
         if device > self.binding {
-            return Err(too_large(device, "the adapter's largest storage binding", self.binding));
+            let limit = "the adapter's largest storage binding";
+            return Err(LimitError::TooLarge { setting, value, what, needed: device, limit, allowed: self.binding, hint: String::new() });
         }
-        match self.memory {
-            Some(memory) if host > memory => Err(too_large(host, "the machine's available memory", memory)),
-            _ => Ok(()),
-        }
+        within_memory(self.memory, setting, value, what, host)
     }
 
     /// The temporal baseline at `side` (`--size`), `rows` targets per submit: its largest buffer
