@@ -2,10 +2,11 @@
 // the top/left (the bottom/right padding follows from the output size, which gives the VQ encoder's
 // asymmetric pad).
 // Layout (B, C, T, H, W): frame f of batch row b is one image. The weights are repacked at load as
-// [ci][ky][kx][cout4] vec4s (the GEMM's K x N operand). Two schedules of the same implicit GEMM:
-//   conv2d: register blocks, no shared memory (fastest on CPU adapters such as lavapipe, where
-//     every workgroup-memory access is a gather): 8 output channels x 4 adjacent columns, 1.4x the
-//     rate of 4 x 4 there (6.2 vs 4.5 GFLOP/s on one lavapipe thread, 256->256 3x3 at 64x64).
+// [ci][ky][kx][cout4] vec4s (the GEMM's K x N operand). Schedules of the same implicit GEMM:
+//   conv2d_subgroup (under SUBGROUP): lanes over output pixels, weights broadcast across the
+//     subgroup (below): on lavapipe 2-4x the rate of conv2d; picked by the tuner.
+//   conv2d: register blocks, no shared memory (CPU adapters without subgroups, where every
+//     workgroup-memory access is a gather): 8 output channels x 4 adjacent columns.
 //   conv2d_tiled: 64 pixels x 64 channels per workgroup through workgroup-memory tiles of K = 16
 //     (for GPUs), 4 x 4 per invocation.
 //   conv2d_depthwise: groups = channels (MobileNetV3), weights packed as [ky][kx][c4] vec4s, one
@@ -205,6 +206,95 @@ fn store(b: u32, f: u32, co: u32, pixel: u32, acc: f32) {
 #endif
     y[at] = Y_T(activate(v, ACT));
 }
+
+#if SUBGROUP
+// Subgroup schedule: the GEMM's rows (a batch row's output pixels over all its frames) run across
+// the lanes, PIX per invocation WG apart, its columns (CH8 x 8 output channels per workgroup) are the
+// same for every lane. Each weight is loaded by one lane of each 8 and broadcast to the others
+// (on a CPU adapter one subgroup is one SIMD register: a lane-to-lane shuffle instead of 8 gathers),
+// each input by the lane of its pixel: PIX + CH8 loads per tap for 8 x PIX x CH8 fmas. Needs
+// subgroups of at least 8 lanes, all active: out-of-range pixels compute a clamped one, dropped.
+// Grid: flat workgroups over (channel blocks, pixel blocks, batch rows), channel blocks fastest.
+@compute @workgroup_size(WG)
+fn conv2d_subgroup(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32, @builtin(subgroup_invocation_id) lane: u32) {
+    let group = flat_group(wid, nwg);
+    let plane_out = p.hout * p.wout;
+    let rows = p.frames * plane_out;
+    let channel_blocks = (p.cout + CH8 * 8u - 1u) / (CH8 * 8u);
+    let row_blocks = (rows + WG * PIX - 1u) / (WG * PIX);
+    if (group >= channel_blocks * row_blocks * p.batch) {
+        return;
+    }
+    let co0 = (group % channel_blocks) * CH8 * 8u;
+    let row0 = ((group / channel_blocks) % row_blocks) * WG * PIX + lid;
+    let b = group / (channel_blocks * row_blocks);
+    let plane_in = p.hin * p.win;
+    let channel_stride = p.frames * plane_in;
+    let in_base = b * p.cin * channel_stride;
+    // Tap (0, 0) of each pixel: its input row and column, and its offset in the batch row's channel.
+    var iy0: array<i32, PIX>;
+    var ix0: array<i32, PIX>;
+    var at0: array<i32, PIX>;
+    for (var i = 0u; i < PIX; i++) {
+        let row = min(row0 + i * WG, rows - 1u);
+        let pixel = row % plane_out;
+        iy0[i] = i32((pixel / p.wout) * STRIDE) - i32(p.pad);
+        ix0[i] = i32((pixel % p.wout) * STRIDE) - i32(p.pad);
+        at0[i] = i32((row / plane_out) * plane_in) + iy0[i] * i32(p.win) + ix0[i];
+    }
+    // The weight this lane loads for its 8 channels of each block (the last channel past cout).
+    let lane_co = co0 + lane % 8u;
+    var acc: array<array<f32, 8>, PIX * CH8>;
+    var xv: array<f32, PIX>;
+    for (var ci = 0u; ci < p.cin; ci++) {
+        let c_base = i32(in_base + ci * channel_stride);
+        let n = input_norm(b, ci);
+        for (var ky = 0u; ky < KSIZE; ky++) {
+            for (var kx = 0u; kx < KSIZE; kx++) {
+                let tap = i32(ky * DILATION * p.win + kx * DILATION);
+                for (var i = 0u; i < PIX; i++) {
+                    // In the padding the load's index may be anywhere (the bounds checks keep
+                    // it inside x); its value is dropped.
+                    let v = input_value(f32(x[u32(c_base + at0[i] + tap)]), n);
+                    if (PADDED) {
+                        let inside = u32(iy0[i] + i32(ky * DILATION)) < p.hin && u32(ix0[i] + i32(kx * DILATION)) < p.win;
+                        xv[i] = select(0.0, v, inside);
+                    } else {
+                        xv[i] = v;
+                    }
+                }
+                let w_at = ((ci * KSIZE + ky) * KSIZE + kx) * p.cout4;
+                for (var c = 0u; c < CH8; c++) {
+                    let co = min(lane_co + c * 8u, p.cout - 1u);
+                    let wv = lanes8(f32(w[w_at + co / 4u][co % 4u]));
+                    for (var e = 0u; e < 8u; e++) {
+                        for (var i = 0u; i < PIX; i++) {
+                            acc[i * CH8 + c][e] = fma(xv[i], wv[e], acc[i * CH8 + c][e]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    for (var i = 0u; i < PIX; i++) {
+        let row = row0 + i * WG;
+        if (row < rows) {
+            for (var c = 0u; c < CH8; c++) {
+                for (var e = 0u; e < 8u; e++) {
+                    store(b, row / plane_out, co0 + c * 8u + e, row % plane_out, acc[i * CH8 + c][e]);
+                }
+            }
+        }
+    }
+}
+
+// v of lanes 0..7, in every lane.
+fn lanes8(v: f32) -> array<f32, 8> {
+    return array<f32, 8>(subgroupBroadcast(v, 0u), subgroupBroadcast(v, 1u), subgroupBroadcast(v, 2u), subgroupBroadcast(v, 3u),
+                         subgroupBroadcast(v, 4u), subgroupBroadcast(v, 5u), subgroupBroadcast(v, 6u), subgroupBroadcast(v, 7u));
+}
+#endif
 
 const TILE_M: u32 = 64u;
 const TILE_N4: u32 = 16u;

@@ -38,11 +38,10 @@ fn copy_visible(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     let row = i / plane;
     // The target (slot T-1), then the context from the nearest slot back.
     var slot = i32(p.frames) - 1;
-    loop {
-        if (slot < 0 || masks[(row * p.frames + u32(slot)) * plane + s] < 0.5) {
+    for (; slot >= 0; slot--) {
+        if (masks[(row * p.frames + u32(slot)) * plane + s] < 0.5) {
             break;
         }
-        slot -= 1;
     }
     for (var c = 0u; c < 3u; c++) {
         var v = 0.0;

@@ -96,7 +96,8 @@ impl AdapterSummary {
         ]
     }
 
-    /// The optional features the engine uses: f16 storage, timestamp queries.
+    /// The optional features the engine uses: f16 storage, timestamp queries (and subgroups,
+    /// `Device::has_subgroups`).
     pub fn shader_f16(&self) -> bool {
         self.features.contains(wgpu::Features::SHADER_F16)
     }
@@ -184,7 +185,7 @@ impl Device {
         let adapter = adapters.swap_remove(choose(&summaries, request)?);
         let info = adapter.get_info();
         let limits = adjust(adapter.limits());
-        let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16;
+        let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SHADER_F16 | wgpu::Features::SUBGROUP;
         let features = adapter.features() & wanted;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("vidm"),
@@ -217,6 +218,11 @@ impl Device {
     /// One line naming the adapter, for logs.
     pub fn describe(&self) -> String {
         self.summary().describe()
+    }
+
+    /// Whether kernels may use subgroup operations on subgroups of at least `lanes` invocations.
+    pub fn has_subgroups(&self, lanes: u32) -> bool {
+        self.features.contains(wgpu::Features::SUBGROUP) && self.info.subgroup_min_size >= lanes
     }
 
     /// The whole report of `vidm info`.

@@ -114,6 +114,7 @@ impl Kernel {
         if self.uses_f16() {
             out.push_str("enable f16;\n");
         }
+
         for (name, value) in &self.defines {
             let _ = match value {
                 Define::U32(v) => writeln!(out, "const {name}: u32 = {v}u;"),
@@ -246,9 +247,19 @@ impl Gpu {
         // for workgroup memory, not at all.
         kernel.needs()?.check(&format!("{}::{}", kernel.family, kernel.entry), &self.device.limits)?;
         let source = kernel.source()?;
-        let module = self
-            .wgpu()
-            .create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(&key), source: wgpu::ShaderSource::Wgsl(source.into()) });
+        // Bounds checks stay (every access stays inside its binding, whatever a kernel computes);
+        // the forced loop bound does not: it adds a counter and an exit to every loop, which keeps
+        // lavapipe from unrolling the register blocks (the 1x1 conv at 1.7x its rate without it).
+        // Every loop in shaders/ is bounded by a constant or a Params field (tests/integration/shaders.rs).
+        let mut checks = wgpu::ShaderRuntimeChecks::checked();
+        checks.force_loop_bounding = false;
+        // SAFETY: wgpu asks that no shader given without the loop bound loops forever; see above.
+        let module = unsafe {
+            self.wgpu().create_shader_module_trusted(
+                wgpu::ShaderModuleDescriptor { label: Some(&key), source: wgpu::ShaderSource::Wgsl(source.into()) },
+                checks,
+            )
+        };
         let pipeline = Arc::new(self.wgpu().create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(&key),
             layout: None,

@@ -6,7 +6,7 @@
 use super::group_norm::group_norm_apply;
 use super::{dims5, u32_of};
 use crate::gpu::tune::time_recording;
-use crate::gpu::{grid_1d, Cost, DType, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
+use crate::gpu::{grid_1d, Cost, DType, Device, FamilyLayout, GpuError, Kernel, KernelParams, Recorder, Tensor};
 
 crate::kernel_params! {
     /// shaders/conv.wgsl `Params`.
@@ -164,25 +164,46 @@ impl ConvWeights {
 /// How the implicit GEMM is scheduled (shaders/conv.wgsl).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConvSchedule {
-    /// Register blocks, no workgroup memory (the default on CPU adapters).
+    /// Register blocks, no workgroup memory (the default on CPU adapters without subgroups).
     Register,
     /// Workgroup-memory tiles (the default on GPUs).
     Tiled,
+    /// Lanes over output pixels, `pixels` per invocation, `channels` (a multiple of 8) per
+    /// workgroup, each weight loaded by one lane and broadcast to its subgroup of at least 8.
+    Subgroup { pixels: u32, channels: u32 },
 }
 
 impl ConvSchedule {
-    pub const ALL: [ConvSchedule; 2] = [ConvSchedule::Register, ConvSchedule::Tiled];
+    /// The subgroup blocks: 8 pixels for large images, 4 where a batch row has few pixels (the 8x8
+    /// U-Net level: 256 over its 4 frames); 24 channels, the most lavapipe keeps in registers
+    /// (32 spills and runs at a fifth of the rate).
+    pub const ALL: [ConvSchedule; 4] = [
+        ConvSchedule::Register,
+        ConvSchedule::Tiled,
+        ConvSchedule::Subgroup { pixels: 8, channels: 24 },
+        ConvSchedule::Subgroup { pixels: 4, channels: 24 },
+    ];
 
-    pub fn name(self) -> &'static str {
+    /// `register`, `tiled`, `subgroup8x24` (pixels per invocation x channels per workgroup).
+    pub fn name(self) -> String {
         match self {
-            ConvSchedule::Register => "register",
-            ConvSchedule::Tiled => "tiled",
+            ConvSchedule::Register => "register".into(),
+            ConvSchedule::Tiled => "tiled".into(),
+            ConvSchedule::Subgroup { pixels, channels } => format!("subgroup{pixels}x{channels}"),
         }
     }
 
-    /// The choice before anything is measured (and where a shape is past the tuner's budget).
-    pub fn default_for(device_type: wgpu::DeviceType) -> ConvSchedule {
-        if device_type == wgpu::DeviceType::Cpu {
+    /// Subgroup schedules need subgroups of at least 8 invocations.
+    fn runs_on(self, device: &Device) -> bool {
+        !matches!(self, ConvSchedule::Subgroup { .. }) || device.has_subgroups(8)
+    }
+
+    /// The choice before anything is measured (and where a shape is past the tuner's budget):
+    /// registers on CPU adapters, tiles on GPUs. The subgroup blocks run at 2-4x the register
+    /// schedule's rate on lavapipe at the U-Net's shapes but take about a second each to compile
+    /// there, so the tuner (`vidm tune`) picks them per shape.
+    pub fn default_for(device: &Device) -> ConvSchedule {
+        if device.info.device_type == wgpu::DeviceType::Cpu {
             ConvSchedule::Register
         } else {
             ConvSchedule::Tiled
@@ -207,16 +228,16 @@ pub struct ConvChoice {
 
 impl ConvChoice {
     /// Every candidate for a conv with or without an input norm, the device type's default first.
-    pub fn candidates(device_type: wgpu::DeviceType, has_norm: bool) -> Vec<ConvChoice> {
-        let first = ConvSchedule::default_for(device_type);
-        let schedules = std::iter::once(first).chain(ConvSchedule::ALL.into_iter().filter(|&s| s != first));
+    pub fn candidates(device: &Device, has_norm: bool) -> Vec<ConvChoice> {
+        let first = ConvSchedule::default_for(device);
+        let schedules = std::iter::once(first).chain(ConvSchedule::ALL.into_iter().filter(|&s| s != first && s.runs_on(device)));
         let mut out = Vec::new();
         for schedule in schedules {
             // The default norm mode of a schedule first: on load where it tiles.
             let modes: &[bool] = match (has_norm, schedule) {
                 (false, _) => &[false],
                 (true, ConvSchedule::Tiled) => &[true, false],
-                (true, ConvSchedule::Register) => &[false, true],
+                (true, ConvSchedule::Register | ConvSchedule::Subgroup { .. }) => &[false, true],
             };
             out.extend(modes.iter().map(|&norm_on_load| ConvChoice { schedule, norm_on_load }));
         }
@@ -226,7 +247,7 @@ impl ConvChoice {
     /// `register`, or `register/apply` and `register/on_load` where the input is normalized.
     pub fn name(self, has_norm: bool) -> String {
         match (has_norm, self.norm_on_load) {
-            (false, _) => self.schedule.name().into(),
+            (false, _) => self.schedule.name(),
             (true, true) => format!("{}/on_load", self.schedule.name()),
             (true, false) => format!("{}/apply", self.schedule.name()),
         }
@@ -305,7 +326,7 @@ pub fn conv2d_chosen(
 /// recording's activations) the first time the adapter sees its shape. Depthwise convs have one kernel.
 fn tuned_choice(rec: &Recorder, x: &Tensor, w: &ConvWeights, geo: ConvGeometry, fusion: ConvFusion) -> Result<ConvChoice, GpuError> {
     let has_norm = fusion.norm.is_some();
-    let candidates = ConvChoice::candidates(rec.gpu.device.info.device_type, has_norm);
+    let candidates = ConvChoice::candidates(&rec.gpu.device, has_norm);
     if w.depthwise {
         return Ok(candidates[0]);
     }
@@ -386,6 +407,10 @@ pub fn conv2d_scheduled(
         _ if w.depthwise => ("conv2d_depthwise", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(4) * b * t, 64)),
         ConvSchedule::Register => ("conv2d", grid_1d(wo.div_ceil(4) * ho * w.cout.div_ceil(8) * b * t, 64)),
         ConvSchedule::Tiled => ("conv2d_tiled", [(ho * wo).div_ceil(64) as u32, w.cout.div_ceil(64) as u32, (b * t) as u32]),
+        ConvSchedule::Subgroup { pixels, channels } => {
+            let blocks = w.cout.div_ceil(channels as usize) * (t * ho * wo).div_ceil(64 * pixels as usize) * b;
+            ("conv2d_subgroup", grid_1d(blocks * 64, 64))
+        }
     };
     let kernel = Kernel::new("conv", entry)
         .u32("KSIZE", geo.k as u32)
@@ -400,6 +425,14 @@ pub fn conv2d_scheduled(
         .ty("X_T", x.dtype)
         .ty("W_T", w.packed.dtype)
         .ty("Y_T", y.dtype);
+    let kernel = match schedule {
+        ConvSchedule::Subgroup { pixels, channels } if !w.depthwise => kernel
+            .flag("SUBGROUP", true)
+            .u32("PIX", pixels)
+            .u32("CH8", channels / 8)
+            .flag("PADDED", geo.pad_before > 0 || geo.pad_after > 0),
+        _ => kernel.flag("SUBGROUP", false),
+    };
     let params = ConvParams {
         batch: u32_of(b),
         frames: u32_of(t),
@@ -505,7 +538,7 @@ mod tests {
         let gpu = gpu();
         for dtype in dtypes(&gpu) {
             let mut default = None;
-            for choice in ConvChoice::candidates(gpu.device.info.device_type, fused.norm.is_some()) {
+            for choice in ConvChoice::candidates(&gpu.device, fused.norm.is_some()) {
                 let (_, bits) = run_scheduled(&gpu, shape, cout, geo, fused, seed, choice, dtype);
                 let (first, want) = default.get_or_insert_with(|| (choice, bits.clone()));
                 let what = format!("{dtype:?} conv {shape:?}->{cout} {geo:?} norm {:?} silu {}", fused.norm, fused.silu);
@@ -604,7 +637,11 @@ mod tests {
     fn a_forced_schedule_runs_and_a_tuned_one_is_kept() {
         let fused = Fused { norm: Some(3), silu: true, residual: true, ..Fused::default() };
         let shape = [1, 6, 2, 7, 9];
-        let forced = [("conv=register/apply", vec!["group_norm_apply", "conv2d"]), ("conv=tiled/on_load", vec!["conv2d_tiled"])];
+        let forced = [
+            ("conv=register/apply", vec!["group_norm_apply", "conv2d"]),
+            ("conv=tiled/on_load", vec!["conv2d_tiled"]),
+            ("conv=subgroup4x24/on_load", vec!["conv2d_subgroup"]),
+        ];
         for (spec, kernels) in forced {
             let schedules = Some(crate::gpu::SchedulePolicy::parse(spec).unwrap());
             let gpu = Gpu::new(&AdapterRequest { schedules, ..AdapterRequest::from_arg_or_env(None) }).unwrap();
@@ -626,8 +663,14 @@ mod tests {
             .find(|(s, _)| s.starts_with("6>3 k3s1d1p1,1 9x5 f32"))
             .map(|(s, c)| (s.clone(), c.clone()))
             .unwrap();
-        assert_eq!(choice.times_ms.len(), 4, "{shape}: {choice:?}");
-        let entry = if choice.schedule.starts_with("tiled") { "conv2d_tiled" } else { "conv2d" };
+        let candidates = ConvChoice::candidates(&gpu.device, true);
+        assert_eq!(choice.times_ms.len(), candidates.len(), "{shape}: {choice:?}");
+        let picked = candidates.iter().find(|c| c.name(true) == choice.schedule).unwrap();
+        let entry = match picked.schedule {
+            ConvSchedule::Register => "conv2d",
+            ConvSchedule::Tiled => "conv2d_tiled",
+            ConvSchedule::Subgroup { .. } => "conv2d_subgroup",
+        };
         assert_eq!(recorded.last(), Some(&entry), "{shape}: {choice:?}");
         assert_eq!(recorded.contains(&"group_norm_apply"), choice.schedule.ends_with("/apply"), "{shape}: {choice:?}");
     }
@@ -744,7 +787,7 @@ mod tests {
             weights.iter().flat_map(|&w| x.iter().map(move |&v| u32::from(f16(0.0 + f16(v).to_f32() * w).to_bits()))).collect();
         let xt = Tensor::from_f32(&gpu, &x, &shape, "x").unwrap();
         let stats = Tensor::from_f32(&gpu, &[0.0, 1.0, 1.0, 0.0], &[1, 4], "stats").unwrap();
-        for choice in ConvChoice::candidates(gpu.device.info.device_type, true) {
+        for choice in ConvChoice::candidates(&gpu.device, true) {
             let mut rec = Recorder::new(&gpu).with_activations(DType::F16);
             let wt = ConvWeights::upload(&rec, &weights, &[0.0; 3], 3, 1, 1, DType::F16, "w").unwrap();
             let fusion = ConvFusion::with_norm(&stats, false, "gn");

@@ -39,9 +39,13 @@ fn untyped() -> Vec<Kernel> {
                     for entry in ["conv2d", "conv2d_tiled"] {
                         let kernel =
                             Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).flag("HAS_EMB", emb).flag("HAS_RESIDUAL", res);
-                        all.push(
-                            kernel.flag("NORM_INPUT", norm).flag("SILU", silu).u32("DILATION", 1).u32("ACT", 0).flag("SCALE_INPUT", false),
-                        );
+                        let kernel =
+                            kernel.flag("NORM_INPUT", norm).flag("SILU", silu).u32("DILATION", 1).u32("ACT", 0).flag("SCALE_INPUT", false);
+                        all.push(kernel.clone().flag("SUBGROUP", false));
+                        if entry == "conv2d" {
+                            let subgroup = Kernel { entry: "conv2d_subgroup", ..kernel };
+                            all.push(subgroup.flag("SUBGROUP", true).u32("PIX", 8).u32("CH8", 3).flag("PADDED", k > 1));
+                        }
                     }
                 }
             }
@@ -71,7 +75,7 @@ fn untyped() -> Vec<Kernel> {
             for (res, scale) in [(false, false), (true, false), (false, true)] {
                 let kernel = Kernel::new("conv", entry).u32("KSIZE", k).u32("STRIDE", stride).u32("DILATION", dilation).u32("ACT", act);
                 let kernel = kernel.flag("HAS_EMB", false).flag("HAS_RESIDUAL", res).flag("NORM_INPUT", false).flag("SILU", false);
-                all.push(kernel.flag("SCALE_INPUT", scale));
+                all.push(kernel.flag("SCALE_INPUT", scale).flag("SUBGROUP", false));
             }
         }
     }
@@ -98,6 +102,37 @@ fn every_kernel_validates() {
     }
     for (family, _) in SHADER_FAMILIES {
         assert!(all.iter().any(|k| k.family == *family), "family {family} has no validated kernel");
+    }
+}
+
+/// Kernels are compiled without wgpu's forced loop bound (src/gpu/kernel.rs), which asks that none
+/// loops forever: every loop is a `for` that counts its own variable up to a bound (or down to 0)
+/// that the body does not move, by a step it does not change; no `loop` or `while`.
+#[test]
+fn every_loop_is_bounded() {
+    let header = regex::Regex::new(r"^for \((?:var (\w+) = [^;]+)?; (\w+) (<|>=) ([^;]+); (\w+)(\+\+|--| \+= [A-Z_0-9]+u?)\)$").unwrap();
+    for (family, source) in SHADER_FAMILIES {
+        let lines: Vec<&str> = source.lines().map(str::trim).collect();
+        for (n, line) in lines.iter().enumerate() {
+            let at = format!("shaders/{family}.wgsl:{}: {line}", n + 1);
+            assert!(!line.starts_with("loop") && !line.starts_with("while"), "{at}: not a counted loop");
+            let Some(head) = line.strip_suffix(" {").filter(|l| l.starts_with("for ")) else { continue };
+            let c = header.captures(head).unwrap_or_else(|| panic!("{at}: not a counted loop"));
+            let (var, op, bound, step) = (&c[2], &c[3], &c[4], &c[6]);
+            assert!(c.get(1).is_none_or(|v| v.as_str() == var) && &c[5] == var, "{at}: counts another variable");
+            assert_eq!(op == "<", step != "--", "{at}: counts away from its bound");
+            assert!(!regex::Regex::new(&format!(r"\b{var}\b")).unwrap().is_match(bound), "{at}: its bound moves");
+            // The body: up to the line that closes the header's brace.
+            let mut depth = 0i32;
+            let assigns = regex::Regex::new(&format!(r"\b{var}\s*(=[^=]|\+=|-=|\+\+|--)")).unwrap();
+            for body in &lines[n + 1..] {
+                depth += body.matches('{').count() as i32 - body.matches('}').count() as i32;
+                if depth < 0 {
+                    break;
+                }
+                assert!(!assigns.is_match(body), "{at}: its body moves the counter ({body})");
+            }
+        }
     }
 }
 
