@@ -114,7 +114,6 @@ impl Kernel {
         if self.uses_f16() {
             out.push_str("enable f16;\n");
         }
-
         for (name, value) in &self.defines {
             let _ = match value {
                 Define::U32(v) => writeln!(out, "const {name}: u32 = {v}u;"),
@@ -250,7 +249,7 @@ impl Gpu {
         // Bounds checks stay (every access stays inside its binding, whatever a kernel computes);
         // the forced loop bound does not: it adds a counter and an exit to every loop, which keeps
         // lavapipe from unrolling the register blocks (the 1x1 conv at 1.7x its rate without it).
-        // Every loop in shaders/ is bounded by a constant or a Params field (tests/integration/shaders.rs).
+        // Every loop in shaders/ is a counted `for` (tests/integration/shaders.rs every_loop_is_bounded).
         let mut checks = wgpu::ShaderRuntimeChecks::checked();
         checks.force_loop_bounding = false;
         // SAFETY: wgpu asks that no shader given without the loop bound loops forever; see above.
@@ -281,7 +280,13 @@ mod tests {
     /// The conv kernel with emb and residual: x, w, bias, y, emb, residual, and norm when `norm`.
     fn conv(entry: &'static str, norm: bool) -> Kernel {
         let k = Kernel::new("conv", entry).u32("KSIZE", 3).u32("STRIDE", 1).flag("HAS_EMB", true).flag("HAS_RESIDUAL", true);
-        let k = k.flag("NORM_INPUT", norm).flag("SILU", norm).u32("DILATION", 1).u32("ACT", 0).flag("SCALE_INPUT", false);
+        let k = k
+            .flag("NORM_INPUT", norm)
+            .flag("SILU", norm)
+            .u32("DILATION", 1)
+            .u32("ACT", 0)
+            .flag("SCALE_INPUT", false)
+            .flag("SUBGROUP", false);
         k.ty("X_T", DType::F32).ty("W_T", DType::F32).ty("Y_T", DType::F32)
     }
 

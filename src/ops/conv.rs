@@ -164,7 +164,7 @@ impl ConvWeights {
 /// How the implicit GEMM is scheduled (shaders/conv.wgsl).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConvSchedule {
-    /// Register blocks, no workgroup memory (the default on CPU adapters without subgroups).
+    /// Register blocks, no workgroup memory (the default on CPU adapters).
     Register,
     /// Workgroup-memory tiles (the default on GPUs).
     Tiled,
@@ -176,7 +176,7 @@ pub enum ConvSchedule {
 impl ConvSchedule {
     /// The subgroup blocks: 8 pixels for large images, 4 where a batch row has few pixels (the 8x8
     /// U-Net level: 256 over its 4 frames); 24 channels, the most lavapipe keeps in registers
-    /// (32 spills and runs at a fifth of the rate).
+    /// (8 x 32 ran at an eighth of the rate of 8 x 24).
     pub const ALL: [ConvSchedule; 4] = [
         ConvSchedule::Register,
         ConvSchedule::Tiled,
@@ -645,6 +645,10 @@ mod tests {
         for (spec, kernels) in forced {
             let schedules = Some(crate::gpu::SchedulePolicy::parse(spec).unwrap());
             let gpu = Gpu::new(&AdapterRequest { schedules, ..AdapterRequest::from_arg_or_env(None) }).unwrap();
+            // SwiftShader's subgroups have 4 lanes: no subgroup schedule to force there.
+            if spec.contains("subgroup") && !gpu.device.has_subgroups(8) {
+                continue;
+            }
             let (recorded, _) = run_scheduled(&gpu, shape, 5, ConvGeometry::SAME3, fused, 40, None, DType::F32);
             assert_eq!(&recorded[recorded.len() - kernels.len()..], kernels, "{spec}");
         }
