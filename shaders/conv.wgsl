@@ -5,7 +5,7 @@
 // [ci][ky][kx][cout4] vec4s (the GEMM's K x N operand). Schedules of the same implicit GEMM:
 //   conv2d_subgroup (under SUBGROUP): lanes over output pixels, weights broadcast across the
 //     subgroup (below): on lavapipe 2-4x the rate of conv2d; picked by the tuner.
-//   conv2d: register blocks, no shared memory (CPU adapters without subgroups, where every
+//   conv2d: register blocks, no shared memory (the default on CPU adapters, where every
 //     workgroup-memory access is a gather): 8 output channels x 4 adjacent columns.
 //   conv2d_tiled: 64 pixels x 64 channels per workgroup through workgroup-memory tiles of K = 16
 //     (for GPUs), 4 x 4 per invocation.

@@ -96,8 +96,7 @@ impl AdapterSummary {
         ]
     }
 
-    /// The optional features the engine uses: f16 storage, timestamp queries (and subgroups,
-    /// `Device::has_subgroups`).
+    /// The optional features the engine uses: f16 storage, timestamp queries.
     pub fn shader_f16(&self) -> bool {
         self.features.contains(wgpu::Features::SHADER_F16)
     }
@@ -220,7 +219,8 @@ impl Device {
         self.summary().describe()
     }
 
-    /// Whether kernels may use subgroup operations on subgroups of at least `lanes` invocations.
+    /// Whether kernels may use subgroup operations (the third optional feature the engine uses) on
+    /// subgroups of at least `lanes` invocations.
     pub fn has_subgroups(&self, lanes: u32) -> bool {
         self.features.contains(wgpu::Features::SUBGROUP) && self.info.subgroup_min_size >= lanes
     }
